@@ -1,0 +1,31 @@
+"""usdsprite: articulated video sprites for USD pipelines.
+
+Importing the package makes its codeless USD schema (``schemas/``) known to
+USD. The core (:mod:`usdsprite.core`) stays free of ``pxr``, so registration
+goes through ``PXR_PLUGINPATH_NAME``, which USD reads when its plugin registry
+first starts; if ``pxr`` is already running (inside a DCC, or a script that
+imported it first) the plugin is registered directly as well. Inside Maya or
+Houdini, put ``usdsprite/schemas`` on ``PXR_PLUGINPATH_NAME`` before start-up.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+__version__ = "0.1.0"
+
+SCHEMA_DIR = Path(__file__).resolve().parent / "schemas"
+
+
+def _announce_schema() -> None:
+    var = "PXR_PLUGINPATH_NAME"
+    entries = [e for e in os.environ.get(var, "").split(os.pathsep) if e]
+    if str(SCHEMA_DIR) not in entries:
+        os.environ[var] = os.pathsep.join([str(SCHEMA_DIR), *entries])
+    if "pxr.Plug" in sys.modules:
+        sys.modules["pxr.Plug"].Registry().RegisterPlugins(str(SCHEMA_DIR))
+
+
+_announce_schema()

@@ -1,0 +1,254 @@
+"""Skeleton topology and 2D skeleton sequences (pure numpy, no pxr).
+
+A topology is declared the way UsdSkel declares it: an ordered list of joint
+paths, where a joint's parent is its nearest ancestor path in the list and
+parents come before their children (see OpenUSD's ``UsdSkelTopology``). So the
+in-memory hierarchy and the one in a ``.usda`` file cannot disagree.
+
+The default human skeleton has 15 joints in the order of OpenPose BODY_25
+keypoints 0-14 and 14 limbs; rooting the tree at the head keeps both that
+order and the parents-first rule.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from usdsprite.errors import InputError, TopologyError
+
+#: Joint names of the default human skeleton, in OpenPose BODY_25 order 0-14.
+HUMAN_JOINTS = (
+    "head", "neck",
+    "r_shoulder", "r_elbow", "r_wrist",
+    "l_shoulder", "l_elbow", "l_wrist",
+    "pelvis",
+    "r_hip", "r_knee", "r_ankle",
+    "l_hip", "l_knee", "l_ankle",
+)
+_HUMAN_PARENTS = (-1, 0, 1, 2, 3, 1, 5, 6, 1, 8, 9, 10, 8, 12, 13)
+
+#: Largest coordinate magnitude accepted, in pixels. Positions are stored
+#: quantised to 1/256 px; float32 holds those, and differences of two, exactly
+#: up to 2**16.
+MAX_COORDINATE = 32768.0
+
+
+@dataclass(frozen=True)
+class Topology:
+    """A tree of named joints declared by UsdSkel-style joint paths.
+
+    Parameters
+    ----------
+    paths : tuple of str
+        Joint paths such as ``"head/neck/r_shoulder"``; a joint's parent is
+        the nearest ancestor path in the list, and must come before it.
+    """
+
+    paths: tuple[str, ...]
+    parents: np.ndarray = field(init=False, repr=False, compare=False)
+    names: tuple[str, ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        paths = tuple(str(p) for p in self.paths)
+        object.__setattr__(self, "paths", paths)
+        if not paths:
+            raise TopologyError("topology has no joints")
+        index = {}
+        for i, p in enumerate(paths):
+            if not p or p.startswith("/") or p.endswith("/") or "//" in p:
+                raise TopologyError(f"joint path {p!r} is not a relative path like 'hips/spine'")
+            if p in index:
+                raise TopologyError(f"joint path {p!r} appears twice")
+            index[p] = i
+        parents = np.full(len(paths), -1, dtype=np.int64)
+        for i, p in enumerate(paths):
+            parts = p.split("/")
+            for k in range(len(parts) - 1, 0, -1):
+                anc = "/".join(parts[:k])
+                if anc in index:
+                    if index[anc] > i:
+                        raise TopologyError(
+                            f"joint {p!r} comes before its parent {anc!r}; parents must come first"
+                        )
+                    parents[i] = index[anc]
+                    break
+        roots = np.flatnonzero(parents < 0)
+        if len(roots) != 1:
+            names = ", ".join(paths[r] for r in roots)
+            raise TopologyError(f"topology must be one tree, found {len(roots)} roots: {names}")
+        parents.setflags(write=False)
+        object.__setattr__(self, "parents", parents)
+        object.__setattr__(self, "names", tuple(p.rsplit("/", 1)[-1] for p in paths))
+
+    @classmethod
+    def from_parents(cls, names, parents) -> "Topology":
+        """Build a topology from joint names and parent indices (-1 for the root).
+
+        Parents must come before their children, as in UsdSkel.
+        """
+        names = [str(n) for n in names]
+        parents = [int(p) for p in parents]
+        if len(names) != len(parents):
+            raise TopologyError(f"{len(names)} joint names but {len(parents)} parents")
+        paths: list[str] = []
+        for i, (name, p) in enumerate(zip(names, parents)):
+            if not -1 <= p < i:
+                raise TopologyError(
+                    f"joint {name!r} has parent index {p}; parents must come first")
+            paths.append(name if p < 0 else f"{paths[p]}/{name}")
+        return cls(tuple(paths))
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.paths)
+
+    @property
+    def limbs(self) -> np.ndarray:
+        """``int64 (J-1, 2)``: (parent, child) joint indices of every limb."""
+        child = np.flatnonzero(self.parents >= 0)
+        return np.stack([self.parents[child], child], axis=1)
+
+    def index(self, name: str) -> int:
+        """Index of a joint given by full path or by unique leaf name."""
+        if name in self.paths:
+            return self.paths.index(name)
+        hits = [i for i, n in enumerate(self.names) if n == name]
+        if len(hits) == 1:
+            return hits[0]
+        if hits:
+            raise TopologyError(f"joint name {name!r} is ambiguous; give its full path")
+        raise TopologyError(f"unknown joint {name!r}; joints are: {', '.join(self.names)}")
+
+    def is_human15(self) -> bool:
+        return self == HUMAN15
+
+
+HUMAN15 = Topology.from_parents(HUMAN_JOINTS, _HUMAN_PARENTS)
+
+
+def _as_array(name, value, dtype, shape):
+    arr = np.array(value, dtype=dtype, copy=True)
+    if arr.shape != shape:
+        raise InputError(f"{name} has shape {arr.shape}, expected {shape}")
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True)
+class SkeletonSequence:
+    """A sequence of 2D skeletons in image pixels (x right, y down).
+
+    Attributes
+    ----------
+    topology : Topology
+        The joint tree, ``J`` joints.
+    frames : int64 (F,)
+        Frame numbers, strictly increasing (gaps allowed).
+    positions : float64 (F, J, 2)
+        Joint positions in pixels; NaN where a joint is missing (unknown).
+    confidence : float32 (F, J)
+        Per-joint confidence in [0, 1]; 0 where missing.
+    visible : bool (F, J)
+        False where a joint is occluded (position estimated) or missing.
+    fps : float
+        Frames per second of the sequence's time codes.
+    image_size : (int, int)
+        Width and height of the image the positions refer to, pixels.
+    origin : str
+        What the skeletons were made from (importer and input), for provenance.
+    """
+
+    topology: Topology
+    frames: np.ndarray
+    positions: np.ndarray
+    confidence: np.ndarray
+    visible: np.ndarray
+    fps: float
+    image_size: tuple[int, int]
+    origin: str = ""
+
+    def __post_init__(self):
+        frames = np.asarray(self.frames)
+        if frames.ndim != 1:
+            raise InputError(f"frames must be one-dimensional, got shape {frames.shape}")
+        if frames.size and not np.all(np.isfinite(frames.astype(np.float64))):
+            raise InputError("frame numbers must be finite")
+        if frames.size and np.any(frames != np.round(frames)):
+            raise InputError("frame numbers must be whole numbers")
+        frames = _as_array("frames", frames, np.int64, frames.shape)
+        n_f, n_j = len(frames), self.topology.n_joints
+        if n_f == 0:
+            raise InputError("the sequence has no frames")
+        bad = np.flatnonzero(np.diff(frames) <= 0)
+        if bad.size:
+            raise InputError(
+                f"frame numbers must increase: frame {frames[bad[0] + 1]} follows {frames[bad[0]]}")
+        pos = _as_array("positions", self.positions, np.float64, (n_f, n_j, 2))
+        conf = _as_array("confidence", self.confidence, np.float32, (n_f, n_j))
+        vis = _as_array("visible", self.visible, bool, (n_f, n_j))
+        finite_or_nan = np.isfinite(pos) | np.isnan(pos)
+        big = np.abs(np.where(np.isnan(pos), 0.0, pos)) > MAX_COORDINATE
+        for mask, what in ((~finite_or_nan, "is infinite"), (big, f"exceeds {MAX_COORDINATE:g} px")):
+            if mask.any():
+                f, j, _ = np.argwhere(mask)[0]
+                raise InputError(
+                    f"position of joint {self.topology.names[j]!r} {what} at frame {frames[f]}")
+        if np.any(np.isnan(conf)) or np.any((conf < 0) | (conf > 1)):
+            f, j = np.argwhere(~((conf >= 0) & (conf <= 1)))[0]
+            raise InputError(
+                f"confidence of joint {self.topology.names[j]!r} is {conf[f, j]} at frame "
+                f"{frames[f]}; it must lie in [0, 1]")
+        # A missing joint has no position: both coordinates NaN, invisible, confidence 0.
+        missing = np.isnan(pos).any(axis=2)
+        if missing.any():
+            pos = pos.copy()
+            pos[missing] = np.nan
+            conf = conf.copy()
+            conf[missing] = 0.0
+            vis = vis.copy()
+            vis[missing] = False
+            for a in (pos, conf, vis):
+                a.setflags(write=False)
+        w, h = (int(v) for v in self.image_size)
+        if w <= 0 or h <= 0:
+            raise InputError(f"image size must be positive, got {w}x{h}")
+        fps = float(self.fps)
+        if not np.isfinite(fps) or fps <= 0:
+            raise InputError(f"frame rate must be a positive number, got {self.fps}")
+        for name, value in (("frames", frames), ("positions", pos), ("confidence", conf),
+                            ("visible", vis), ("fps", fps), ("image_size", (w, h))):
+            object.__setattr__(self, name, value)
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.frames)
+
+    @property
+    def n_joints(self) -> int:
+        return self.topology.n_joints
+
+    @property
+    def missing(self) -> np.ndarray:
+        """``bool (F, J)``: joints with no position at all."""
+        return np.isnan(self.positions[..., 0])
+
+    def take(self, indices) -> "SkeletonSequence":
+        """The frames at the given positions (not frame numbers), in that order."""
+        idx = np.asarray(indices, dtype=np.int64)
+        return SkeletonSequence(
+            self.topology, self.frames[idx], self.positions[idx], self.confidence[idx],
+            self.visible[idx], self.fps, self.image_size, self.origin)
+
+    def renumbered(self, first_frame: int) -> "SkeletonSequence":
+        """The same skeletons with frame numbers shifted to start at ``first_frame``."""
+        frames = self.frames - self.frames[0] + int(first_frame)
+        return SkeletonSequence(
+            self.topology, frames, self.positions, self.confidence, self.visible,
+            self.fps, self.image_size, self.origin)
+
+    def frame_gaps(self) -> list[tuple[int, int]]:
+        """Inclusive ranges of frame numbers missing between first and last frame."""
+        d = np.flatnonzero(np.diff(self.frames) > 1)
+        return [(int(self.frames[i] + 1), int(self.frames[i + 1] - 1)) for i in d]

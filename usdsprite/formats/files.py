@@ -1,0 +1,44 @@
+"""Writing outputs so that a failure never leaves a half-written file behind."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from pathlib import Path
+
+from usdsprite.errors import OutputError
+
+
+def check_writable_dir(directory: Path, what: Path) -> None:
+    """Raise :class:`OutputError` naming ``what`` unless ``directory`` can take new files."""
+    if not directory.is_dir():
+        raise OutputError(f"output folder {str(directory)!r} does not exist", path=what)
+    if not os.access(directory, os.W_OK | os.X_OK):
+        raise OutputError(f"output folder {str(directory)!r} is not writable", path=what)
+
+
+@contextlib.contextmanager
+def atomic_output(path, suffix: str | None = None):
+    """Yield a temporary path beside ``path``; rename it to ``path`` on success.
+
+    The temporary name keeps ``path``'s suffix (USD picks the file format from
+    it). On any exception the temporary file is removed and ``path`` is left
+    as it was.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise OutputError("output path is a folder, not a file", path=path)
+    directory = path.parent if str(path.parent) else Path(".")
+    check_writable_dir(directory, path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or path.suffix, dir=directory)
+    os.close(fd)
+    tmp = Path(tmp)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise OutputError(f"cannot write: {exc.strerror or exc}", path=path) from exc
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()

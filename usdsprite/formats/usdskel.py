@@ -1,0 +1,392 @@
+"""2D skeleton sequences as UsdSkel stages: the format every usdsprite command shares.
+
+Layout (what Maya, Houdini and Blender importers need, see FIELD-NOTES):
+
+- ``SkelRoot`` ``</Sprite>`` (default prim) with ``SpriteSkeletonAPI`` and, for
+  footage, ``SpriteFootageAPI``;
+- ``Skeleton`` ``</Sprite/Skel>`` with ``SkelBindingAPI`` and
+  ``skel:animationSource``; its prim transform ``translate(0, H*k, 0) *
+  rotateX(180) * scale(k)`` flips image pixels (y down) into the scene (y up)
+  with a positive determinant, so bind and rest matrices stay pure translations;
+- ``SkelAnimation`` ``</Sprite/Skel/Anim>`` with ``translations`` time-sampled
+  on frame numbers, ``rotations`` and ``scales`` authored (a missing one makes
+  every frame read back as the rest pose), and the ``sprite:confidence`` /
+  ``sprite:visibility`` arrays in joint order.
+
+Positions are quantised to 1/256 px, which makes the round trip exact.
+A missing joint is written at its parent's position plus the rest offset
+(so a DCC shows a sensible pose), with confidence 0 and not visible; reading
+turns that back into NaN.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from pathlib import Path
+
+import numpy as np
+from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
+
+import usdsprite
+from usdsprite.core.footage import Footage
+from usdsprite.core.skeleton import SkeletonSequence, Topology
+from usdsprite.errors import InputError, OutputError, UsdSpriteError
+from usdsprite.formats.files import atomic_output
+
+ROOT_NAME = "Sprite"
+SKEL_NAME = "Skel"
+ANIM_NAME = "Anim"
+
+SKELETON_API = "SpriteSkeletonAPI"
+FOOTAGE_API = "SpriteFootageAPI"
+REMAP_API = "SpriteRemapAPI"
+
+ATTR_IMAGE_SIZE = "sprite:imageSize"
+ATTR_PIXEL_SCALE = "sprite:pixelScale"
+ATTR_ORIGIN = "sprite:origin"
+ATTR_CONFIDENCE = "sprite:confidence"
+ATTR_VISIBILITY = "sprite:visibility"
+FOOTAGE_ATTRS = {
+    "path": "sprite:footage:path",
+    "frame_range": "sprite:footage:frameRange",
+    "resolution": "sprite:footage:resolution",
+    "fps": "sprite:footage:fps",
+    "matte_path": "sprite:footage:mattePath",
+}
+
+#: Image height in scene units; the pixel scale k is this over the height in pixels.
+SCENE_HEIGHT = 2.0
+QUANTUM = 1.0 / 256.0
+WRITABLE_SUFFIXES = (".usda", ".usdc", ".usd")
+
+
+def _require_schema() -> None:
+    if Usd.SchemaRegistry().FindAppliedAPIPrimDefinition(SKELETON_API) is None:
+        raise UsdSpriteError(
+            f"usdsprite's USD schema is not registered: import usdsprite before pxr, or put "
+            f"{usdsprite.SCHEMA_DIR} on PXR_PLUGINPATH_NAME before the DCC starts")
+
+
+def quantise(positions: np.ndarray) -> np.ndarray:
+    """Round pixel positions to the 1/256 px grid stored in USD."""
+    return np.round(np.asarray(positions, dtype=np.float64) / QUANTUM) * QUANTUM
+
+
+def rest_offsets(seq: SkeletonSequence) -> np.ndarray:
+    """``float64 (J, 2)``: median child-minus-parent offset of every joint, pixels.
+
+    The root's entry is its median position. Joints never seen get a zero offset.
+    """
+    parents = seq.topology.parents
+    pos = seq.positions
+    local = _skel_space_to_local(pos, parents)
+    with warnings.catch_warnings():  # all-NaN columns: joints never seen
+        warnings.simplefilter("ignore", RuntimeWarning)
+        med = np.nanmedian(local, axis=0)
+    return quantise(np.nan_to_num(med, nan=0.0))
+
+
+def filled_positions(seq: SkeletonSequence, rest: np.ndarray) -> np.ndarray:
+    """Positions with every missing joint placed at its parent plus its rest offset."""
+    parents = seq.topology.parents
+    pos = quantise(seq.positions)
+    out = pos.copy()
+    rest_abs = np.zeros_like(rest)
+    for j, p in enumerate(parents):
+        rest_abs[j] = rest[j] if p < 0 else rest_abs[p] + rest[j]
+    missing_root = np.isnan(out[:, 0, 0])
+    if missing_root.any():
+        # Place the root so the known joints sit where the rest pose puts them.
+        known = ~np.isnan(pos[..., 0])
+        shift = np.where(known[..., None], pos - rest_abs[None], 0.0).sum(axis=1)
+        count = known.sum(axis=1)[:, None]
+        shift = np.divide(shift, count, out=np.zeros_like(shift), where=count > 0)
+        out[missing_root, 0] = quantise(rest_abs[0] + shift[missing_root])
+    for j, p in enumerate(parents):
+        if p >= 0:
+            m = np.isnan(out[:, j, 0])
+            out[m, j] = out[m, p] + rest[j]
+    return out
+
+
+def _skel_space_to_local(pos: np.ndarray, parents: np.ndarray) -> np.ndarray:
+    local = pos.copy()
+    child = parents >= 0
+    local[:, child] = pos[:, child] - pos[:, parents[child]]
+    return local
+
+
+def _translation_matrix(x: float, y: float) -> Gf.Matrix4d:
+    return Gf.Matrix4d(1.0).SetTranslateOnly(Gf.Vec3d(x, y, 0.0))
+
+
+def author_skeleton(stage: Usd.Stage, seq: SkeletonSequence, *, root_name: str = ROOT_NAME,
+                    footage: Footage | None = None) -> Usd.Prim:
+    """Author ``seq`` as SkelRoot/Skeleton/SkelAnimation under ``</root_name>``."""
+    _require_schema()
+    w, h = seq.image_size
+    k = SCENE_HEIGHT / h
+    root = UsdSkel.Root.Define(stage, Sdf.Path(f"/{root_name}"))
+    rprim = root.GetPrim()
+    rprim.ApplyAPI(SKELETON_API)
+    rprim.CreateAttribute(ATTR_IMAGE_SIZE, Sdf.ValueTypeNames.Int2, variability=Sdf.VariabilityUniform).Set(Gf.Vec2i(w, h))
+    rprim.CreateAttribute(ATTR_PIXEL_SCALE, Sdf.ValueTypeNames.Double, variability=Sdf.VariabilityUniform).Set(k)
+    rprim.CreateAttribute(ATTR_ORIGIN, Sdf.ValueTypeNames.String, variability=Sdf.VariabilityUniform).Set(seq.origin)
+    if footage is not None:
+        author_footage(rprim, footage)
+
+    skel_path = rprim.GetPath().AppendChild(SKEL_NAME)
+    skel = UsdSkel.Skeleton.Define(stage, skel_path)
+    xf = UsdGeom.Xformable(skel)
+    xf.AddTranslateOp().Set(Gf.Vec3d(0.0, h * k, 0.0))
+    xf.AddRotateXOp().Set(180.0)
+    xf.AddScaleOp().Set(Gf.Vec3f(k, k, k))
+    topo = seq.topology
+    joints = Vt.TokenArray(list(topo.paths))
+    skel.CreateJointsAttr(joints)
+    skel.CreateJointNamesAttr(Vt.TokenArray(list(topo.names)))
+    rest = rest_offsets(seq)
+    rest_abs = _local_to_skel_space(rest[None], topo.parents)[0]
+    skel.CreateBindTransformsAttr(Vt.Matrix4dArray([_translation_matrix(*p) for p in rest_abs]))
+    skel.CreateRestTransformsAttr(Vt.Matrix4dArray([_translation_matrix(*p) for p in rest]))
+    binding = UsdSkel.BindingAPI.Apply(skel.GetPrim())
+
+    anim = UsdSkel.Animation.Define(stage, skel_path.AppendChild(ANIM_NAME))
+    anim.CreateJointsAttr(joints)
+    binding.CreateAnimationSourceRel().SetTargets([anim.GetPath()])
+    n = topo.n_joints
+    anim.CreateRotationsAttr(Vt.QuatfArray([Gf.Quatf(1.0)] * n))
+    anim.CreateScalesAttr(Vt.Vec3hArray([Gf.Vec3h(1.0, 1.0, 1.0)] * n))
+    local = _skel_space_to_local(filled_positions(seq, rest), topo.parents)
+    trans = np.zeros((seq.n_frames, n, 3), dtype=np.float32)
+    trans[..., :2] = local
+    t_attr = anim.CreateTranslationsAttr()
+    c_attr = anim.GetPrim().CreateAttribute(ATTR_CONFIDENCE, Sdf.ValueTypeNames.FloatArray)
+    v_attr = anim.GetPrim().CreateAttribute(ATTR_VISIBILITY, Sdf.ValueTypeNames.BoolArray)
+    for i, frame in enumerate(seq.frames.tolist()):
+        t = Usd.TimeCode(frame)
+        t_attr.Set(Vt.Vec3fArray.FromNumpy(trans[i]), t)
+        c_attr.Set(Vt.FloatArray.FromNumpy(seq.confidence[i]), t)
+        v_attr.Set(Vt.BoolArray(seq.visible[i].tolist()), t)
+    return rprim
+
+
+def author_footage(prim: Usd.Prim, footage: Footage) -> None:
+    """Apply ``SpriteFootageAPI`` on ``prim`` and author its attributes."""
+    prim.ApplyAPI(FOOTAGE_API)
+    uni = Sdf.VariabilityUniform
+    prim.CreateAttribute(FOOTAGE_ATTRS["path"], Sdf.ValueTypeNames.Asset, variability=uni).Set(Sdf.AssetPath(footage.path))
+    prim.CreateAttribute(FOOTAGE_ATTRS["frame_range"], Sdf.ValueTypeNames.Int2, variability=uni).Set(Gf.Vec2i(*footage.frame_range))
+    prim.CreateAttribute(FOOTAGE_ATTRS["resolution"], Sdf.ValueTypeNames.Int2, variability=uni).Set(Gf.Vec2i(*footage.resolution))
+    prim.CreateAttribute(FOOTAGE_ATTRS["fps"], Sdf.ValueTypeNames.Double, variability=uni).Set(footage.fps)
+    if footage.matte_path:
+        prim.CreateAttribute(FOOTAGE_ATTRS["matte_path"], Sdf.ValueTypeNames.Asset, variability=uni).Set(Sdf.AssetPath(footage.matte_path))
+
+
+def _local_to_skel_space(local: np.ndarray, parents: np.ndarray) -> np.ndarray:
+    out = local.copy()
+    for j, p in enumerate(parents):
+        if p >= 0:
+            out[:, j] += out[:, p]
+    return out
+
+
+def set_stage_metadata(stage: Usd.Stage, fps: float, first: float, last: float,
+                       provenance: dict | None = None) -> None:
+    """Time and unit metadata every DCC reads, plus usdsprite's provenance."""
+    stage.SetTimeCodesPerSecond(fps)
+    stage.SetFramesPerSecond(fps)
+    stage.SetStartTimeCode(first)
+    stage.SetEndTimeCode(last)
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
+    UsdGeom.SetStageMetersPerUnit(stage, UsdGeom.LinearUnits.meters)
+    info = {"version": usdsprite.__version__}
+    info.update(provenance or {})
+    layer = stage.GetRootLayer()
+    layer.customLayerData = {"usdsprite": info}
+    layer.documentation = f"Generated with usdsprite {usdsprite.__version__}"
+
+
+def write_skeleton_stage(seq: SkeletonSequence, path, *, footage: Footage | None = None,
+                         provenance: dict | None = None) -> Path:
+    """Write ``seq`` as a skeleton stage at ``path`` (``.usda``/``.usdc``), atomically."""
+    path = Path(path)
+    if path.suffix.lower() not in WRITABLE_SUFFIXES:
+        raise OutputError(f"output must end in {', '.join(WRITABLE_SUFFIXES)}", path=path)
+    stage = Usd.Stage.CreateInMemory()
+    prim = author_skeleton(stage, seq, footage=footage)
+    stage.SetDefaultPrim(prim)
+    set_stage_metadata(stage, seq.fps, float(seq.frames[0]), float(seq.frames[-1]), provenance)
+    with atomic_output(path) as tmp:
+        if not stage.GetRootLayer().Export(str(tmp)):
+                raise OutputError("USD could not write the layer", path=path)
+    return path
+
+
+def open_stage(path) -> Usd.Stage:
+    """Open a USD file, turning USD's errors into one :class:`InputError` naming it."""
+    _require_schema()
+    path = Path(path)
+    if not path.exists():
+        raise InputError("file does not exist", path=path)
+    if path.is_dir():
+        raise InputError("is a folder, not a USD file", path=path)
+    try:
+        stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
+    except Exception as exc:  # pxr raises Tf.ErrorException with a multi-line text
+        raise InputError(f"not a readable USD file: {_first_line(exc)}", path=path) from exc
+    if stage is None:
+        raise InputError("not a readable USD file", path=path)
+    return stage
+
+
+def _first_line(exc: Exception) -> str:
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    text = lines[-1] if lines else type(exc).__name__
+    return text[:300]
+
+
+def find_skel_root(stage: Usd.Stage, path) -> Usd.Prim:
+    """The default prim if it is a SkelRoot, else the only SkelRoot in the stage."""
+    prim = stage.GetDefaultPrim()
+    if prim and prim.IsA(UsdSkel.Root):
+        return prim
+    roots = [p for p in stage.Traverse() if p.IsA(UsdSkel.Root)]
+    if len(roots) == 1:
+        return roots[0]
+    if not roots:
+        raise InputError("no SkelRoot in the stage; is this a skeleton stage?", path=path)
+    names = ", ".join(f"<{p.GetPath()}>" for p in roots)
+    raise InputError(f"several SkelRoots ({names}) and the default prim is none of them", path=path)
+
+
+def find_skeleton(root: Usd.Prim, path) -> UsdSkel.Skeleton:
+    skels = [p for p in Usd.PrimRange(root) if p.IsA(UsdSkel.Skeleton)]
+    if not skels:
+        raise InputError("no Skeleton below the SkelRoot", path=path, where=f"<{root.GetPath()}>")
+    if len(skels) > 1:
+        names = ", ".join(f"<{p.GetPath()}>" for p in skels)
+        raise InputError(f"several Skeletons below the SkelRoot: {names}", path=path)
+    return UsdSkel.Skeleton(skels[0])
+
+
+def read_footage(prim: Usd.Prim) -> Footage | None:
+    """The footage recorded on ``prim`` by ``SpriteFootageAPI``, or None."""
+    if not prim.HasAPI(FOOTAGE_API):
+        return None
+
+    def get(key):
+        attr = prim.GetAttribute(FOOTAGE_ATTRS[key])
+        return attr.Get() if attr else None
+
+    asset = get("path")
+    matte = get("matte_path")
+    where = f"<{prim.GetPath()}>"
+    if asset is None or not asset.path:
+        raise InputError(f"SpriteFootageAPI without {FOOTAGE_ATTRS['path']}", where=where)
+    layer_dir = Path(prim.GetStage().GetRootLayer().realPath).parent
+    resolved = asset.resolvedPath or str(layer_dir / asset.path)
+    try:
+        return Footage(resolved, tuple(get("frame_range")), tuple(get("resolution")),
+                       get("fps"), (matte.resolvedPath or matte.path) if matte else "")
+    except (TypeError, InputError) as exc:
+        raise InputError(f"incomplete footage data: {exc}", where=where) from exc
+
+
+def read_skeleton_stage(path) -> tuple[SkeletonSequence, Footage | None]:
+    """Read a skeleton stage written by usdsprite (or re-exported by a DCC).
+
+    Positions come from ``UsdSkel``'s own evaluation (joint skel-space
+    transforms), so a DCC that rewrote the joints with rotations still reads
+    correctly. Returns the sequence and the footage, if recorded.
+    """
+    path = Path(path)
+    stage = open_stage(path)
+    root = find_skel_root(stage, path)
+    skel = find_skeleton(root, path)
+    where = f"<{skel.GetPath()}>"
+    try:
+        topo = Topology(tuple(skel.GetJointsAttr().Get() or ()))
+    except UsdSpriteError as exc:
+        raise InputError(f"bad joint topology: {exc}", path=path, where=where) from exc
+    cache = UsdSkel.Cache()
+    query = cache.GetSkelQuery(skel)
+    if not query:
+        raise InputError("UsdSkel cannot evaluate this Skeleton", path=path, where=where)
+    anim_q = query.GetAnimQuery()
+    if not anim_q:
+        raise InputError("Skeleton has no valid skel:animationSource (or SkelBindingAPI is "
+                         "missing, which makes every frame the rest pose)", path=path, where=where)
+    anim = UsdSkel.Animation(anim_q.GetPrim())
+    awhere = f"<{anim.GetPath()}>"
+    for getter, name in ((anim.GetTranslationsAttr, "translations"),
+                         (anim.GetRotationsAttr, "rotations"), (anim.GetScalesAttr, "scales")):
+        if not getter().HasAuthoredValue():
+            raise InputError(f"SkelAnimation has no {name} authored, so UsdSkel reads the rest "
+                             "pose for every frame", path=path, where=awhere)
+    times = list(anim.GetTranslationsAttr().GetTimeSamples())
+    if not times:
+        raise InputError("SkelAnimation has no time samples", path=path, where=awhere)
+    for t in times:
+        if t != math.floor(t):
+            raise InputError(f"time code {t} is not a whole frame number", path=path, where=awhere)
+    n_j = topo.n_joints
+    pos = np.empty((len(times), n_j, 2))
+    conf = np.ones((len(times), n_j), dtype=np.float32)
+    vis = np.ones((len(times), n_j), dtype=bool)
+    c_attr = anim.GetPrim().GetAttribute(ATTR_CONFIDENCE)
+    v_attr = anim.GetPrim().GetAttribute(ATTR_VISIBILITY)
+    anim_joints = list(anim.GetJointsAttr().Get() or ())
+    order = None
+    if anim_joints != list(topo.paths):
+        missing = set(topo.paths) - set(anim_joints)
+        if missing:
+            raise InputError(f"SkelAnimation lacks joints {sorted(missing)[:3]}", path=path, where=awhere)
+        order = [anim_joints.index(p) for p in topo.paths]
+    for i, t in enumerate(times):
+        frame = int(t)
+        xforms = query.ComputeJointSkelTransforms(Usd.TimeCode(t))
+        if len(xforms) != n_j:
+            raise InputError(f"{len(xforms)} joint transforms at frame {frame}, topology has {n_j}",
+                             path=path, where=awhere)
+        m = np.array(xforms)
+        pos[i] = m[:, 3, :2]
+        for attr, out, name in ((c_attr, conf, ATTR_CONFIDENCE), (v_attr, vis, ATTR_VISIBILITY)):
+            if not attr:
+                continue
+            value = attr.Get(Usd.TimeCode(t))
+            if value is None:
+                continue
+            arr = np.array(value)
+            if order is not None and len(arr) == len(anim_joints):
+                arr = arr[order]
+            if arr.shape != (n_j,):
+                raise InputError(f"{name} has {len(arr)} entries at frame {frame}, topology has "
+                                 f"{n_j} joints", path=path, where=awhere)
+            out[i] = arr
+    if not np.all(np.isfinite(pos)):
+        f, j = np.argwhere(~np.isfinite(pos).all(axis=2))[0]
+        raise InputError(f"joint {topo.names[j]!r} has a non-finite position at frame {int(times[f])}",
+                         path=path, where=awhere)
+    pos = quantise(pos)
+    pos[(conf == 0) & ~vis] = np.nan
+    size_attr = root.GetAttribute(ATTR_IMAGE_SIZE)
+    size = size_attr.Get() if size_attr else None
+    footage = read_footage(root)
+    if size is None or size[0] <= 0:
+        if footage is None:
+            raise InputError(f"no {ATTR_IMAGE_SIZE} on the SkelRoot (not a usdsprite skeleton "
+                             "stage?)", path=path, where=f"<{root.GetPath()}>")
+        size = footage.resolution
+    origin_attr = root.GetAttribute(ATTR_ORIGIN)
+    try:
+        seq = SkeletonSequence(
+            topo, np.array(times, dtype=np.int64), pos, conf, vis,
+            stage.GetTimeCodesPerSecond(), (int(size[0]), int(size[1])),
+            (origin_attr.Get() or "") if origin_attr else "")
+    except InputError as exc:
+        exc.path = exc.path or str(path)
+        raise
+    return seq, footage
+
