@@ -1,0 +1,242 @@
+"""The ``usdsprite`` command line.
+
+Exceptions become exit codes here and only here (see :mod:`usdsprite.errors`):
+a user sees one line naming the file, prim and frame, and a traceback only
+with ``--traceback``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+from pathlib import Path
+
+import usdsprite
+from usdsprite import errors
+from usdsprite.core.projection import PROJECTIONS, VIEWS, OrbitCamera
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 1920x1080, got {text!r}") from None
+    if w <= 0 or h <= 0:
+        raise argparse.ArgumentTypeError(f"image size {text!r} must be positive")
+    return w, h
+
+
+def _range(text: str) -> tuple[int, int]:
+    try:
+        a, _, b = text.partition("-")
+        return int(a), int(b or a)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected FIRST-LAST such as 0-120, got {text!r}") from None
+
+
+def _positive(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {text!r}")
+    return v
+
+
+def _camera_options(p: argparse.ArgumentParser, default_size=(1920, 1080)) -> None:
+    g = p.add_argument_group("camera")
+    g.add_argument("--view", choices=sorted(VIEWS), help="named view (sets azimuth and elevation)")
+    g.add_argument("--azimuth", type=float, help="degrees about the up axis; 0 = front (default 0)")
+    g.add_argument("--elevation", type=float, help="degrees above the horizon (default 0)")
+    g.add_argument("--projection", choices=PROJECTIONS, default="orthographic")
+    g.add_argument("--fov", type=_positive, default=40.0, help="vertical field of view, degrees (perspective)")
+    g.add_argument("--image-size", type=_size, default=default_size, metavar="WxH",
+                   help=f"image size in pixels (default {default_size[0]}x{default_size[1]})")
+
+
+def _orbit_camera(args) -> OrbitCamera:
+    az, el = VIEWS.get(args.view, (0.0, 0.0))
+    if args.azimuth is not None:
+        az = args.azimuth
+    if args.elevation is not None:
+        el = args.elevation
+    return OrbitCamera(az, el, args.projection, tuple(args.image_size), args.fov)
+
+
+def _joint_map(args):
+    if not getattr(args, "joint_map", None):
+        return None
+    from usdsprite.core.rigs import load_joint_map
+    return load_joint_map(args.joint_map)
+
+
+def _write(seq, args, footage=None) -> None:
+    from usdsprite.formats.usdskel import write_skeleton_stage
+    write_skeleton_stage(seq, args.output, footage=footage, provenance={"command": args.command_line})
+    _say(args, f"wrote {args.output} ({seq.n_frames} frames, {seq.frames[0]}-{seq.frames[-1]}, "
+               f"{seq.fps:g} fps)")
+
+
+def _say(args, text: str) -> None:
+    if not args.quiet:
+        print(text)
+
+
+def cmd_import_bvh(args) -> None:
+    from usdsprite.importers import import_bvh
+    seq = import_bvh(args.file, _orbit_camera(args), fps=args.fps, joint_map=_joint_map(args),
+                     first_frame=args.first_frame, frame_range=args.range)
+    _write(seq, args)
+
+
+def cmd_import_keypoints(args) -> None:
+    from usdsprite.importers import import_coco, import_openpose
+    if args.format == "openpose":
+        if args.video:
+            raise errors.InputError("--video applies to --format coco only")
+        seq = import_openpose(args.path, fps=args.fps, image_size=args.image_size, person=args.person)
+    else:
+        seq = import_coco(args.path, fps=args.fps, image_size=args.image_size, person=args.person,
+                          video=args.video)
+    if args.first_frame is not None:
+        seq = seq.renumbered(args.first_frame)
+    _write(seq, args)
+
+
+def cmd_import_usdskel(args) -> None:
+    from usdsprite.importers import import_usdskel
+    camera = args.camera or _orbit_camera(args)
+    seq = import_usdskel(args.file, camera=camera, image_size=args.image_size,
+                         joint_map=_joint_map(args), skeleton=args.skeleton, fps=args.fps)
+    _write(seq, args)
+
+
+def cmd_export_keypoints(args) -> None:
+    from usdsprite.formats.openpose import write_folder
+    from usdsprite.formats.usdskel import read_skeleton_stage
+    seq, _ = read_skeleton_stage(args.file)
+    files = write_folder(seq, args.output, prefix=args.prefix or Path(args.file).stem)
+    _say(args, f"wrote {len(files)} OpenPose files to {args.output}")
+
+
+def cmd_inspect(args) -> None:
+    from usdsprite.formats.usdcheck import format_inspection, inspect_file
+    info = inspect_file(args.file)
+    print(json.dumps(info, indent=2) if args.json else format_inspection(info))
+
+
+def cmd_check(args) -> None:
+    from usdsprite.formats.usdcheck import check_file
+    problems = check_file(args.file)
+    if problems:
+        raise errors.CheckFailed(problems, path=args.file)
+    _say(args, f"{args.file}: no problems found")
+
+
+def cmd_demo(args) -> None:
+    from usdsprite.demo import run_demo
+    run_demo(Path(args.output), say=lambda text: _say(args, text))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="usdsprite", description="Articulated video sprites for USD pipelines.")
+    parser.add_argument("--version", action="version", version=f"usdsprite {usdsprite.__version__}")
+    parser.add_argument("--traceback", action="store_true", help="show the full traceback on errors")
+    parser.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    imp = sub.add_parser("import", help="make a skeleton stage from mocap, keypoints or a DCC rig")
+    isub = imp.add_subparsers(dest="kind", required=True, metavar="KIND")
+
+    p = isub.add_parser("bvh", help="BVH motion capture seen through a camera")
+    p.add_argument("file")
+    p.add_argument("-o", "--output", required=True, help="skeleton stage to write (.usda/.usdc)")
+    _camera_options(p)
+    p.add_argument("--fps", type=_positive, help="resample to this frame rate (default: the file's)")
+    p.add_argument("--joint-map", help="JSON joint map for a rig usdsprite does not know")
+    p.add_argument("--first-frame", type=int, default=0, help="number of the first output frame")
+    p.add_argument("--range", type=_range, metavar="FIRST-LAST",
+                   help="BVH frames to use (0-based, inclusive, before resampling)")
+    p.set_defaults(func=cmd_import_bvh)
+
+    p = isub.add_parser("keypoints", help="2D detector keypoints (OpenPose folder or COCO JSON)")
+    p.add_argument("path", help="folder of OpenPose *.json files, or a COCO keypoint JSON")
+    p.add_argument("--format", choices=("openpose", "coco"), required=True)
+    p.add_argument("-o", "--output", required=True)
+    p.add_argument("--fps", type=_positive, default=30.0, help="frame rate of the footage (default 30)")
+    p.add_argument("--image-size", type=_size, metavar="WxH", help="footage size (default: from the file, or the keypoints' extent)")
+    p.add_argument("--person", type=int, help="track id, or index in the first frame, of the person to follow")
+    p.add_argument("--video", help="COCO files with several videos: which one")
+    p.add_argument("--first-frame", type=int, help="renumber frames to start here")
+    p.set_defaults(func=cmd_import_keypoints)
+
+    p = isub.add_parser("usdskel", help="a 3D UsdSkel animation from a DCC, projected to 2D")
+    p.add_argument("file")
+    p.add_argument("-o", "--output", required=True)
+    p.add_argument("--camera", metavar="PRIM", help="a UsdGeom.Camera in the file, e.g. /World/cam")
+    _camera_options(p)
+    p.add_argument("--skeleton", metavar="PRIM", help="which Skeleton, when the file has several")
+    p.add_argument("--joint-map", help="JSON joint map for a rig usdsprite does not know")
+    p.add_argument("--fps", type=_positive, help="resample to this frame rate")
+    p.set_defaults(func=cmd_import_usdskel)
+
+    exp = sub.add_parser("export", help="write skeletons for other tools")
+    esub = exp.add_subparsers(dest="kind", required=True, metavar="KIND")
+    p = esub.add_parser("keypoints", help="OpenPose BODY_25 JSON, one file per frame")
+    p.add_argument("file")
+    p.add_argument("-o", "--output", required=True, help="folder to write")
+    p.add_argument("--format", choices=("openpose",), default="openpose")
+    p.add_argument("--prefix", help="file name prefix (default: the stage's name)")
+    p.set_defaults(func=cmd_export_keypoints)
+
+    p = sub.add_parser("inspect", help="joints, frames, fps, footage and visibility of a stage")
+    p.add_argument("file")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_inspect)
+
+    p = sub.add_parser("check", help="validate a stage with USD's validators and usdsprite's checks")
+    p.add_argument("file")
+    p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser("demo", help="run the whole pipeline on the samples shipped with usdsprite")
+    p.add_argument("-o", "--output", default="out/demo", help="folder for the outputs (default out/demo)")
+    p.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    args.command_line = shlex.join(["usdsprite", *argv])
+    try:
+        args.func(args)
+    except errors.CheckFailed as exc:
+        for problem in exc.problems:
+            print(f"{args.file}: {problem}", file=sys.stderr)
+        print(f"usdsprite: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except errors.UsdSpriteError as exc:
+        if args.traceback:
+            raise
+        print(f"usdsprite: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("usdsprite: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # a bug: say so in one line, keep the traceback for --traceback
+        if args.traceback:
+            raise
+        text = str(exc).strip().splitlines()
+        print(f"usdsprite: internal error: {type(exc).__name__}: {text[0] if text else ''} "
+              "(run with --traceback and report it)", file=sys.stderr)
+        return errors.EXIT_INTERNAL
+    return errors.EXIT_OK
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,124 @@
+"""Mapping the joints of a 3D rig (BVH, UsdSkel) onto a 2D skeleton's joints.
+
+A joint map names, for every target joint (by default the 15 human joints),
+one rig joint or a list of rig joints whose mean position it takes (handy
+for a rig without a neck: ``"neck": ["LeftArm", "RightArm"]``). Maps for the
+rigs usdsprite knows live in ``usdsprite/rigs/*.json`` and are picked
+automatically; any other rig needs a map file of the same form::
+
+    {"description": "...", "joints": {"head": "Head", "neck": ["LArm", "RArm"], ...}}
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from usdsprite.core.motion3d import Motion3D
+from usdsprite.core.skeleton import HUMAN15, Topology
+from usdsprite.errors import InputError
+
+BUILTIN_DIR = Path(__file__).resolve().parent.parent / "rigs"
+
+
+@dataclass(frozen=True)
+class JointMap:
+    """Target joint name -> rig joint names whose mean position it takes."""
+
+    name: str
+    joints: dict
+
+    def resolve(self, rig_names, topology: Topology = HUMAN15) -> list[list[int]]:
+        """Rig joint indices for each target joint, in ``topology`` order.
+
+        Rig names match by full name or, for UsdSkel paths, by the last path
+        element when that is unique. Raises :class:`InputError` listing every
+        joint that cannot be found.
+        """
+        rig_names = [str(n) for n in rig_names]
+        leaf = {}
+        for i, n in enumerate(rig_names):
+            leaf.setdefault(n.rsplit("/", 1)[-1], []).append(i)
+        exact = {n: i for i, n in enumerate(rig_names)}
+        out, problems = [], []
+        for target in topology.names:
+            sources = self.joints.get(target)
+            if sources is None:
+                problems.append(f"{target} (not in the map)")
+                continue
+            idx = []
+            for s in sources:
+                if s in exact:
+                    idx.append(exact[s])
+                elif len(leaf.get(s, ())) == 1:
+                    idx.append(leaf[s][0])
+                elif s in leaf:
+                    problems.append(f"{target} -> {s} (ambiguous, give the full path)")
+                else:
+                    problems.append(f"{target} -> {s}")
+            out.append(idx)
+        if problems:
+            raise InputError(f"joint map {self.name!r} does not fit this rig; missing: "
+                             + ", ".join(problems))
+        return out
+
+    def fits(self, rig_names, topology: Topology = HUMAN15) -> bool:
+        try:
+            self.resolve(rig_names, topology)
+        except InputError:
+            return False
+        return True
+
+
+def joint_map_from_dict(data, name: str) -> JointMap:
+    """Validate a joint-map document (``{"joints": {...}}`` or the bare mapping)."""
+    if not isinstance(data, dict):
+        raise InputError("a joint map must be a JSON object", path=name)
+    joints = data.get("joints", data)
+    if not isinstance(joints, dict):
+        raise InputError("'joints' must map joint names to rig joint names", path=name)
+    clean = {}
+    for target, source in joints.items():
+        if target == "description":
+            continue
+        sources = [source] if isinstance(source, str) else source
+        if not (isinstance(sources, list) and sources and all(isinstance(s, str) and s for s in sources)):
+            raise InputError(f"joint {target!r} must map to a rig joint name or a list of them",
+                             path=name)
+        clean[str(target)] = tuple(sources)
+    return JointMap(str(data.get("description", Path(name).stem)), clean)
+
+
+def load_joint_map(path) -> JointMap:
+    """Read a joint-map JSON file."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise InputError(f"cannot read joint map: {exc.strerror}", path=path) from exc
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"joint map is not valid JSON: {exc}", path=path) from exc
+    return joint_map_from_dict(data, str(path))
+
+
+def builtin_joint_maps() -> list[JointMap]:
+    return [load_joint_map(p) for p in sorted(BUILTIN_DIR.glob("*.json"))]
+
+
+def detect_joint_map(rig_names, topology: Topology = HUMAN15, source: str | None = None) -> JointMap:
+    """The built-in map that fits ``rig_names``; :class:`InputError` if none does."""
+    for jmap in builtin_joint_maps():
+        if jmap.fits(rig_names, topology):
+            return jmap
+    sample = ", ".join(str(n).rsplit("/", 1)[-1] for n in list(rig_names)[:8])
+    raise InputError(f"unknown rig (joints {sample}, ...): give a joint map with --joint-map "
+                     f"(see {BUILTIN_DIR} for examples)", path=source)
+
+
+def mapped_positions(motion: Motion3D, jmap: JointMap, topology: Topology = HUMAN15) -> np.ndarray:
+    """``float64 (F, J, 3)``: the motion's positions at ``topology``'s joints."""
+    index = jmap.resolve(motion.names, topology)
+    return np.stack([motion.positions[:, idx].mean(axis=1) for idx in index], axis=1)

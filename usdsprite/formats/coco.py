@@ -1,0 +1,84 @@
+"""COCO-style keypoint annotation JSON (COCO, PoseTrack, JHMDB layouts).
+
+``images`` give file names (the frame number is the last number in the
+name), ``annotations`` flat ``keypoints`` triples with visibility flags
+(0 not labelled, 1 labelled but hidden, 2 visible) and optionally a
+``track_id``, ``categories`` the keypoint names. One file can hold several
+videos (``vid_id``, or the image's folder); pick one with ``video``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path, PurePosixPath
+
+import numpy as np
+
+from usdsprite.core.keypoints import COCO_17
+from usdsprite.errors import InputError
+from usdsprite.formats.openpose import _finite_keypoints, frame_number, read_json
+
+
+def read_coco(path, video: str | None = None):
+    """Read the frames of one video from a COCO keypoint file.
+
+    Returns ``(frames, people, ids, layout_names, hidden, image_size)`` where
+    ``people[f]`` is ``(P, K, 3)`` with confidence 1 for labelled keypoints,
+    ``hidden[f]`` ``(P, K)`` marks labelled-but-hidden ones (flag 1) and
+    ``ids[f]`` holds track ids (or None).
+    """
+    path = Path(path)
+    doc = read_json(path)
+    if not isinstance(doc, dict) or not all(isinstance(doc.get(k), list) for k in ("images", "annotations")):
+        raise InputError("not a COCO keypoint file (needs 'images' and 'annotations' lists)", path=path)
+    cats = doc.get("categories") or [{}]
+    names = tuple(cats[0].get("keypoints") or COCO_17)
+    images = {}
+    for img in doc["images"]:
+        if not isinstance(img, dict) or "id" not in img or "file_name" not in img:
+            raise InputError("an image entry lacks 'id' or 'file_name'", path=path)
+        fname = PurePosixPath(str(img["file_name"]))
+        vid = str(img.get("vid_id") or fname.parent)
+        images[img["id"]] = (vid, fname, img)
+    videos = sorted({v for v, _, _ in images.values()})
+    if not videos:
+        raise InputError("the file lists no images", path=path)
+    if video is None:
+        if len(videos) > 1:
+            raise InputError(f"{len(videos)} videos in one file; choose one with --video: "
+                             + ", ".join(videos), path=path)
+        video = videos[0]
+    elif video not in videos:
+        raise InputError(f"no video {video!r}; the file has " + ", ".join(videos), path=path)
+    chosen = {iid: (fname, img) for iid, (v, fname, img) in images.items() if v == video}
+    by_frame = {}
+    for iid, (fname, img) in chosen.items():
+        frame = frame_number(Path(fname.name))
+        if frame in by_frame:
+            raise InputError(f"frame {frame} appears twice in video {video!r}", path=path)
+        by_frame[frame] = (iid, img)
+    frames = sorted(by_frame)
+    anns: dict = {iid: [] for iid in chosen}
+    for n, ann in enumerate(doc["annotations"]):
+        if isinstance(ann, dict) and ann.get("image_id") in anns:
+            anns[ann["image_id"]].append((n, ann))
+    people, ids, hidden = [], [], []
+    for frame in frames:
+        iid, _ = by_frame[frame]
+        poses, pids, hid = [], [], []
+        for n, ann in anns[iid]:
+            kp = _finite_keypoints(ann.get("keypoints"), path, f"annotation {n}'s keypoints")
+            if len(kp) != len(names):
+                raise InputError(f"annotation {n} has {len(kp)} keypoints, the category names "
+                                 f"{len(names)}", path=path)
+            flags = kp[:, 2].copy()
+            kp[:, 2] = np.where(flags > 0, 1.0, 0.0)
+            poses.append(kp)
+            hid.append(flags == 1)
+            tid = ann.get("track_id")
+            pids.append(int(tid) if isinstance(tid, (int, float)) else None)
+        people.append(np.array(poses).reshape(len(poses), len(names), 3))
+        hidden.append(np.array(hid, dtype=bool).reshape(len(poses), len(names)))
+        ids.append(pids)
+    first_img = by_frame[frames[0]][1]
+    size = (int(first_img.get("width") or 0), int(first_img.get("height") or 0))
+    return frames, people, ids, names, hidden, size

@@ -1,0 +1,199 @@
+"""``usdsprite check`` and ``inspect``: USD's validators plus usdsprite's own checks.
+
+USD's validators (``UsdValidation``, the ones usd-core ships) catch a missing
+SkelBindingAPI, a Skeleton outside a SkelRoot and missing stage metadata.
+They do not catch what makes UsdSkel silently fall back to the rest pose or
+print a warning only at read time: array sizes that disagree with the
+joints (OpenUSD issue 2829), a SkelAnimation without all of translations,
+rotations and scales, NaN positions, or usdsprite's schema data missing.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+from pxr import Usd, UsdSkel, UsdValidation
+
+from usdsprite.core.skeleton import Topology
+from usdsprite.errors import UsdSpriteError
+from usdsprite.formats import usdskel as fmt
+
+_ARRAYS = ("translations", "rotations", "scales", fmt.ATTR_CONFIDENCE, fmt.ATTR_VISIBILITY)
+
+
+def usd_validation_problems(stage: Usd.Stage) -> list[str]:
+    """Every error and warning USD's own validators report, one line each."""
+    registry = UsdValidation.ValidationRegistry()
+    ctx = UsdValidation.ValidationContext(registry.GetOrLoadAllValidators())
+    out = []
+    for err in ctx.Validate(stage):
+        if err.HasNoError():
+            continue
+        sites = [f"<{s.GetPrim().GetPath()}>" for s in err.GetSites() if s.IsPrim()]
+        where = f" {sites[0]}" if sites else ""
+        out.append(f"{err.GetName()}{where}: {err.GetMessage()}")
+    return out
+
+
+def _anim_problems(anim: UsdSkel.Animation, n_joints: int) -> list[str]:
+    where = f"<{anim.GetPath()}>"
+    problems = []
+    for name in ("translations", "rotations", "scales"):
+        attr = anim.GetPrim().GetAttribute(name)
+        if not attr or not attr.HasAuthoredValue():
+            problems.append(f"{where}.{name} is not authored: UsdSkel reads the rest pose for "
+                            "every frame")
+    joints = anim.GetJointsAttr().Get() or []
+    if len(joints) != n_joints:
+        problems.append(f"{where}.joints has {len(joints)} entries, the Skeleton {n_joints}")
+    for name in _ARRAYS:
+        attr = anim.GetPrim().GetAttribute(name)
+        if not attr or not attr.HasAuthoredValue():
+            continue
+        times = attr.GetTimeSamples() or [Usd.TimeCode.Default()]
+        for t in times:
+            value = attr.Get(t)
+            if value is None:
+                continue
+            frame = "default" if isinstance(t, Usd.TimeCode) else f"frame {t:g}"
+            if len(value) != len(joints):
+                problems.append(f"{where}.{name} has {len(value)} entries at {frame}, "
+                                f"joints {len(joints)}")
+                break
+            arr = np.array(value, dtype=np.float64)
+            if not np.isfinite(arr).all():
+                problems.append(f"{where}.{name} holds NaN or infinite values at {frame}")
+                break
+            if name == fmt.ATTR_CONFIDENCE and ((arr < 0) | (arr > 1)).any():
+                problems.append(f"{where}.{name} lies outside [0, 1] at {frame}")
+                break
+        if name == "translations":
+            bad = [t for t in attr.GetTimeSamples() if t != math.floor(t)]
+            if bad:
+                problems.append(f"{where}.translations has time samples off whole frames "
+                                f"(first {bad[0]:g})")
+    return problems
+
+
+def sprite_problems(stage: Usd.Stage) -> list[str]:
+    """usdsprite's own checks of a skeleton stage."""
+    problems = []
+    if stage.GetTimeCodesPerSecond() != stage.GetFramesPerSecond():
+        problems.append(f"timeCodesPerSecond {stage.GetTimeCodesPerSecond():g} differs from "
+                        f"framesPerSecond {stage.GetFramesPerSecond():g}: DCCs will retime")
+    default = stage.GetDefaultPrim()
+    if not default:
+        problems.append("no defaultPrim: referencing this file needs an explicit prim path")
+    roots = [p for p in stage.Traverse() if p.IsA(UsdSkel.Root)]
+    if not roots:
+        problems.append("no SkelRoot: DCC importers will not find a character")
+    for root in roots:
+        rwhere = f"<{root.GetPath()}>"
+        if root.HasAPI(fmt.SKELETON_API):
+            size = root.GetAttribute(fmt.ATTR_IMAGE_SIZE).Get()
+            if size is None or min(size) <= 0:
+                problems.append(f"{rwhere}.{fmt.ATTR_IMAGE_SIZE} is missing or not positive")
+        elif not root.HasAPI(fmt.REMAP_API):
+            problems.append(f"{rwhere} lacks {fmt.SKELETON_API} (not written by usdsprite?)")
+        if root.HasAPI(fmt.FOOTAGE_API):
+            for key, attr_name in fmt.FOOTAGE_ATTRS.items():
+                attr = root.GetAttribute(attr_name)
+                if key != "matte_path" and (not attr or attr.Get() in (None, "")):
+                    problems.append(f"{rwhere}.{attr_name} is missing")
+            try:
+                fmt.read_footage(root)
+            except UsdSpriteError as exc:
+                problems.append(f"{rwhere}: {exc}")
+        for prim in Usd.PrimRange(root):
+            if not prim.IsA(UsdSkel.Skeleton):
+                continue
+            skel = UsdSkel.Skeleton(prim)
+            where = f"<{prim.GetPath()}>"
+            joints = skel.GetJointsAttr().Get() or []
+            try:
+                Topology(tuple(joints))
+            except UsdSpriteError as exc:
+                problems.append(f"{where}.joints: {exc}")
+            for name in ("bindTransforms", "restTransforms"):
+                value = prim.GetAttribute(name).Get()
+                if value is not None and len(value) != len(joints):
+                    problems.append(f"{where}.{name} has {len(value)} entries, joints {len(joints)}")
+                if name == "bindTransforms" and value is not None:
+                    dets = [np.linalg.det(np.array(m)) for m in value]
+                    if any(d <= 0 for d in dets):
+                        problems.append(f"{where}.bindTransforms has a matrix with determinant "
+                                        "<= 0 (Blender drops the animation)")
+            if not prim.HasAPI(UsdSkel.BindingAPI):
+                problems.append(f"{where} lacks SkelBindingAPI: skel:animationSource is ignored "
+                                "and every frame reads as the rest pose")
+                continue
+            targets = UsdSkel.BindingAPI(prim).GetAnimationSourceRel().GetTargets()
+            if not targets:
+                problems.append(f"{where} has no skel:animationSource")
+                continue
+            anim_prim = stage.GetPrimAtPath(targets[0])
+            if not anim_prim or not anim_prim.IsA(UsdSkel.Animation):
+                problems.append(f"{where}.skel:animationSource points at <{targets[0]}>, which "
+                                "is not a SkelAnimation")
+                continue
+            problems += _anim_problems(UsdSkel.Animation(anim_prim), len(joints))
+    return problems
+
+
+def check_file(path) -> list[str]:
+    """All problems in a file: USD's validators, then usdsprite's checks."""
+    stage = fmt.open_stage(path)
+    return usd_validation_problems(stage) + sprite_problems(stage)
+
+
+def inspect_file(path) -> dict:
+    """What a skeleton stage holds: joints, frames, rate, image, footage, visibility."""
+    path = Path(path)
+    seq, footage = fmt.read_skeleton_stage(path)
+    vis = seq.visible.mean(axis=0)
+    info = {
+        "file": str(path),
+        "origin": seq.origin,
+        "joints": list(seq.topology.names),
+        "joint_paths": list(seq.topology.paths),
+        "frames": {"first": int(seq.frames[0]), "last": int(seq.frames[-1]),
+                   "count": seq.n_frames, "gaps": [list(g) for g in seq.frame_gaps()]},
+        "fps": seq.fps,
+        "image_size": list(seq.image_size),
+        "visible_share": {n: round(float(v), 4) for n, v in zip(seq.topology.names, vis)},
+        "visible_share_all": round(float(seq.visible.mean()), 4),
+        "missing_share_all": round(float(seq.missing.mean()), 4),
+        "footage": None if footage is None else {
+            "path": footage.path, "frame_range": list(footage.frame_range),
+            "resolution": list(footage.resolution), "fps": footage.fps,
+            "matte_path": footage.matte_path},
+    }
+    return info
+
+
+def format_inspection(info: dict) -> str:
+    fr = info["frames"]
+    lines = [
+        f"file        {info['file']}",
+        f"origin      {info['origin'] or '-'}",
+        f"frames      {fr['first']}-{fr['last']} ({fr['count']} frames"
+        + (f", gaps {', '.join(f'{a}-{b}' for a, b in fr['gaps'])})" if fr["gaps"] else ")"),
+        f"fps         {info['fps']:g}",
+        f"image       {info['image_size'][0]}x{info['image_size'][1]} px",
+        f"visible     {100 * info['visible_share_all']:.1f}% of joints "
+        f"({100 * info['missing_share_all']:.1f}% missing)",
+    ]
+    ft = info["footage"]
+    if ft:
+        lines.append(f"footage     {ft['path']} frames {ft['frame_range'][0]}-{ft['frame_range'][1]}, "
+                     f"{ft['resolution'][0]}x{ft['resolution'][1]}, {ft['fps']:g} fps"
+                     + (f", matte {ft['matte_path']}" if ft["matte_path"] else ""))
+    else:
+        lines.append("footage     none")
+    lines.append(f"joints      {len(info['joints'])}")
+    for name, share in info["visible_share"].items():
+        lines.append(f"  {name:<14}visible {100 * share:5.1f}%")
+    return "\n".join(lines)
+

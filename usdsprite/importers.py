@@ -1,0 +1,150 @@
+"""Importers: motion capture, detector keypoints and DCC skeletons to 2D skeleton sequences.
+
+Every importer returns a :class:`~usdsprite.core.skeleton.SkeletonSequence` on
+the 15-joint human skeleton, which the CLI writes as the same kind of
+skeleton stage (:func:`usdsprite.formats.usdskel.write_skeleton_stage`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from usdsprite.core.keypoints import follow_person, gather, keypoints_to_joints, layout_spec
+from usdsprite.core.motion3d import Motion3D
+from usdsprite.core.projection import OrbitCamera, project_orbit, project_pinhole
+from usdsprite.core.rigs import JointMap, detect_joint_map, mapped_positions
+from usdsprite.core.skeleton import HUMAN15, SkeletonSequence
+from usdsprite.errors import InputError
+
+
+def _sequence_from_motion(motion: Motion3D, jmap: JointMap | None, frames, project, image_size,
+                          origin: str, source) -> SkeletonSequence:
+    jmap = jmap or detect_joint_map(motion.names, source=str(source))
+    try:
+        pts = mapped_positions(motion, jmap)
+    except InputError as exc:
+        exc.path = exc.path or str(source)
+        raise
+    px = project(pts)
+    missing = np.isnan(px).any(axis=2)
+    try:
+        return SkeletonSequence(HUMAN15, frames, px, np.where(missing, 0.0, 1.0),
+                                ~missing, motion.fps, image_size, origin)
+    except InputError as exc:
+        exc.path = exc.path or str(source)
+        raise
+
+
+def import_bvh(path, camera: OrbitCamera = OrbitCamera(), *, fps: float | None = None,
+               joint_map: JointMap | None = None, first_frame: int = 0,
+               frame_range: tuple[int, int] | None = None) -> SkeletonSequence:
+    """A BVH file seen through an orbit camera, as 2D skeletons.
+
+    ``frame_range`` picks BVH frames (0-based, inclusive) before resampling
+    to ``fps``; output frames are numbered from ``first_frame``.
+    """
+    from usdsprite.formats.bvh import read_bvh
+
+    motion = read_bvh(path)
+    if frame_range is not None:
+        a, b = frame_range
+        if not 0 <= a <= b < motion.n_frames:
+            raise InputError(f"frame range {a}-{b} lies outside the file's 0-{motion.n_frames - 1}",
+                             path=path)
+        motion = Motion3D(motion.names, motion.parents, motion.positions[a:b + 1], motion.fps,
+                          motion.up_axis)
+    if fps is not None:
+        motion = motion.resampled(fps)
+    frames = np.arange(motion.n_frames) + int(first_frame)
+    return _sequence_from_motion(
+        motion, joint_map, frames, lambda p: project_orbit(p, camera, motion.up_axis),
+        camera.image_size, f"bvh:{Path(path).name}", path)
+
+
+def import_usdskel(path, *, camera: OrbitCamera | str = OrbitCamera(), image_size=None,
+                   joint_map: JointMap | None = None, skeleton: str | None = None,
+                   fps: float | None = None) -> SkeletonSequence:
+    """A 3D UsdSkel animation projected to 2D.
+
+    ``camera`` is an orbit camera, or the prim path of a UsdGeom.Camera in
+    the file (then ``image_size`` gives the resolution). Frames keep the
+    stage's own frame numbers unless ``fps`` resamples them.
+    """
+    from usdsprite.formats.usdskel3d import camera_matrices, read_scene_motion
+
+    scene = read_scene_motion(path, skeleton)
+    motion, frames = scene.motion, scene.frames
+    if fps is not None and fps != motion.fps:
+        motion = motion.resampled(fps)
+        frames = np.arange(motion.n_frames) + int(frames[0])
+    if isinstance(camera, str):
+        size = tuple(image_size or (1920, 1080))
+        # Resampled frames fall between stage frames; evaluate the camera there.
+        times = frames if fps is None else scene.frames[0] + np.arange(motion.n_frames) * (
+            scene.motion.fps / motion.fps)
+        views, projs = camera_matrices(scene.stage, camera, times, size, path)
+
+        def project(p):
+            return project_pinhole(p, views, projs, size)
+    else:
+        size = camera.image_size
+
+        def project(p):
+            return project_orbit(p, camera, motion.up_axis)
+    return _sequence_from_motion(motion, joint_map, frames, project, size,
+                                 f"usdskel:{Path(path).name}", path)
+
+
+def _keypoint_sequence(frames, pos, conf, hidden, person, ids, fps, image_size, origin,
+                       source) -> SkeletonSequence:
+    chosen = follow_person(pos, conf, ids, person)
+    positions = gather(pos, chosen, np.nan)
+    confidence = gather(conf, chosen, 0.0)
+    visible = (confidence > 0) & ~gather(hidden, chosen, False)
+    if not visible.any():
+        raise InputError("no joint of the followed person is ever detected", path=source)
+    if image_size is None or min(image_size) <= 0:
+        hi = np.nanmax(positions.reshape(-1, 2), axis=0)
+        image_size = (int(np.ceil(hi[0])) + 1, int(np.ceil(hi[1])) + 1)
+    try:
+        return SkeletonSequence(HUMAN15, frames, positions, confidence, visible, fps, image_size,
+                                origin)
+    except InputError as exc:
+        exc.path = exc.path or str(source)
+        raise
+
+
+def import_openpose(folder, *, fps: float = 30.0, image_size=None,
+                    person: int | None = None) -> SkeletonSequence:
+    """A folder of OpenPose JSON files, following one person throughout.
+
+    OpenPose files carry neither the frame rate nor the image size: pass
+    them (``image_size`` defaults to the extent of the keypoints).
+    """
+    from usdsprite.formats.openpose import read_folder
+
+    frames, people, ids, layout = read_folder(folder)
+    spec = layout_spec(layout)
+    mapped = [keypoints_to_joints(p, spec) for p in people]
+    hidden = [np.zeros(m[1].shape, dtype=bool) for m in mapped]
+    return _keypoint_sequence(frames, [m[0] for m in mapped], [m[1] for m in mapped], hidden,
+                              person, ids, fps, image_size, f"openpose:{Path(folder).name}", folder)
+
+
+def import_coco(path, *, fps: float = 30.0, image_size=None, person: int | None = None,
+                video: str | None = None) -> SkeletonSequence:
+    """One video of a COCO keypoint file (COCO-17, PoseTrack or JHMDB names).
+
+    Keypoints labelled as hidden (flag 1) keep their position and are marked
+    not visible.
+    """
+    from usdsprite.formats.coco import read_coco
+
+    frames, people, ids, names, hidden, size = read_coco(path, video)
+    spec = layout_spec(names)
+    mapped = [keypoints_to_joints(p, spec) for p in people]
+    hid = [np.stack([h[:, list(idx)].any(axis=1) for idx in spec], axis=1) for h in hidden]
+    return _keypoint_sequence(frames, [m[0] for m in mapped], [m[1] for m in mapped], hid,
+                              person, ids, fps, image_size or size, f"coco:{Path(path).name}", path)
