@@ -23,7 +23,8 @@ def read_coco(path, video: str | None = None):
 
     Returns ``(frames, people, ids, layout_names, hidden, image_size)`` where
     ``people[f]`` is ``(P, K, 3)`` with confidence 1 for labelled keypoints,
-    ``hidden[f]`` ``(P, K)`` marks labelled-but-hidden ones (flag 1) and
+    ``hidden[f]`` ``(P, K)`` marks labelled-but-hidden ones (flag 1, unless
+    the file never uses flag 2, as PoseTrack's does not) and
     ``ids[f]`` holds track ids (or None).
     """
     path = Path(path)
@@ -61,10 +62,10 @@ def read_coco(path, video: str | None = None):
     for n, ann in enumerate(doc["annotations"]):
         if isinstance(ann, dict) and ann.get("image_id") in anns:
             anns[ann["image_id"]].append((n, ann))
-    people, ids, hidden = [], [], []
+    people, ids, hidden, flags_seen = [], [], [], []
     for frame in frames:
         iid, _ = by_frame[frame]
-        poses, pids, hid = [], [], []
+        poses, pids, hid, flag_list = [], [], [], []
         for n, ann in anns[iid]:
             kp = _finite_keypoints(ann.get("keypoints"), path, f"annotation {n}'s keypoints")
             if len(kp) != len(names):
@@ -74,11 +75,16 @@ def read_coco(path, video: str | None = None):
             kp[:, 2] = np.where(flags > 0, 1.0, 0.0)
             poses.append(kp)
             hid.append(flags == 1)
+            flag_list.append(flags)
             tid = ann.get("track_id")
             pids.append(int(tid) if isinstance(tid, (int, float)) else None)
         people.append(np.array(poses).reshape(len(poses), len(names), 3))
         hidden.append(np.array(hid, dtype=bool).reshape(len(poses), len(names)))
         ids.append(pids)
+        flags_seen.append(flag_list)
+    if not any((f == 2).any() for frame in flags_seen for f in frame):
+        # PoseTrack marks every labelled keypoint 1: the file does not tell hidden from seen.
+        hidden = [np.zeros_like(h) for h in hidden]
     first_img = by_frame[frames[0]][1]
     size = (int(first_img.get("width") or 0), int(first_img.get("height") or 0))
     return frames, people, ids, names, hidden, size

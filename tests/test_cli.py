@@ -1,0 +1,217 @@
+"""The command line: every command, bad inputs (one line, an exit code, nothing left behind)."""
+
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from conftest import SAMPLES, shared_path
+from usdsprite import errors
+from usdsprite.formats.usdskel import read_skeleton_stage
+
+BVH = SAMPLES / "mocap" / "131_03.bvh"
+
+
+def test_import_bvh_inspect_check_export(cli, tmp_path):
+    out = tmp_path / "hop.usda"
+    code, stdout, err = cli("import", "bvh", BVH, "-o", out, "--fps", "24", "--view", "three-quarter",
+                            "--projection", "perspective", "--image-size", "1280x720", "--first-frame", "1001")
+    assert code == 0, err
+    assert f"wrote {out}" in stdout
+    seq, _ = read_skeleton_stage(out)
+    assert seq.frames[0] == 1001 and seq.fps == 24 and seq.image_size == (1280, 720)
+    assert "usdsprite import bvh" in out.read_text()  # the command line is kept as provenance
+
+    code, stdout, _ = cli("inspect", out)
+    assert code == 0 and "1001-" in stdout and "24" in stdout and "r_wrist" in stdout
+    code, stdout, _ = cli("inspect", out, "--json")
+    info = json.loads(stdout)
+    assert info["frames"]["first"] == 1001 and info["visible_share_all"] == 1.0
+
+    assert cli("check", out)[0] == 0
+    code, stdout, _ = cli("export", "keypoints", out, "-o", tmp_path / "op")
+    assert code == 0 and len(list((tmp_path / "op").glob("hop_*_keypoints.json"))) == seq.n_frames
+    code, _, err = cli("import", "keypoints", tmp_path / "op", "--format", "openpose", "-o",
+                       tmp_path / "back.usda", "--fps", "24", "--image-size", "1280x720")
+    assert code == 0, err
+    back, _ = read_skeleton_stage(tmp_path / "back.usda")
+    assert list(back.frames) == list(seq.frames)
+
+
+def test_range_and_joint_map_options(cli, tmp_path):
+    jmap = tmp_path / "map.json"
+    jmap.write_text(json.dumps({"joints": json.loads((Path(__file__).parent.parent / "usdsprite" / "rigs" /
+                                                      "cmu_3dsmax.json").read_text())["joints"]}))
+    code, _, err = cli("import", "bvh", BVH, "-o", tmp_path / "a.usda", "--range", "10-49",
+                       "--joint-map", jmap, "--azimuth", "30", "--elevation", "10")
+    assert code == 0, err
+    assert read_skeleton_stage(tmp_path / "a.usda")[0].n_frames == 40
+
+
+def test_console_script_is_installed(tmp_path):
+    exe = Path(sys.executable).with_name("usdsprite")
+    assert exe.exists(), "pip install the package: the console script is missing"
+    result = subprocess.run([str(exe), "import", "bvh", str(BVH), "-o", str(tmp_path / "x.usda")],
+                            capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    result = subprocess.run([str(exe), "--version"], capture_output=True, text=True)
+    assert result.stdout.startswith("usdsprite ")
+
+
+def _truncated_bvh(tmp_path):
+    text = BVH.read_text()
+    path = tmp_path / "cut.bvh"
+    path.write_text(text[: len(text) // 2])
+    return path
+
+
+def _garbage(tmp_path, name):
+    path = tmp_path / name
+    path.write_bytes(os.urandom(3000))
+    return path
+
+
+def _nan_bvh(tmp_path):
+    lines = BVH.read_text().splitlines()
+    i = next(k for k, ln in enumerate(lines) if ln.startswith("Frame Time")) + 5
+    lines[i] = " ".join(["nan"] + lines[i].split()[1:])
+    path = tmp_path / "nan.bvh"
+    path.write_text("\n".join(lines) + "\n")
+    return path, i + 1
+
+
+def _truncated_usd(tmp_path, cli):
+    good = tmp_path / "good.usda"
+    cli("import", "bvh", BVH, "-o", good)
+    path = tmp_path / "cut.usda"
+    text = good.read_text()
+    path.write_text(text[: len(text) // 2])
+    return path
+
+
+def _json_file(tmp_path, name, text):
+    folder = tmp_path / name
+    folder.mkdir()
+    (folder / "x_000001_keypoints.json").write_text(text)
+    return folder
+
+
+CASES = {
+    "truncated bvh": (lambda tp, cli: ["import", "bvh", _truncated_bvh(tp)], errors.EXIT_INPUT, "truncated"),
+    "garbage bvh": (lambda tp, cli: ["import", "bvh", _garbage(tp, "g.bvh")], errors.EXIT_INPUT, "MOTION"),
+    "nan bvh": (lambda tp, cli: ["import", "bvh", _nan_bvh(tp)[0]], errors.EXIT_INPUT, "NaN"),
+    "missing bvh": (lambda tp, cli: ["import", "bvh", tp / "none.bvh"], errors.EXIT_INPUT, "cannot read"),
+    "garbage json": (lambda tp, cli: ["import", "keypoints", _json_file(tp, "j", "{[}"), "--format", "openpose"],
+                     errors.EXIT_INPUT, "not valid JSON"),
+    "huge coordinate": (lambda tp, cli: ["import", "keypoints", _json_file(
+        tp, "h", json.dumps({"people": [{"pose_keypoints_2d": [1e12, 5, 1] * 25}]})), "--format", "openpose"],
+        errors.EXIT_INPUT, "exceeds"),
+    "empty folder": (lambda tp, cli: ["import", "keypoints", (tp / "e").mkdir() or tp / "e", "--format", "openpose"],
+                     errors.EXIT_INPUT, "no \\*.json"),
+    "garbage usd": (lambda tp, cli: ["import", "usdskel", _garbage(tp, "g.usda")], errors.EXIT_INPUT,
+                    "not a readable USD file"),
+    "truncated usd": (lambda tp, cli: ["import", "usdskel", _truncated_usd(tp, cli)], errors.EXIT_INPUT,
+                      "not a readable USD file"),
+    "unknown rig": (lambda tp, cli: ["import", "bvh", shared_path("mocap", "pymo_walk", "AV_8Walk_Meredith_HVHA_Rep1.bvh")],
+                    errors.EXIT_INPUT, "unknown rig"),
+    "bad joint map": (lambda tp, cli: ["import", "bvh", BVH, "--joint-map", _garbage(tp, "m.json")],
+                      errors.EXIT_INPUT, "joint map is not valid JSON|bad UTF-8"),
+    "unwritable output": (lambda tp, cli: ["import", "bvh", BVH], errors.EXIT_OUTPUT, "does not exist"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_bad_input_gives_one_line_and_no_file(case, cli, tmp_path):
+    build, code, message = CASES[case]
+    argv = build(tmp_path, cli)
+    out = tmp_path / ("nowhere/out.usda" if case == "unwritable output" else "out.usda")
+    before = sorted(p.name for p in tmp_path.iterdir())
+    got, stdout, stderr = cli(*argv, "-o", out)
+    assert got == code, stderr
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1, stderr
+    assert lines[0].startswith("usdsprite: error: ")
+    assert re.search(message, lines[0]), lines[0]
+    assert "Traceback" not in stderr
+    assert not out.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == before  # no temporary left either
+
+
+def test_error_names_file_and_line(cli, tmp_path):
+    path, line = _nan_bvh(tmp_path)
+    _, _, err = cli("import", "bvh", path, "-o", tmp_path / "o.usda")
+    assert f"line {line}" in err and f"@{path}@" in err
+
+
+def test_failed_import_keeps_a_good_output(cli, tmp_path):
+    out = tmp_path / "shot.usda"
+    assert cli("import", "bvh", BVH, "-o", out)[0] == 0
+    before = out.read_bytes()
+    code, _, _ = cli("import", "bvh", _truncated_bvh(tmp_path), "-o", out)
+    assert code == errors.EXIT_INPUT and out.read_bytes() == before
+
+
+def test_output_folder_that_is_a_file(cli, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    code, _, err = cli("import", "bvh", BVH, "-o", blocker / "x.usda")
+    assert code == errors.EXIT_OUTPUT and "does not exist" in err
+    (tmp_path / "dir.usda").mkdir()
+    code, _, err = cli("import", "bvh", BVH, "-o", tmp_path / "dir.usda")
+    assert code == errors.EXIT_OUTPUT and "is a folder" in err
+
+
+def test_traceback_on_request(cli, tmp_path):
+    with pytest.raises(errors.InputError):
+        cli("--traceback", "import", "bvh", tmp_path / "none.bvh", "-o", tmp_path / "o.usda")
+
+
+def test_usage_errors_exit_2(cli, tmp_path):
+    with pytest.raises(SystemExit) as info:
+        cli("import", "bvh", BVH, "-o", tmp_path / "o.usda", "--image-size", "wide")
+    assert info.value.code == errors.EXIT_USAGE
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize("name, expected", [
+    ("usd__bin__usdchecker__testUsdChecker__bad__badSkelBindingAPIApplied.usda", "SkelBindingAPI"),
+    ("usd__bin__usdchecker__testUsdChecker__bad__badSkelBindingNoSkelRoot.usda", "SkelRoot"),
+])
+def test_check_reports_the_invalid_openusd_stages(cli, name, expected):
+    path = shared_path("usd", "openusd_usdskel", name)
+    code, _, err = cli("check", path)
+    assert code == errors.EXIT_CHECK
+    assert expected in err and "problem(s) found" in err.splitlines()[-1]
+
+
+@pytest.mark.shared
+def test_usd_validators_are_clean_on_the_valid_twin():
+    from pxr import Usd
+
+    from usdsprite.formats.usdcheck import usd_validation_problems
+    path = shared_path("usd", "openusd_usdskel",
+                       "usd__bin__usdchecker__testUsdChecker__clean__cleanSkelBindingAPIApplied.usda")
+    assert usd_validation_problems(Usd.Stage.Open(str(path))) == []
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize("name", [
+    "usd__bin__usdchecker__testUsdChecker__bad__badSkelBindingAPIApplied.usda",
+    "usd__bin__usdchecker__testUsdChecker__bad__badSkelBindingNoSkelRoot.usda",
+])
+def test_importing_invalid_openusd_stages_fails_cleanly(cli, tmp_path, name):
+    path = shared_path("usd", "openusd_usdskel", name)
+    code, _, err = cli("import", "usdskel", path, "-o", tmp_path / "o.usda")
+    assert code == errors.EXIT_INPUT and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o.usda").exists()
+
+
+def test_inspect_of_something_else(cli, tmp_path):
+    path = tmp_path / "plain.usda"
+    path.write_text('#usda 1.0\ndef Xform "World" {}\n')
+    code, _, err = cli("inspect", path)
+    assert code == errors.EXIT_INPUT and "no SkelRoot" in err

@@ -1,0 +1,223 @@
+"""Detector keypoints: OpenPose folders, COCO files, following one person, the way back."""
+
+import json
+
+import numpy as np
+import pytest
+
+from conftest import shared_path
+from usdsprite.core.keypoints import BODY_25, COCO_17, follow_person, keypoints_to_joints, layout_spec
+from usdsprite.core.skeleton import HUMAN_JOINTS
+from usdsprite.errors import InputError
+from usdsprite.formats.openpose import frame_number, read_folder, write_folder
+from usdsprite.formats.usdskel import read_skeleton_stage, write_skeleton_stage
+from usdsprite.importers import import_bvh, import_coco, import_openpose
+from pathlib import Path
+
+
+def body25(xy, conf=None):
+    """A BODY_25 keypoint list from 15 (x, y) joints."""
+    kp = np.zeros((25, 3))
+    kp[:15, :2] = xy
+    kp[:15, 2] = 0.9 if conf is None else conf
+    return kp.ravel().tolist()
+
+
+def pose(cx, cy, s=1.0):
+    base = np.array([[0, -60], [0, -40], [-15, -40], [-20, -20], [-22, 0], [15, -40], [20, -20],
+                     [22, 0], [0, 0], [-10, 0], [-10, 30], [-10, 60], [10, 0], [10, 30], [10, 60]], float)
+    return base * s + [cx, cy]
+
+
+def write_frames(folder, frames):
+    folder.mkdir()
+    for n, people in frames.items():
+        doc = {"version": 1.3, "people": [{"person_id": [-1], "pose_keypoints_2d": p} for p in people]}
+        (folder / f"clip_{n:012d}_keypoints.json").write_text(json.dumps(doc))
+    return folder
+
+
+def test_frame_number_is_the_last_number_in_the_name():
+    assert frame_number(Path("clip_000000000012_keypoints.json")) == 12
+    assert frame_number(Path("take2_0042.json")) == 42
+    assert frame_number(Path("007.json")) == 7
+
+
+def test_body25_maps_in_order_and_zero_confidence_is_missing(tmp_path):
+    xy = pose(300, 200)
+    conf = np.full(15, 0.8)
+    conf[4] = 0.0  # r_wrist not detected: OpenPose writes (0, 0, 0)
+    kp = np.array(body25(xy, conf)).reshape(25, 3)
+    kp[4, :2] = 0.0
+    folder = write_frames(tmp_path / "op", {3: [kp.ravel().tolist()], 4: [body25(xy + 2)]})
+    seq = import_openpose(folder, fps=25)
+    assert list(seq.frames) == [3, 4] and seq.fps == 25
+    assert seq.missing[0, 4] and not seq.visible[0, 4] and seq.confidence[0, 4] == 0
+    assert np.isnan(seq.positions[0, 4]).all()  # never a joint at (0, 0)
+    known = np.arange(15) != 4
+    np.testing.assert_allclose(seq.positions[0, known], xy[known])
+    np.testing.assert_allclose(seq.confidence[1], 0.9, rtol=1e-6)
+
+
+def test_follows_one_person_when_others_come_and_go(tmp_path):
+    a = [pose(200 + 3 * t, 300) for t in range(6)]
+    b = [pose(500 - 4 * t, 310, 1.1) for t in range(6)]
+    tiny = pose(50, 50, 0.3)
+    frames = {0: [body25(a[0]), body25(tiny)], 1: [body25(b[1]), body25(a[1])], 2: [body25(b[2])],
+              3: [body25(a[3]), body25(b[3]), body25(tiny)], 4: [], 5: [body25(b[5]), body25(a[5])]}
+    seq = import_openpose(write_frames(tmp_path / "op", frames))
+    assert seq.n_frames == 6
+    for t in (0, 1, 3, 5):
+        np.testing.assert_allclose(seq.positions[t], a[t], atol=1e-6)
+    assert seq.missing[2].all() and seq.missing[4].all()  # only the other person, or nobody
+    seq_b = import_openpose(write_frames(tmp_path / "op2", {1: frames[1], 2: frames[2]}), person=0)
+    np.testing.assert_allclose(seq_b.positions[1], b[2], atol=1e-6)
+
+
+def test_track_ids_are_followed_when_present():
+    people = [np.array([pose(0, 0), pose(100, 0)]), np.array([pose(100, 0), pose(0, 0)])]
+    conf = [np.ones((2, 15)), np.ones((2, 15))]
+    chosen = follow_person(people, conf, ids=[[7, 8], [8, 7]], person=7)
+    assert list(chosen) == [0, 1]
+    with pytest.raises(InputError, match="track id 9"):
+        follow_person(people, conf, ids=[[7, 8], [8, 7]], person=9)
+
+
+def test_coco17_layout_derives_neck_and_pelvis():
+    spec = layout_spec(COCO_17)
+    assert spec[HUMAN_JOINTS.index("neck")] == (COCO_17.index("left_shoulder"), COCO_17.index("right_shoulder"))
+    assert spec[HUMAN_JOINTS.index("pelvis")] == (COCO_17.index("left_hip"), COCO_17.index("right_hip"))
+    assert spec[HUMAN_JOINTS.index("r_wrist")] == (COCO_17.index("right_wrist"),)
+    kp = np.zeros((17, 3))
+    kp[COCO_17.index("left_shoulder")] = [10, 10, 1]
+    pos, conf = keypoints_to_joints(kp, spec)
+    assert np.isnan(pos[1]).all() and conf[1] == 0  # neck needs both shoulders
+    assert layout_spec(BODY_25)[8] == (BODY_25.index("MidHip"),)
+    with pytest.raises(InputError, match="has no"):
+        layout_spec(("nose", "tail"))
+
+
+@pytest.mark.parametrize("doc, message", [
+    ("{", "not valid JSON"),
+    ('{"people": 3}', "no 'people' list"),
+    ('{"people": [{"pose_keypoints_2d": [1, 2]}]}', "triples"),
+    ('{"people": [{"pose_keypoints_2d": [1, 2, 1, 4, 5, 1]}]}', "2 keypoints per person"),
+    ('{"people": [{"pose_keypoints_2d": ["a", 2, 1]}]}', "not a list of numbers"),
+    ('{"people": [{"pose_keypoints_2d": [NaN, 2, 1]}]}', "NaN"),
+    ('{"people": []}', "no person is detected"),
+])
+def test_bad_openpose_files(tmp_path, doc, message):
+    folder = tmp_path / "op"
+    folder.mkdir()
+    (folder / "f_000001_keypoints.json").write_text(doc)
+    with pytest.raises(InputError, match=message) as info:
+        import_openpose(folder)
+    assert "op" in str(info.value)
+
+
+def test_empty_and_duplicate_folders(tmp_path):
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(InputError, match="no \\*.json"):
+        read_folder(tmp_path / "empty")
+    dup = write_frames(tmp_path / "dup", {1: [body25(pose(1, 1))]})
+    (dup / "other_01.json").write_text((dup / "clip_000000000001_keypoints.json").read_text())
+    with pytest.raises(InputError, match="frame 1 appears twice"):
+        read_folder(dup)
+
+
+def test_export_and_import_round_trip(tmp_path):
+    rng = np.random.default_rng(4)
+    pos = np.stack([pose(400 + t, 300) for t in range(5)]) + rng.normal(0, 1, (5, 15, 2))
+    pos[2, 6] = np.nan
+    from usdsprite.core.skeleton import HUMAN15, SkeletonSequence
+    seq = SkeletonSequence(HUMAN15, np.arange(10, 15), pos, rng.uniform(0.2, 1, (5, 15)),
+                           np.ones((5, 15), bool), 24, (800, 600), "t")
+    stage = write_skeleton_stage(seq, tmp_path / "s.usda")
+    back_seq, _ = read_skeleton_stage(stage)
+    files = write_folder(back_seq, tmp_path / "out", prefix="shot")
+    assert files[0].name == "shot_000000000010_keypoints.json"
+    again = import_openpose(tmp_path / "out", fps=24, image_size=(800, 600))
+    np.testing.assert_array_equal(again.frames, seq.frames)
+    np.testing.assert_array_equal(again.missing, seq.missing)
+    np.testing.assert_allclose(again.positions, back_seq.positions, atol=1e-5, equal_nan=True)
+    np.testing.assert_allclose(again.confidence, back_seq.confidence, atol=1e-5)
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize("clip", ["27", "32", "95"])
+def test_treadmill_detections(clip):
+    folder = shared_path("video", "treadmill", f"openpose_json_{clip}")
+    frames, people, _, layout = read_folder(folder)
+    seq = import_openpose(folder, fps=23.976, image_size=(720, 720))
+    assert list(seq.frames) == list(range(90)) and layout == BODY_25
+    # The walker is followed through spurious detections: the neck never jumps.
+    neck = seq.positions[:, 1]
+    assert np.nanmax(np.linalg.norm(np.diff(neck, axis=0), axis=1)) < 30
+    assert seq.visible.mean() > 0.95
+    # Joints the detector missed are missing, never at (0, 0).
+    assert not (seq.positions == 0).all(axis=2).any()
+    raw_zero = sum(int((p[:, :15, 2] == 0).any()) for p in people if len(p))
+    if clip != "95":
+        assert raw_zero > 0 and seq.missing.any()
+
+
+@pytest.mark.shared
+def test_treadmill_missing_wrist_matches_the_file():
+    folder = shared_path("video", "treadmill", "openpose_json_27")
+    doc = json.loads((folder / "010.json").read_text())
+    kp = np.array(doc["people"][0]["pose_keypoints_2d"]).reshape(25, 3)
+    assert kp[4, 2] == 0  # r_wrist undetected in frame 10
+    seq = import_openpose(folder)
+    assert seq.missing[10, 4]
+
+
+@pytest.mark.shared
+def test_posetrack_coco_file():
+    path = shared_path("keypoints", "posetrack18_gt", "annotations", "test_posetrack18_val.json")
+    with pytest.raises(InputError, match="3 videos in one file; choose one with --video"):
+        import_coco(path)
+    seq = import_coco(path, video="012834")
+    assert seq.image_size == (1920, 1080) and seq.n_frames == 1
+    # head = nose; neck = mid-shoulders (PoseTrack has no neck keypoint)
+    doc = json.loads(path.read_text())
+    img = next(i for i in doc["images"] if str(i["vid_id"]) == "012834")
+    anns = [a for a in doc["annotations"] if a["image_id"] == img["id"]]
+    chosen = [a for a in anns if np.allclose(np.array(a["keypoints"]).reshape(17, 3)[0, :2], seq.positions[0, 0])]
+    assert len(chosen) == 1
+    kp = np.array(chosen[0]["keypoints"]).reshape(17, 3)
+    np.testing.assert_allclose(seq.positions[0, 1], (kp[5, :2] + kp[6, :2]) / 2)
+    for j in np.flatnonzero(seq.missing[0]):
+        assert j in (HUMAN_JOINTS.index(n) for n in HUMAN_JOINTS)
+
+
+@pytest.mark.shared
+def test_jhmdb_named_layout():
+    path = shared_path("keypoints", "jhmdb_gt", "test_jhmdb_sub1.json")
+    seq = import_coco(path, video="00228")
+    doc = json.loads(path.read_text())
+    names = doc["categories"][0]["keypoints"]
+    kp = np.array(doc["annotations"][0]["keypoints"]).reshape(-1, 3)
+    assert seq.image_size == (320, 240)
+    for joint, name in (("head", "head"), ("neck", "neck"), ("r_wrist", "right_wrist"), ("l_ankle", "left_ankle")):
+        np.testing.assert_allclose(seq.positions[0, HUMAN_JOINTS.index(joint)], kp[names.index(name), :2])
+    mid_hips = (kp[names.index("right_hip"), :2] + kp[names.index("left_hip"), :2]) / 2
+    np.testing.assert_allclose(seq.positions[0, HUMAN_JOINTS.index("pelvis")], mid_hips)
+
+
+def test_coco_hidden_keypoints_are_kept_but_not_visible(tmp_path):
+    kp = np.zeros((17, 3))
+    for i in range(17):
+        kp[i] = [100 + i, 200 + i, 2]
+    kp[COCO_17.index("left_knee"), 2] = 1   # labelled, hidden
+    kp[COCO_17.index("right_ankle")] = 0    # not labelled
+    doc = {"images": [{"id": 1, "file_name": "v/000005.jpg", "width": 640, "height": 480}],
+           "annotations": [{"image_id": 1, "keypoints": kp.ravel().tolist()}],
+           "categories": [{"keypoints": list(COCO_17)}]}
+    path = tmp_path / "c.json"
+    path.write_text(json.dumps(doc))
+    seq = import_coco(path)
+    assert list(seq.frames) == [5]
+    lk, ra = HUMAN_JOINTS.index("l_knee"), HUMAN_JOINTS.index("r_ankle")
+    assert not seq.visible[0, lk] and not seq.missing[0, lk]
+    assert seq.missing[0, ra]
+    assert seq.visible[0, HUMAN_JOINTS.index("r_knee")]
