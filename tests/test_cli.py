@@ -215,3 +215,23 @@ def test_inspect_of_something_else(cli, tmp_path):
     path.write_text('#usda 1.0\ndef Xform "World" {}\n')
     code, _, err = cli("inspect", path)
     assert code == errors.EXIT_INPUT and "no SkelRoot" in err
+
+
+@pytest.mark.parametrize("joints, message", [
+    (["a", "b"], "one tree, found 2 roots"),
+    (["a/b", "a"], "parents must come first"),
+])
+def test_non_tree_topology_in_a_stage(cli, tmp_path, joints, message):
+    good = tmp_path / "good.usda"
+    assert cli("import", "bvh", BVH, "-o", good, "--range", "0-2")[0] == 0
+    bad = tmp_path / "bad.usda"
+    text = good.read_text()
+    head, _, rest = text.partition("uniform token[] joints = [")
+    _, _, tail = rest.partition("]")
+    bad.write_text(head + "uniform token[] joints = [" + ", ".join(f'"{j}"' for j in joints) + "]" + tail)
+    for argv in (["inspect", bad], ["export", "keypoints", bad, "-o", tmp_path / "op"]):
+        code, _, err = cli(*argv)
+        assert code == errors.EXIT_INPUT and message in err and "</Sprite/Skel>" in err, err
+        assert len(err.strip().splitlines()) == 1
+    code, _, err = cli("check", bad)
+    assert code == errors.EXIT_CHECK and message in err
