@@ -1,0 +1,146 @@
+"""Distinct movements: segmenting the source, and keeping one target movement in one of them.
+
+After the articulated video sprites method: the atomic movements of the
+source are delimited by the local maxima of its sequential matching cost
+``q(s) = D(s, s+1)`` (the pose cost of simply playing on), at least
+``movement_min_length`` frames apart; clip ends and unusable frames delimit
+them too. The global pass's picks are then grouped into runs that stay in one
+movement; runs shorter than ``min_run`` are merged into a neighbour, each run
+is matched again restricted to its movement with a penalty on jumps that are
+large for that movement, and the picks inside each run are averaged over a
+small window.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from usdsprite.match.graph import SourceGraph
+from usdsprite.match.stats import ADVANCE, HOLD, classify_moves
+
+
+def sequential_cost(graph: SourceGraph, weights, settings) -> np.ndarray:
+    """``float64 (S,)``: D(s, nxt(s)), NaN where ``s`` ends a clip or is unusable."""
+    n = graph.n_frames
+    q = np.full(n, np.nan)
+    step = (graph.nxt != np.arange(n)) & graph.valid
+    idx = np.flatnonzero(step)
+    if len(idx):
+        left = graph.left[idx].astype(np.float64)
+        right = graph.right[graph.nxt[idx]].astype(np.float64)
+        total = float(np.sum(weights))
+        q[idx] = np.maximum(((left * right).sum(axis=1) + settings.missing_cost * total) / total, 0)
+    return q
+
+
+def movement_segments(graph: SourceGraph, weights, settings) -> np.ndarray:
+    """``int64 (M, 2)``: inclusive source index ranges of the movements, in order."""
+    q = sequential_cost(graph, weights, settings)
+    n = graph.n_frames
+    min_len = max(1, settings.movement_min_length)
+    segments = []
+    s = 0
+    while s < n:
+        if not graph.valid[s]:
+            s += 1
+            continue
+        e = s
+        while e + 1 < n and graph.nxt[e] == e + 1:
+            e += 1
+        segments.extend(_split_piece(q, s, e, min_len))
+        s = e + 1
+    return np.array(segments, dtype=np.int64).reshape(-1, 2)
+
+
+def _split_piece(q, a, b, min_len):
+    """Split the contiguous piece a..b at local maxima of q, at least min_len apart."""
+    if b - a + 1 < 2 * min_len:
+        return [(a, b)]
+    seg = q[a:b]  # q[s] is the cost of the move s -> s+1
+    smooth = seg.copy()
+    if len(seg) >= 3:
+        smooth[1:-1] = (seg[:-2] + seg[1:-1] + seg[2:]) / 3
+    peaks = [i for i in range(1, len(smooth) - 1)
+             if smooth[i] > smooth[i - 1] and smooth[i] >= smooth[i + 1]]
+    peaks.sort(key=lambda i: (-smooth[i], i))
+    cuts: list[int] = []
+    for i in peaks:
+        cut = a + i + 1  # a new movement starts after the costly move
+        if cut - a < min_len or b + 1 - cut < min_len:
+            continue
+        if all(abs(cut - c) >= min_len for c in cuts):
+            cuts.append(cut)
+    bounds = [a] + sorted(cuts) + [b + 1]
+    return [(bounds[i], bounds[i + 1] - 1) for i in range(len(bounds) - 1)]
+
+
+def segment_ids(segments: np.ndarray, n: int) -> np.ndarray:
+    """``int64 (S,)``: movement id of every source frame, -1 outside any."""
+    ids = np.full(n, -1, dtype=np.int64)
+    for k, (a, b) in enumerate(segments):
+        ids[a:b + 1] = k
+    return ids
+
+
+def runs_of(path: np.ndarray, ids: np.ndarray, min_run: int) -> list[list[int]]:
+    """Target runs ``[first, last, movement]`` that stay in one movement, short ones merged."""
+    runs: list[list[int]] = []
+    for t, s in enumerate(path):
+        m = int(ids[s])
+        if runs and runs[-1][2] == m:
+            runs[-1][1] = t
+        else:
+            runs.append([t, t, m])
+    changed = True
+    while changed and len(runs) > 1:
+        changed = False
+        for i, (a, b, _) in enumerate(runs):
+            if b - a + 1 >= min_run:
+                continue
+            left = runs[i - 1] if i > 0 else None
+            right = runs[i + 1] if i + 1 < len(runs) else None
+            into = max((r for r in (left, right) if r is not None), key=lambda r: r[1] - r[0])
+            into[0], into[1] = min(into[0], a), max(into[1], b)
+            del runs[i]
+            # neighbours that now share a movement become one run
+            j = 0
+            while j + 1 < len(runs):
+                if runs[j][2] == runs[j + 1][2]:
+                    runs[j][1] = runs[j + 1][1]
+                    del runs[j + 1]
+                else:
+                    j += 1
+            changed = True
+            break
+    return runs
+
+
+def smoothed(path: np.ndarray, frames: np.ndarray, runs, window: int, max_skip: int,
+             fixed: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Average the picks over ``window`` frames inside each run, between its jumps.
+
+    A piece without jumps only holds and advances, so its average is again
+    non-decreasing; pinned frames (``fixed``) keep their picks, and a piece
+    whose average would need a jump or an unusable frame is left as it was.
+    """
+    out = path.copy()
+    if window <= 1:
+        return out
+    half = window // 2
+    for a, b, _ in runs:
+        moves = classify_moves(path[a:b + 1], frames, max_skip)
+        cuts = [a] + [a + i + 1 for i, m in enumerate(moves) if m not in (HOLD, ADVANCE)] + [b + 1]
+        for p0, p1 in zip(cuts[:-1], cuts[1:]):
+            piece = path[p0:p1].astype(np.float64)
+            if len(piece) < 3:
+                continue
+            csum = np.concatenate([[0.0], np.cumsum(piece)])
+            i = np.arange(len(piece))
+            reach = np.minimum(np.minimum(i, len(piece) - 1 - i), half)  # symmetric at the ends
+            lo, hi = i - reach, i + reach + 1
+            avg = np.rint((csum[hi] - csum[lo]) / (hi - lo)).astype(np.int64)
+            avg = np.clip(np.maximum.accumulate(avg), piece.min(), piece.max())
+            new = np.where(fixed[p0:p1], path[p0:p1], avg).astype(np.int64)
+            if valid[new].all() and not (classify_moves(new, frames, max_skip) > ADVANCE).any():
+                out[p0:p1] = new
+    return out

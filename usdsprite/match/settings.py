@@ -1,0 +1,148 @@
+"""The matcher's settings: one frozen dataclass, every field documented, saved with every remap.
+
+Modelled on dtaidistance's ``DTWSettings``: the dict form goes into the
+remap stage's ``customData``, the ``sprite:remap:settings`` attribute and the
+JSON remap, so any result says how it was made. The CLI offers an option for
+every field (``--freeze-penalty 0.05``), generated from this class.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+from usdsprite.errors import MatchError
+
+
+def _doc(text: str, **kw):
+    return field(metadata={"doc": text}, **kw)
+
+
+@dataclass(frozen=True)
+class MatchSettings:
+    """How target frames are matched to source frames (articulated video sprites)."""
+
+    # --- pose cost ---------------------------------------------------------
+    ratio_weight: float = _doc(
+        "weight of the log length ratio of two adjacent limbs against their relative angle "
+        "(the angle term is 2 - 2 cos of the angle difference)", default=0.5)
+    missing_cost: float = _doc(
+        "cost of a term whose limbs are missing in one of the two frames: a neutral value, so "
+        "missing joints neither attract nor repel a match", default=0.5)
+    min_confidence: float = _doc(
+        "joints below this confidence, or not visible, count as missing", default=0.1)
+    min_terms: int = _doc(
+        "a frame needs this many usable limb pairs; source frames with fewer are not used, "
+        "target frames with fewer are bridged by the time model (reported as fallback frames)",
+        default=3)
+    joint_weights: tuple = _doc(
+        "(joint, weight) pairs; a limb pair weighs the smallest weight of its joints "
+        "(all 1 by default; 0 on the legs matches the upper body only)", default=())
+
+    # --- time model --------------------------------------------------------
+    max_skip: int = _doc(
+        "largest forward step through the source that counts as playing on (1 = next frame)",
+        default=3)
+    skip_penalty: float = _doc(
+        "cost per source frame skipped beyond the next one", default=0.05)
+    freeze_penalty: float = _doc(
+        "cost of showing the same source frame again, times the number of repeats so far "
+        "(so a freeze costs more the longer it lasts)", default=0.03)
+    max_freeze: int = _doc(
+        "most repeats of one source frame in a row (1-7): a frame is shown at most "
+        "max_freeze + 1 times running", default=6)
+    jump_penalty: float = _doc(
+        "fixed cost of a jump (any move that is not a hold or a forward step)", default=1.0)
+    jump_distance_weight: float = _doc(
+        "weight of the pose distance between the landing frame and the frame that would "
+        "have followed the departure", default=1.0)
+    jump_candidates: int = _doc(
+        "landing frames considered per departure: the source frames whose poses are nearest "
+        "to the frame that would follow it, each the best in its neighbourhood", default=8)
+    jump_search_stride: int = _doc(
+        "landing places are searched on every n-th source frame and then refined to the best "
+        "frame around each (0: 1 for sources up to 6000 frames, else ceil(frames / 6000))",
+        default=0)
+    stutter_penalty: float = _doc(
+        "extra cost of jumping back to a frame shown shortly before (going back and forth)",
+        default=2.0)
+    stutter_window: int = _doc(
+        "a backward jump of at most this many source frames is a stutter", default=30)
+
+    # --- refinement by movements -------------------------------------------
+    refine: bool = _doc(
+        "after the global pass, match again so that one movement of the target is built "
+        "from one movement of the source", default=True)
+    movement_min_length: int = _doc(
+        "shortest source movement, in frames, between two boundaries", default=8)
+    min_run: int = _doc(
+        "a stay in one source movement shorter than this many target frames is merged into "
+        "its neighbour", default=4)
+    large_jump_penalty: float = _doc(
+        "cost, per movement length jumped, of a jump inside one movement during refinement "
+        "(0 switches it off)", default=2.0)
+    smoothing_window: int = _doc(
+        "width of the averaging window applied inside each movement (0 or 1 switches it off)",
+        default=5)
+
+    # --- user steering -----------------------------------------------------
+    pins: tuple = _doc("(target frame, source frame) pairs the result must honour", default=())
+    exclude: tuple = _doc("(first, last) source frame ranges, inclusive, never to use", default=())
+    max_reuse: float = _doc(
+        "a target longer than this many times the usable source is refused", default=200.0)
+
+    def __post_init__(self):
+        problems = []
+        for name in ("ratio_weight", "missing_cost", "skip_penalty", "freeze_penalty",
+                     "jump_penalty", "jump_distance_weight", "stutter_penalty",
+                     "large_jump_penalty"):
+            if not getattr(self, name) >= 0:
+                problems.append(f"{name} must be >= 0")
+        if not 0 <= self.min_confidence <= 1:
+            problems.append("min_confidence must lie in [0, 1]")
+        if not 1 <= self.max_skip <= 8:
+            problems.append("max_skip must lie in 1..8")
+        if not 1 <= self.max_freeze <= 7:
+            problems.append("max_freeze must lie in 1..7")
+        if not 0 <= self.jump_candidates <= 16:
+            problems.append("jump_candidates must lie in 0..16")
+        if self.jump_search_stride < 0:
+            problems.append("jump_search_stride must be >= 0")
+        for name in ("min_terms", "stutter_window", "movement_min_length", "min_run",
+                     "smoothing_window"):
+            if getattr(self, name) < 0:
+                problems.append(f"{name} must be >= 0")
+        if not self.max_reuse > 0:
+            problems.append("max_reuse must be positive")
+        object.__setattr__(self, "joint_weights", tuple((str(j), float(w)) for j, w in self.joint_weights))
+        object.__setattr__(self, "pins", tuple(sorted((int(t), int(s)) for t, s in self.pins)))
+        object.__setattr__(self, "exclude", tuple(sorted((int(a), int(b)) for a, b in self.exclude)))
+        if any(w < 0 for _, w in self.joint_weights):
+            problems.append("joint weights must be >= 0")
+        if any(a > b for a, b in self.exclude):
+            problems.append("an excluded range has its first frame after its last")
+        targets = [t for t, _ in self.pins]
+        if len(set(targets)) != len(targets):
+            problems.append("a target frame is pinned twice")
+        if problems:
+            raise MatchError("bad match settings: " + "; ".join(problems))
+
+    def as_dict(self) -> dict:
+        """Plain JSON-ready dict (tuples become lists)."""
+        out = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            out[f.name] = [list(x) for x in v] if isinstance(v, tuple) else v
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "MatchSettings":
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(data) - names
+        if unknown:
+            raise MatchError(f"unknown match settings: {', '.join(sorted(unknown))}")
+        kw = {k: (tuple(tuple(x) for x in v) if isinstance(v, list) else v) for k, v in data.items()}
+        return cls(**kw)
+
+    def replace(self, **changes) -> "MatchSettings":
+        return dataclasses.replace(self, **changes)
