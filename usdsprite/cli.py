@@ -136,6 +136,76 @@ def cmd_check(args) -> None:
     _say(args, f"{args.file}: no problems found")
 
 
+def _pin(text: str) -> tuple[int, int]:
+    try:
+        t, s = text.split("=")
+        return int(t), int(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected TARGET=SOURCE frames such as 1001=57, got {text!r}") from None
+
+
+def _weight(text: str) -> tuple[str, float]:
+    try:
+        j, w = text.split("=")
+        return j, float(w)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected JOINT=WEIGHT such as l_ankle=0, got {text!r}") from None
+
+
+#: Settings given as repeatable options, with their parser and metavar.
+_REPEATED = {"pins": ("--pin", _pin, "T=S"), "exclude": ("--exclude", _range, "FIRST-LAST"),
+             "joint_weights": ("--weight", _weight, "JOINT=W")}
+
+
+def _settings_options(p: argparse.ArgumentParser) -> None:
+    """One option per MatchSettings field, help from the field's documentation."""
+    import dataclasses
+
+    from usdsprite.match import MatchSettings
+    g = p.add_argument_group("match settings (defaults in brackets)")
+    for f in dataclasses.fields(MatchSettings):
+        doc = f.metadata["doc"]
+        if f.name in _REPEATED:
+            flag, kind, metavar = _REPEATED[f.name]
+            g.add_argument(flag, dest=f"set_{f.name}", type=kind, action="append", metavar=metavar,
+                           help=f"{doc} (repeatable)")
+        elif isinstance(f.default, bool):
+            g.add_argument(f"--{f.name.replace('_', '-')}", dest=f"set_{f.name}",
+                           action=argparse.BooleanOptionalAction, help=f"{doc} [{f.default}]")
+        else:
+            g.add_argument(f"--{f.name.replace('_', '-')}", dest=f"set_{f.name}", type=type(f.default),
+                           metavar=type(f.default).__name__.upper(), help=f"{doc} [{f.default}]")
+
+
+def _settings_from(args):
+    from usdsprite.match import MatchSettings
+    changes = {k[4:]: v for k, v in vars(args).items() if k.startswith("set_") and v is not None}
+    return MatchSettings(**{k: tuple(v) if isinstance(v, list) else v for k, v in changes.items()})
+
+
+def cmd_match(args) -> None:
+    from usdsprite.formats.remap import write_remap_json, write_remap_stage
+    from usdsprite.formats.usdskel import read_skeleton_stage
+    from usdsprite.match import match
+    settings = _settings_from(args)
+    source, _ = read_skeleton_stage(args.source)
+    target, _ = read_skeleton_stage(args.target)
+    try:
+        result = match(source, target, settings)
+    except errors.MatchError as exc:
+        exc.path = exc.path or f"{args.source} -> {args.target}"
+        raise
+    write_remap_stage(result, args.source, args.target, args.output, command=args.command_line)
+    if args.json:
+        write_remap_json(result, args.json)
+    st = result.stats
+    _say(args, f"wrote {args.output}" + (f" and {args.json}" if args.json else "")
+         + f": {len(result.target_frames)} target frames from {len(set(result.source_frames.tolist()))} "
+         f"source frames, {st['jumps']} jumps, longest freeze {st['longest_freeze']}, "
+         f"{st['stutters']} stutters" + (f", {len(st['fallback_frames'])} frames without usable joints"
+                                         if st["fallback_frames"] else ""))
+
+
 def cmd_demo(args) -> None:
     from usdsprite.demo import run_demo
     run_demo(Path(args.output), say=lambda text: _say(args, text))
@@ -192,6 +262,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", choices=("openpose",), default="openpose")
     p.add_argument("--prefix", help="file name prefix (default: the stage's name)")
     p.set_defaults(func=cmd_export_keypoints)
+
+    p = sub.add_parser("match", help="pick a source frame for every target frame")
+    p.add_argument("--source", required=True, help="source skeleton stage (from footage)")
+    p.add_argument("--target", required=True, help="target skeleton stage")
+    p.add_argument("-o", "--output", required=True, help="remap stage to write (.usda/.usdc)")
+    p.add_argument("--json", help="also write the remap as JSON here")
+    _settings_options(p)
+    p.set_defaults(func=cmd_match)
 
     p = sub.add_parser("inspect", help="joints, frames, fps, footage and visibility of a stage")
     p.add_argument("file")

@@ -10,7 +10,6 @@ rotations and scales, NaN positions, or usdsprite's schema data missing.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -70,7 +69,7 @@ def _anim_problems(anim: UsdSkel.Animation, n_joints: int) -> list[str]:
                 problems.append(f"{where}.{name} lies outside [0, 1] at {frame}")
                 break
         if name == "translations":
-            bad = [t for t in attr.GetTimeSamples() if t != math.floor(t)]
+            bad = [t for t in attr.GetTimeSamples() if abs(t - round(t)) > 1e-6]
             if bad:
                 problems.append(f"{where}.translations has time samples off whole frames "
                                 f"(first {bad[0]:g})")

@@ -5,7 +5,8 @@ A Viterbi search over states ``(s, h)``: source frame ``s`` shown for the
 
     V[t, s, 0] = C[t, s] + min( min_k  Vmin[t-1, s-k] + skip(k),        advances
                                 min_e  Vmin[t-1, src(e)] + cost(e) )    jumps into s
-    V[t, s, h] = C[t, s] + V[t-1, s, h-1] + freeze_penalty * h,  1 <= h <= max_freeze
+    V[t, s, h] = C[t, s] + V[t-1, s, h-1] + F(h),  1 <= h <= max_freeze
+    F(h) = hold_penalty + freeze_penalty * (h - 1)
 
 where ``Vmin[t, s] = min_h V[t, s, h]``. The search is exhaustive over the
 transition graph (:mod:`usdsprite.match.graph`), so the path is optimal for
@@ -147,7 +148,7 @@ def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSetting
     vmin = np.empty(n_src)
     hmin = np.empty(n_src, dtype=np.int64)
     codes = np.full((n_target, n_src), 255, dtype=np.uint8)
-    freeze = settings.freeze_penalty * np.arange(n_h, dtype=np.float64)
+    freeze = freeze_costs(settings)
     skip = graph.skip_costs(settings)
     extra_src = np.full(n_target, -1, dtype=np.int64)
     extra_cost = np.full(n_target, INF)
@@ -183,13 +184,22 @@ def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSetting
     return path, float(total)
 
 
+def freeze_costs(settings: MatchSettings) -> np.ndarray:
+    """``F(h)`` for h = 0..max_freeze: the cost of the h-th repeat in a row (F(0) unused)."""
+    h = np.arange(settings.max_freeze + 1, dtype=np.float64)
+    out = settings.hold_penalty + settings.freeze_penalty * np.maximum(h - 1, 0)
+    out[0] = 0.0
+    return out
+
+
 # --- the plain definitions, for tests ------------------------------------------------------
 
 def transition_cost(prev: int, cur: int, run: int, graph: SourceGraph, settings: MatchSettings,
                     pin_jump: tuple[int, float] | None = None) -> float:
     """Cost of moving from ``prev`` to ``cur`` when ``prev`` had been shown ``run`` extra times."""
     if cur == prev:
-        return settings.freeze_penalty * (run + 1) if run + 1 <= settings.max_freeze else INF
+        h = run + 1
+        return settings.hold_penalty + settings.freeze_penalty * (h - 1) if h <= settings.max_freeze else INF
     best = INF
     k = cur - prev
     if 1 <= k <= settings.max_skip and graph.advance_ok[cur, k - 1]:
@@ -238,7 +248,7 @@ def reference_path(costs: np.ndarray, graph: SourceGraph, settings: MatchSetting
             if not graph.valid[s] or pins[t] not in (-1, s):
                 continue
             for h in range(1, n_h):
-                v = V[s][h - 1] + settings.freeze_penalty * h
+                v = V[s][h - 1] + settings.hold_penalty + settings.freeze_penalty * (h - 1)
                 new[s][h], ptr[s][h] = v + float(costs[t, s]), (s, h - 1)
             for sp in range(n_s):
                 hp = min(range(n_h), key=lambda j: V[sp][j])

@@ -163,7 +163,7 @@ def _entry_costs(graph: SourceGraph, prev: int, a: int, b: int, weights, setting
     for step in range(1, settings.max_skip + 1):
         ok = (k == step) & graph.advance_ok[s, step - 1]
         out[ok] = settings.skip_penalty * (step - 1)
-    out[s == prev] = settings.freeze_penalty
+    out[s == prev] = settings.hold_penalty
     return out
 
 

@@ -44,10 +44,13 @@ class MatchSettings:
         "largest forward step through the source that counts as playing on (1 = next frame)",
         default=3)
     skip_penalty: float = _doc(
-        "cost per source frame skipped beyond the next one", default=0.05)
+        "cost per source frame skipped beyond the next one", default=0.01)
+    hold_penalty: float = _doc(
+        "cost of showing the same source frame again (what a slower target needs now and then)",
+        default=0.005)
     freeze_penalty: float = _doc(
-        "cost of showing the same source frame again, times the number of repeats so far "
-        "(so a freeze costs more the longer it lasts)", default=0.03)
+        "extra cost of each further repeat, times the repeats beyond the first "
+        "(so a freeze costs more the longer it lasts)", default=0.05)
     max_freeze: int = _doc(
         "most repeats of one source frame in a row (1-7): a frame is shown at most "
         "max_freeze + 1 times running", default=6)
@@ -93,7 +96,7 @@ class MatchSettings:
 
     def __post_init__(self):
         problems = []
-        for name in ("ratio_weight", "missing_cost", "skip_penalty", "freeze_penalty",
+        for name in ("ratio_weight", "missing_cost", "skip_penalty", "hold_penalty", "freeze_penalty",
                      "jump_penalty", "jump_distance_weight", "stutter_penalty",
                      "large_jump_penalty"):
             if not getattr(self, name) >= 0:

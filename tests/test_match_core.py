@@ -1,0 +1,231 @@
+"""The matcher's parts on constructed ground truth: features, cost, graph, the DP against brute force."""
+
+import itertools
+
+import numpy as np
+import pytest
+
+from usdsprite.core.skeleton import HUMAN15, SkeletonSequence, Topology
+from usdsprite.errors import MatchError
+from usdsprite.match import MatchSettings, match
+from usdsprite.match.dp import _pin_states, path_cost, reference_path, viterbi
+from usdsprite.match.features import cost_matrix, cost_reference, limb_pairs, pose_features
+from usdsprite.match.graph import build_graph
+from usdsprite.match.stats import remap_stats
+
+
+def random_poses(n, seed=0, missing=0.0, topo=HUMAN15):
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(100, 600, (n, topo.n_joints, 2))
+    pos[rng.uniform(size=pos.shape[:2]) < missing] = np.nan
+    return SkeletonSequence(topo, np.arange(n), pos, np.ones(pos.shape[:2]), np.ones(pos.shape[:2], bool),
+                            30, (800, 800))
+
+
+def walking(n, seed=0, phase=0.0, speed=1.0):
+    """A smooth periodic 2D pose sequence (a stick figure swinging its limbs)."""
+    rng = np.random.default_rng(seed)
+    t = phase + speed * np.arange(n) / 10.0
+    base = np.array([[0, -60], [0, -40], [-15, -40], [-20, -20], [-22, 0], [15, -40], [20, -20],
+                     [22, 0], [0, 0], [-10, 0], [-10, 30], [-10, 60], [10, 0], [10, 30], [10, 60]], float)
+    pos = np.repeat(base[None], n, axis=0) * 3 + 400
+    waves = np.stack([np.sin(t), np.cos(1.7 * t + 0.3), np.sin(0.37 * t + 1.0)], axis=1) * 25
+    for j, (wx, wy) in {4: (0, 1), 7: (1, 2), 11: (2, 0), 14: (0, 2), 3: (1, 0), 6: (2, 1),
+                        10: (1, 1), 13: (2, 2), 0: (0, 1)}.items():
+        pos[:, j, 0] += waves[:, wx]
+        pos[:, j, 1] += 0.5 * waves[:, wy]
+    pos += rng.normal(0, 0.05, pos.shape)
+    return SkeletonSequence(HUMAN15, np.arange(n), pos, np.ones((n, 15)), np.ones((n, 15), bool), 30, (800, 800))
+
+
+def test_human_skeleton_has_17_adjacent_pairs():
+    pairs = limb_pairs(HUMAN15)
+    assert len(pairs) == 17
+    assert (pairs[:, 0] == HUMAN15.index("neck")).sum() == 6  # four limbs meet at the neck
+
+
+@pytest.mark.parametrize("missing", [0.0, 0.15])
+def test_fast_cost_equals_the_reference(missing):
+    s = MatchSettings()
+    a, b = pose_features(random_poses(7, 1, missing), s), pose_features(random_poses(9, 2, missing), s)
+    np.testing.assert_allclose(cost_matrix(a, b, s), cost_reference(a, b, s), atol=2e-5)
+
+
+def test_cost_ignores_position_scale_and_roll():
+    s = MatchSettings()
+    seq = random_poses(5, 3)
+    angle = np.radians(17)
+    rot = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+    moved = SkeletonSequence(HUMAN15, seq.frames, (seq.positions - 300) @ rot.T * 0.4 + 250,
+                             seq.confidence, seq.visible, 30, (800, 800))
+    c = cost_matrix(pose_features(seq, s), pose_features(moved, s), s)
+    assert np.diag(c).max() < 1e-5
+    off = c + np.eye(5) * 10
+    assert off.min() > 0.05
+
+
+def test_missing_target_joint_does_not_change_the_ranking():
+    s = MatchSettings()
+    src = pose_features(random_poses(20, 4), s)
+    tgt_seq = random_poses(1, 5)
+    pos = tgt_seq.positions.copy()
+    pos[0, HUMAN15.index("l_wrist")] = np.nan
+    tgt_missing = SkeletonSequence(HUMAN15, [0], pos, np.ones((1, 15)), np.ones((1, 15), bool), 30, (800, 800))
+    full = cost_reference(pose_features(tgt_seq, s), src, s)[0]
+    part = cost_reference(pose_features(tgt_missing, s), src, s)[0]
+    # the missing joint's two pairs become the same constant for every source frame
+    t = pose_features(tgt_missing, s)
+    assert (~t.mask[0]).sum() == 1  # only the l_elbow pair (l_shoulder, l_wrist) is lost
+    assert np.isfinite(part).all()
+    assert np.corrcoef(full, part)[0, 1] > 0.9
+
+
+def test_joint_weights_match_only_the_upper_body():
+    legs = ("r_hip", "r_knee", "r_ankle", "l_hip", "l_knee", "l_ankle")
+    s = MatchSettings(joint_weights=tuple((j, 0.0) for j in legs))
+    a = random_poses(3, 6)
+    pos = a.positions.copy()
+    pos[:, [HUMAN15.index(j) for j in legs]] += np.random.default_rng(0).normal(0, 80, (3, 6, 2))
+    b = SkeletonSequence(HUMAN15, a.frames, pos, a.confidence, a.visible, 30, (800, 800))
+    c = cost_matrix(pose_features(a, s), pose_features(b, s), s)
+    assert np.diag(c).max() < 1e-5
+    assert cost_matrix(pose_features(a, MatchSettings()), pose_features(b, MatchSettings()),
+                       MatchSettings()).diagonal().min() > 0.01
+
+
+def _setup(n_src=6, n_tgt=4, seed=0, **kw):
+    s = MatchSettings(jump_candidates=3, movement_min_length=2, **kw)
+    src = random_poses(n_src, seed)
+    tgt = random_poses(n_tgt, seed + 50)
+    sf, tf = pose_features(src, s), pose_features(tgt, s)
+    graph = build_graph(src.frames, sf, s)
+    costs = cost_matrix(tf, sf, s).astype(np.float64)
+    return s, src, tgt, graph, costs
+
+
+def _fast(costs, graph, s, pins=None):
+    pins = np.full(len(costs), -1) if pins is None else pins
+    return viterbi([(0, costs.astype(np.float32))], len(costs), graph, s, pins, lambda t, v: (-1, np.inf))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_dp_is_optimal_against_brute_force(seed):
+    s, _, _, graph, costs = _setup(6, 4, seed, hold_penalty=0.1, freeze_penalty=0.2, max_freeze=2,
+                                   jump_penalty=0.3)
+    costs = costs.astype(np.float32).astype(np.float64)
+    brute = min((path_cost(p, costs, graph, s), p) for p in itertools.product(range(6), repeat=4))
+    path, total = _fast(costs, graph, s)
+    assert total == pytest.approx(brute[0], abs=1e-9)
+    assert path_cost(path, costs, graph, s) == pytest.approx(total, abs=1e-9)
+    ref_path, ref_total = reference_path(costs, graph, s)
+    assert ref_total == pytest.approx(total, abs=1e-9)
+    assert list(path) == ref_path
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_fast_and_reference_dp_agree_on_larger_inputs(seed):
+    s, _, _, graph, costs = _setup(40, 25, seed + 10)
+    costs = costs.astype(np.float32).astype(np.float64)
+    path, total = _fast(costs, graph, s)
+    ref_path, ref_total = reference_path(costs, graph, s)
+    assert list(path) == ref_path and total == pytest.approx(ref_total, abs=1e-9)
+
+
+def test_freeze_penalty_grows_with_the_run():
+    s = MatchSettings(hold_penalty=0.01, freeze_penalty=0.1, max_freeze=3, jump_candidates=0)
+    src = random_poses(1, 0)
+    graph = build_graph(src.frames, pose_features(src, s), s)
+    costs = np.zeros((4, 1))
+    assert path_cost([0, 0, 0, 0], costs, graph, s) == pytest.approx(0.01 + 0.11 + 0.21)
+    assert path_cost([0] * 5, np.zeros((5, 1)), graph, s) == np.inf  # over max_freeze
+    path, total = _fast(costs, graph, s)
+    assert total == pytest.approx(0.33)
+    with pytest.raises(MatchError):
+        _fast(np.zeros((6, 1)), graph, s)
+
+
+def test_skip_and_jump_prices():
+    s = MatchSettings(skip_penalty=0.05, jump_penalty=1.5, jump_candidates=0, max_skip=3)
+
+    src = random_poses(10, 0)
+    graph = build_graph(src.frames, pose_features(src, s), s)
+    zero = np.zeros((2, 10))
+    assert path_cost([2, 3], zero, graph, s) == 0
+    assert path_cost([2, 5], zero, graph, s) == pytest.approx(0.10)
+    assert path_cost([2, 6], zero, graph, s) == np.inf  # no edge: jump_candidates=0
+    s2 = s.replace(jump_candidates=4)
+    g2 = build_graph(src.frames, pose_features(src, s2), s2)
+    for dep, land, cost in g2.edges():
+        d = cost_reference(pose_features(src.take([dep + 1 if dep < 9 else dep]), s2),
+                           pose_features(src.take([land]), s2), s2)[0, 0]
+        assert cost == pytest.approx(1.5 + d + (s2.stutter_penalty if 0 < dep - land <= 30 else 0), abs=1e-5)
+        assert not 0 <= land - dep <= 3
+
+
+def test_advances_do_not_cross_clip_gaps():
+    s = MatchSettings(jump_candidates=0)
+    src = random_poses(6, 0)
+    gapped = SkeletonSequence(HUMAN15, [0, 1, 2, 10, 11, 12], src.positions, src.confidence, src.visible, 30, (800, 800))
+    graph = build_graph(gapped.frames, pose_features(gapped, s), s)
+    assert not graph.advance_ok[3].any()
+    assert graph.advance_ok[4, 0] and graph.nxt[2] == 2
+    assert remap_stats(np.array([1, 2, 3, 4]), gapped.frames, 3, 30)["jumps"] == 1
+
+
+def test_identity_gives_the_diagonal():
+    seq = walking(200)
+    r = match(seq, seq)
+    np.testing.assert_array_equal(r.source_frames, seq.frames)
+    assert r.stats["jumps"] == 0 and r.stats["longest_freeze"] == 0
+
+
+def test_retime_is_recovered():
+    src = walking(400)
+    tgt = walking(150, phase=5.0, speed=0.6)  # phase 5.0 is source frame 50
+    r = match(src, tgt)
+    true = 50 + 0.6 * np.arange(150)
+    assert np.abs(r.source_frames - true).max() <= 1.5
+    assert r.stats["stutters"] == 0 and r.stats["longest_freeze"] <= 2
+
+
+def test_pins_and_exclusions_are_honoured():
+    src, tgt = walking(300), walking(60, phase=3.0)
+    r = match(src, tgt, MatchSettings(pins=((10, 200),), exclude=((0, 20),)))
+    assert r.source_frames[10] == 200
+    assert (r.source_frames > 20).all()
+    with pytest.raises(MatchError, match="target frame 99 is not in the target"):
+        match(src, tgt, MatchSettings(pins=((99, 5),)))
+    with pytest.raises(MatchError, match="source frame 900 is not in the source"):
+        match(src, tgt, MatchSettings(pins=((5, 900),)))
+    with pytest.raises(MatchError, match="excluded"):
+        match(src, tgt, MatchSettings(pins=((5, 10),), exclude=((0, 20),)))
+
+
+def test_bad_inputs():
+    other = Topology(("a", "a/b", "a/b/c"))
+    seq = random_poses(5, 0, topo=other)
+    with pytest.raises(MatchError, match="skeletons differ"):
+        match(walking(10), seq)
+    with pytest.raises(MatchError, match="more than 2 times the usable source"):
+        match(walking(10), walking(30), MatchSettings(max_reuse=2))
+    with pytest.raises(MatchError, match="bad match settings: max_skip"):
+        MatchSettings(max_skip=0)
+
+
+def test_frames_without_joints_are_bridged_and_reported():
+    src = walking(200)
+    tgt = walking(40, phase=2.0)
+    pos = tgt.positions.copy()
+    pos[15:18] = np.nan
+    holey = SkeletonSequence(HUMAN15, tgt.frames, pos, tgt.confidence, tgt.visible, 30, (800, 800))
+    r = match(src, holey)
+    assert r.stats["fallback_frames"] == [15, 16, 17]
+    assert r.stats["jumps"] == 0  # bridged by playing on
+    assert np.abs(r.source_frames - (20 + np.arange(40))).max() <= 1
+
+
+def test_settings_round_trip():
+    s = MatchSettings(pins=((3, 4),), exclude=((1, 2),), joint_weights=(("head", 0.5),))
+    assert MatchSettings.from_dict(s.as_dict()) == s
+    with pytest.raises(MatchError, match="unknown match settings: nope"):
+        MatchSettings.from_dict({"nope": 1})
