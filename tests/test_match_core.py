@@ -8,7 +8,7 @@ import pytest
 from usdsprite.core.skeleton import HUMAN15, SkeletonSequence, Topology
 from usdsprite.errors import MatchError
 from usdsprite.match import MatchSettings, match
-from usdsprite.match.dp import _pin_states, path_cost, reference_path, viterbi
+from usdsprite.match.dp import path_cost, reference_path, viterbi
 from usdsprite.match.features import cost_matrix, cost_reference, limb_pairs, pose_features
 from usdsprite.match.graph import build_graph
 from usdsprite.match.stats import remap_stats
@@ -103,9 +103,8 @@ def _setup(n_src=6, n_tgt=4, seed=0, **kw):
     return s, src, tgt, graph, costs
 
 
-def _fast(costs, graph, s, pins=None):
-    pins = np.full(len(costs), -1) if pins is None else pins
-    return viterbi([(0, costs.astype(np.float32))], len(costs), graph, s, pins, lambda t, v: (-1, np.inf))
+def _fast(costs, graph, s):
+    return viterbi([(0, costs.astype(np.float32))], len(costs), graph, s)
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -152,7 +151,10 @@ def test_skip_and_jump_prices():
     zero = np.zeros((2, 10))
     assert path_cost([2, 3], zero, graph, s) == 0
     assert path_cost([2, 5], zero, graph, s) == pytest.approx(0.10)
-    assert path_cost([2, 6], zero, graph, s) == np.inf  # no edge: jump_candidates=0
+    assert path_cost([2, 6], zero, graph, s) == pytest.approx(1.5)  # a cut, no graph edge
+    prev = np.zeros((2, 10))
+    prev[0, 6] = 0.4  # the pose on screen before the cut is 0.4 away from the landing frame
+    assert path_cost([2, 6], prev, graph, s) == pytest.approx(1.5 + 1.0 * 0.4)
     s2 = s.replace(jump_candidates=4)
     g2 = build_graph(src.frames, pose_features(src, s2), s2)
     for dep, land, cost in g2.edges():

@@ -3,39 +3,51 @@
 A Viterbi search over states ``(s, h)``: source frame ``s`` shown for the
 ``h``-th time in a row (``h = 0``: just arrived). With ``C[t, s]`` the pose cost,
 
-    V[t, s, 0] = C[t, s] + min( min_k  Vmin[t-1, s-k] + skip(k),        advances
-                                min_e  Vmin[t-1, src(e)] + cost(e) )    jumps into s
+    V[t, s, 0] = C[t, s] + min( min_k  Vmin[t-1, s-k] + skip(k),            advances
+                                min_e  Vmin[t-1, src(e)] + cost(e),         graph jumps
+                                min_{s' != s} Vmin[t-1, s'] + cut(t, s) )   cuts
     V[t, s, h] = C[t, s] + V[t-1, s, h-1] + F(h),  1 <= h <= max_freeze
     F(h) = hold_penalty + freeze_penalty * (h - 1)
 
-where ``Vmin[t, s] = min_h V[t, s, h]``. The search is exhaustive over the
-transition graph (:mod:`usdsprite.match.graph`), so the path is optimal for
-the cost model; :func:`reference_path` is the same recurrence written plainly,
-and :func:`path_cost` prices any path, for tests against brute force.
+where ``Vmin[t, s] = min_h V[t, s, h]``.
 
-Pins force the state at a target frame; if no move of the graph reaches the
-pinned frame, a jump from the best state of the previous frame is offered
-(the pin's forced jump, priced like any jump).
+Graph jumps (:mod:`usdsprite.match.graph`) are the smooth transitions between
+similar poses, priced by the pose distance between the landing frame and the
+frame that would have followed. A *cut* may go from any frame to any other
+and is priced by the distance between the pose on screen before it (which the
+previous target frame describes) and the landing frame:
+``cut(t, s) = jump_penalty + jump_distance_weight * C[t-1, s]``. As that price
+does not depend on where the cut leaves, the best departure is the best state
+of the previous frame (or the second best, when that is ``s`` itself), so cuts
+cost O(S) per target frame and the search stays exact: every path of the model
+is considered. In the refinement pass a jump or cut that stays inside one
+movement costs ``large_jump_penalty * |landing - nxt(departure)| / length`` more.
 
-Memory: one byte of backpointer per (target frame, source frame); the
-values are kept for one target frame at a time.
+:func:`reference_path` is the same recurrence written plainly, and
+:func:`path_cost` prices any path, for tests against brute force.
+
+Memory: one byte of backpointer per (target frame, source frame); the values
+are kept for one target frame at a time.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit, prange
 
 from usdsprite.errors import MatchError
-from usdsprite.match.graph import PIN_CODE, SourceGraph
+from usdsprite.match.graph import CUT_CODE, SourceGraph
 from usdsprite.match.settings import MatchSettings
 
 INF = np.inf
 
 
 @njit(parallel=True, cache=True)
-def _dp_rows(costs, t0, pins, valid, adv_ok, skip_cost, in_ptr, in_src, in_cost, freeze_cost,
-             V, Vn, vmin, hmin, codes, pin_extra_cost, pin_extra_src):
+def _dp_rows(costs, prev_row, t0, lo, hi, valid, adv_ok, skip_cost, in_ptr, in_src, in_cost,
+             freeze_cost, cut_penalty, cut_weight, seg_id, seg_len, large_jump, nxt,
+             V, Vn, vmin, hmin, codes, cut_src):
     n_src, n_h = V.shape
     n_adv = adv_ok.shape[1]
     for r in range(costs.shape[0]):
@@ -49,9 +61,18 @@ def _dp_rows(costs, t0, pins, valid, adv_ok, skip_cost, in_ptr, in_src, in_cost,
                     bh = h
             vmin[s] = best
             hmin[s] = bh
-        pin = pins[t]
+        # best and second-best departures for cuts
+        b1, b2 = -1, -1
+        for s in range(n_src):
+            if b1 < 0 or vmin[s] < vmin[b1]:
+                b2 = b1
+                b1 = s
+            elif b2 < 0 or vmin[s] < vmin[b2]:
+                b2 = s
+        cut_src[t, 0] = b1
+        cut_src[t, 1] = b2
         for s in prange(n_src):
-            if not valid[s] or (pin >= 0 and s != pin):
+            if not valid[s] or s < lo[t] or s > hi[t]:
                 for h in range(n_h):
                     Vn[s, h] = INF
                 codes[t, s] = 255
@@ -69,15 +90,20 @@ def _dp_rows(costs, t0, pins, valid, adv_ok, skip_cost, in_ptr, in_src, in_cost,
             for e in range(base, in_ptr[s + 1]):
                 sp = in_src[e]
                 v = vmin[sp] + in_cost[e]
+                if large_jump > 0 and seg_id[sp] == seg_id[s] and seg_id[s] >= 0:
+                    v += large_jump * abs(s - nxt[sp]) / seg_len[s]
                 if v < best:
                     best = v
                     code = (hmin[sp] << 5) | (n_adv + e - base)
-            if pin >= 0 and pin_extra_src[t] >= 0:
-                sp = pin_extra_src[t]
-                v = vmin[sp] + pin_extra_cost[t]
+            sp = b1 if b1 != s else b2
+            if sp >= 0:
+                prev = prev_row[s] if r == 0 else costs[r - 1, s]
+                v = vmin[sp] + cut_penalty + cut_weight * prev
+                if large_jump > 0 and seg_id[sp] == seg_id[s] and seg_id[s] >= 0:
+                    v += large_jump * abs(s - nxt[sp]) / seg_len[s]
                 if v < best:
                     best = v
-                    code = (hmin[sp] << 5) | 31
+                    code = (hmin[sp] << 5) | CUT_CODE
             Vn[s, 0] = best + c
             codes[t, s] = code
             for h in range(1, n_h):
@@ -87,8 +113,9 @@ def _dp_rows(costs, t0, pins, valid, adv_ok, skip_cost, in_ptr, in_src, in_cost,
                 V[s, h] = Vn[s, h]
 
 
+
 @njit(cache=True)
-def _backtrack(codes, V_last, in_ptr, in_src, n_adv, pin_extra_src):
+def _backtrack(codes, V_last, in_ptr, in_src, n_adv, cut_src):
     n_t = codes.shape[0]
     n_src, n_h = V_last.shape
     best = np.inf
@@ -111,77 +138,12 @@ def _backtrack(codes, V_last, in_ptr, in_src, n_adv, pin_extra_src):
         hp = code >> 5
         if trans < n_adv:
             s = s - (trans + 1)
-        elif trans == 31:
-            s = pin_extra_src[t]
+        elif trans == CUT_CODE:
+            s = cut_src[t, 0] if cut_src[t, 0] != s else cut_src[t, 1]
         else:
             s = in_src[in_ptr[s] + trans - n_adv]
         h = hp
     return path, best
-
-
-def _pin_states(settings: MatchSettings, target_frames, source_frames, valid) -> np.ndarray:
-    pins = np.full(len(target_frames), -1, dtype=np.int64)
-    t_index = {int(f): i for i, f in enumerate(target_frames)}
-    s_index = {int(f): i for i, f in enumerate(source_frames)}
-    for t, s in settings.pins:
-        if t not in t_index:
-            raise MatchError(f"pin {t}={s}: target frame {t} is not in the target "
-                             f"({int(target_frames[0])}-{int(target_frames[-1])})")
-        if s not in s_index:
-            raise MatchError(f"pin {t}={s}: source frame {s} is not in the source "
-                             f"({int(source_frames[0])}-{int(source_frames[-1])})")
-        if not valid[s_index[s]]:
-            raise MatchError(f"pin {t}={s}: source frame {s} is excluded or has too few "
-                             "usable joints")
-        pins[t_index[t]] = s_index[s]
-    return pins
-
-
-def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSettings,
-            pins: np.ndarray, pin_jump) -> tuple[np.ndarray, float]:
-    """Optimal path. ``cost_rows`` yields ``(t0, float32 block)`` in order; ``pin_jump(t, vmin)``
-    returns the forced jump (departure, cost) into the pin at ``t``."""
-    n_src = graph.n_frames
-    n_h = settings.max_freeze + 1
-    V = np.full((n_src, n_h), INF)
-    Vn = np.empty_like(V)
-    vmin = np.empty(n_src)
-    hmin = np.empty(n_src, dtype=np.int64)
-    codes = np.full((n_target, n_src), 255, dtype=np.uint8)
-    freeze = freeze_costs(settings)
-    skip = graph.skip_costs(settings)
-    extra_src = np.full(n_target, -1, dtype=np.int64)
-    extra_cost = np.full(n_target, INF)
-    for t0, block in cost_rows:
-        r = 0
-        while r < len(block):
-            t = t0 + r
-            if t == 0:
-                row = block[0].astype(np.float64)
-                allowed = graph.valid & ((pins[0] < 0) | (np.arange(n_src) == pins[0]))
-                V[:] = INF
-                V[allowed, 0] = row[allowed]
-                r += 1
-                continue
-            # rows up to the next pin go in one call; a pinned row gets its forced jump first
-            end = r + 1
-            if pins[t] < 0:
-                while end < len(block) and pins[t0 + end] < 0:
-                    end += 1
-            else:
-                vm = V.min(axis=1)
-                extra_src[t], extra_cost[t] = pin_jump(t, vm)
-            _dp_rows(block[r:end], t, pins, graph.valid, graph.advance_ok, skip, graph.in_ptr,
-                     graph.in_src, graph.in_cost, freeze, V, Vn, vmin, hmin, codes,
-                     extra_cost, extra_src)
-            if pins[t] >= 0 and not np.isfinite(V[pins[t]]).any():
-                raise MatchError(f"the pin at target index {t} cannot be reached")
-            r = end
-    path, total = _backtrack(codes, V, graph.in_ptr, graph.in_src, graph.advance_ok.shape[1],
-                             extra_src)
-    if not np.isfinite(total):
-        raise MatchError("no path through the source satisfies the constraints")
-    return path, float(total)
 
 
 def freeze_costs(settings: MatchSettings) -> np.ndarray:
@@ -192,36 +154,113 @@ def freeze_costs(settings: MatchSettings) -> np.ndarray:
     return out
 
 
+def pin_bounds(settings: MatchSettings, target_frames, source_frames, valid, lo, hi) -> np.ndarray:
+    """Hold each pinned target frame to its source frame (``lo = hi = pin``); return the pinned rows."""
+    t_index = {int(f): i for i, f in enumerate(target_frames)}
+    s_index = {int(f): i for i, f in enumerate(source_frames)}
+    pinned = np.zeros(len(target_frames), dtype=bool)
+    for t, s in settings.pins:
+        if t not in t_index:
+            raise MatchError(f"pin {t}={s}: target frame {t} is not in the target "
+                             f"({int(target_frames[0])}-{int(target_frames[-1])})")
+        if s not in s_index:
+            raise MatchError(f"pin {t}={s}: source frame {s} is not in the source "
+                             f"({int(source_frames[0])}-{int(source_frames[-1])})")
+        if not valid[s_index[s]]:
+            raise MatchError(f"pin {t}={s}: source frame {s} is excluded or has too few "
+                             "usable joints")
+        i = t_index[t]
+        lo[i] = hi[i] = s_index[s]
+        pinned[i] = True
+    return pinned
+
+
+@dataclass(frozen=True)
+class Movements:
+    """What the refinement pass needs: movement id and length per source frame."""
+
+    seg_id: np.ndarray
+    seg_len: np.ndarray
+    large_jump: float
+
+
+def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSettings,
+            lo: np.ndarray | None = None, hi: np.ndarray | None = None,
+            moves: Movements | None = None) -> tuple[np.ndarray, float]:
+    """The optimal path (source index per target frame) and its cost.
+
+    Parameters
+    ----------
+    cost_rows : iterable of (t0, float32 (B, S))
+        Pose costs, blocks of target frames in order.
+    lo, hi : int64 (T,), optional
+        Target frame t may show only source frames lo[t]..hi[t] (a pin: lo = hi).
+    moves : Movements, optional
+        Prices jumps inside one movement (the refinement pass).
+    """
+    n_src = graph.n_frames
+    lo = np.zeros(n_target, np.int64) if lo is None else lo
+    hi = np.full(n_target, n_src - 1, np.int64) if hi is None else hi
+    if moves is None:
+        moves = Movements(np.full(n_src, -1, np.int64), np.ones(n_src), 0.0)
+    n_h = settings.max_freeze + 1
+    V = np.full((n_src, n_h), INF)
+    Vn = np.empty_like(V)
+    vmin = np.empty(n_src)
+    hmin = np.empty(n_src, dtype=np.int64)
+    codes = np.full((n_target, n_src), 255, dtype=np.uint8)
+    cut_src = np.full((n_target, 2), -1, dtype=np.int64)
+    freeze = freeze_costs(settings)
+    skip = graph.skip_costs(settings)
+    idx = np.arange(n_src)
+    prev_row = None
+    for t0, block in cost_rows:
+        r = 0
+        if t0 == 0:
+            allowed = graph.valid & (idx >= lo[0]) & (idx <= hi[0])
+            V[allowed, 0] = block[0][allowed]
+            r = 1
+        if r < len(block):
+            _dp_rows(block[r:], block[r - 1] if r else prev_row, t0 + r, lo, hi, graph.valid,
+                     graph.advance_ok, skip, graph.in_ptr, graph.in_src, graph.in_cost, freeze,
+                     settings.jump_penalty, settings.jump_distance_weight, moves.seg_id,
+                     moves.seg_len, moves.large_jump, graph.nxt, V, Vn, vmin, hmin, codes, cut_src)
+        prev_row = block[-1]
+    path, total = _backtrack(codes, V, graph.in_ptr, graph.in_src, graph.advance_ok.shape[1], cut_src)
+    if not np.isfinite(total):
+        raise MatchError("no path through the source satisfies the constraints (pins or "
+                         "exclusions leave no way to play, or max_freeze is too small)")
+    return path, float(total)
+
+
 # --- the plain definitions, for tests ------------------------------------------------------
 
-def transition_cost(prev: int, cur: int, run: int, graph: SourceGraph, settings: MatchSettings,
-                    pin_jump: tuple[int, float] | None = None) -> float:
-    """Cost of moving from ``prev`` to ``cur`` when ``prev`` had been shown ``run`` extra times."""
+def transition_cost(prev: int, cur: int, run: int, prev_costs: np.ndarray, graph: SourceGraph,
+                    settings: MatchSettings) -> float:
+    """Cost of moving from ``prev`` to ``cur``, ``prev`` having been repeated ``run`` times;
+    ``prev_costs`` is the pose-cost row of the previous target frame (for cuts)."""
     if cur == prev:
         h = run + 1
         return settings.hold_penalty + settings.freeze_penalty * (h - 1) if h <= settings.max_freeze else INF
-    best = INF
+    best = settings.jump_penalty + settings.jump_distance_weight * float(prev_costs[cur])  # a cut
     k = cur - prev
     if 1 <= k <= settings.max_skip and graph.advance_ok[cur, k - 1]:
-        best = settings.skip_penalty * (k - 1)
+        best = min(best, settings.skip_penalty * (k - 1))
     for e in range(graph.in_ptr[cur], graph.in_ptr[cur + 1]):
         if graph.in_src[e] == prev:
             best = min(best, float(graph.in_cost[e]))
-    if pin_jump is not None and pin_jump[0] == prev:
-        best = min(best, pin_jump[1])
     return best
 
 
-def path_cost(path, costs: np.ndarray, graph: SourceGraph, settings: MatchSettings,
-              pins: np.ndarray | None = None) -> float:
+def path_cost(path, costs: np.ndarray, graph: SourceGraph, settings: MatchSettings) -> float:
     """Total cost of any path under the model (inf when a move is not allowed)."""
     total = 0.0
     run = 0
     for t, s in enumerate(path):
-        if not graph.valid[s] or (pins is not None and pins[t] >= 0 and pins[t] != s):
+        if not graph.valid[s]:
             return INF
         if t > 0:
-            step = transition_cost(int(path[t - 1]), int(s), run, graph, settings)
+            step = transition_cost(int(path[t - 1]), int(s), run, costs[t - 1], graph, settings)
             if not np.isfinite(step):
                 return INF
             total += step
@@ -230,22 +269,20 @@ def path_cost(path, costs: np.ndarray, graph: SourceGraph, settings: MatchSettin
     return total
 
 
-def reference_path(costs: np.ndarray, graph: SourceGraph, settings: MatchSettings,
-                   pins: np.ndarray | None = None) -> tuple[list[int], float]:
+def reference_path(costs: np.ndarray, graph: SourceGraph, settings: MatchSettings) -> tuple[list[int], float]:
     """The same optimum as :func:`viterbi`, written plainly over a full cost matrix (small inputs)."""
     n_t, n_s = costs.shape
     n_h = settings.max_freeze + 1
-    pins = np.full(n_t, -1) if pins is None else pins
     V = [[INF] * n_h for _ in range(n_s)]
     back = []
     for s in range(n_s):
-        if graph.valid[s] and pins[0] in (-1, s):
+        if graph.valid[s]:
             V[s][0] = float(costs[0, s])
     for t in range(1, n_t):
         new = [[INF] * n_h for _ in range(n_s)]
         ptr = [[None] * n_h for _ in range(n_s)]
         for s in range(n_s):
-            if not graph.valid[s] or pins[t] not in (-1, s):
+            if not graph.valid[s]:
                 continue
             for h in range(1, n_h):
                 v = V[s][h - 1] + settings.hold_penalty + settings.freeze_penalty * (h - 1)
@@ -254,8 +291,7 @@ def reference_path(costs: np.ndarray, graph: SourceGraph, settings: MatchSetting
                 hp = min(range(n_h), key=lambda j: V[sp][j])
                 if sp == s or not np.isfinite(V[sp][hp]):
                     continue
-                step = transition_cost(sp, s, -1, graph, settings)
-                v = V[sp][hp] + step
+                v = V[sp][hp] + transition_cost(sp, s, -1, costs[t - 1], graph, settings)
                 if v + float(costs[t, s]) < new[s][0]:
                     new[s][0], ptr[s][0] = v + float(costs[t, s]), (sp, hp)
         V = new

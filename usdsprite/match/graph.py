@@ -28,8 +28,8 @@ from numba import njit
 from usdsprite.match.features import PoseFeatures, cost_block, embed
 from usdsprite.match.settings import MatchSettings
 
-#: Backpointer codes keep the transition in 5 bits; 31 marks a jump forced by a pin.
-PIN_CODE = 31
+#: Backpointer codes keep the transition in 5 bits: advances, then graph jumps, 31 a cut.
+CUT_CODE = 31
 MAX_IN_DEGREE_CODES = 31
 
 

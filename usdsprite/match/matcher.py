@@ -20,7 +20,7 @@ import usdsprite
 from usdsprite.core.skeleton import SkeletonSequence
 from usdsprite.errors import MatchError
 from usdsprite.match import movements
-from usdsprite.match.dp import _pin_states, viterbi
+from usdsprite.match.dp import Movements, pin_bounds, viterbi
 from usdsprite.match.features import PoseFeatures, cost_block, embed, pose_features
 from usdsprite.match.graph import SourceGraph, build_graph
 from usdsprite.match.settings import MatchSettings
@@ -115,80 +115,27 @@ class _Costs:
         return out.astype(np.float32)
 
 
-def _pin_jump(graph: SourceGraph, pins: np.ndarray, weights, settings):
-    """The forced jump into the pin at target index t: from the best previous state."""
+def _refine(path, costs: _Costs, graph: SourceGraph, pinned, weights, settings, lo0, hi0):
+    """Match again with each target run held inside its source movement.
 
-    def jump(t, vmin):
-        target = pins[t]
-        d = cost_block(graph.left[graph.nxt], graph.right[target:target + 1], weights, settings)[:, 0]
-        value = vmin + settings.jump_penalty + settings.jump_distance_weight * d
-        value[target] = np.inf  # staying is a hold, not a jump
-        sp = int(np.argmin(value))
-        if not np.isfinite(value[sp]):
-            return -1, np.inf
-        return sp, float(settings.jump_penalty + settings.jump_distance_weight * d[sp])
-
-    return jump
-
-
-def _subgraph(graph: SourceGraph, a: int, b: int, settings: MatchSettings) -> SourceGraph:
-    """The graph restricted to source frames a..b, with the large-jump penalty on its jumps."""
-    n = b - a + 1
-    adv = graph.advance_ok[a:b + 1].copy()
-    for k in range(1, adv.shape[1] + 1):
-        adv[:k, k - 1] = False  # no advance from before the movement
-    src, dst, cost = [], [], []
-    for s in range(a, b + 1):
-        for e in range(graph.in_ptr[s], graph.in_ptr[s + 1]):
-            sp = int(graph.in_src[e])
-            if a <= sp <= b:
-                extra = settings.large_jump_penalty * abs(s - int(graph.nxt[sp])) / n
-                src.append(sp - a)
-                dst.append(s - a)
-                cost.append(float(graph.in_cost[e]) + extra)
-    dst = np.array(dst, dtype=np.int64)
-    ptr = np.searchsorted(dst, np.arange(n + 1)).astype(np.int64)
-    return SourceGraph(graph.valid[a:b + 1].copy(), adv, np.clip(graph.nxt[a:b + 1] - a, 0, n - 1),
-                       ptr, np.array(src, dtype=np.int64), np.array(cost, dtype=np.float64),
-                       graph.left[a:b + 1], graph.right[a:b + 1])
-
-
-def _entry_costs(graph: SourceGraph, prev: int, a: int, b: int, weights, settings) -> np.ndarray:
-    """Cost of arriving at each of source frames a..b right after showing ``prev``."""
-    s = np.arange(a, b + 1)
-    d = cost_block(graph.left[graph.nxt[prev]:graph.nxt[prev] + 1], graph.right[a:b + 1],
-                   weights, settings)[0].astype(np.float64)
-    out = settings.jump_penalty + settings.jump_distance_weight * d
-    k = s - prev
-    for step in range(1, settings.max_skip + 1):
-        ok = (k == step) & graph.advance_ok[s, step - 1]
-        out[ok] = settings.skip_penalty * (step - 1)
-    out[s == prev] = settings.hold_penalty
-    return out
-
-
-def _refine(path, costs: _Costs, graph: SourceGraph, pins, weights, settings):
+    One Viterbi pass over the whole target: target frame t may only show frames of the
+    movement its run was given (pins stay as they are), and a jump or cut that stays
+    inside one movement costs ``large_jump_penalty`` times its length over the
+    movement's length on top.
+    """
     segments = movements.movement_segments(graph, weights, settings)
     ids = movements.segment_ids(segments, graph.n_frames)
-    runs = movements.runs_of(path, ids, settings.min_run)
-    out = path.copy()
-    for r, (t0, t1, m) in enumerate(runs):
-        a, b = (int(v) for v in segments[m])
-        run_pins = pins[t0:t1 + 1]
-        if ((run_pins >= 0) & ((run_pins < a) | (run_pins > b))).any():
-            continue  # a pin outside this movement: keep the global pass here
-        sub = _subgraph(graph, a, b, settings)
-        block = costs.block(t0, t1 + 1, a, b + 1).astype(np.float32)
-        if t0 > 0:
-            block[0] += _entry_costs(graph, int(out[t0 - 1]), a, b, weights, settings).astype(np.float32)
-        local_pins = np.where(run_pins >= 0, run_pins - a, -1)
-        try:
-            local, _ = viterbi([(0, block)], t1 - t0 + 1, sub, settings, local_pins,
-                               _pin_jump(sub, local_pins, weights, settings))
-        except MatchError:
-            continue  # the movement cannot carry the run (too short for the freeze limit)
-        out[t0:t1 + 1] = local + a
-    return out, segments, ids
+    runs = movements.runs_of(path, ids, settings.min_run, graph.advance_ok, settings.max_skip)
+    lo, hi = lo0.copy(), hi0.copy()
+    for t0, t1, m in runs:
+        keep = ~pinned[t0:t1 + 1]
+        lo[t0:t1 + 1][keep], hi[t0:t1 + 1][keep] = segments[m]
+    seg_len = np.ones(graph.n_frames)
+    inside = ids >= 0
+    seg_len[inside] = segments[ids[inside], 1] - segments[ids[inside], 0] + 1
+    moves = Movements(ids, seg_len, settings.large_jump_penalty)
+    refined, _ = viterbi(costs.rows(len(path)), len(path), graph, settings, lo, hi, moves)
+    return refined, segments, ids
 
 
 def _run_table(path, ids, segments, frames_src, frames_tgt):
@@ -224,11 +171,12 @@ def match(source: SkeletonSequence, target: SkeletonSequence,
         raise MatchError(f"the target ({target.n_frames} frames) is more than {settings.max_reuse:g} "
                          f"times the usable source ({n_valid} frames); give more source footage "
                          "or raise max_reuse")
-    pins = _pin_states(settings, target.frames, source.frames, graph.valid)
+    n_t, n_s = target.n_frames, graph.n_frames
+    lo, hi = np.zeros(n_t, np.int64), np.full(n_t, n_s - 1, np.int64)
+    pinned = pin_bounds(settings, target.frames, source.frames, graph.valid, lo, hi)
     costs = _Costs(tfeat, graph, settings)
     weights = sfeat.weights
-    path0, total0 = viterbi(costs.rows(target.n_frames), target.n_frames, graph, settings, pins,
-                            _pin_jump(graph, pins, weights, settings))
+    path0, _ = viterbi(costs.rows(n_t), n_t, graph, settings, lo, hi)
 
     passes = {"global": {"cost": float(costs.at(np.arange(target.n_frames), path0).sum()),
                          **remap_stats(path0, source.frames, settings.max_skip, settings.stutter_window)}}
@@ -236,10 +184,10 @@ def match(source: SkeletonSequence, target: SkeletonSequence,
     segments = movements.movement_segments(graph, weights, settings)
     ids = movements.segment_ids(segments, graph.n_frames)
     if settings.refine:
-        path, segments, ids = _refine(path0, costs, graph, pins, weights, settings)
+        path, segments, ids = _refine(path0, costs, graph, pinned, weights, settings, lo, hi)
         passes["refine"] = _pass_summary(path, path0, costs, source.frames, settings)
-        runs = movements.runs_of(path, ids, settings.min_run)
-        fixed = pins >= 0
+        runs = movements.runs_of(path, ids, 1)
+        fixed = pinned
         smooth = movements.smoothed(path, source.frames, runs, settings.smoothing_window,
                                     settings.max_skip, fixed, graph.valid)
         passes["smooth"] = _pass_summary(smooth, path, costs, source.frames, settings)

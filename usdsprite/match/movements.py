@@ -82,8 +82,14 @@ def segment_ids(segments: np.ndarray, n: int) -> np.ndarray:
     return ids
 
 
-def runs_of(path: np.ndarray, ids: np.ndarray, min_run: int) -> list[list[int]]:
-    """Target runs ``[first, last, movement]`` that stay in one movement, short ones merged."""
+def runs_of(path: np.ndarray, ids: np.ndarray, min_run: int, advance_ok=None,
+            max_skip: int = 0) -> list[list[int]]:
+    """Target runs ``[first, last, movement]`` that stay in one source movement.
+
+    A run shorter than ``min_run`` that is entered and left by jumps (a brief visit
+    to another movement) is merged into its longer neighbour; runs reached by
+    playing on are natural and stay.
+    """
     runs: list[list[int]] = []
     for t, s in enumerate(path):
         m = int(ids[s])
@@ -91,27 +97,30 @@ def runs_of(path: np.ndarray, ids: np.ndarray, min_run: int) -> list[list[int]]:
             runs[-1][1] = t
         else:
             runs.append([t, t, m])
-    changed = True
-    while changed and len(runs) > 1:
-        changed = False
-        for i, (a, b, _) in enumerate(runs):
-            if b - a + 1 >= min_run:
-                continue
-            left = runs[i - 1] if i > 0 else None
-            right = runs[i + 1] if i + 1 < len(runs) else None
-            into = max((r for r in (left, right) if r is not None), key=lambda r: r[1] - r[0])
-            into[0], into[1] = min(into[0], a), max(into[1], b)
-            del runs[i]
-            # neighbours that now share a movement become one run
-            j = 0
-            while j + 1 < len(runs):
-                if runs[j][2] == runs[j + 1][2]:
-                    runs[j][1] = runs[j + 1][1]
-                    del runs[j + 1]
-                else:
-                    j += 1
-            changed = True
-            break
+    if advance_ok is None or min_run <= 1:
+        return runs
+
+    def played_on(t):  # path[t-1] -> path[t] is a hold or an advance
+        k = int(path[t] - path[t - 1])
+        return k == 0 or (1 <= k <= max_skip and bool(advance_ok[path[t], k - 1]))
+
+    i = 0
+    while i < len(runs) and len(runs) > 1:
+        a, b, _ = runs[i]
+        isolated = (a == 0 or not played_on(a)) and (b == len(path) - 1 or not played_on(b + 1))
+        if b - a + 1 >= min_run or not isolated:
+            i += 1
+            continue
+        neighbours = [r for r in (runs[i - 1] if i > 0 else None,
+                                  runs[i + 1] if i + 1 < len(runs) else None) if r is not None]
+        into = max(neighbours, key=lambda r: r[1] - r[0])
+        into[0], into[1] = min(into[0], a), max(into[1], b)
+        del runs[i]
+        j = max(i - 1, 0)
+        if j + 1 < len(runs) and runs[j][2] == runs[j + 1][2]:
+            runs[j][1] = runs[j + 1][1]
+            del runs[j + 1]
+        i = max(i - 1, 0)
     return runs
 
 
