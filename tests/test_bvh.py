@@ -1,5 +1,6 @@
 """BVH reading: forward kinematics on constructed files, the parser traps, every shared file."""
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -145,15 +146,21 @@ def test_rigs_are_recognised(folder, expected):
     assert expected in detect_joint_map(read_bvh(path).names).name
 
 
-@pytest.mark.shared
 def test_unknown_rig_needs_a_joint_map(tmp_path):
-    path = shared_path("mocap", "pymo_walk", "AV_8Walk_Meredith_HVHA_Rep1.bvh")
+    path = write(tmp_path, TRAPS)
     with pytest.raises(InputError, match="unknown rig.*--joint-map"):
         import_bvh(path)
     bad = tmp_path / "map.json"
     bad.write_text('{"joints": {"head": "Nope"}}')
     with pytest.raises(InputError, match="missing: head -> Nope"):
         import_bvh(path, joint_map=load_joint_map(bad))
+    good = tmp_path / "good.json"
+    names = ("head neck r_shoulder r_elbow r_wrist l_shoulder l_elbow l_wrist pelvis r_hip r_knee "
+             "r_ankle l_hip l_knee l_ankle").split()
+    good.write_text(json.dumps({"joints": {n: (["Hand", "Hand.end"] if n == "head" else "Hips")
+                                           for n in names}}))
+    seq = import_bvh(path, joint_map=load_joint_map(good))
+    assert seq.n_frames == 3
 
 
 @pytest.mark.shared

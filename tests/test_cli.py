@@ -84,6 +84,12 @@ def _nan_bvh(tmp_path):
     return path, i + 1
 
 
+def _renamed_bvh(tmp_path):
+    path = tmp_path / "renamed.bvh"
+    path.write_text(BVH.read_text().replace("Left", "Port").replace("Right", "Starboard"))
+    return path
+
+
 def _truncated_usd(tmp_path, cli):
     good = tmp_path / "good.usda"
     cli("import", "bvh", BVH, "-o", good)
@@ -116,8 +122,7 @@ CASES = {
                     "not a readable USD file"),
     "truncated usd": (lambda tp, cli: ["import", "usdskel", _truncated_usd(tp, cli)], errors.EXIT_INPUT,
                       "not a readable USD file"),
-    "unknown rig": (lambda tp, cli: ["import", "bvh", shared_path("mocap", "pymo_walk", "AV_8Walk_Meredith_HVHA_Rep1.bvh")],
-                    errors.EXIT_INPUT, "unknown rig"),
+    "unknown rig": (lambda tp, cli: ["import", "bvh", _renamed_bvh(tp)], errors.EXIT_INPUT, "unknown rig"),
     "bad joint map": (lambda tp, cli: ["import", "bvh", BVH, "--joint-map", _garbage(tp, "m.json")],
                       errors.EXIT_INPUT, "joint map is not valid JSON|bad UTF-8"),
     "unwritable output": (lambda tp, cli: ["import", "bvh", BVH], errors.EXIT_OUTPUT, "does not exist"),

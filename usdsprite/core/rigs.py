@@ -1,5 +1,12 @@
 """Mapping the joints of a 3D rig (BVH, UsdSkel) onto a 2D skeleton's joints.
 
+The 15 joints follow OpenPose's definitions, which is what detections of real
+footage give: the neck is midway between the shoulders and the pelvis midway
+between the hips (OpenPose's MidHip), not a rig's root or spine joint. Rigs
+put their own joints elsewhere (a CMU root sits above the hip joints), and
+matching a rig against footage compares angles between limbs, so the maps
+rebuild those two joints from the shoulders and hips.
+
 A joint map names, for every target joint (by default the 15 human joints),
 one rig joint or a list of rig joints whose mean position it takes (handy
 for a rig without a neck: ``"neck": ["LeftArm", "RightArm"]``). Maps for the

@@ -22,7 +22,7 @@ from usdsprite.core.rigs import JointMap, detect_joint_map, mapped_positions
 from usdsprite.core.skeleton import HUMAN15, SkeletonSequence
 from usdsprite.match.features import pose_features
 from usdsprite.match.settings import MatchSettings
-from usdsprite.match.stats import classify_moves, remap_stats, JUMP
+from usdsprite.match.stats import HOLD, JUMP, classify_moves, remap_stats
 
 FPS = 30.0
 CLIP_GAP = 100  # frame numbers left free between source clips
@@ -178,7 +178,19 @@ def limb_angle_error(a: SkeletonSequence, b: SkeletonSequence) -> np.ndarray:
     return np.degrees(np.where(both, d, 0).sum(axis=1) / np.maximum(both.sum(axis=1), 1))
 
 
-def score(case: Case, index: np.ndarray, max_skip: int = 3, stutter_window: int = 30) -> dict:
+def _freeze_glitches(moves: np.ndarray, allowed: int = 2, frames_per_glitch: int = 10) -> float:
+    """Frozen frames beyond ``allowed`` repeats in a row, one glitch per 1/3 s of them."""
+    excess = run = 0
+    for m in list(moves) + [None]:
+        if m == HOLD:
+            run += 1
+            continue
+        excess += max(0, run - allowed)
+        run = 0
+    return excess / frames_per_glitch
+
+
+def score(case: Case, index: np.ndarray, max_skip: int = 3, stutter_window: int = 10) -> dict:
     """How good a pick (source indices, one per target frame) is for ``case``."""
     src = case.source
     picked = SkeletonSequence(src.topology, case.target.frames, src.positions[index],
@@ -201,8 +213,59 @@ def score(case: Case, index: np.ndarray, max_skip: int = 3, stutter_window: int 
     else:
         stray = len(jumps)
     out["stray_jumps"] = int(stray)
+    out["long_freezes"] = _freeze_glitches(moves)
     # One number to rank methods: pose distance plus one degree per visible glitch per second.
-    out["score"] = out["limb_angle_error"] + (stray + out["stutters"]) / seconds
+    glitches = stray + out["stutters"] + out["long_freezes"]
+    out["score"] = out["limb_angle_error"] + glitches / seconds
     if case.true_frames is not None:
         out["score"] += 100 * (1 - out["right_clip"])
     return out
+
+
+# --- the standard cases (real motion capture in ../shared/data/mocap) ----------------------
+
+def _clip(mocap, rel, jmap=None):
+    from usdsprite.formats.bvh import read_bvh
+    return joints15(read_bvh(mocap / rel).resampled(FPS), jmap)
+
+
+def standard_cases(mocap, jointmaps) -> list[Case]:
+    """The quality cases of the test suite and the benchmark.
+
+    ``mocap`` is ``shared/data/mocap``; ``jointmaps`` is ``samples/jointmaps``.
+    Retimed: segments of the source clips at 0.6-1.6x, another body (+-15 % limbs),
+    a camera turned 4 degrees and rolled 3, 1 px noise. Unseen: another actor's walk
+    (pymo) against CMU and Xia walks, and a right-hand wave against waving, punching
+    and kicking clips.
+    """
+    from pathlib import Path
+
+    from usdsprite.core.rigs import load_joint_map
+    mocap, jointmaps = Path(mocap), Path(jointmaps)
+    cmu = [_clip(mocap, "cmu_131/131_01.bvh"), _clip(mocap, "cmu_131/131_03.bvh"),
+           _clip(mocap, "cmu_01/01_01.bvh")[1:]]  # 01_01 frame 0 is an added T-pose
+    xia = [_clip(mocap, f"xia_styles/{n}.bvh") for n in
+           ("neutral_01_000", "angry_13_000", "old_13_000", "strutting_01_000", "depressed_18_000")]
+    bandai = [_clip(mocap, f"bandai_namco/dataset-1_{n}_normal_001.bvh") for n in
+              ("bye", "byebye", "punch", "kick")]
+    pymo = _clip(mocap, "pymo_walk/AV_8Walk_Meredith_HVHA_Rep1.bvh",
+                 load_joint_map(jointmaps / "pymo_walk.json"))
+    wave = _clip(mocap, "bandai_namco/dataset-2_wave-right-hand_normal_001.bvh")
+    return [
+        retimed_case("cmu-retimed", cmu, [(1, 1.0, 90, 1.3), (0, 2.0, 120, 0.6),
+                                          (2, 10.0, 100, 1.6), (0, 6.0, 80, 0.8)], seed=1),
+        retimed_case("xia-retimed", xia, [(0, 0.5, 60, 0.7), (3, 0.3, 70, 1.5),
+                                          (1, 0.2, 60, 1.2), (2, 0.5, 60, 0.6)], seed=2),
+        unseen_case("unseen-walk", cmu[:2] + xia, pymo[:200], seed=3),
+        unseen_case("unseen-wave", bandai, wave, seed=4),
+    ]
+
+
+def compare(case: Case, settings: MatchSettings = MatchSettings()) -> dict:
+    """Scores of the matcher, per-frame nearest neighbour and DTW on ``case``."""
+    from usdsprite.match.baselines import dtw_alignment, nearest_neighbour, pose_costs
+    from usdsprite.match.matcher import match
+    costs = pose_costs(case.source, case.target, settings)
+    return {"matcher": score(case, match(case.source, case.target, settings).source_index),
+            "nearest": score(case, nearest_neighbour(costs)),
+            "dtw": score(case, dtw_alignment(costs))}

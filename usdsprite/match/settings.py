@@ -50,7 +50,7 @@ class MatchSettings:
         default=0.005)
     freeze_penalty: float = _doc(
         "extra cost of each further repeat, times the repeats beyond the first "
-        "(so a freeze costs more the longer it lasts)", default=0.05)
+        "(so a freeze costs more the longer it lasts)", default=0.2)
     max_freeze: int = _doc(
         "most repeats of one source frame in a row (1-7): a frame is shown at most "
         "max_freeze + 1 times running", default=6)
@@ -70,7 +70,8 @@ class MatchSettings:
         "extra cost of jumping back to a frame shown shortly before (going back and forth)",
         default=2.0)
     stutter_window: int = _doc(
-        "a backward jump of at most this many source frames is a stutter", default=30)
+        "a backward jump of at most this many source frames is a stutter (going back and "
+        "forth); longer ones are loops, as in video textures", default=10)
 
     # --- refinement by movements -------------------------------------------
     refine: bool = _doc(
