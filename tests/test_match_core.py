@@ -114,10 +114,10 @@ def test_dp_is_optimal_against_brute_force(seed):
     costs = costs.astype(np.float32).astype(np.float64)
     brute = min((path_cost(p, costs, graph, s), p) for p in itertools.product(range(6), repeat=4))
     path, total = _fast(costs, graph, s)
-    assert total == pytest.approx(brute[0], abs=1e-9)
-    assert path_cost(path, costs, graph, s) == pytest.approx(total, abs=1e-9)
+    assert total == pytest.approx(brute[0], rel=1e-5)
+    assert path_cost(path, costs, graph, s) == pytest.approx(total, rel=1e-5)
     ref_path, ref_total = reference_path(costs, graph, s)
-    assert ref_total == pytest.approx(total, abs=1e-9)
+    assert ref_total == pytest.approx(total, rel=1e-5)
     assert list(path) == ref_path
 
 
@@ -127,7 +127,7 @@ def test_fast_and_reference_dp_agree_on_larger_inputs(seed):
     costs = costs.astype(np.float32).astype(np.float64)
     path, total = _fast(costs, graph, s)
     ref_path, ref_total = reference_path(costs, graph, s)
-    assert list(path) == ref_path and total == pytest.approx(ref_total, abs=1e-9)
+    assert list(path) == ref_path and total == pytest.approx(ref_total, rel=1e-5)
 
 
 def test_freeze_penalty_grows_with_the_run():

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -44,88 +45,123 @@ from usdsprite.match.settings import MatchSettings
 INF = np.inf
 
 
+F32_INF = np.float32(np.inf)
+
+
 @njit(parallel=True, cache=True)
-def _dp_rows(costs, prev_row, t0, lo, hi, valid, adv_ok, skip_cost, in_ptr, in_src, in_cost,
-             freeze_cost, cut_penalty, cut_weight, seg_id, seg_len, large_jump, nxt,
-             V, Vn, vmin, hmin, codes, cut_src):
-    n_src, n_h = V.shape
-    n_adv = adv_ok.shape[1]
+def _dp_rows(costs, prev_row, t0, lo, hi, offsets, adv_mask, skip_cost, in_ptr, in_src,
+             in_cost, freeze_cost, cut_penalty, cut_weight, seg_id, seg_len, large_jump, nxt,
+             V, vmin, hmin, top, par, codes, cut_src, shift, n_chunks):
+    """Rows t0 .. t0 + len(costs) - 1. ``V[par]`` holds row t0 - 1; returns the new parity.
+
+    Values are float32 and kept small: each row is stored minus the best value of the
+    row before (``shift[t]`` records it; the true value is the running sum). ``top[par]``
+    holds the two best states of each chunk of the row before. Each buffer
+    of ``V`` / ``vmin`` is +inf outside the range of the row last written into it, so
+    only the states lo[t]..hi[t] of each row are visited.
+    """
+    n_h = V.shape[1]
+    n_adv = len(skip_cost)
     for r in range(costs.shape[0]):
         t = t0 + r
-        for s in prange(n_src):
-            best = V[s, 0]
-            bh = 0
-            for h in range(1, n_h):
-                if V[s, h] < best:
-                    best = V[s, h]
-                    bh = h
-            vmin[s] = best
-            hmin[s] = bh
-        # best and second-best departures for cuts
+        old, new = par, 1 - par
+        vo, ho = vmin[old], hmin[old]
+        Vo, Vn, vn, hn = V[old], V[new], vmin[new], hmin[new]
+        # the best and second-best departures of row t - 1, for cuts, from the chunks' own
         b1, b2 = -1, -1
-        for s in range(n_src):
-            if b1 < 0 or vmin[s] < vmin[b1]:
-                b2 = b1
+        for q in range(2 * n_chunks):
+            s = top[old, q]
+            if s < 0:
+                continue
+            v = vo[s]
+            if b1 < 0 or v < vo[b1] or (v == vo[b1] and s < b1):
+                if s != b1:
+                    b2 = b1
                 b1 = s
-            elif b2 < 0 or vmin[s] < vmin[b2]:
+            elif s != b1 and (b2 < 0 or v < vo[b2] or (v == vo[b2] and s < b2)):
                 b2 = s
         cut_src[t, 0] = b1
         cut_src[t, 1] = b2
-        for s in prange(n_src):
-            if not valid[s] or s < lo[t] or s > hi[t]:
-                for h in range(n_h):
-                    Vn[s, h] = INF
-                codes[t, s] = 255
-                continue
-            c = costs[r, s]
-            best = INF
-            code = 255
-            for k in range(1, n_adv + 1):
-                if adv_ok[s, k - 1]:
-                    v = vmin[s - k] + skip_cost[k - 1]
+        base = vo[b1] if b1 >= 0 else np.float32(0.0)
+        alt = (vo[b2] if b2 >= 0 else F32_INF) - base
+        shift[t] = base
+        # buffer `new` last held row t - 2: clear what that row had outside row t's range
+        if t >= 2 and (lo[t - 2] < lo[t] or hi[t - 2] > hi[t]):
+            for s in range(lo[t - 2], hi[t - 2] + 1):
+                if s < lo[t] or s > hi[t]:
+                    vn[s] = F32_INF
+                    for h in range(n_h):
+                        Vn[h, s] = F32_INF
+        a, b = lo[t], hi[t]
+        span = b - a + 1
+        code_base = offsets[t] - a
+        for ch in prange(n_chunks):
+            c0 = a + ch * span // n_chunks
+            c1 = a + (ch + 1) * span // n_chunks
+            t1, t2 = -1, -1
+            for s in range(c0, c1):
+                c = costs[r, s]  # +inf where the source frame is not valid
+                before = prev_row[s] if r == 0 else costs[r - 1, s]
+                best = (alt if s == b1 else np.float32(0.0)) + cut_penalty + cut_weight * before
+                if large_jump > 0 and b1 >= 0:
+                    sp = b1 if s != b1 else b2
+                    if sp >= 0 and seg_id[sp] == seg_id[s] and seg_id[s] >= 0:
+                        best += large_jump * abs(s - nxt[sp]) / seg_len[s]
+                code = CUT_CODE
+                m = adv_mask[s]
+                for k in range(1, n_adv + 1):
+                    if m & (1 << (k - 1)):
+                        v = (vo[s - k] - base) + skip_cost[k - 1]
+                        if v < best:
+                            best = v
+                            code = (np.int64(ho[s - k]) << 5) | (k - 1)
+                e0 = in_ptr[s]
+                for e in range(e0, in_ptr[s + 1]):
+                    sp = in_src[e]
+                    v = (vo[sp] - base) + in_cost[e]
+                    if large_jump > 0 and seg_id[sp] == seg_id[s] and seg_id[s] >= 0:
+                        v += large_jump * abs(s - nxt[sp]) / seg_len[s]
                     if v < best:
                         best = v
-                        code = (hmin[s - k] << 5) | (k - 1)
-            base = in_ptr[s]
-            for e in range(base, in_ptr[s + 1]):
-                sp = in_src[e]
-                v = vmin[sp] + in_cost[e]
-                if large_jump > 0 and seg_id[sp] == seg_id[s] and seg_id[s] >= 0:
-                    v += large_jump * abs(s - nxt[sp]) / seg_len[s]
-                if v < best:
-                    best = v
-                    code = (hmin[sp] << 5) | (n_adv + e - base)
-            sp = b1 if b1 != s else b2
-            if sp >= 0:
-                prev = prev_row[s] if r == 0 else costs[r - 1, s]
-                v = vmin[sp] + cut_penalty + cut_weight * prev
-                if large_jump > 0 and seg_id[sp] == seg_id[s] and seg_id[s] >= 0:
-                    v += large_jump * abs(s - nxt[sp]) / seg_len[s]
-                if v < best:
-                    best = v
-                    code = (hmin[sp] << 5) | CUT_CODE
-            Vn[s, 0] = best + c
-            codes[t, s] = code
-            for h in range(1, n_h):
-                Vn[s, h] = V[s, h - 1] + freeze_cost[h] + c
-        for s in prange(n_src):
-            for h in range(n_h):
-                V[s, h] = Vn[s, h]
-
+                        code = (np.int64(ho[sp]) << 5) | (n_adv + e - e0)
+                codes[code_base + s] = code
+                v0 = best + c
+                Vn[0, s] = v0
+                mn = v0
+                mh = 0
+                for h in range(1, n_h):
+                    vh = (Vo[h - 1, s] - base) + freeze_cost[h] + c
+                    Vn[h, s] = vh
+                    if vh < mn:
+                        mn = vh
+                        mh = h
+                vn[s] = mn
+                hn[s] = np.int8(mh)
+                if t1 < 0 or mn < vn[t1]:
+                    t2 = t1
+                    t1 = s
+                elif t2 < 0 or mn < vn[t2]:
+                    t2 = s
+            top[new, 2 * ch] = t1
+            top[new, 2 * ch + 1] = t2
+        par = new
+    return par
 
 
 @njit(cache=True)
-def _backtrack(codes, V_last, in_ptr, in_src, n_adv, cut_src):
-    n_t = codes.shape[0]
-    n_src, n_h = V_last.shape
+def _backtrack(codes, offsets, lo, hi, V_last, in_ptr, in_src, n_adv, cut_src):
+    n_t = len(lo)
+    n_h = V_last.shape[0]
     best = np.inf
     s, h = -1, 0
-    for i in range(n_src):
+    for i in range(lo[n_t - 1], hi[n_t - 1] + 1):
         for j in range(n_h):
-            if V_last[i, j] < best:
-                best = V_last[i, j]
+            if V_last[j, i] < best:
+                best = V_last[j, i]
                 s, h = i, j
     path = np.empty(n_t, dtype=np.int64)
+    if s < 0:
+        return path, best
     for t in range(n_t - 1, -1, -1):
         path[t] = s
         if t == 0:
@@ -133,7 +169,7 @@ def _backtrack(codes, V_last, in_ptr, in_src, n_adv, cut_src):
         if h > 0:
             h -= 1
             continue
-        code = codes[t, s]
+        code = codes[offsets[t] + s - lo[t]]
         trans = code & 31
         hp = code >> 5
         if trans < n_adv:
@@ -192,41 +228,55 @@ def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSetting
     Parameters
     ----------
     cost_rows : iterable of (t0, float32 (B, S))
-        Pose costs, blocks of target frames in order.
+        Pose costs, blocks of target frames in order, +inf at source frames not to use.
     lo, hi : int64 (T,), optional
-        Target frame t may show only source frames lo[t]..hi[t] (a pin: lo = hi).
+        Target frame t may show only source frames lo[t]..hi[t] (a pin: lo = hi); only
+        those states are visited, so a pass restricted to movements costs little.
     moves : Movements, optional
         Prices jumps inside one movement (the refinement pass).
     """
     n_src = graph.n_frames
-    lo = np.zeros(n_target, np.int64) if lo is None else lo
-    hi = np.full(n_target, n_src - 1, np.int64) if hi is None else hi
+    lo = np.zeros(n_target, np.int64) if lo is None else np.asarray(lo, np.int64)
+    hi = np.full(n_target, n_src - 1, np.int64) if hi is None else np.asarray(hi, np.int64)
     if moves is None:
         moves = Movements(np.full(n_src, -1, np.int64), np.ones(n_src), 0.0)
     n_h = settings.max_freeze + 1
-    V = np.full((n_src, n_h), INF)
-    Vn = np.empty_like(V)
-    vmin = np.empty(n_src)
-    hmin = np.empty(n_src, dtype=np.int64)
-    codes = np.full((n_target, n_src), 255, dtype=np.uint8)
+    V = np.full((2, n_h, n_src), np.inf, dtype=np.float32)
+    vmin = np.full((2, n_src), np.inf, dtype=np.float32)
+    hmin = np.zeros((2, n_src), dtype=np.int8)
+    offsets = np.concatenate([[0], np.cumsum(hi - lo + 1)]).astype(np.int64)
+    codes = np.empty(int(offsets[-1]), dtype=np.uint8)  # every visited state writes its code
     cut_src = np.full((n_target, 2), -1, dtype=np.int64)
-    freeze = freeze_costs(settings)
-    skip = graph.skip_costs(settings)
-    idx = np.arange(n_src)
+    shift = np.zeros(n_target, dtype=np.float64)
+    freeze = freeze_costs(settings).astype(np.float32)
+    skip = graph.skip_costs(settings).astype(np.float32)
+    adv_mask = (graph.advance_ok * (1 << np.arange(graph.advance_ok.shape[1]))).sum(axis=1).astype(np.int16)
+    chunks = 4 * numba.get_num_threads()
+    top = np.full((2, 2 * chunks), -1, dtype=np.int64)
+    par = 0
     prev_row = None
+    masked = not graph.valid.all()
     for t0, block in cost_rows:
+        if masked:  # frames not to use cost +inf
+            block = np.where(graph.valid[None, :], block, np.float32(np.inf))
         r = 0
         if t0 == 0:
-            allowed = graph.valid & (idx >= lo[0]) & (idx <= hi[0])
-            V[allowed, 0] = block[0][allowed]
+            first = block[0, lo[0]:hi[0] + 1]
+            V[0, 0, lo[0]:hi[0] + 1] = vmin[0, lo[0]:hi[0] + 1] = first
+            order = np.argsort(first, kind="stable")[:2]
+            top[0, :len(order)] = order + lo[0]
             r = 1
         if r < len(block):
-            _dp_rows(block[r:], block[r - 1] if r else prev_row, t0 + r, lo, hi, graph.valid,
-                     graph.advance_ok, skip, graph.in_ptr, graph.in_src, graph.in_cost, freeze,
-                     settings.jump_penalty, settings.jump_distance_weight, moves.seg_id,
-                     moves.seg_len, moves.large_jump, graph.nxt, V, Vn, vmin, hmin, codes, cut_src)
-        prev_row = block[-1]
-    path, total = _backtrack(codes, V, graph.in_ptr, graph.in_src, graph.advance_ok.shape[1], cut_src)
+            par = _dp_rows(block[r:], block[r - 1] if r else prev_row, t0 + r, lo, hi, offsets,
+                           adv_mask, skip, graph.in_ptr, graph.in_src,
+                           graph.in_cost, freeze, np.float32(settings.jump_penalty),
+                           np.float32(settings.jump_distance_weight), moves.seg_id,
+                           moves.seg_len.astype(np.float32), np.float32(moves.large_jump),
+                           graph.nxt, V, vmin, hmin, top, par, codes, cut_src, shift, chunks)
+        prev_row = block[-1].copy()  # not a view: the block's memory can go
+    path, last = _backtrack(codes, offsets, lo, hi, V[par], graph.in_ptr, graph.in_src,
+                            graph.advance_ok.shape[1], cut_src)
+    total = float(last) + float(shift.sum())
     if not np.isfinite(total):
         raise MatchError("no path through the source satisfies the constraints (pins or "
                          "exclusions leave no way to play, or max_freeze is too small)")

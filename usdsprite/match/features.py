@@ -97,11 +97,11 @@ def pose_features(seq: SkeletonSequence, settings: MatchSettings) -> PoseFeature
     lu, lv = np.hypot(u[..., 0], u[..., 1]), np.hypot(v[..., 0], v[..., 1])
     mask = ok[:, pairs].all(axis=2) & (lu > 1e-6) & (lv > 1e-6)
     with np.errstate(invalid="ignore", divide="ignore"):
-        cross = u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
-        dot = (u * v).sum(axis=-1)
-        theta = np.arctan2(cross, dot)
+        norm = lu * lv
+        cos = (u * v).sum(axis=-1) / norm
+        sin = (u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]) / norm
         rho = np.log(lv / lu)
-    values = np.stack([np.cos(theta), np.sin(theta), np.sqrt(settings.ratio_weight) * rho], axis=-1)
+    values = np.stack([cos, sin, np.sqrt(settings.ratio_weight) * rho], axis=-1)
     values = np.where(mask[..., None], values, 0.0)
     usable = (mask & (weights > 0)).sum(axis=1) >= max(settings.min_terms, 1)
     return PoseFeatures(values, mask, weights, usable)
@@ -124,17 +124,24 @@ def cost_reference(fa: PoseFeatures, fb: PoseFeatures, settings: MatchSettings) 
     return out
 
 
-def embed(feat: PoseFeatures, settings: MatchSettings, side: str) -> np.ndarray:
+def embed(feat: PoseFeatures, settings: MatchSettings, side: str, compact: bool = False) -> np.ndarray:
     """``float32 (F, 5P)`` vectors whose products give the cost (see :func:`cost_block`).
 
     With ``a = w m (|f|^2 - c/2)``: left ``[a, m, -2 w m f]``, right ``[m, a, m f]``, so
-    ``left_i . right_j = sum_p w m_i m_j (d_p - c)``.
+    ``left_i . right_j = sum_p w m_i m_j (d_p - c)``. When no pair is missing in either
+    sequence, ``compact`` sums the first two blocks to one column each (3P + 2 wide).
     """
     m = feat.mask.astype(np.float64)
     w = feat.weights[None, :]
     sq = (feat.values ** 2).sum(axis=-1)
     a = w * m * (sq - settings.missing_cost / 2)
     f = feat.values * m[..., None]
+    if compact:
+        one = np.ones((len(m), 1))
+        a = a.sum(axis=1, keepdims=True)
+        parts = ([a, one, (-2 * w[..., None] * f).reshape(len(m), -1)] if side == "left"
+                 else [one, a, f.reshape(len(m), -1)])
+        return np.ascontiguousarray(np.concatenate(parts, axis=1), dtype=np.float32)
     if side == "left":
         parts = [a, m, (-2 * w[..., None] * f).reshape(len(m), -1)]
     else:

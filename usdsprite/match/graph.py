@@ -222,8 +222,8 @@ def _incoming(n, dep, land, cost, cap):
     dep, land, cost = dep[keep], land[keep], cost[keep]
     order = np.lexsort((dep, land))
     dep, land, cost = dep[order], land[order], cost[order]
-    ptr = np.searchsorted(land, np.arange(n + 1)).astype(np.int64)
-    return ptr, dep.astype(np.int64), cost.astype(np.float64)
+    ptr = np.searchsorted(land, np.arange(n + 1)).astype(np.int32)
+    return ptr, dep.astype(np.int32), cost.astype(np.float32)
 
 
 def source_cost(graph: SourceGraph, a: int, b: np.ndarray, weights: np.ndarray,

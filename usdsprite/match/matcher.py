@@ -12,9 +12,12 @@ The pipeline (pure numpy and numba; no pxr):
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit, prange
+from threadpoolctl import threadpool_limits
 
 import usdsprite
 from usdsprite.core.skeleton import SkeletonSequence
@@ -26,7 +29,8 @@ from usdsprite.match.graph import SourceGraph, build_graph
 from usdsprite.match.settings import MatchSettings
 from usdsprite.match.stats import remap_stats
 
-BLOCK_ROWS = 256
+BLOCK_ROWS = 1024
+BLAS_THREADS = os.cpu_count() or 1
 
 
 @dataclass(frozen=True)
@@ -88,18 +92,42 @@ def _check_inputs(source: SkeletonSequence, target: SkeletonSequence) -> None:
             f"({target.n_joints}); import both onto the same skeleton")
 
 
+@njit(parallel=True, cache=True)
+def _range_costs(left, right, offset, scale, lo, hi, flat, t0, t1, out):
+    for r in prange(t1 - t0):
+        t = t0 + r
+        for s in range(lo[t], hi[t] + 1):
+            if flat[t]:
+                out[r, s] = 0.0
+                continue
+            v = offset
+            for e in range(left.shape[1]):
+                v += left[t, e] * right[s, e]
+            out[r, s] = max(v * scale, 0.0)
+
+
 class _Costs:
     """Pose costs of target frames against source frames, computed on demand in blocks."""
 
-    def __init__(self, tfeat: PoseFeatures, graph: SourceGraph, settings: MatchSettings):
-        self.left = embed(tfeat, settings, "left")
+    def __init__(self, tfeat: PoseFeatures, sfeat: PoseFeatures, settings: MatchSettings):
+        compact = bool(tfeat.mask.all() and sfeat.mask.all())
+        self.left = embed(tfeat, settings, "left", compact)
+        self.right = embed(sfeat, settings, "right", compact)
         self.flat = ~tfeat.usable
-        self.graph = graph
         self.weights = tfeat.weights
         self.settings = settings
+        # the constant and the scale of cost_block folded in, so one product gives the cost
+        total = float(self.weights.sum())
+        self.left_scaled = np.ascontiguousarray(np.concatenate(
+            [self.left / total, np.full((len(self.left), 1), settings.missing_cost)], axis=1),
+            dtype=np.float32)
+        self.right_one = np.ascontiguousarray(np.concatenate(
+            [self.right, np.ones((len(self.right), 1), np.float32)], axis=1))
 
-    def block(self, t0: int, t1: int, s0: int = 0, s1: int | None = None) -> np.ndarray:
-        out = cost_block(self.left[t0:t1], self.graph.right[s0:s1], self.weights, self.settings)
+    def block(self, t0: int, t1: int) -> np.ndarray:
+        """``float32 (t1 - t0, S)`` pose costs (may dip a rounding error below 0)."""
+        with threadpool_limits(BLAS_THREADS):  # only for the product itself (see match)
+            out = self.left_scaled[t0:t1] @ self.right_one.T
         out[self.flat[t0:t1]] = 0.0  # no usable joints: let the time model decide
         return out
 
@@ -107,15 +135,30 @@ class _Costs:
         for t0 in range(0, n, BLOCK_ROWS):
             yield t0, self.block(t0, min(n, t0 + BLOCK_ROWS))
 
+    def range_rows(self, lo: np.ndarray, hi: np.ndarray):
+        """Like :meth:`rows`, but each row holds only the costs a bounded pass reads: its
+        own range and the next row's (for the cut's distance term); the rest is garbage."""
+        n = len(lo)
+        total = float(self.weights.sum())
+        buf = np.empty((min(n, BLOCK_ROWS), self.right.shape[0]), dtype=np.float32)
+        a = np.minimum(lo, np.append(lo[1:], lo[-1]))
+        b = np.maximum(hi, np.append(hi[1:], hi[-1]))
+        for t0 in range(0, n, BLOCK_ROWS):
+            t1 = min(n, t0 + BLOCK_ROWS)
+            _range_costs(self.left, self.right, self.settings.missing_cost * total, 1.0 / total,
+                         a, b, self.flat, t0, t1, buf)
+            yield t0, buf[:t1 - t0]
+
     def at(self, t: np.ndarray, s: np.ndarray) -> np.ndarray:
         total = float(self.weights.sum())
-        dots = (self.left[t].astype(np.float64) * self.graph.right[s].astype(np.float64)).sum(axis=1)
+        dots = (self.left[t].astype(np.float64) * self.right[s].astype(np.float64)).sum(axis=1)
         out = np.maximum((dots + self.settings.missing_cost * total) / total, 0.0)
         out[self.flat[t]] = 0.0
         return out.astype(np.float32)
 
 
-def _refine(path, costs: _Costs, graph: SourceGraph, pinned, weights, settings, lo0, hi0):
+def _refine(path, costs: _Costs, graph: SourceGraph, pinned, weights, settings, lo0, hi0,
+            segments, ids):
     """Match again with each target run held inside its source movement.
 
     One Viterbi pass over the whole target: target frame t may only show frames of the
@@ -123,8 +166,6 @@ def _refine(path, costs: _Costs, graph: SourceGraph, pinned, weights, settings, 
     inside one movement costs ``large_jump_penalty`` times its length over the
     movement's length on top.
     """
-    segments = movements.movement_segments(graph, weights, settings)
-    ids = movements.segment_ids(segments, graph.n_frames)
     runs = movements.runs_of(path, ids, settings.min_run, graph.advance_ok, settings.max_skip)
     lo, hi = lo0.copy(), hi0.copy()
     for t0, t1, m in runs:
@@ -134,8 +175,8 @@ def _refine(path, costs: _Costs, graph: SourceGraph, pinned, weights, settings, 
     inside = ids >= 0
     seg_len[inside] = segments[ids[inside], 1] - segments[ids[inside], 0] + 1
     moves = Movements(ids, seg_len, settings.large_jump_penalty)
-    refined, _ = viterbi(costs.rows(len(path)), len(path), graph, settings, lo, hi, moves)
-    return refined, segments, ids
+    refined, _ = viterbi(costs.range_rows(lo, hi), len(path), graph, settings, lo, hi, moves)
+    return refined
 
 
 def _run_table(path, ids, segments, frames_src, frames_tgt):
@@ -161,6 +202,14 @@ def match(source: SkeletonSequence, target: SkeletonSequence,
     RemapResult
     """
     _check_inputs(source, target)
+    # The pose costs come from BLAS and the search from numba's threads: BLAS threads left
+    # spinning after a product would take the cores from the search, so BLAS gets its
+    # threads only while it multiplies.
+    with threadpool_limits(1):
+        return _match(source, target, settings)
+
+
+def _match(source: SkeletonSequence, target: SkeletonSequence, settings: MatchSettings) -> RemapResult:
     sfeat = pose_features(source, settings)
     tfeat = pose_features(target, settings)
     graph = build_graph(source.frames, sfeat, settings)
@@ -174,7 +223,7 @@ def match(source: SkeletonSequence, target: SkeletonSequence,
     n_t, n_s = target.n_frames, graph.n_frames
     lo, hi = np.zeros(n_t, np.int64), np.full(n_t, n_s - 1, np.int64)
     pinned = pin_bounds(settings, target.frames, source.frames, graph.valid, lo, hi)
-    costs = _Costs(tfeat, graph, settings)
+    costs = _Costs(tfeat, sfeat, settings)
     weights = sfeat.weights
     path0, _ = viterbi(costs.rows(n_t), n_t, graph, settings, lo, hi)
 
@@ -184,7 +233,7 @@ def match(source: SkeletonSequence, target: SkeletonSequence,
     segments = movements.movement_segments(graph, weights, settings)
     ids = movements.segment_ids(segments, graph.n_frames)
     if settings.refine:
-        path, segments, ids = _refine(path0, costs, graph, pinned, weights, settings, lo, hi)
+        path = _refine(path0, costs, graph, pinned, weights, settings, lo, hi, segments, ids)
         passes["refine"] = _pass_summary(path, path0, costs, source.frames, settings)
         runs = movements.runs_of(path, ids, 1)
         fixed = pinned

@@ -60,16 +60,19 @@ def _split_piece(q, a, b, min_len):
     smooth = seg.copy()
     if len(seg) >= 3:
         smooth[1:-1] = (seg[:-2] + seg[1:-1] + seg[2:]) / 3
-    peaks = [i for i in range(1, len(smooth) - 1)
-             if smooth[i] > smooth[i - 1] and smooth[i] >= smooth[i + 1]]
-    peaks.sort(key=lambda i: (-smooth[i], i))
+    inner = smooth[1:-1]
+    peaks = np.flatnonzero((inner > smooth[:-2]) & (inner >= smooth[2:])) + 1
+    peaks = peaks[np.lexsort((peaks, -smooth[peaks]))]  # highest first
+    blocked = np.zeros(b - a + 2, dtype=bool)  # cut positions, relative to a
+    blocked[:min_len] = True
+    blocked[max(0, b + 2 - a - min_len):] = True
     cuts: list[int] = []
     for i in peaks:
-        cut = a + i + 1  # a new movement starts after the costly move
-        if cut - a < min_len or b + 1 - cut < min_len:
+        rel = i + 1  # a new movement starts after the costly move a + i -> a + i + 1
+        if blocked[rel]:
             continue
-        if all(abs(cut - c) >= min_len for c in cuts):
-            cuts.append(cut)
+        cuts.append(a + rel)
+        blocked[max(0, rel - min_len + 1):rel + min_len] = True
     bounds = [a] + sorted(cuts) + [b + 1]
     return [(bounds[i], bounds[i + 1] - 1) for i in range(len(bounds) - 1)]
 

@@ -53,7 +53,7 @@ class MatchSettings:
         "(so a freeze costs more the longer it lasts)", default=0.2)
     max_freeze: int = _doc(
         "most repeats of one source frame in a row (1-7): a frame is shown at most "
-        "max_freeze + 1 times running", default=6)
+        "max_freeze + 1 times running", default=2)
     jump_penalty: float = _doc(
         "fixed cost of a jump (any move that is not a hold or a forward step)", default=1.0)
     jump_distance_weight: float = _doc(
@@ -61,7 +61,8 @@ class MatchSettings:
         "have followed the departure", default=1.0)
     jump_candidates: int = _doc(
         "landing frames considered per departure: the source frames whose poses are nearest "
-        "to the frame that would follow it, each the best in its neighbourhood", default=8)
+        "to the frame that would follow it, each the best in its neighbourhood; 0 leaves "
+        "jumps to cuts alone, which is 2-3 times faster on long sources", default=0)
     jump_search_stride: int = _doc(
         "landing places are searched on every n-th source frame and then refined to the best "
         "frame around each (0: 1 for sources up to 6000 frames, else ceil(frames / 6000))",
