@@ -48,20 +48,156 @@ INF = np.inf
 F32_INF = np.float32(np.inf)
 
 
+@njit(inline="always")
+def _top2(v, c0, c1):
+    """The two lowest entries of v[c0:c1] (indices; -1 when missing)."""
+    t1, t2 = -1, -1
+    for s in range(c0, c1):
+        m = v[s]
+        if t1 < 0 or m < v[t1]:
+            t2 = t1
+            t1 = s
+        elif t2 < 0 or m < v[t2]:
+            t2 = s
+    return t1, t2
+
+
+@njit(inline="always")
+def _find2(v, c0, c1, m1, m2):
+    """Indices of the values m1 <= m2 (the two lowest) in v[c0:c1], first occurrences."""
+    t1, t2 = -1, -1
+    for s in range(c0, c1):
+        x = v[s]
+        if t1 < 0 and x == m1:
+            t1 = s
+        elif t2 < 0 and x == m2:
+            t2 = s
+        if t1 >= 0 and t2 >= 0:
+            break
+    if t1 >= 0 and m1 == F32_INF:
+        t1 = -1
+    return t1, t2 if m2 < F32_INF else -1
+
+
+@njit(cache=True, fastmath={"nsz", "contract"})
+def _fused_row(c0, c1, cr, cp, vo, ho, base, alt, b1, cut_penalty, cut_weight, adv_pen,
+               Vo, Vn, vn, hn, freeze_cost, codes, code_base):
+    """One chunk of a row for max_skip = 3, max_freeze = 2 and no graph jumps: the same
+    recurrence as the general passes in :func:`_dp_rows`, fused and branch-free so that
+    it vectorises (the candidates are compared in the same order, so ties break alike).
+    States 0-2 need ``c0 >= 3`` (the caller sends chunks with them to the general passes).
+    Returns the chunk's two lowest values."""
+    p0, p1, p2 = adv_pen[0], adv_pen[1], adv_pen[2]
+    f1, f2 = freeze_cost[1], freeze_cost[2]
+    m1 = F32_INF  # the two lowest values of the chunk, tracked branch-free
+    m2 = F32_INF
+    for s in range(c0, c1):
+        best = (alt if s == b1 else np.float32(0.0)) + cut_penalty + cut_weight * cp[s]
+        code = np.int32(CUT_CODE)
+        v = (vo[s - 1] - base) + p0[s]
+        take = np.int32(v < best)
+        best = min(best, v)
+        code += take * (np.int32(ho[s - 1]) - code)
+        v = (vo[s - 2] - base) + p1[s]
+        take = np.int32(v < best)
+        best = min(best, v)
+        code += take * (np.int32(ho[s - 2]) + 1 - code)
+        v = (vo[s - 3] - base) + p2[s]
+        take = np.int32(v < best)
+        best = min(best, v)
+        code += take * (np.int32(ho[s - 3]) + 2 - code)
+        codes[code_base + s] = np.uint8(code)
+        c = cr[s]
+        v0 = best + c
+        v1 = (Vo[0, s] - base) + f1 + c
+        v2 = (Vo[1, s] - base) + f2 + c
+        Vn[0, s] = v0
+        Vn[1, s] = v1
+        Vn[2, s] = v2
+        m = v0
+        h = np.int32(0)
+        take = np.int32(v1 < m)
+        m = min(m, v1)
+        h += take * (32 - h)
+        take = np.int32(v2 < m)
+        m = min(m, v2)
+        h += take * (64 - h)
+        vn[s] = m
+        hn[s] = np.uint8(h)
+        m2 = min(m2, max(m1, m))
+        m1 = min(m1, m)
+    return m1, m2
+
+
+@njit(cache=True)
+def _general_row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut_penalty, cut_weight, adv_pen,
+                 in_ptr, in_src, in_cost, seg_id, seg_len, large_jump, nxt, Vo, Vn, vn, hn,
+                 freeze_cost, codes, code_base, arrive, move, plain):
+    """States c0..c1-1 of a row, any settings: the recurrence pass by pass."""
+    n_h = Vn.shape[0]
+    # arrivals at h = 0: a cut, the advances, then the graph's jumps
+    for s in range(c0, c1):
+        arrive[s] = (alt if s == b1 else np.float32(0.0)) + cut_penalty + cut_weight * cp[s]
+        move[s] = CUT_CODE
+    if large_jump > 0:
+        for s in range(c0, c1):
+            sp = b1 if s != b1 else b2
+            if sp >= 0 and seg_id[sp] == seg_id[s] and seg_id[s] >= 0:
+                arrive[s] += large_jump * abs(s - nxt[sp]) / seg_len[s]
+    for k in range(1, adv_pen.shape[0] + 1):
+        pen = adv_pen[k - 1]
+        for s in range(max(c0, k), c1):
+            v = (vo[s - k] - base) + pen[s]
+            take = np.int32(v < arrive[s])
+            arrive[s] = min(arrive[s], v)
+            move[s] += take * (np.int32(ho[s - k]) + (k - 1) - move[s])
+    if not plain:
+        n_adv = adv_pen.shape[0]
+        for s in range(c0, c1):
+            e0 = in_ptr[s]
+            for e in range(e0, in_ptr[s + 1]):
+                sp = in_src[e]
+                v = (vo[sp] - base) + in_cost[e]
+                if large_jump > 0 and seg_id[sp] == seg_id[s] and seg_id[s] >= 0:
+                    v += large_jump * abs(s - nxt[sp]) / seg_len[s]
+                if v < arrive[s]:
+                    arrive[s] = v
+                    move[s] = np.int32(ho[sp]) + n_adv + e - e0
+    # the new row: h = 0 from the arrivals, h > 0 from the holds
+    for s in range(c0, c1):
+        v0 = arrive[s] + cr[s]
+        Vn[0, s] = v0
+        vn[s] = v0
+        hn[s] = 0
+        codes[code_base + s] = np.uint8(move[s])
+    for h in range(1, n_h):
+        f = freeze_cost[h]
+        for s in range(c0, c1):
+            vh = (Vo[h - 1, s] - base) + f + cr[s]
+            Vn[h, s] = vh
+            take = np.uint8(vh < vn[s])
+            vn[s] = min(vn[s], vh)
+            hn[s] += take * (np.uint8(32 * h) - hn[s])
+
+
 @njit(parallel=True, cache=True)
-def _dp_rows(costs, prev_row, t0, lo, hi, offsets, adv_mask, skip_cost, in_ptr, in_src,
-             in_cost, freeze_cost, cut_penalty, cut_weight, seg_id, seg_len, large_jump, nxt,
-             V, vmin, hmin, top, par, codes, cut_src, shift, n_chunks):
+def _dp_rows(costs, prev_row, t0, lo, hi, offsets, adv_pen, in_ptr, in_src, in_cost,
+             freeze_cost, cut_penalty, cut_weight, seg_id, seg_len, large_jump, nxt,
+             V, vmin, hmin, top, par, codes, arrive, move, cut_src, shift, n_chunks):
     """Rows t0 .. t0 + len(costs) - 1. ``V[par]`` holds row t0 - 1; returns the new parity.
 
     Values are float32 and kept small: each row is stored minus the best value of the
     row before (``shift[t]`` records it; the true value is the running sum). ``top[par]``
-    holds the two best states of each chunk of the row before. Each buffer
+    holds the two best states of each chunk of the row before; ``arrive`` and ``move``
+    are scratch for the best arrival at each state and its code. The passes over a chunk
+    are kept branch-free where they can be, so that they vectorise. Backpointer codes are ``32 * h' + move`` and the ``h``
+    of each state is kept pre-multiplied by 32 in ``hmin``. Each buffer
     of ``V`` / ``vmin`` is +inf outside the range of the row last written into it, so
     only the states lo[t]..hi[t] of each row are visited.
     """
     n_h = V.shape[1]
-    n_adv = len(skip_cost)
+    plain = large_jump == 0 and in_ptr[len(in_ptr) - 1] == 0
+    fused = plain and adv_pen.shape[0] == 3 and n_h == 3  # the default settings
     for r in range(costs.shape[0]):
         t = t0 + r
         old, new = par, 1 - par
@@ -98,50 +234,23 @@ def _dp_rows(costs, prev_row, t0, lo, hi, offsets, adv_mask, skip_cost, in_ptr, 
         for ch in prange(n_chunks):
             c0 = a + ch * span // n_chunks
             c1 = a + (ch + 1) * span // n_chunks
-            t1, t2 = -1, -1
-            for s in range(c0, c1):
-                c = costs[r, s]  # +inf where the source frame is not valid
-                before = prev_row[s] if r == 0 else costs[r - 1, s]
-                best = (alt if s == b1 else np.float32(0.0)) + cut_penalty + cut_weight * before
-                if large_jump > 0 and b1 >= 0:
-                    sp = b1 if s != b1 else b2
-                    if sp >= 0 and seg_id[sp] == seg_id[s] and seg_id[s] >= 0:
-                        best += large_jump * abs(s - nxt[sp]) / seg_len[s]
-                code = CUT_CODE
-                m = adv_mask[s]
-                for k in range(1, n_adv + 1):
-                    if m & (1 << (k - 1)):
-                        v = (vo[s - k] - base) + skip_cost[k - 1]
-                        if v < best:
-                            best = v
-                            code = (np.int64(ho[s - k]) << 5) | (k - 1)
-                e0 = in_ptr[s]
-                for e in range(e0, in_ptr[s + 1]):
-                    sp = in_src[e]
-                    v = (vo[sp] - base) + in_cost[e]
-                    if large_jump > 0 and seg_id[sp] == seg_id[s] and seg_id[s] >= 0:
-                        v += large_jump * abs(s - nxt[sp]) / seg_len[s]
-                    if v < best:
-                        best = v
-                        code = (np.int64(ho[sp]) << 5) | (n_adv + e - e0)
-                codes[code_base + s] = code
-                v0 = best + c
-                Vn[0, s] = v0
-                mn = v0
-                mh = 0
-                for h in range(1, n_h):
-                    vh = (Vo[h - 1, s] - base) + freeze_cost[h] + c
-                    Vn[h, s] = vh
-                    if vh < mn:
-                        mn = vh
-                        mh = h
-                vn[s] = mn
-                hn[s] = np.int8(mh)
-                if t1 < 0 or mn < vn[t1]:
-                    t2 = t1
-                    t1 = s
-                elif t2 < 0 or mn < vn[t2]:
-                    t2 = s
+            cr = costs[r]
+            cp = prev_row if r == 0 else costs[r - 1]
+            split = min(max(c0, 3), c1) if fused else c1  # states 0-2: no fused advances
+            if c0 < split:
+                _general_row(c0, split, cr, cp, vo, ho, base, alt, b1, b2, cut_penalty,
+                             cut_weight, adv_pen, in_ptr, in_src, in_cost, seg_id, seg_len,
+                             large_jump, nxt, Vo, Vn, vn, hn, freeze_cost, codes, code_base,
+                             arrive, move, plain)
+            m1 = m2 = F32_INF
+            if split < c1:
+                m1, m2 = _fused_row(split, c1, cr, cp, vo, ho, base, alt, b1, cut_penalty,
+                                    cut_weight, adv_pen, Vo, Vn, vn, hn, freeze_cost, codes,
+                                    code_base)
+            if split == c0:
+                t1, t2 = _find2(vn, c0, c1, m1, m2)
+            else:
+                t1, t2 = _top2(vn, c0, c1)
             top[new, 2 * ch] = t1
             top[new, 2 * ch + 1] = t2
         par = new
@@ -243,14 +352,16 @@ def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSetting
     n_h = settings.max_freeze + 1
     V = np.full((2, n_h, n_src), np.inf, dtype=np.float32)
     vmin = np.full((2, n_src), np.inf, dtype=np.float32)
-    hmin = np.zeros((2, n_src), dtype=np.int8)
+    hmin = np.zeros((2, n_src), dtype=np.uint8)  # 32 * h, as in the codes
+    arrive = np.empty(n_src, dtype=np.float32)
+    move = np.empty(n_src, dtype=np.int32)
     offsets = np.concatenate([[0], np.cumsum(hi - lo + 1)]).astype(np.int64)
     codes = np.empty(int(offsets[-1]), dtype=np.uint8)  # every visited state writes its code
     cut_src = np.full((n_target, 2), -1, dtype=np.int64)
     shift = np.zeros(n_target, dtype=np.float64)
     freeze = freeze_costs(settings).astype(np.float32)
     skip = graph.skip_costs(settings).astype(np.float32)
-    adv_mask = (graph.advance_ok * (1 << np.arange(graph.advance_ok.shape[1]))).sum(axis=1).astype(np.int16)
+    adv_pen = np.where(graph.advance_ok.T, skip[:, None], np.float32(np.inf)).astype(np.float32)
     chunks = 4 * numba.get_num_threads()
     top = np.full((2, 2 * chunks), -1, dtype=np.int64)
     par = 0
@@ -268,11 +379,12 @@ def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSetting
             r = 1
         if r < len(block):
             par = _dp_rows(block[r:], block[r - 1] if r else prev_row, t0 + r, lo, hi, offsets,
-                           adv_mask, skip, graph.in_ptr, graph.in_src,
+                           adv_pen, graph.in_ptr, graph.in_src,
                            graph.in_cost, freeze, np.float32(settings.jump_penalty),
                            np.float32(settings.jump_distance_weight), moves.seg_id,
                            moves.seg_len.astype(np.float32), np.float32(moves.large_jump),
-                           graph.nxt, V, vmin, hmin, top, par, codes, cut_src, shift, chunks)
+                           graph.nxt, V, vmin, hmin, top, par, codes, arrive, move, cut_src,
+                           shift, chunks)
         prev_row = block[-1].copy()  # not a view: the block's memory can go
     path, last = _backtrack(codes, offsets, lo, hi, V[par], graph.in_ptr, graph.in_src,
                             graph.advance_ok.shape[1], cut_src)
