@@ -49,34 +49,14 @@ F32_INF = np.float32(np.inf)
 
 
 @njit(inline="always")
-def _top2(v, c0, c1):
-    """The two lowest entries of v[c0:c1] (indices; -1 when missing)."""
-    t1, t2 = -1, -1
+def _find(v, c0, c1, value, skip):
+    """The first index in c0..c1-1 other than ``skip`` where ``v`` equals a finite ``value``."""
+    if not value < F32_INF:
+        return -1
     for s in range(c0, c1):
-        m = v[s]
-        if t1 < 0 or m < v[t1]:
-            t2 = t1
-            t1 = s
-        elif t2 < 0 or m < v[t2]:
-            t2 = s
-    return t1, t2
-
-
-@njit(inline="always")
-def _find2(v, c0, c1, m1, m2):
-    """Indices of the values m1 <= m2 (the two lowest) in v[c0:c1], first occurrences."""
-    t1, t2 = -1, -1
-    for s in range(c0, c1):
-        x = v[s]
-        if t1 < 0 and x == m1:
-            t1 = s
-        elif t2 < 0 and x == m2:
-            t2 = s
-        if t1 >= 0 and t2 >= 0:
-            break
-    if t1 >= 0 and m1 == F32_INF:
-        t1 = -1
-    return t1, t2 if m2 < F32_INF else -1
+        if v[s] == value and s != skip:
+            return s
+    return -1
 
 
 @njit(cache=True, fastmath={"nsz", "contract"})
@@ -183,43 +163,35 @@ def _general_row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut_penalty, cut_wei
 @njit(parallel=True, cache=True)
 def _dp_rows(costs, prev_row, t0, lo, hi, offsets, adv_pen, in_ptr, in_src, in_cost,
              freeze_cost, cut_penalty, cut_weight, seg_id, seg_len, large_jump, nxt,
-             V, vmin, hmin, top, par, codes, arrive, move, cut_src, shift, n_chunks):
+             V, vmin, hmin, best2, par, codes, arrive, move, cut_src, shift, n_chunks):
     """Rows t0 .. t0 + len(costs) - 1. ``V[par]`` holds row t0 - 1; returns the new parity.
 
     Values are float32 and kept small: each row is stored minus the best value of the
-    row before (``shift[t]`` records it; the true value is the running sum). ``top[par]``
-    holds the two best states of each chunk of the row before; ``arrive`` and ``move``
-    are scratch for the best arrival at each state and its code. The passes over a chunk
-    are kept branch-free where they can be, so that they vectorise. Backpointer codes are ``32 * h' + move`` and the ``h``
-    of each state is kept pre-multiplied by 32 in ``hmin``. Each buffer
-    of ``V`` / ``vmin`` is +inf outside the range of the row last written into it, so
-    only the states lo[t]..hi[t] of each row are visited.
+    row before (``shift[t]`` records it; the true value is the running sum). ``best2``
+    holds the best and second-best state of the row before (the departures of cuts).
+    ``arrive`` and ``move`` are scratch for the best arrival at each state and its code.
+    Backpointer codes are ``32 * h' + move``, and the ``h`` of each state is kept
+    pre-multiplied by 32 in ``hmin``. Each buffer of ``V`` / ``vmin`` is +inf outside the
+    range of the row last written into it, so only the states lo[t]..hi[t] of each row
+    are visited. The passes over a chunk are branch-free where they can be, so that they
+    vectorise; each chunk reports its two lowest values and the row's two best states
+    are then looked up in at most two chunks.
     """
     n_h = V.shape[1]
     plain = large_jump == 0 and in_ptr[len(in_ptr) - 1] == 0
     fused = plain and adv_pen.shape[0] == 3 and n_h == 3  # the default settings
+    low = np.empty((n_chunks, 2), dtype=np.float32)
     for r in range(costs.shape[0]):
         t = t0 + r
         old, new = par, 1 - par
         vo, ho = vmin[old], hmin[old]
         Vo, Vn, vn, hn = V[old], V[new], vmin[new], hmin[new]
-        # the best and second-best departures of row t - 1, for cuts, from the chunks' own
-        b1, b2 = -1, -1
-        for q in range(2 * n_chunks):
-            s = top[old, q]
-            if s < 0:
-                continue
-            v = vo[s]
-            if b1 < 0 or v < vo[b1] or (v == vo[b1] and s < b1):
-                if s != b1:
-                    b2 = b1
-                b1 = s
-            elif s != b1 and (b2 < 0 or v < vo[b2] or (v == vo[b2] and s < b2)):
-                b2 = s
+        b1, b2 = best2[0], best2[1]
         cut_src[t, 0] = b1
         cut_src[t, 1] = b2
         base = vo[b1] if b1 >= 0 else np.float32(0.0)
         alt = (vo[b2] if b2 >= 0 else F32_INF) - base
+        cut = cut_penalty if b1 >= 0 else F32_INF  # no finite state to cut from
         shift[t] = base
         # buffer `new` last held row t - 2: clear what that row had outside row t's range
         if t >= 2 and (lo[t - 2] < lo[t] or hi[t - 2] > hi[t]):
@@ -237,22 +209,36 @@ def _dp_rows(costs, prev_row, t0, lo, hi, offsets, adv_pen, in_ptr, in_src, in_c
             cr = costs[r]
             cp = prev_row if r == 0 else costs[r - 1]
             split = min(max(c0, 3), c1) if fused else c1  # states 0-2: no fused advances
+            m1 = m2 = F32_INF
             if c0 < split:
-                _general_row(c0, split, cr, cp, vo, ho, base, alt, b1, b2, cut_penalty,
+                _general_row(c0, split, cr, cp, vo, ho, base, alt, b1, b2, cut,
                              cut_weight, adv_pen, in_ptr, in_src, in_cost, seg_id, seg_len,
                              large_jump, nxt, Vo, Vn, vn, hn, freeze_cost, codes, code_base,
                              arrive, move, plain)
-            m1 = m2 = F32_INF
+                for s in range(c0, split):
+                    m2 = min(m2, max(m1, vn[s]))
+                    m1 = min(m1, vn[s])
             if split < c1:
-                m1, m2 = _fused_row(split, c1, cr, cp, vo, ho, base, alt, b1, cut_penalty,
+                f1, f2 = _fused_row(split, c1, cr, cp, vo, ho, base, alt, b1, cut,
                                     cut_weight, adv_pen, Vo, Vn, vn, hn, freeze_cost, codes,
                                     code_base)
-            if split == c0:
-                t1, t2 = _find2(vn, c0, c1, m1, m2)
-            else:
-                t1, t2 = _top2(vn, c0, c1)
-            top[new, 2 * ch] = t1
-            top[new, 2 * ch + 1] = t2
+                m2 = min(min(m2, f2), max(m1, f1))
+                m1 = min(m1, f1)
+            low[ch, 0] = m1
+            low[ch, 1] = m2
+        # the two best states of this row: the lowest values, then where they are
+        k1 = 0
+        for ch in range(1, n_chunks):
+            if low[ch, 0] < low[k1, 0]:
+                k1 = ch
+        k2, v2 = k1, low[k1, 1]
+        for ch in range(n_chunks):
+            if ch != k1 and low[ch, 0] < v2:
+                k2, v2 = ch, low[ch, 0]
+        best2[0] = _find(vn, a + k1 * span // n_chunks, a + (k1 + 1) * span // n_chunks,
+                         low[k1, 0], -1)
+        best2[1] = _find(vn, a + k2 * span // n_chunks, a + (k2 + 1) * span // n_chunks,
+                         v2, best2[0])
         par = new
     return par
 
@@ -363,7 +349,7 @@ def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSetting
     skip = graph.skip_costs(settings).astype(np.float32)
     adv_pen = np.where(graph.advance_ok.T, skip[:, None], np.float32(np.inf)).astype(np.float32)
     chunks = 4 * numba.get_num_threads()
-    top = np.full((2, 2 * chunks), -1, dtype=np.int64)
+    best2 = np.full(2, -1, dtype=np.int64)
     par = 0
     prev_row = None
     masked = not graph.valid.all()
@@ -375,7 +361,8 @@ def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSetting
             first = block[0, lo[0]:hi[0] + 1]
             V[0, 0, lo[0]:hi[0] + 1] = vmin[0, lo[0]:hi[0] + 1] = first
             order = np.argsort(first, kind="stable")[:2]
-            top[0, :len(order)] = order + lo[0]
+            order = order[np.isfinite(first[order])]
+            best2[:len(order)] = order + lo[0]
             r = 1
         if r < len(block):
             par = _dp_rows(block[r:], block[r - 1] if r else prev_row, t0 + r, lo, hi, offsets,
@@ -383,7 +370,7 @@ def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSetting
                            graph.in_cost, freeze, np.float32(settings.jump_penalty),
                            np.float32(settings.jump_distance_weight), moves.seg_id,
                            moves.seg_len.astype(np.float32), np.float32(moves.large_jump),
-                           graph.nxt, V, vmin, hmin, top, par, codes, arrive, move, cut_src,
+                           graph.nxt, V, vmin, hmin, best2, par, codes, arrive, move, cut_src,
                            shift, chunks)
         prev_row = block[-1].copy()  # not a view: the block's memory can go
     path, last = _backtrack(codes, offsets, lo, hi, V[par], graph.in_ptr, graph.in_src,
