@@ -38,6 +38,16 @@ def walking(n, seed=0, phase=0.0, speed=1.0):
     return SkeletonSequence(HUMAN15, np.arange(n), pos, np.ones((n, 15)), np.ones((n, 15), bool), 30, (800, 800))
 
 
+def test_compact_embedding_gives_the_same_cost():
+    from usdsprite.match.features import cost_block, embed
+    s = MatchSettings()
+    a, b = pose_features(random_poses(6, 1), s), pose_features(random_poses(8, 2), s)
+    full = cost_block(embed(a, s, "left"), embed(b, s, "right"), a.weights, s)
+    compact = cost_block(embed(a, s, "left", True), embed(b, s, "right", True), a.weights, s)
+    assert embed(a, s, "left", True).shape[1] == 3 * 17 + 2
+    np.testing.assert_allclose(compact, full, atol=2e-5)
+
+
 def test_human_skeleton_has_17_adjacent_pairs():
     pairs = limb_pairs(HUMAN15)
     assert len(pairs) == 17
@@ -94,7 +104,8 @@ def test_joint_weights_match_only_the_upper_body():
 
 
 def _setup(n_src=6, n_tgt=4, seed=0, **kw):
-    s = MatchSettings(jump_candidates=3, movement_min_length=2, **kw)
+    kw.setdefault("jump_candidates", 3)
+    s = MatchSettings(movement_min_length=2, **kw)
     src = random_poses(n_src, seed)
     tgt = random_poses(n_tgt, seed + 50)
     sf, tf = pose_features(src, s), pose_features(tgt, s)
@@ -107,10 +118,16 @@ def _fast(costs, graph, s):
     return viterbi([(0, costs.astype(np.float32))], len(costs), graph, s)
 
 
-@pytest.mark.parametrize("seed", range(6))
-def test_dp_is_optimal_against_brute_force(seed):
-    s, _, _, graph, costs = _setup(6, 4, seed, hold_penalty=0.1, freeze_penalty=0.2, max_freeze=2,
-                                   jump_penalty=0.3)
+# jump_candidates=0 with max_skip=3, max_freeze=2 runs the fused kernel; others the general one
+KERNELS = [dict(jump_candidates=0, max_freeze=2), dict(jump_candidates=3, max_freeze=2),
+           dict(jump_candidates=0, max_freeze=3, max_skip=2)]
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+@pytest.mark.parametrize("seed", range(4))
+def test_dp_is_optimal_against_brute_force(seed, kernel):
+    s, _, _, graph, costs = _setup(6, 4, seed, hold_penalty=0.1, freeze_penalty=0.2,
+                                   jump_penalty=0.3, **kernel)
     costs = costs.astype(np.float32).astype(np.float64)
     brute = min((path_cost(p, costs, graph, s), p) for p in itertools.product(range(6), repeat=4))
     path, total = _fast(costs, graph, s)
@@ -121,9 +138,10 @@ def test_dp_is_optimal_against_brute_force(seed):
     assert list(path) == ref_path
 
 
-@pytest.mark.parametrize("seed", range(4))
-def test_fast_and_reference_dp_agree_on_larger_inputs(seed):
-    s, _, _, graph, costs = _setup(40, 25, seed + 10)
+@pytest.mark.parametrize("kernel", KERNELS)
+@pytest.mark.parametrize("seed", range(3))
+def test_fast_and_reference_dp_agree_on_larger_inputs(seed, kernel):
+    s, _, _, graph, costs = _setup(40, 25, seed + 10, **kernel)
     costs = costs.astype(np.float32).astype(np.float64)
     path, total = _fast(costs, graph, s)
     ref_path, ref_total = reference_path(costs, graph, s)

@@ -1,0 +1,125 @@
+"""The remap as USD (schema, value clips) and JSON; the match command."""
+
+import json
+
+import numpy as np
+import pytest
+from pxr import Usd, UsdSkel
+
+from conftest import SAMPLES
+from usdsprite import errors
+from usdsprite.formats.remap import read_remap_stage
+from usdsprite.formats.usdcheck import check_file, usd_validation_problems
+from usdsprite.formats.usdskel import read_skeleton_stage
+
+WALK, HOP = SAMPLES / "mocap" / "131_01.bvh", SAMPLES / "mocap" / "131_03.bvh"
+
+
+@pytest.fixture(scope="module")
+def stages(tmp_path_factory):
+    from usdsprite.cli import main
+    d = tmp_path_factory.mktemp("remap")
+    assert main(["-q", "import", "bvh", str(WALK), "-o", str(d / "src.usda"), "--fps", "30"]) == 0
+    assert main(["-q", "import", "bvh", str(HOP), "-o", str(d / "tgt.usda"), "--fps", "24",
+                 "--first-frame", "1001", "--view", "three-quarter"]) == 0
+    return d
+
+
+def _match(cli, d, *extra):
+    return cli("match", "--source", d / "src.usda", "--target", d / "tgt.usda", "-o", d / "remap.usda",
+               "--json", d / "remap.json", *extra)
+
+
+def test_match_writes_a_valid_remap_stage(cli, stages):
+    code, out, err = _match(cli, stages)
+    assert code == 0, err
+    assert "jumps" in out and "remap.usda" in out
+    stage = Usd.Stage.Open(str(stages / "remap.usda"))
+    root = stage.GetDefaultPrim()
+    assert root.HasAPI("SpriteRemapAPI")
+    assert usd_validation_problems(stage) == []
+    assert check_file(stages / "remap.usda") == []
+    remap = read_remap_stage(stages / "remap.usda")
+    target, _ = read_skeleton_stage(stages / "tgt.usda")
+    source, _ = read_skeleton_stage(stages / "src.usda")
+    np.testing.assert_array_equal(remap.target_frames, target.frames)
+    assert set(remap.source_frames.tolist()) <= set(source.frames.tolist())
+    assert remap.settings["freeze_penalty"] == 0.2 and remap.fps == 24
+    assert "usdsprite match" in (stages / "remap.usda").read_text()  # command line kept
+    assert json.loads(root.GetCustomDataByKey("usdsprite:settings")) == remap.settings
+
+
+def test_retimed_skeleton_plays_the_chosen_frames_at_whole_and_half_frames(cli, stages):
+    assert _match(cli, stages)[0] == 0
+    remap = read_remap_stage(stages / "remap.usda")
+    retimed = Usd.Stage.Open(str(stages / "remap.usda"))
+    src = Usd.Stage.Open(str(stages / "src.usda"))
+    q = UsdSkel.Cache().GetSkelQuery(UsdSkel.Skeleton(retimed.GetPrimAtPath("/Sprite/Skel")))
+    sq = UsdSkel.Cache().GetSkelQuery(UsdSkel.Skeleton(src.GetPrimAtPath("/Sprite/Skel")))
+    conf = retimed.GetPrimAtPath("/Sprite/Skel/Anim").GetAttribute("sprite:confidence")
+    sconf = src.GetPrimAtPath("/Sprite/Skel/Anim").GetAttribute("sprite:confidence")
+    for t, s in zip(remap.target_frames.tolist(), remap.source_frames.tolist()):
+        want = np.array(sq.ComputeJointSkelTransforms(Usd.TimeCode(float(s))))
+        for dt in (0.0, 0.5):
+            got = np.array(q.ComputeJointSkelTransforms(Usd.TimeCode(t + dt)))
+            np.testing.assert_array_equal(got, want, err_msg=f"target {t + dt}, source {s}")
+        assert list(conf.Get(t)) == list(sconf.Get(s))
+
+
+def test_json_remap(cli, stages):
+    assert _match(cli, stages)[0] == 0
+    doc = json.loads((stages / "remap.json").read_text())
+    for key in ("target_frames", "source_frames", "cost", "segments", "settings", "stats"):
+        assert key in doc
+    n = len(doc["target_frames"])
+    assert len(doc["source_frames"]) == len(doc["cost"]) == n
+    assert doc["target_frames"][0] == 1001
+    assert set(doc["stats"]) >= {"jumps", "longest_freeze", "stutters"}
+    assert all(a <= b for a, b in doc["segments"])
+    remap = read_remap_stage(stages / "remap.usda")
+    assert doc["source_frames"] == remap.source_frames.tolist()
+    assert set(doc["stats"]["passes"]) == {"global", "refine", "smooth"}
+
+
+def test_same_inputs_give_identical_outputs(cli, stages):
+    assert _match(cli, stages)[0] == 0
+    first = (stages / "remap.usda").read_bytes(), (stages / "remap.json").read_bytes()
+    assert _match(cli, stages)[0] == 0
+    assert ((stages / "remap.usda").read_bytes(), (stages / "remap.json").read_bytes()) == first
+
+
+def test_every_setting_has_an_option(cli, stages):
+    code, _, err = _match(cli, stages, "--no-refine", "--smoothing-window", "0", "--pin", "1010=40",
+                          "--exclude", "0-5", "--weight", "l_ankle=0", "--jump-candidates", "2",
+                          "--max-freeze", "3")
+    assert code == 0, err
+    remap = read_remap_stage(stages / "remap.usda")
+    assert remap.source_frames[remap.target_frames.tolist().index(1010)] == 40
+    assert (remap.source_frames > 5).all()
+    assert remap.settings["refine"] is False and remap.settings["pins"] == [[1010, 40]]
+    assert remap.settings["joint_weights"] == [["l_ankle", 0.0]]
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--pin", "5=40"], "target frame 5 is not in the target"),
+    (["--pin", "1010=99999"], "source frame 99999 is not in the source"),
+    (["--max-skip", "0"], "max_skip must lie in 1..8"),
+    (["--weight", "tail=0"], "unknown joint 'tail'"),
+])
+def test_bad_match_requests(cli, stages, extra, message):
+    before = (stages / "remap.usda").read_bytes() if (stages / "remap.usda").exists() else None
+    code, _, err = _match(cli, stages, *extra)
+    assert code == errors.EXIT_MATCH, err
+    assert message in err and len(err.strip().splitlines()) == 1
+    after = (stages / "remap.usda").read_bytes() if (stages / "remap.usda").exists() else None
+    assert after == before
+
+
+def test_different_topologies_are_refused(cli, stages, tmp_path):
+    other = tmp_path / "other.usda"
+    text = (stages / "src.usda").read_text()
+    # rename one joint: a different skeleton
+    other.write_text(text.replace('"head/neck/pelvis', '"head/neck/hips').replace('"pelvis"', '"hips"'))
+    code, _, err = cli("match", "--source", other, "--target", stages / "tgt.usda", "-o", tmp_path / "r.usda")
+    assert code == errors.EXIT_MATCH and "skeletons differ" in err
+    assert not (tmp_path / "r.usda").exists()
