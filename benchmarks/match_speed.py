@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import resource
 import statistics
@@ -27,6 +28,16 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 MOCAP = ROOT.parent / "shared" / "data" / "mocap"
 SIZES = {"large": (54000, 9000), "small": (4200, 600)}
+
+
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.machine()
 
 
 def clips():
@@ -97,8 +108,7 @@ def main() -> None:
     if not MOCAP.exists():
         sys.exit(f"needs the shared motion capture at {MOCAP}")
     sizes = ["small"] if args.small_only else ["small", "large"]
-    print(f"machine: {platform.processor() or platform.machine()}, {platform.python_version()}, "
-          f"{__import__('os').cpu_count()} cores")
+    print(f"machine: {cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}")
     results = {}
     for size in sizes:
         for method in ("matcher", "dtw"):
