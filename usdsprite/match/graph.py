@@ -225,8 +225,3 @@ def _incoming(n, dep, land, cost, cap):
     ptr = np.searchsorted(land, np.arange(n + 1)).astype(np.int32)
     return ptr, dep.astype(np.int32), cost.astype(np.float32)
 
-
-def source_cost(graph: SourceGraph, a: int, b: np.ndarray, weights: np.ndarray,
-                settings: MatchSettings) -> np.ndarray:
-    """Pose costs ``D(a, b)`` between source frame ``a`` and frames ``b``."""
-    return cost_block(graph.left[a:a + 1], graph.right[np.asarray(b)], weights, settings)[0]
