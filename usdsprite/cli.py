@@ -206,6 +206,49 @@ def cmd_match(args) -> None:
                                          if st["fallback_frames"] else ""))
 
 
+def _key(text: str) -> tuple[int, str]:
+    frame, sep, path = text.partition("=")
+    try:
+        return int(frame), path
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected FRAME=FILE such as 120=fix.json, got {text!r}") from None
+
+
+def cmd_track(args) -> None:
+    import dataclasses
+    import os
+
+    from usdsprite.track import TrackSettings, summarise_flags, track_footage
+    settings = TrackSettings(window=args.window, levels=args.levels, fb_threshold=args.fb_threshold)
+    progress = None
+    if sys.stderr.isatty() and not args.quiet:
+        from rich.progress import Progress
+        bar = Progress(transient=True)
+        bar.start()
+        task = bar.add_task("tracking", total=None)
+        progress = lambda done: bar.update(task, completed=done)  # noqa: E731
+    try:
+        result = track_footage(args.footage, args.init, args.key or (), args.occluded or (), settings,
+                               args.first_frame, args.fps, args.init_frame, progress)
+    finally:
+        if progress is not None:
+            bar.stop()
+    out_dir = Path(args.output).resolve().parent
+    footage = dataclasses.replace(result.footage, path=os.path.relpath(Path(args.footage).resolve(), out_dir))
+    from usdsprite.formats.usdskel import write_skeleton_stage
+    seq = result.sequence
+    write_skeleton_stage(seq, args.output, footage=footage,
+                         provenance={"command": args.command_line, "track": settings.as_dict()})
+    _say(args, f"wrote {args.output} ({seq.n_frames} frames {seq.frames[0]}-{seq.frames[-1]}, "
+               f"{seq.image_size[0]}x{seq.image_size[1]}, {seq.fps:g} fps)")
+    lines = summarise_flags(result.flagged)
+    if lines:
+        _say(args, "needs a look (lost, or forward-backward error over "
+                   f"{settings.fb_threshold:g} px):")
+        for line in lines:
+            _say(args, f"  {line}")
+
+
 def cmd_demo(args) -> None:
     from usdsprite.demo import run_demo
     run_demo(Path(args.output), say=lambda text: _say(args, text))
@@ -262,6 +305,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", choices=("openpose",), default="openpose")
     p.add_argument("--prefix", help="file name prefix (default: the stage's name)")
     p.set_defaults(func=cmd_export_keypoints)
+
+    p = sub.add_parser("track", help="track the joints through footage into a source skeleton stage")
+    p.add_argument("footage", help="video (mp4, mov, avi, mkv) or image sequence (frame.####.exr, "
+                                   "frame.%%04d.png, frame.$F4.jpg)")
+    p.add_argument("--init", required=True, help="joints on one frame: joints JSON, OpenPose JSON or stage")
+    p.add_argument("--init-frame", type=int, help="the frame INIT shows, if the file does not say")
+    p.add_argument("--key", type=_key, action="append", metavar="FRAME=FILE",
+                   help="a correction: the joints on another frame (repeatable)")
+    p.add_argument("--occluded", action="append", metavar="JOINT:FIRST-LAST",
+                   help="frames where a joint (or, without JOINT:, the body) is hidden (repeatable)")
+    p.add_argument("-o", "--output", required=True, help="source skeleton stage to write")
+    p.add_argument("--first-frame", type=int, default=0, help="number of a video's first frame")
+    p.add_argument("--fps", type=_positive, help="frame rate (default: the video's, or 24)")
+    p.add_argument("--window", type=int, default=21, help="Lucas-Kanade window, pixels")
+    p.add_argument("--levels", type=int, default=3, help="pyramid levels")
+    p.add_argument("--fb-threshold", type=_positive, default=1.0,
+                   help="forward-backward error that flags a joint, pixels")
+    p.set_defaults(func=cmd_track)
 
     p = sub.add_parser("match", help="pick a source frame for every target frame")
     p.add_argument("--source", required=True, help="source skeleton stage (from footage)")

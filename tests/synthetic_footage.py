@@ -1,0 +1,88 @@
+"""Synthetic footage with known joints: a textured stick figure driven by real motion capture.
+
+Every limb is a textured band and every joint a textured disk; each moves rigidly
+with the skeleton (placed with sub-pixel affine warps), over a textured static
+background, drawn far to near, so limbs really pass in front of each other. The
+true joint positions and, per frame and joint, whether something nearer covers
+the joint's centre are returned with the frames.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from usdsprite.core.projection import OrbitCamera, project_orbit, to_y_up, _view_basis
+from usdsprite.core.skeleton import HUMAN15
+
+RADIUS = 14  # joint disks, pixels
+WIDTH = 22  # limb bands, pixels
+
+
+def _texture(rng, h, w, scale):
+    noise = rng.uniform(0, 255, (h // scale + 2, w // scale + 2)).astype(np.float32)
+    tex = cv2.resize(noise, (w, h), interpolation=cv2.INTER_CUBIC)
+    fine = rng.uniform(-40, 40, (h, w)).astype(np.float32)
+    return np.clip(tex + cv2.GaussianBlur(fine, (3, 3), 0), 0, 255).astype(np.uint8)
+
+
+def render(points3d: np.ndarray, size=(1920, 1080), azimuth=35.0, seed=0):
+    """Frames ``uint8 (F, H, W)``, true joints ``(F, 15, 2)`` and covered flags ``(F, 15)``."""
+    rng = np.random.default_rng(seed)
+    w, h = size
+    cam = OrbitCamera(azimuth=azimuth, elevation=5, image_size=size, margin=0.1)
+    px = project_orbit(points3d, cam)
+    depth = (to_y_up(points3d, "Y") @ _view_basis(cam.azimuth, cam.elevation).T)[..., 2]
+    background = _texture(rng, h, w, 24) // 4 + 40  # dim and coarse: the figure stands out
+    limb_tex = [_texture(rng, WIDTH * 2, 160, 6) for _ in range(len(HUMAN15.limbs))]
+    joint_tex = [_texture(rng, 2 * RADIUS + 4, 2 * RADIUS + 4, 3) for _ in range(15)]
+    disk = np.zeros((2 * RADIUS + 4, 2 * RADIUS + 4), np.uint8)
+    cv2.circle(disk, (RADIUS + 2, RADIUS + 2), RADIUS, 255, -1, lineType=cv2.LINE_AA)
+    frames = np.empty((len(px), h, w), np.uint8)
+    covered = np.zeros((len(px), 15), bool)
+    for f in range(len(px)):
+        img = background.copy()
+        ids = np.full((h, w), -1, np.int16)
+        limb_z = [depth[f, [a, b]].mean() for a, b in HUMAN15.limbs]
+        items = [(z, "limb", k) for k, z in enumerate(limb_z)]
+        # a joint's disk lies on the limbs it joins: just nearer than the nearest of them
+        items += [(max([depth[f, j]] + [limb_z[k] for k, (a, b) in enumerate(HUMAN15.limbs)
+                                        if j in (a, b)]) + 1e-6, "joint", j) for j in range(15)]
+        for _, kind, k in sorted(items):  # far (low z) first: the camera looks down -z
+            if kind == "limb":
+                a, b = HUMAN15.limbs[k]
+                p, q = px[f, a], px[f, b]
+                d = q - p
+                length = max(np.hypot(*d), 1.0)
+                u = d / length
+                n = np.array([-u[1], u[0]])
+                tex = limb_tex[k]
+                # texture x along the limb (scaled to its length), y across it
+                src = np.float32([[0, 0], [tex.shape[1], 0], [0, tex.shape[0]]])
+                dst = np.float32([p - n * WIDTH, p + d - n * WIDTH, p + n * WIDTH])
+                mask_src = np.full(tex.shape, 255, np.uint8)
+            else:
+                c = px[f, k]
+                tex, mask_src = joint_tex[k], disk
+                o = RADIUS + 2
+                src = np.float32([[0, 0], [1, 0], [0, 1]])
+                dst = np.float32([c - o, c - o + [1, 0], c - o + [0, 1]])
+            lo = np.floor(dst.min(axis=0) - 2 * WIDTH).astype(int)
+            hi = np.ceil(dst.max(axis=0) + 2 * WIDTH + (tex.shape[1] if kind == "limb" else 0)).astype(int)
+            x0, y0 = max(lo[0], 0), max(lo[1], 0)
+            x1, y1 = min(hi[0], w), min(hi[1], h)
+            if x1 <= x0 or y1 <= y0:
+                continue
+            M = cv2.getAffineTransform(src, dst - np.float32([x0, y0]))
+            patch = cv2.warpAffine(tex, M, (x1 - x0, y1 - y0), flags=cv2.INTER_LINEAR)
+            alpha = cv2.warpAffine(mask_src, M, (x1 - x0, y1 - y0), flags=cv2.INTER_LINEAR)
+            roi = img[y0:y1, x0:x1]
+            a = alpha.astype(np.float32) / 255
+            roi[:] = (roi * (1 - a) + patch * a + 0.5).astype(np.uint8)
+            ids[y0:y1, x0:x1][alpha > 128] = (100 + k) if kind == "joint" else k
+        for j in range(15):
+            x, y = np.rint(px[f, j]).astype(int)
+            if 0 <= x < w and 0 <= y < h:
+                covered[f, j] = ids[y, x] != 100 + j
+        frames[f] = img
+    return frames, px, covered

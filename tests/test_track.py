@@ -1,0 +1,215 @@
+"""Tracking: synthetic footage with known joints, the real treadmill clips, footage reading, bad input."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from conftest import SAMPLES, shared_path
+from synthetic_footage import render
+from usdsprite import errors
+from usdsprite.core.skeleton import HUMAN15
+from usdsprite.errors import InputError
+from usdsprite.formats.footage import open_footage
+from usdsprite.formats.usdskel import read_skeleton_stage
+from usdsprite.track import parse_occlusion, track_footage
+from usdsprite.track.lk import TrackSettings, fill_occlusion, track
+
+TREADMILL = {"27": ("27_Tennage_Hooligan.mp4", 3), "32": ("32_SCUBA_Diver.mp4", 4),
+             "95": ("95_Collapsing.mp4", 9)}
+
+
+@pytest.fixture(scope="module")
+def synthetic():
+    from usdsprite.formats.bvh import read_bvh
+    from usdsprite.match.evaluation import joints15
+    pts = joints15(read_bvh(SAMPLES / "mocap" / "131_01.bvh").resampled(60))[:300]
+    return render(pts, size=(1920, 1080), azimuth=35.0)
+
+
+def _events(covered):
+    """(joint, first, last) of every stretch where something covers a joint."""
+    out = []
+    for j in range(covered.shape[1]):
+        t = 0
+        while t < len(covered):
+            if covered[t, j]:
+                u = t
+                while u + 1 < len(covered) and covered[u + 1, j]:
+                    u += 1
+                out.append((j, t, u))
+                t = u + 1
+            else:
+                t += 1
+    return out
+
+
+@pytest.mark.slow
+def test_synthetic_1080p_figure(synthetic):
+    frames, truth, covered = synthetic
+    assert frames.shape == (300, 1080, 1920)
+    tracks = track(list(frames), {0: truth[0]})
+    err = np.linalg.norm(tracks.positions - truth, axis=2)
+    assert np.median(err) <= 1.5
+    # the forward-backward and window checks flag limbs passing in front of joints
+    events = _events(covered)
+    assert len(events) >= 10
+    hit = sum(tracks.flagged[max(0, a - 2):b + 3, j].any() for j, a, b in events)
+    assert hit >= 0.6 * len(events)
+    assert tracks.flagged[covered].mean() >= 2.5 * tracks.flagged[~covered].mean()
+
+
+@pytest.mark.slow
+def test_synthetic_keys_fix_drift_on_both_sides(synthetic):
+    frames, truth, _ = synthetic
+    alone = track(list(frames), {0: truth[0]})
+    keyed = track(list(frames), {0: truth[0], 150: truth[150], 299: truth[299]})
+    e_alone = np.linalg.norm(alone.positions - truth, axis=2)
+    e_keyed = np.linalg.norm(keyed.positions - truth, axis=2)
+    assert np.percentile(e_keyed, 90) < 0.5 * np.percentile(e_alone, 90)
+    assert np.median(e_keyed[100:150]) <= np.median(e_alone[100:150]) + 0.1  # before the key too
+
+
+def test_translation_is_tracked_to_a_tenth_of_a_pixel():
+    rng = np.random.default_rng(0)
+    tex = cv2.GaussianBlur(rng.uniform(0, 255, (400, 600)).astype(np.float32), (5, 5), 1.5)
+    frames, truth = [], []
+    for t in range(20):
+        shift = np.array([1.7 * t, 0.6 * t])
+        M = np.float32([[1, 0, shift[0]], [0, 1, shift[1]]])
+        frames.append(np.clip(cv2.warpAffine(tex, M, (600, 400)), 0, 255).astype(np.uint8))
+        truth.append(np.array([[200.0, 150.0], [300.0, 200.0]]) + shift)
+    truth = np.array(truth)
+    tr = track(frames, {0: truth[0]})
+    assert np.abs(tr.positions - truth).max() < 0.1
+    back = track(frames, {19: truth[19]})  # tracked backwards from the last frame
+    assert np.abs(back.positions - truth).max() < 0.1
+
+
+def test_occlusions_are_interpolated_from_both_sides():
+    t = np.arange(40, dtype=float)
+    pos = np.zeros((40, 1, 2))
+    pos[:, 0, 0] = 0.05 * t ** 2
+    pos[:, 0, 1] = 3 * t
+    blocked = np.zeros((40, 1), bool)
+    blocked[15:25] = True
+    bad = pos.copy()
+    bad[15:25] = 999.0
+    filled = fill_occlusion(bad, 0, 15, 24, 6, blocked)
+    np.testing.assert_allclose(filled, pos[15:25, 0], atol=1e-6)  # a quadratic is exact
+
+
+def test_occlusion_spec():
+    assert parse_occlusion("l_wrist:120-135") == ([HUMAN15.index("l_wrist")], 120, 135)
+    assert parse_occlusion("7-9") == (list(range(15)), 7, 9)
+    with pytest.raises(InputError, match="unknown joint 'tail'"):
+        parse_occlusion("tail:1-4")
+    with pytest.raises(InputError, match="ends before it starts"):
+        parse_occlusion("l_wrist:9-4")
+
+
+def _write_sequence(folder, frames, pattern="plate.{:04d}.png", first=1001):
+    folder.mkdir(exist_ok=True)
+    for i, img in enumerate(frames):
+        cv2.imwrite(str(folder / pattern.format(first + i)), img)
+
+
+def _joints_json(path, frame, pos):
+    path.write_text(json.dumps({"frame": frame, "joints": {n: [float(x), float(y)]
+                                                          for n, (x, y) in zip(HUMAN15.names, pos)}}))
+    return path
+
+
+@pytest.mark.parametrize("pattern", ["plate.####.png", "plate.%04d.png", "plate.$F4.png"])
+def test_image_sequence_patterns_keep_their_numbers(synthetic, tmp_path, cli, pattern):
+    frames, truth, _ = synthetic
+    small = [cv2.resize(f, (960, 540)) for f in frames[:12]]
+    _write_sequence(tmp_path / "plates", small)
+    init = _joints_json(tmp_path / "init.json", 1001, truth[0] / 2)
+    code, out, err = cli("track", tmp_path / "plates" / pattern, "--init", init, "-o", tmp_path / "src.usda")
+    assert code == 0, err
+    seq, footage = read_skeleton_stage(tmp_path / "src.usda")
+    assert list(seq.frames) == list(range(1001, 1013))
+    assert footage.frame_range == (1001, 1012) and footage.resolution == (960, 540)
+    assert footage.path.endswith(pattern)
+    assert np.median(np.linalg.norm(seq.positions - truth[:12] / 2, axis=2)) < 1.0
+
+
+def test_video_numbering_and_keys(synthetic, tmp_path, cli):
+    frames, truth, _ = synthetic
+    path = tmp_path / "clip.avi"
+    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 25, (960, 540), False)
+    for f in frames[:30]:
+        vw.write(cv2.resize(f, (960, 540)))
+    vw.release()
+    init = _joints_json(tmp_path / "init.json", 100, truth[0] / 2)
+    key = _joints_json(tmp_path / "key.json", None, truth[20] / 2)
+    code, out, err = cli("track", path, "--init", init, "--first-frame", "100", "--key",
+                         f"120={key}", "--occluded", "l_wrist:110-112", "-o", tmp_path / "src.usda")
+    assert code == 0, err
+    seq, footage = read_skeleton_stage(tmp_path / "src.usda")
+    assert list(seq.frames[[0, -1]]) == [100, 129] and seq.fps == 25
+    np.testing.assert_allclose(seq.positions[20], truth[20] / 2, atol=1 / 256)
+    lw = HUMAN15.index("l_wrist")
+    assert not seq.visible[10:13, lw].any() and seq.visible[13, lw]
+    assert (seq.confidence[10:13, lw] == pytest.approx(0.3))
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize("clip", sorted(TREADMILL))
+def test_treadmill_against_the_detector(clip, tmp_path):
+    """Initialised from the first detection and given a key every 8 frames (the walker's arms
+    and legs cross every step), the tracked joints agree with OpenPose."""
+    from usdsprite.importers import import_openpose
+    video, lag = TREADMILL[clip]
+    root = shared_path("video", "treadmill")
+    det = import_openpose(root / f"openpose_json_{clip}", fps=23.976, image_size=(720, 720))
+    keys = []
+    for i in range(8, 90 - lag, 8):
+        if not det.missing[i].any():
+            keys.append((None, _joints_json(tmp_path / f"k{i}.json", i + lag, det.positions[i])))
+    result = track_footage(root / video, root / f"openpose_json_{clip}" / "000.json", keys=keys,
+                           init_frame=lag, settings=TrackSettings(window=31))
+    seq = result.sequence
+    assert seq.n_frames == 90
+    key_frames = {lag} | {int(json.loads(p.read_text())["frame"]) for _, p in keys}
+    errs = [np.linalg.norm(seq.positions[f + lag] - det.positions[i], axis=1)
+            for i, f in enumerate(det.frames) if f + lag < 90 and f + lag not in key_frames]
+    assert np.nanmedian(np.array(errs)) <= 10.0
+
+
+def _garbage_video(tmp_path):
+    path = tmp_path / "bad.mp4"
+    path.write_bytes(b"\0" * 5000)
+    return path
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda tp: (tp / "none.mp4", None), "does not exist"),
+    (lambda tp: (_garbage_video(tp), None), "cannot open the video|no decodable"),
+    (lambda tp: (tp / "plates" / "plate.####.png", "gap"), "gaps: frames 1003"),
+    (lambda tp: (tp / "plates" / "plate.####.png", "outside"), "lies outside the 960x540 image"),
+    (lambda tp: (tp / "plates" / "plate.####.png", "unknown"), "unknown joint 'tail'"),
+    (lambda tp: (tp / "plates" / "plate.####.png", "keyframe"), "frame 5000 is outside the footage"),
+])
+def test_bad_footage_and_init(synthetic, tmp_path, cli, make, message):
+    frames, truth, _ = synthetic
+    _write_sequence(tmp_path / "plates", [cv2.resize(f, (960, 540)) for f in frames[:6]])
+    footage, case = make(tmp_path)
+    init = _joints_json(tmp_path / "init.json", 1001, truth[0] / 2)
+    argv = ["track", footage, "--init", init, "-o", tmp_path / "out.usda"]
+    if case == "gap":
+        (tmp_path / "plates" / "plate.1003.png").unlink()
+    elif case == "outside":
+        _joints_json(init, 1001, truth[0] / 2 + [2000, 0])
+    elif case == "unknown":
+        doc = json.loads(init.read_text())
+        doc["joints"]["tail"] = [1, 1]
+        init.write_text(json.dumps(doc))
+    elif case == "keyframe":
+        argv += ["--key", f"5000={init}"]
+    code, _, err = cli(*argv)
+    assert code == errors.EXIT_INPUT, err
+    assert len(err.strip().splitlines()) == 1 and __import__("re").search(message, err), err
+    assert not (tmp_path / "out.usda").exists()

@@ -1,0 +1,167 @@
+"""Source skeletons from footage: initial joints, corrections and occlusions in, a skeleton stage out.
+
+``track_footage`` reads the footage (:mod:`usdsprite.formats.footage`), the joints
+the user gave (a joints JSON, an OpenPose JSON or a skeleton stage), tracks them
+(:mod:`usdsprite.track.lk`) and fills the occluded stretches.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from usdsprite.core.footage import Footage
+from usdsprite.core.skeleton import HUMAN15, SkeletonSequence
+from usdsprite.errors import InputError
+from usdsprite.formats.footage import FootageFile, grey_frames, open_footage
+from usdsprite.track.lk import TrackSettings, fill_occlusion, track
+
+__all__ = ["TrackSettings", "TrackResult", "track_footage", "read_joints", "parse_occlusion"]
+
+
+@dataclass(frozen=True)
+class TrackResult:
+    sequence: SkeletonSequence
+    footage: Footage
+    flagged: list[tuple[int, str]]  # (frame, joint) pairs that need a look
+
+
+def read_joints(path, topology=HUMAN15) -> tuple[int | None, np.ndarray]:
+    """Joints on one frame from ``path``: ``{"frame": N, "joints": {name: [x, y]}}``, an
+    OpenPose JSON (frame from the file name) or a skeleton stage (its first frame)."""
+    path = Path(path)
+    if path.suffix.lower() in (".usda", ".usdc", ".usd", ".usdz"):
+        from usdsprite.formats.usdskel import read_skeleton_stage
+        seq, _ = read_skeleton_stage(path)
+        if seq.topology != topology:
+            raise InputError("the stage's skeleton is not the 15-joint one tracking uses", path=path)
+        full = np.flatnonzero(~seq.missing.any(axis=1))
+        if not len(full):
+            raise InputError("no frame of the stage has every joint", path=path)
+        return int(seq.frames[full[0]]), seq.positions[full[0]]
+    from usdsprite.formats.openpose import frame_number, read_json
+    doc = read_json(path)
+    if isinstance(doc, dict) and "people" in doc:
+        from usdsprite.core.keypoints import keypoints_to_joints, layout_spec
+        from usdsprite.formats.openpose import LAYOUTS, _finite_keypoints
+        people = [_finite_keypoints(p.get("pose_keypoints_2d"), path, "pose_keypoints_2d")
+                  for p in doc["people"] if isinstance(p, dict)]
+        people = [p for p in people if len(p) in LAYOUTS]
+        if not people:
+            raise InputError("no person in the OpenPose file", path=path)
+        best = max(people, key=lambda p: p[:, 2].sum())
+        pos, conf = keypoints_to_joints(best, layout_spec(LAYOUTS[len(best)]))
+        lost = [topology.names[j] for j in np.flatnonzero(conf == 0)]
+        if lost:
+            raise InputError(f"joints not detected: {', '.join(lost)}; give them by hand", path=path)
+        return frame_number(path), pos
+    if not isinstance(doc, dict) or not isinstance(doc.get("joints"), dict):
+        raise InputError('expected {"frame": N, "joints": {"head": [x, y], ...}}', path=path)
+    joints = doc["joints"]
+    unknown = sorted(set(joints) - set(topology.names))
+    if unknown:
+        raise InputError(f"unknown joint {unknown[0]!r}; joints are {', '.join(topology.names)}",
+                         path=path)
+    missing = [n for n in topology.names if n not in joints]
+    if missing:
+        raise InputError(f"joints missing: {', '.join(missing)}", path=path)
+    try:
+        pos = np.array([[float(v) for v in joints[n]] for n in topology.names])
+    except (TypeError, ValueError):
+        raise InputError("every joint must be [x, y] in pixels", path=path) from None
+    if pos.shape != (topology.n_joints, 2) or not np.isfinite(pos).all():
+        raise InputError("every joint must be two finite numbers [x, y]", path=path)
+    frame = doc.get("frame")
+    if frame is not None and not isinstance(frame, int):
+        raise InputError(f"'frame' must be a whole number, got {frame!r}", path=path)
+    return frame, pos
+
+
+def parse_occlusion(text: str, topology=HUMAN15) -> tuple[list[int], int, int]:
+    """``"l_wrist:120-135"`` (one joint) or ``"120-135"`` (the whole body) -> joints, first, last."""
+    m = re.fullmatch(r"(?:([A-Za-z_][\w]*):)?(-?\d+)(?:-(-?\d+))?", text.strip())
+    if not m:
+        raise InputError(f"occlusion {text!r}: expected JOINT:FIRST-LAST or FIRST-LAST")
+    name, a, b = m.group(1), int(m.group(2)), int(m.group(3) or m.group(2))
+    if b < a:
+        raise InputError(f"occlusion {text!r}: the range ends before it starts")
+    joints = list(range(topology.n_joints)) if name in (None, "all") else [topology.index(name)]
+    return joints, a, b
+
+
+def _check_inside(pos, size, where):
+    w, h = size
+    out = (pos[:, 0] < 0) | (pos[:, 0] >= w) | (pos[:, 1] < 0) | (pos[:, 1] >= h)
+    if out.any():
+        j = int(np.flatnonzero(out)[0])
+        raise InputError(f"joint {HUMAN15.names[j]!r} at ({pos[j, 0]:g}, {pos[j, 1]:g}) lies outside "
+                         f"the {w}x{h} image", where=where)
+
+
+def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSettings = TrackSettings(),
+                  first_frame: int = 0, fps: float | None = None, init_frame: int | None = None,
+                  progress=None) -> TrackResult:
+    """Track the 15 joints through footage.
+
+    ``init`` and each of ``keys`` are (frame or None, path); a None frame takes the one
+    the file names. ``occluded`` holds ``JOINT:FIRST-LAST`` strings.
+    """
+    foot: FootageFile = open_footage(footage_path, first_frame, fps)
+    index = {f: i for i, f in enumerate(foot.frames)}
+    key_pos: dict[int, np.ndarray] = {}
+    for frame, path in [(init_frame, init), *keys]:
+        named, pos = read_joints(path)
+        frame = frame if frame is not None else named
+        if frame is None:
+            raise InputError("the file does not say which frame it is; give it (--init-frame, "
+                             "or FRAME=FILE for keys)", path=path)
+        if frame not in index:
+            raise InputError(f"frame {frame} is outside the footage ({foot.frames[0]}-{foot.frames[-1]})",
+                             path=path)
+        _check_inside(pos, foot.size, f"@{path}@ frame {frame}")
+        key_pos[index[frame]] = pos
+    occl = [parse_occlusion(o) for o in occluded]
+    for _, a, b in occl:
+        if a < foot.frames[0] or b > foot.frames[-1]:
+            raise InputError(f"occluded range {a}-{b} lies outside the footage "
+                             f"({foot.frames[0]}-{foot.frames[-1]})")
+    frames = [img for _, img in grey_frames(foot)]
+    tracks = track(frames, key_pos, settings, progress)
+    n, n_j = tracks.positions.shape[:2]
+    pos = tracks.positions.copy()
+    conf = np.clip(1.0 - tracks.fb_error / (4 * settings.fb_threshold), 0.1, 1.0)
+    conf[tracks.flagged] = 0.1
+    vis = np.ones((n, n_j), dtype=bool)
+    blocked = np.zeros((n, n_j), dtype=bool)
+    for joints, a, b in occl:
+        blocked[index[a]:index[b] + 1, joints] = True
+    for joints, a, b in occl:
+        for j in joints:
+            pos[index[a]:index[b] + 1, j] = fill_occlusion(tracks.positions, j, index[a], index[b],
+                                                           settings.support, blocked)
+    conf[blocked] = settings.occluded_confidence
+    vis[blocked] = False
+    for k, p in key_pos.items():
+        pos[k], conf[k], vis[k] = p, 1.0, True
+    flagged = tracks.flagged & ~blocked
+    w, h = foot.size
+    pos[..., 0] = np.clip(pos[..., 0], -w, 2 * w)
+    pos[..., 1] = np.clip(pos[..., 1], -h, 2 * h)
+    seq = SkeletonSequence(HUMAN15, foot.frames, pos, conf.astype(np.float32), vis, foot.fps,
+                           foot.size, f"track:{Path(str(footage_path)).name}")
+    record = Footage(str(footage_path), foot.frame_range, foot.size, foot.fps)
+    flags = [(int(foot.frames[i]), HUMAN15.names[j]) for i, j in np.argwhere(flagged)]
+    return TrackResult(seq, record, flags)
+
+
+def summarise_flags(flags: list[tuple[int, str]]) -> list[str]:
+    """``["l_wrist: frames 120-135, 140", ...]``, one line per joint."""
+    from usdsprite.formats.footage import _ranges
+    by_joint: dict[str, list[int]] = {}
+    for frame, joint in flags:
+        by_joint.setdefault(joint, []).append(frame)
+    return [f"{j}: frames {_ranges(sorted(set(fs)))}" for j, fs in by_joint.items()]
+

@@ -1,0 +1,172 @@
+"""Joint tracking through footage: pyramidal Lucas–Kanade with a forward–backward check.
+
+Lucas & Kanade (1981), in OpenCV's pyramidal form (Bouguet 2000). From every
+key frame (the initial joints and each correction) the joints are tracked
+forward and backward to the neighbouring keys; between two keys the two tracks
+are blended linearly, each weighted by its nearness to its own key, so one
+correction fixes drift on both sides. Every step is also tracked back; a
+joint whose back-tracked position misses where it came from by more than
+``fb_threshold`` pixels (Kalal et al. 2010), whose window stops matching (mean
+grey-level difference over ``max_residual``: something passed in front), or that
+OpenCV loses, is flagged.
+
+Occluded stretches given by the user are replaced by a smooth curve through
+several frames on either side, marked not visible, with lowered confidence.
+Pure numpy and OpenCV: no pxr, no OpenImageIO.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from usdsprite.errors import InputError
+
+
+@dataclass(frozen=True)
+class TrackSettings:
+    """How joints are tracked through footage."""
+
+    window: int = dataclasses.field(default=21, metadata={"doc": "Lucas–Kanade window, pixels (odd)"})
+    levels: int = dataclasses.field(default=3, metadata={"doc": "pyramid levels above full resolution"})
+    fb_threshold: float = dataclasses.field(
+        default=1.0, metadata={"doc": "forward–backward error, pixels, above which a joint is flagged"})
+    max_residual: float = dataclasses.field(
+        default=14.0, metadata={"doc": "mean absolute grey-level difference of a tracked window "
+                                       "between two frames above which a joint is flagged"})
+    occluded_confidence: float = dataclasses.field(
+        default=0.3, metadata={"doc": "confidence given to interpolated (occluded) joints"})
+    support: int = dataclasses.field(
+        default=6, metadata={"doc": "frames on each side of an occluded stretch the curve is fitted to"})
+
+    def __post_init__(self):
+        if self.window < 5 or self.window % 2 == 0:
+            raise InputError(f"window must be odd and at least 5, got {self.window}")
+        if not 0 <= self.levels <= 6:
+            raise InputError(f"levels must lie in 0..6, got {self.levels}")
+        if not self.fb_threshold > 0:
+            raise InputError("fb_threshold must be positive")
+        if not self.max_residual > 0:
+            raise InputError("max_residual must be positive")
+        if not 0 < self.occluded_confidence <= 1:
+            raise InputError("occluded_confidence must lie in (0, 1]")
+        if self.support < 1:
+            raise InputError("support must be at least 1")
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class Tracks:
+    """Tracked joints of every frame.
+
+    Attributes
+    ----------
+    positions : float64 (F, J, 2)
+        Pixels, x right, y down.
+    fb_error : float64 (F, J)
+        Forward–backward error of the step that reached each position (0 at keys).
+    flagged : bool (F, J)
+        Joints that need a look: lost, or over the forward–backward threshold.
+    """
+
+    positions: np.ndarray
+    fb_error: np.ndarray
+    flagged: np.ndarray
+
+
+_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
+
+
+def _step(img_a, img_b, pts, settings):
+    """Track ``pts`` from a to b and back: new points, FB error, lost and suspect flags."""
+    win = (settings.window, settings.window)
+    p0 = pts.astype(np.float32).reshape(-1, 1, 2)
+    # (OpenCV 5's Python binding takes images, not the pyramids of buildOpticalFlowPyramid)
+    p1, st1, err = cv2.calcOpticalFlowPyrLK(img_a, img_b, p0, None, winSize=win,
+                                            maxLevel=settings.levels, criteria=_CRITERIA)
+    back, st2, _ = cv2.calcOpticalFlowPyrLK(img_b, img_a, p1, None, winSize=win,
+                                            maxLevel=settings.levels, criteria=_CRITERIA)
+    p1, back = p1.reshape(-1, 2).astype(np.float64), back.reshape(-1, 2).astype(np.float64)
+    fb = np.linalg.norm(back - pts, axis=1)
+    lost = (st1.ravel() == 0) | (st2.ravel() == 0) | ~np.isfinite(p1).all(axis=1)
+    # a window whose content changes (something passes in front) matches badly
+    suspect = lost | (fb > settings.fb_threshold) | (err.ravel() > settings.max_residual)
+    return p1, fb, lost, suspect
+
+
+def _run(frames, start, stop, pts, settings):
+    """Track from index ``start`` towards ``stop`` (exclusive), one frame at a time."""
+    step = 1 if stop > start else -1
+    n = len(frames)
+    out = {}
+    cur = pts.astype(np.float64)
+    for i in range(start + step, stop, step):
+        if not 0 <= i < n:
+            break
+        nxt, fb, lost, suspect = _step(frames[i - step], frames[i], cur, settings)
+        nxt[lost] = cur[lost]  # a lost joint stays where it was last seen
+        out[i] = (nxt, fb, suspect)
+        cur = nxt
+    return out
+
+
+def track(frames: list[np.ndarray], keys: dict[int, np.ndarray], settings: TrackSettings = TrackSettings(),
+          progress=None) -> Tracks:
+    """Track joints through ``frames`` (uint8 grey images) from ``keys`` {frame index: (J, 2)}."""
+    if not keys:
+        raise InputError("tracking needs the joints on at least one frame")
+    n = len(frames)
+    order = sorted(keys)
+    n_j = keys[order[0]].shape[0]
+    pos = np.zeros((n, n_j, 2))
+    fb = np.zeros((n, n_j))
+    flagged = np.zeros((n, n_j), dtype=bool)
+    for k in order:
+        pos[k] = keys[k]
+    bounds = [-1] + order + [n]
+    done = 0
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        fwd = _run(frames, a, b, keys[a], settings) if a >= 0 else {}
+        bwd = _run(frames, b, a, keys[b], settings) if b < n else {}
+        for i in range(a + 1, b):
+            if i in fwd and i in bwd:
+                wf = (b - i) / (b - a)  # nearer its own key, a track is trusted more
+                (pf, ef, lf), (pb, eb, lb) = fwd[i], bwd[i]
+                w = np.where(lf & ~lb, 0.0, np.where(lb & ~lf, 1.0, wf))[:, None]
+                pos[i] = w * pf + (1 - w) * pb
+                fb[i] = w[:, 0] * ef + (1 - w[:, 0]) * eb
+                flagged[i] = np.where(w[:, 0] >= 0.5, lf, lb)  # the track that counts more
+            else:
+                pos[i], fb[i], flagged[i] = fwd.get(i) or bwd[i]
+            done += 1
+            if progress is not None:
+                progress(done)
+    return Tracks(pos, fb, flagged)
+
+
+def fill_occlusion(positions: np.ndarray, joint: int, first: int, last: int, support: int,
+                   blocked: np.ndarray) -> np.ndarray:
+    """Positions of ``joint`` over indices first..last from a curve through up to ``support``
+    usable frames on each side (cubic when there are enough, lower order otherwise)."""
+    n = positions.shape[0]
+    before = [i for i in range(first - 1, -1, -1) if not blocked[i, joint]][:support]
+    after = [i for i in range(last + 1, n) if not blocked[i, joint]][:support]
+    t = np.array(sorted(before + after), dtype=np.float64)
+    if len(t) == 0:
+        raise InputError(f"the whole footage is marked occluded for this joint; nothing to "
+                         "interpolate from")
+    inside = np.arange(first, last + 1, dtype=np.float64)
+    if len(t) == 1:
+        return np.repeat(positions[int(t[0]), joint][None], len(inside), axis=0)
+    deg = min(3, len(t) - 1) if before and after else 1
+    centre = t.mean()
+    out = np.empty((len(inside), 2))
+    for c in range(2):
+        coef = np.polyfit(t - centre, positions[t.astype(int), joint, c], deg)
+        out[:, c] = np.polyval(coef, inside - centre)
+    return out
