@@ -142,13 +142,102 @@ def grey_frames(footage: FootageFile):
         return
     import cv2
 
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)  # "treated as 8UC1"
     cap = cv2.VideoCapture(footage.path)
+    cap.set(cv2.CAP_PROP_CONVERT_RGB, 0)
+    luma = None  # (scale, offset) from the decoder's luma plane to grey, when it gives one
     try:
-        for f in footage.frames:
+        for i, f in enumerate(footage.frames):
             ok, img = cap.read()
             if not ok:
                 raise InputError(f"the video ends at frame {f} of {footage.frames[0]}-"
                                  f"{footage.frames[-1]} (truncated?)", path=footage.path)
-            yield f, cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+            if i == 0:
+                luma = _luma_mapping(footage.path, img)
+                if luma is None:  # not a plain luma plane: decode again, converting
+                    cap.release()
+                    cap = cv2.VideoCapture(footage.path)
+                    ok, img = cap.read()
+            if luma is None:
+                yield f, cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+            else:
+                yield f, cv2.convertScaleAbs(img, alpha=luma[0], beta=luma[1])
     finally:
         cap.release()
+
+
+def _luma_mapping(path: str, raw: np.ndarray):
+    """How OpenCV's unconverted frame maps to grey, or None if it is not a luma plane.
+
+    For 8-bit 4:2:0 video (most H.264) OpenCV hands out the decoder's luma plane when
+    asked not to convert to BGR, which skips the colour conversion and the grey one
+    after it. The plane is usually studio range (16-235); the first frame, decoded
+    both ways, gives the linear map to the converted grey, and any other pixel format
+    (a poor fit) falls back to converting.
+    """
+    import cv2
+
+    if raw is None or raw.ndim != 2 or raw.dtype != np.uint8:
+        return None
+    cap = cv2.VideoCapture(path)
+    ok, bgr = cap.read()
+    cap.release()
+    if not ok or bgr.shape[:2] != raw.shape:
+        return None
+    grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY).ravel()[::97].astype(np.float64)
+    y = raw.ravel()[::97].astype(np.float64)
+    if y.std() < 1:
+        return None
+    scale, offset = np.polyfit(y, grey, 1)
+    if np.abs(scale * y + offset - grey).mean() > 2.0:
+        return None
+    return float(scale), float(offset)
+
+
+class DecodedFrames:
+    """The grey frames of footage as a sequence, decoded by a background thread.
+
+    ``frames[i]`` waits until frame ``i`` is decoded, so tracking starts on the first
+    frames while the rest decode (OpenCV releases the interpreter lock in both). A
+    decoding error is raised to the reader.
+    """
+
+    def __init__(self, footage: FootageFile):
+        import threading
+
+        self._n = len(footage.frames)
+        self._frames: list = []
+        self._error: BaseException | None = None
+        self._cond = threading.Condition()
+        self._thread = threading.Thread(target=self._decode, args=(footage,), daemon=True)
+        self._thread.start()
+
+    def _decode(self, footage):
+        try:
+            for _, img in grey_frames(footage):
+                with self._cond:
+                    self._frames.append(img)
+                    self._cond.notify_all()
+        except BaseException as exc:  # handed to the reader
+            with self._cond:
+                self._error = exc
+                self._cond.notify_all()
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __getitem__(self, i: int) -> np.ndarray:
+        if not 0 <= i < self._n:
+            raise IndexError(i)
+        with self._cond:
+            while len(self._frames) <= i:
+                if self._error is not None:
+                    raise self._error
+                self._cond.wait()
+            return self._frames[i]
+
+    def join(self) -> None:
+        """Wait for the decoder, re-raising its error."""
+        self._thread.join()
+        if self._error is not None:
+            raise self._error

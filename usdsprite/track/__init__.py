@@ -16,7 +16,7 @@ import numpy as np
 from usdsprite.core.footage import Footage
 from usdsprite.core.skeleton import HUMAN15, SkeletonSequence
 from usdsprite.errors import InputError
-from usdsprite.formats.footage import FootageFile, grey_frames, open_footage
+from usdsprite.formats.footage import DecodedFrames, FootageFile, open_footage
 from usdsprite.track.lk import TrackSettings, fill_occlusion, track
 
 __all__ = ["TrackSettings", "TrackResult", "track_footage", "read_joints", "parse_occlusion"]
@@ -128,8 +128,9 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
         if a < foot.frames[0] or b > foot.frames[-1]:
             raise InputError(f"occluded range {a}-{b} lies outside the footage "
                              f"({foot.frames[0]}-{foot.frames[-1]})")
-    frames = [img for _, img in grey_frames(foot)]
+    frames = DecodedFrames(foot)
     tracks = track(frames, key_pos, settings, progress)
+    frames.join()
     n, n_j = tracks.positions.shape[:2]
     pos = tracks.positions.copy()
     conf = np.clip(1.0 - tracks.fb_error / (4 * settings.fb_threshold), 0.1, 1.0)

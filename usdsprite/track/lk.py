@@ -82,16 +82,39 @@ class Tracks:
 _CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
 
 
+#: Largest motion between two frames the crop around the joints allows for, pixels.
+MAX_MOTION = 96
+
+
+def _crop(pts, shape, settings):
+    """The region LK can reach from ``pts``: their bounding box plus the pyramid's reach."""
+    reach = (settings.window // 2 + 2) * 2 ** settings.levels + MAX_MOTION
+    h, w = shape
+    x0 = int(max(0, np.floor(pts[:, 0].min()) - reach))
+    y0 = int(max(0, np.floor(pts[:, 1].min()) - reach))
+    x1 = int(min(w, np.ceil(pts[:, 0].max()) + reach + 1))
+    y1 = int(min(h, np.ceil(pts[:, 1].max()) + reach + 1))
+    return x0, y0, x1, y1
+
+
 def _step(img_a, img_b, pts, settings):
-    """Track ``pts`` from a to b and back: new points, FB error, lost and suspect flags."""
+    """Track ``pts`` from a to b and back: new points, FB error, lost and suspect flags.
+
+    Both images are cropped to what the joints can reach: the pyramids are built on the
+    person, not on the whole frame (the dominant cost on 1080p footage).
+    """
     win = (settings.window, settings.window)
-    p0 = pts.astype(np.float32).reshape(-1, 1, 2)
+    x0, y0, x1, y1 = _crop(pts, img_a.shape, settings)
+    img_a, img_b = img_a[y0:y1, x0:x1], img_b[y0:y1, x0:x1]
+    offset = np.array([x0, y0], dtype=np.float64)
+    p0 = (pts - offset).astype(np.float32).reshape(-1, 1, 2)
     # (OpenCV 5's Python binding takes images, not the pyramids of buildOpticalFlowPyramid)
     p1, st1, err = cv2.calcOpticalFlowPyrLK(img_a, img_b, p0, None, winSize=win,
                                             maxLevel=settings.levels, criteria=_CRITERIA)
     back, st2, _ = cv2.calcOpticalFlowPyrLK(img_b, img_a, p1, None, winSize=win,
                                             maxLevel=settings.levels, criteria=_CRITERIA)
-    p1, back = p1.reshape(-1, 2).astype(np.float64), back.reshape(-1, 2).astype(np.float64)
+    p1 = p1.reshape(-1, 2).astype(np.float64) + offset
+    back = back.reshape(-1, 2).astype(np.float64) + offset
     fb = np.linalg.norm(back - pts, axis=1)
     lost = (st1.ravel() == 0) | (st2.ravel() == 0) | ~np.isfinite(p1).all(axis=1)
     # a window whose content changes (something passes in front) matches badly
@@ -115,9 +138,11 @@ def _run(frames, start, stop, pts, settings):
     return out
 
 
-def track(frames: list[np.ndarray], keys: dict[int, np.ndarray], settings: TrackSettings = TrackSettings(),
+def track(frames, keys: dict[int, np.ndarray], settings: TrackSettings = TrackSettings(),
           progress=None) -> Tracks:
-    """Track joints through ``frames`` (uint8 grey images) from ``keys`` {frame index: (J, 2)}."""
+    """Track joints through ``frames`` (a sequence of uint8 grey images) from ``keys``
+    {frame index: (J, 2)}. Frames are visited in order from each key, so a sequence that
+    decodes on demand (:class:`usdsprite.formats.footage.DecodedFrames`) works too."""
     if not keys:
         raise InputError("tracking needs the joints on at least one frame")
     n = len(frames)
