@@ -27,7 +27,8 @@ def _texture(rng, h, w, scale):
 
 
 def render(points3d: np.ndarray, size=(1920, 1080), azimuth=35.0, seed=0):
-    """Frames ``uint8 (F, H, W)``, true joints ``(F, 15, 2)`` and covered flags ``(F, 15)``."""
+    """Frames ``uint8 (F, H, W)``, true joints ``(F, 15, 2)``, covered flags ``(F, 15)`` and
+    the figure's true masks ``bool (F, H, W)``."""
     rng = np.random.default_rng(seed)
     w, h = size
     cam = OrbitCamera(azimuth=azimuth, elevation=5, image_size=size, margin=0.1)
@@ -40,6 +41,7 @@ def render(points3d: np.ndarray, size=(1920, 1080), azimuth=35.0, seed=0):
     cv2.circle(disk, (RADIUS + 2, RADIUS + 2), RADIUS, 255, -1, lineType=cv2.LINE_AA)
     frames = np.empty((len(px), h, w), np.uint8)
     covered = np.zeros((len(px), 15), bool)
+    masks = np.zeros((len(px), h, w), bool)
     for f in range(len(px)):
         img = background.copy()
         ids = np.full((h, w), -1, np.int16)
@@ -85,4 +87,5 @@ def render(points3d: np.ndarray, size=(1920, 1080), azimuth=35.0, seed=0):
             if 0 <= x < w and 0 <= y < h:
                 covered[f, j] = ids[y, x] != 100 + j
         frames[f] = img
-    return frames, px, covered
+        masks[f] = ids >= 0
+    return frames, px, covered, masks

@@ -47,7 +47,7 @@ def _events(covered):
 
 @pytest.mark.slow
 def test_synthetic_1080p_figure(synthetic):
-    frames, truth, covered = synthetic
+    frames, truth, covered, _ = synthetic
     assert frames.shape == (300, 1080, 1920)
     tracks = track(list(frames), {0: truth[0]})
     err = np.linalg.norm(tracks.positions - truth, axis=2)
@@ -62,7 +62,7 @@ def test_synthetic_1080p_figure(synthetic):
 
 @pytest.mark.slow
 def test_synthetic_keys_fix_drift_on_both_sides(synthetic):
-    frames, truth, _ = synthetic
+    frames, truth, _, _ = synthetic
     alone = track(list(frames), {0: truth[0]})
     keyed = track(list(frames), {0: truth[0], 150: truth[150], 299: truth[299]})
     e_alone = np.linalg.norm(alone.positions - truth, axis=2)
@@ -123,7 +123,7 @@ def _joints_json(path, frame, pos):
 
 @pytest.mark.parametrize("pattern", ["plate.####.png", "plate.%04d.png", "plate.$F4.png"])
 def test_image_sequence_patterns_keep_their_numbers(synthetic, tmp_path, cli, pattern):
-    frames, truth, _ = synthetic
+    frames, truth, _, _ = synthetic
     small = [cv2.resize(f, (960, 540)) for f in frames[:12]]
     _write_sequence(tmp_path / "plates", small)
     init = _joints_json(tmp_path / "init.json", 1001, truth[0] / 2)
@@ -137,7 +137,7 @@ def test_image_sequence_patterns_keep_their_numbers(synthetic, tmp_path, cli, pa
 
 
 def test_video_numbering_and_keys(synthetic, tmp_path, cli):
-    frames, truth, _ = synthetic
+    frames, truth, _, _ = synthetic
     path = tmp_path / "clip.avi"
     vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 25, (960, 540), False)
     for f in frames[:30]:
@@ -194,7 +194,7 @@ def _garbage_video(tmp_path):
     (lambda tp: (tp / "plates" / "plate.####.png", "keyframe"), "frame 5000 is outside the footage"),
 ])
 def test_bad_footage_and_init(synthetic, tmp_path, cli, make, message):
-    frames, truth, _ = synthetic
+    frames, truth, _, _ = synthetic
     _write_sequence(tmp_path / "plates", [cv2.resize(f, (960, 540)) for f in frames[:6]])
     footage, case = make(tmp_path)
     init = _joints_json(tmp_path / "init.json", 1001, truth[0] / 2)
@@ -213,3 +213,34 @@ def test_bad_footage_and_init(synthetic, tmp_path, cli, make, message):
     assert code == errors.EXIT_INPUT, err
     assert len(err.strip().splitlines()) == 1 and __import__("re").search(message, err), err
     assert not (tmp_path / "out.usda").exists()
+
+
+def test_mattes_follow_the_figure(synthetic, tmp_path, cli):
+    frames, truth, _, masks = synthetic
+    small = [cv2.cvtColor(cv2.resize(f, (960, 540)), cv2.COLOR_GRAY2BGR) for f in frames[:8]]
+    _write_sequence(tmp_path / "plates", small)
+    init = _joints_json(tmp_path / "init.json", 1001, truth[0] / 2)
+    code, out, err = cli("track", tmp_path / "plates" / "plate.####.png", "--init", init,
+                         "--matte", tmp_path / "mattes", "-o", tmp_path / "src.usda")
+    assert code == 0, err
+    _, footage = read_skeleton_stage(tmp_path / "src.usda")
+    assert footage.matte_path.endswith("matte.####.png")
+    ious = []
+    for i in range(8):
+        got = cv2.imread(str(tmp_path / "mattes" / f"matte.{1001 + i:04d}.png"), cv2.IMREAD_GRAYSCALE) > 127
+        want = cv2.resize(masks[i].astype(np.uint8), (960, 540), interpolation=cv2.INTER_NEAREST) > 0
+        ious.append((got & want).sum() / (got | want).sum())
+    assert np.median(ious) >= 0.7, ious
+
+
+def test_matte_iou_is_reported(synthetic, tmp_path):
+    """The IoU of GrabCut's matte against the rendered figure, frame by frame (for the log)."""
+    from usdsprite.track.matte import matte
+    frames, truth, _, masks = synthetic
+    ious = []
+    for i in range(0, 300, 60):
+        img = cv2.cvtColor(frames[i], cv2.COLOR_GRAY2BGR)
+        got = matte(img, truth[i], HUMAN15, 40.0) > 0
+        ious.append((got & masks[i]).sum() / (got | masks[i]).sum())
+    print("matte IoU", np.round(ious, 3))
+    assert min(ious) >= 0.6

@@ -235,6 +235,11 @@ def cmd_track(args) -> None:
             bar.stop()
     out_dir = Path(args.output).resolve().parent
     footage = dataclasses.replace(result.footage, path=os.path.relpath(Path(args.footage).resolve(), out_dir))
+    if args.matte:
+        from usdsprite.track import write_mattes
+        pattern = write_mattes(args.footage, result.sequence, args.matte, args.first_frame, args.fps)
+        footage = dataclasses.replace(footage, matte_path=os.path.relpath(Path(pattern).resolve(), out_dir))
+        _say(args, f"wrote mattes {pattern}")
     from usdsprite.formats.usdskel import write_skeleton_stage
     seq = result.sequence
     write_skeleton_stage(seq, args.output, footage=footage,
@@ -316,6 +321,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--occluded", action="append", metavar="JOINT:FIRST-LAST",
                    help="frames where a joint (or, without JOINT:, the body) is hidden (repeatable)")
     p.add_argument("-o", "--output", required=True, help="source skeleton stage to write")
+    p.add_argument("--matte", metavar="DIR", help="also write an alpha matte of the person per frame "
+                                                  "(GrabCut seeded from the skeleton) as DIR/matte.####.png")
     p.add_argument("--first-frame", type=int, default=0, help="number of a video's first frame")
     p.add_argument("--fps", type=_positive, help="frame rate (default: the video's, or 24)")
     p.add_argument("--window", type=int, default=21, help="Lucas-Kanade window, pixels")

@@ -130,6 +130,30 @@ def _oiio_error(buf) -> str:
     return text.strip().splitlines()[0][:200] if text.strip() else "unknown OpenImageIO error"
 
 
+def color_frames(footage: FootageFile):
+    """Yield ``(frame number, uint8 BGR image)`` for every frame, in order."""
+    import cv2
+
+    if footage.kind == "sequence":
+        for f in footage.frames:
+            path = footage.files[f]
+            img = cv2.imread(path, cv2.IMREAD_COLOR) if Path(path).suffix.lower() in _CV2_IMAGES else None
+            if img is None:
+                grey = read_image(path, f)
+                img = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
+            yield f, img
+        return
+    cap = cv2.VideoCapture(footage.path)
+    try:
+        for f in footage.frames:
+            ok, img = cap.read()
+            if not ok:
+                raise InputError(f"the video ends at frame {f} (truncated?)", path=footage.path)
+            yield f, img
+    finally:
+        cap.release()
+
+
 def grey_frames(footage: FootageFile):
     """Yield ``(frame number, uint8 grey image)`` for every frame, in order."""
     if footage.kind == "sequence":

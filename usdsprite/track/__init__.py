@@ -101,6 +101,44 @@ def _check_inside(pos, size, where):
                          f"the {w}x{h} image", where=where)
 
 
+def write_mattes(footage_path, seq: SkeletonSequence, folder, first_frame: int = 0,
+                 fps: float | None = None) -> str:
+    """Write ``folder/matte.####.png``, one alpha matte per frame; return that pattern.
+
+    Each file is written under a temporary name and renamed, so a matte on disk is whole.
+    """
+    import os
+    import tempfile
+
+    import cv2
+
+    from usdsprite.errors import OutputError
+    from usdsprite.formats.footage import color_frames
+    from usdsprite.track.matte import matte
+
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot create the matte folder: {exc.strerror}", path=folder) from None
+    foot = open_footage(footage_path, first_frame, fps)
+    height = np.nanmax(seq.positions[..., 1]) - np.nanmin(seq.positions[..., 1])
+    width = max(6.0, 0.08 * float(height))
+    for i, (frame, img) in enumerate(color_frames(foot)):
+        alpha = matte(img, seq.positions[i], seq.topology, width)
+        target = folder / f"matte.{frame:04d}.png"
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".png", dir=folder)
+        os.close(fd)
+        try:
+            if not cv2.imwrite(tmp, alpha):
+                raise OutputError("cannot write the matte", path=target)
+            os.replace(tmp, target)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+    return str(folder / "matte.####.png")
+
+
 def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSettings = TrackSettings(),
                   first_frame: int = 0, fps: float | None = None, init_frame: int | None = None,
                   progress=None) -> TrackResult:
