@@ -220,6 +220,17 @@ def cmd_track(args) -> None:
 
     from usdsprite.track import TrackSettings, summarise_flags, track_footage
     settings = TrackSettings(window=args.window, levels=args.levels, fb_threshold=args.fb_threshold)
+    keys, occluded = list(args.key or ()), list(args.occluded or ())
+    if args.annotations:
+        from usdsprite.annotate import load_annotations
+        found = load_annotations(args.annotations)
+        if found["init"] is None and not args.init:
+            raise errors.InputError("the annotations have no init.json", path=args.annotations)
+        args.init = args.init or found["init"]
+        keys += [(None, k) for k in found["keys"]]
+        occluded += found["occluded"]
+    if not args.init:
+        raise errors.InputError("give the joints of one frame: --init FILE or --annotations DIR")
     progress = None
     if sys.stderr.isatty() and not args.quiet:
         from rich.progress import Progress
@@ -228,7 +239,7 @@ def cmd_track(args) -> None:
         task = bar.add_task("tracking", total=None)
         progress = lambda done: bar.update(task, completed=done)  # noqa: E731
     try:
-        result = track_footage(args.footage, args.init, args.key or (), args.occluded or (), settings,
+        result = track_footage(args.footage, args.init, keys, occluded, settings,
                                args.first_frame, args.fps, args.init_frame, progress)
     finally:
         if progress is not None:
@@ -252,6 +263,20 @@ def cmd_track(args) -> None:
                    f"{settings.fb_threshold:g} px):")
         for line in lines:
             _say(args, f"  {line}")
+
+
+def cmd_annotate(args) -> None:
+    from usdsprite.annotate.server import Annotator, serve
+    app = Annotator(args.footage, args.output, args.first_frame, args.fps)
+    server = serve(app, args.port)
+    host, port = server.server_address[:2]
+    print(f"annotating {args.footage} ({len(app.footage.frames)} frames): open http://{host}:{port}/ "
+          f"- saves to {args.output}/, then: usdsprite track {args.footage} --annotations {args.output} "
+          "-o SOURCE.usda (Ctrl-C stops)", flush=True)
+    try:
+        server.serve_forever()
+    finally:
+        server.server_close()
 
 
 def cmd_demo(args) -> None:
@@ -314,7 +339,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("track", help="track the joints through footage into a source skeleton stage")
     p.add_argument("footage", help="video (mp4, mov, avi, mkv) or image sequence (frame.####.exr, "
                                    "frame.%%04d.png, frame.$F4.jpg)")
-    p.add_argument("--init", required=True, help="joints on one frame: joints JSON, OpenPose JSON or stage")
+    p.add_argument("--init", help="joints on one frame: joints JSON, OpenPose JSON or stage")
+    p.add_argument("--annotations", metavar="DIR", help="what `usdsprite annotate` saved: init, "
+                                                       "corrections and occlusions")
     p.add_argument("--init-frame", type=int, help="the frame INIT shows, if the file does not say")
     p.add_argument("--key", type=_key, action="append", metavar="FRAME=FILE",
                    help="a correction: the joints on another frame (repeatable)")
@@ -330,6 +357,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fb-threshold", type=_positive, default=1.0,
                    help="forward-backward error that flags a joint, pixels")
     p.set_defaults(func=cmd_track)
+
+    p = sub.add_parser("annotate", help="a page on 127.0.0.1 to click joints and mark occlusions")
+    p.add_argument("footage")
+    p.add_argument("-o", "--output", default="annotations", help="folder to save in (default annotations)")
+    p.add_argument("--port", type=int, default=8765, help="port on 127.0.0.1 (0: any free one)")
+    p.add_argument("--first-frame", type=int, default=0)
+    p.add_argument("--fps", type=_positive)
+    p.set_defaults(func=cmd_annotate)
 
     p = sub.add_parser("match", help="pick a source frame for every target frame")
     p.add_argument("--source", required=True, help="source skeleton stage (from footage)")

@@ -1,0 +1,99 @@
+"""The annotator end to end in headless Chromium (Debian's package), driven by Playwright."""
+
+import json
+import shutil
+import threading
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from usdsprite.core.skeleton import HUMAN15
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="needs Debian's chromium package")
+
+
+@pytest.fixture
+def footage(tmp_path):
+    """A short textured clip (a pattern sliding right) as a PNG sequence, 1001-1010."""
+    rng = np.random.default_rng(0)
+    tex = cv2.GaussianBlur(rng.uniform(0, 255, (360, 700)).astype(np.float32), (7, 7), 2)
+    folder = tmp_path / "plates"
+    folder.mkdir()
+    for i in range(10):
+        img = np.clip(tex[:, 40 - 2 * i:40 - 2 * i + 640], 0, 255).astype(np.uint8)
+        cv2.imwrite(str(folder / f"plate.{1001 + i:04d}.png"), cv2.cvtColor(img, cv2.COLOR_GRAY2BGR))
+    return folder / "plate.####.png"
+
+
+@pytest.fixture
+def server(footage, tmp_path):
+    from usdsprite.annotate.server import Annotator, serve
+    app = Annotator(footage, tmp_path / "notes")
+    srv = serve(app, 0)
+    thread = threading.Thread(target=srv.serve_forever, daemon=True)
+    thread.start()
+    yield f"http://127.0.0.1:{srv.server_address[1]}", tmp_path / "notes"
+    srv.shutdown()
+    srv.server_close()
+
+
+def test_click_joints_mark_occlusion_save_and_track(server, tmp_path, cli, footage):
+    from playwright.sync_api import sync_playwright
+    url, notes = server
+    clicks = [(100 + 25 * i, 60 + 15 * i) for i in range(15)]  # image pixels
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=[
+            "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+            "--disable-background-networking", "--disable-component-update", "--disable-sync"])
+        page = browser.new_page(viewport={"width": 1200, "height": 800})
+        page.goto(url)
+        page.wait_for_selector("body[data-ready='1']")
+        assert page.evaluate("document.getElementById('frameNo').textContent") == "1001"
+        box = page.locator("#view").bounding_box()
+        scale = box["width"] / 640
+        for x, y in clicks:
+            page.mouse.click(box["x"] + x * scale, box["y"] + y * scale)
+        assert page.locator(".joint.done").count() == 15
+        page.click("#useFrame")
+        page.fill("#occFrom", "1004")
+        page.fill("#occTo", "1006")
+        page.select_option("#occJoint", "l_wrist")
+        page.click("#addOcc")
+        page.click("#track")
+        page.wait_for_function("document.getElementById('status').textContent.startsWith('tracked')")
+        # the tracked skeleton follows the pattern sliding right by 2 px a frame
+        page.fill("#scrub", "5")
+        page.dispatch_event("#scrub", "input")
+        tracked = page.evaluate("window.annotator.tracked")
+        png = page.locator("#view").screenshot()
+        browser.close()
+    init = json.loads((notes / "init.json").read_text())
+    assert init["frame"] == 1001
+    got = np.array([init["joints"][n] for n in HUMAN15.names])
+    np.testing.assert_allclose(got, clicks, atol=1.0)
+    assert (notes / "occluded.txt").read_text().split() == ["l_wrist:1004-1006"]
+    pos = np.array(tracked["positions"])
+    lw = HUMAN15.index("l_wrist")
+    others = [j for j in range(15) if j != lw]
+    np.testing.assert_allclose(pos[5, others] - pos[0, others], [[10, 0]] * 14, atol=0.5)
+    assert len(png) > 1000
+    # what the page saved is what `track --annotations` reads
+    code, _, err = cli("track", footage, "--annotations", notes, "-o", tmp_path / "src.usda")
+    assert code == 0, err
+
+
+def test_server_refuses_tracking_without_a_start(server):
+    import urllib.error
+    import urllib.request
+    url, _ = server
+    req = urllib.request.Request(url + "/api/track", data=b"{}", method="POST")
+    with pytest.raises(urllib.error.HTTPError) as info:
+        urllib.request.urlopen(req)
+    assert info.value.code == 400
+    assert "save the joints of one frame first" in info.value.read().decode()
+    info.value.close()
+    with urllib.request.urlopen(url + "/api/frame/1003.jpg") as r:
+        assert r.headers["Content-Type"] == "image/jpeg"
