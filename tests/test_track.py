@@ -1,6 +1,7 @@
 """Tracking: synthetic footage with known joints, the real treadmill clips, footage reading, bad input."""
 
 import json
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -244,3 +245,20 @@ def test_matte_iou_is_reported(synthetic, tmp_path):
         ious.append((got & masks[i]).sum() / (got | masks[i]).sum())
     print("matte IoU", np.round(ious, 3))
     assert min(ious) >= 0.6
+
+
+@pytest.mark.shared
+def test_truncated_video_is_one_line(tmp_path, cli):
+    src = shared_path("video", "treadmill", "27_Tennage_Hooligan.mp4")
+    cut = tmp_path / "cut.mp4"
+    data = src.read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
+    init = shared_path("video", "treadmill", "openpose_json_27", "000.json")
+    import subprocess
+    import sys
+    exe = Path(sys.executable).with_name("usdsprite")  # a real process: FFmpeg writes to fd 2
+    run = subprocess.run([str(exe), "track", str(cut), "--init", str(init), "--init-frame", "3",
+                          "-o", str(tmp_path / "o.usda")], capture_output=True, text=True)
+    assert run.returncode == errors.EXIT_INPUT, run.stderr
+    assert len(run.stderr.strip().splitlines()) == 1 and "cut.mp4" in run.stderr, run.stderr
+    assert not (tmp_path / "o.usda").exists()

@@ -29,3 +29,6 @@ def _announce_schema() -> None:
 
 
 _announce_schema()
+# FFmpeg inside OpenCV prints its own complaints ("moov atom not found") straight to the
+# terminal; usdsprite reports the failure itself, in one line naming the file.
+os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
