@@ -262,3 +262,19 @@ def test_truncated_video_is_one_line(tmp_path, cli):
     assert run.returncode == errors.EXIT_INPUT, run.stderr
     assert len(run.stderr.strip().splitlines()) == 1 and "cut.mp4" in run.stderr, run.stderr
     assert not (tmp_path / "o.usda").exists()
+
+
+def test_init_from_a_skeleton_stage(synthetic, tmp_path, cli):
+    from usdsprite.core.skeleton import SkeletonSequence
+    from usdsprite.formats.usdskel import write_skeleton_stage
+    frames, truth, _, _ = synthetic
+    _write_sequence(tmp_path / "plates", [cv2.resize(f, (960, 540)) for f in frames[:6]])
+    seq = SkeletonSequence(HUMAN15, [1003], truth[2:3] / 2, np.ones((1, 15)), np.ones((1, 15), bool),
+                           24, (960, 540))
+    write_skeleton_stage(seq, tmp_path / "init.usda")
+    code, out, err = cli("track", tmp_path / "plates" / "plate.####.png", "--init", tmp_path / "init.usda",
+                         "-o", tmp_path / "src.usda")
+    assert code == 0, err
+    got, _ = read_skeleton_stage(tmp_path / "src.usda")
+    np.testing.assert_allclose(got.positions[2], truth[2] / 2, atol=1 / 256)
+    assert np.median(np.linalg.norm(got.positions - truth[:6] / 2, axis=2)) < 1.0
