@@ -279,6 +279,13 @@ def cmd_annotate(args) -> None:
         server.server_close()
 
 
+def cmd_render(args) -> None:
+    from usdsprite.render import RenderSettings, render
+    settings = RenderSettings(start=args.start, compression=args.compression, half=not args.float,
+                              transition=args.transition, transition_frames=args.transition_frames)
+    render(args.remap, args.output, settings, args.frames, say=lambda t: _say(args, t))
+
+
 def cmd_demo(args) -> None:
     from usdsprite.demo import run_demo
     run_demo(Path(args.output), say=lambda text: _say(args, text))
@@ -373,6 +380,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", help="also write the remap as JSON here")
     _settings_options(p)
     p.set_defaults(func=cmd_match)
+
+    p = sub.add_parser("render", help="assemble the EXR sequence of a remap from the source footage")
+    p.add_argument("remap", help="remap stage written by `usdsprite match`")
+    p.add_argument("-o", "--output", required=True, help="frame pattern: out/sprite.####.exr, %%04d or $F4")
+    p.add_argument("--start", type=int, default=1001, help="number of the first output frame (1001)")
+    p.add_argument("--frames", type=_range, metavar="FIRST-LAST", help="only these output frames (a farm chunk)")
+    p.add_argument("--compression", help="EXR compression (default: keep an EXR source's, else zip)")
+    p.add_argument("--float", action="store_true", help="32-bit float instead of half when re-encoding")
+    p.add_argument("--transition", choices=("cut", "crossfade"), default="cut", help="at jumps")
+    p.add_argument("--transition-frames", type=int, default=4, help="crossfade length, frames")
+    p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("inspect", help="joints, frames, fps, footage and visibility of a stage")
     p.add_argument("file")

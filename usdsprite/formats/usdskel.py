@@ -287,9 +287,10 @@ def read_footage(prim: Usd.Prim) -> Footage | None:
         raise InputError(f"SpriteFootageAPI without {FOOTAGE_ATTRS['path']}", where=where)
     layer_dir = Path(prim.GetStage().GetRootLayer().realPath).parent
     resolved = asset.resolvedPath or str(layer_dir / asset.path)
+    matte_path = (matte.resolvedPath or str(layer_dir / matte.path)) if matte and matte.path else ""
     try:
         return Footage(resolved, tuple(get("frame_range")), tuple(get("resolution")),
-                       get("fps"), (matte.resolvedPath or matte.path) if matte else "")
+                       get("fps"), matte_path)
     except (TypeError, InputError) as exc:
         raise InputError(f"incomplete footage data: {exc}", where=where) from exc
 

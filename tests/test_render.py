@@ -1,0 +1,180 @@
+"""EXR assembly: outputs read back with the independent OpenEXR package."""
+
+import json
+
+import numpy as np
+import OpenEXR
+import OpenImageIO as oiio
+import pytest
+
+from conftest import shared_path
+from usdsprite import errors
+from usdsprite.core.footage import Footage
+from usdsprite.core.skeleton import HUMAN15, SkeletonSequence
+from usdsprite.formats.remap import read_remap_stage, write_remap_stage
+from usdsprite.formats.usdskel import write_skeleton_stage
+from usdsprite.match import MatchSettings, match
+
+
+def _poses(n, seed):
+    rng = np.random.default_rng(seed)
+    t = np.arange(n)[:, None, None] / 6.0
+    base = rng.uniform(20, 40, (1, 15, 2))
+    pos = base + 8 * np.sin(t + rng.uniform(0, 6, (1, 15, 1)))
+    return SkeletonSequence(HUMAN15, np.arange(1, n + 1), pos, np.ones((n, 15)), np.ones((n, 15), bool),
+                            24, (64, 48))
+
+
+def _plates(folder, n, compression="piz"):
+    folder.mkdir()
+    rng = np.random.default_rng(1)
+    for f in range(1, n + 1):
+        spec = oiio.ImageSpec(64, 48, 4, oiio.HALF)
+        spec.attribute("compression", compression)
+        out = oiio.ImageOutput.create(str(folder / f"plate.{f:04d}.exr"))
+        assert out.open(str(folder / f"plate.{f:04d}.exr"), spec)
+        out.write_image(rng.uniform(0, 1, (48, 64, 4)).astype(np.float32))
+        out.close()
+    return folder / "plate.####.exr"
+
+
+@pytest.fixture
+def shot(tmp_path):
+    pattern = _plates(tmp_path / "plates", 40)
+    source = _poses(40, 0)
+    write_skeleton_stage(source, tmp_path / "src.usda",
+                         footage=Footage("plates/plate.####.exr", (1, 40), (64, 48), 24.0))
+    target = source.take(np.r_[5:15, 30:38]).renumbered(1)
+    write_skeleton_stage(target, tmp_path / "tgt.usda")
+    result = match(source, target, MatchSettings(refine=False))
+    write_remap_stage(result, tmp_path / "src.usda", tmp_path / "tgt.usda", tmp_path / "remap.usda")
+    return tmp_path, pattern
+
+
+def _exr(path):
+    f = OpenEXR.File(str(path))
+    return f.header(), f.channels()
+
+
+def _pixels(path):
+    _, ch = _exr(path)
+    return np.asarray(ch["RGBA"].pixels, dtype=np.float32)
+
+
+def test_pure_retime_copies_pixels_and_stamps_the_header(shot, cli):
+    d, _ = shot
+    code, out, err = cli("render", d / "remap.usda", "-o", d / "out" / "sprite.####.exr")
+    assert code == 0, err
+    remap = read_remap_stage(d / "remap.usda")
+    for k, s in enumerate(remap.source_frames.tolist()):
+        header, _ = _exr(d / "out" / f"sprite.{1001 + k:04d}.exr")
+        assert header["usdsprite:sourceFrame"] == s
+        assert header["usdsprite:targetFrame"] == int(remap.target_frames[k])
+        assert header["compression"] == OpenEXR.PIZ_COMPRESSION
+        assert abs(header["usdsprite:cost"] - float(remap.cost[k])) < 1e-6
+        assert json.loads(header["usdsprite:settings"]) == remap.settings
+        np.testing.assert_array_equal(_pixels(d / "out" / f"sprite.{1001 + k:04d}.exr"),
+                                      _pixels(d / "plates" / f"plate.{s:04d}.exr"))
+    assert "copied without re-encoding" in out
+
+
+def test_resume_chunks_and_recompression(shot, cli):
+    d, _ = shot
+    out = d / "out" / "sprite.%04d.exr"
+    assert cli("render", d / "remap.usda", "-o", out, "--frames", "1001-1005")[0] == 0
+    assert sorted(p.name for p in (d / "out").glob("*.exr"))[-1] == "sprite.1005.exr"
+    code, text, _ = cli("render", d / "remap.usda", "-o", out)
+    assert code == 0 and "5 already complete" in text
+    (d / "out" / "sprite.1003.exr").unlink()
+    code, text, _ = cli("render", d / "remap.usda", "-o", out)
+    assert "wrote 1 frames" in text
+    code, text, err = cli("render", d / "remap.usda", "-o", d / "dw" / "s.$F4.exr", "--compression", "dwaa")
+    assert code == 0, err
+    header, _ = _exr(d / "dw" / "s.1001.exr")
+    assert header["compression"] == OpenEXR.DWAA_COMPRESSION
+    src = _pixels(d / "plates" / f"plate.{read_remap_stage(d / 'remap.usda').source_frames[0]:04d}.exr")
+    assert np.abs(_pixels(d / "dw" / "s.1001.exr") - src).mean() < 0.02  # lossy, close
+
+
+def test_crossfade_blends_across_jumps(shot, cli):
+    d, _ = shot
+    code, _, err = cli("render", d / "remap.usda", "-o", d / "cf" / "s.####.exr", "--transition", "crossfade",
+                       "--transition-frames", "2", "--compression", "zip", "--float")
+    assert code == 0, err
+    remap = read_remap_stage(d / "remap.usda")
+    src = remap.source_frames
+    jump = next(k for k in range(1, len(src)) if not 0 <= src[k] - src[k - 1] <= 3)
+    got = _pixels(d / "cf" / f"s.{1001 + jump:04d}.exr")
+    new = _pixels(d / "plates" / f"plate.{src[jump]:04d}.exr").astype(np.float32)
+    old = _pixels(d / "plates" / f"plate.{src[jump - 1] + 1:04d}.exr").astype(np.float32)
+    # the first frame after the jump: 1/3 of the new shot, 2/3 of the old one going on
+    np.testing.assert_allclose(got, new / 3 + old * 2 / 3, atol=2e-3)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--compression", "zstd9"], "unknown EXR compression 'zstd9'"),
+    (["--frames", "5000-5010"], "no output frame in 5000-5010"),
+])
+def test_bad_render_requests(shot, cli, argv, message):
+    d, _ = shot
+    code, _, err = cli("render", d / "remap.usda", "-o", d / "o" / "s.####.exr", *argv)
+    assert code == errors.EXIT_INPUT and message in err and len(err.strip().splitlines()) == 1
+
+
+def test_remap_outside_the_footage(shot, cli):
+    d, _ = shot
+    for f in (35, 36, 37, 38, 39, 40):
+        (d / "plates" / f"plate.{f:04d}.exr").unlink()
+    code, _, err = cli("render", d / "remap.usda", "-o", d / "o" / "s.####.exr")
+    assert code == errors.EXIT_INPUT and "outside the footage" in err
+    assert not list((d / "o").glob("*.exr")) if (d / "o").exists() else True
+
+
+@pytest.mark.shared
+def test_damaged_source_frames_name_the_file(shot, cli):
+    d, _ = shot
+    damaged = shared_path("exr", "openexr_images", "Damaged")
+    bad = next(p for p in sorted(damaged.iterdir()) if p.is_file() and p.suffix != ".rst")
+    remap = read_remap_stage(d / "remap.usda")
+    victim = int(remap.source_frames[3])
+    (d / "plates" / f"plate.{victim:04d}.exr").write_bytes(bad.read_bytes())
+    code, _, err = cli("render", d / "remap.usda", "-o", d / "o" / "s.####.exr", "--compression", "zip")
+    assert code == errors.EXIT_INPUT, err
+    assert f"plate.{victim:04d}.exr" in err and f"frame {victim}" in err
+    done = sorted((d / "o").glob("*.exr"))
+    assert [p.name for p in done] == [f"s.{1001 + k:04d}.exr" for k in range(3)]  # the good ones stay
+    assert not list((d / "o").glob(".*"))  # no temporary left
+
+
+@pytest.mark.shared
+def test_data_and_display_windows_survive(tmp_path, cli):
+    """OpenEXR's 16-frame sequence with odd data/display windows, retimed."""
+    import shutil
+    src = shared_path("exr", "openexr_images", "DisplayWindow")
+    plates = tmp_path / "plates"
+    plates.mkdir()
+    for i in range(1, 17):
+        shutil.copy(src / f"t{i:02d}.exr", plates / f"t.{i:04d}.exr")
+    spec = oiio.ImageInput.open(str(plates / "t.0001.exr")).spec()
+    size = (spec.full_width, spec.full_height)
+    source = _poses(16, 3)
+    source = SkeletonSequence(HUMAN15, source.frames, source.positions, source.confidence, source.visible,
+                              24, size)
+    write_skeleton_stage(source, tmp_path / "src.usda",
+                         footage=Footage("plates/t.####.exr", (1, 16), size, 24.0))
+    target = source.take(np.r_[2:10]).renumbered(1)
+    write_skeleton_stage(target, tmp_path / "tgt.usda")
+    result = match(source, target, MatchSettings(refine=False))
+    write_remap_stage(result, tmp_path / "src.usda", tmp_path / "tgt.usda", tmp_path / "remap.usda")
+    for argv in ([], ["--compression", "zip"]):
+        out = tmp_path / ("a" if not argv else "b") / "s.####.exr"
+        code, _, err = cli("render", tmp_path / "remap.usda", "-o", out, *argv)
+        assert code == 0, err
+        for k, s in enumerate(result.source_frames.tolist()):
+            a = oiio.ImageInput.open(str(plates / f"t.{s:04d}.exr")).spec()
+            b = oiio.ImageInput.open(str(out.parent / f"s.{1001 + k:04d}.exr")).spec()
+            assert (a.x, a.y, a.width, a.height) == (b.x, b.y, b.width, b.height)
+            assert (a.full_x, a.full_y, a.full_width, a.full_height) == (b.full_x, b.full_y, b.full_width, b.full_height)
+            cmp = oiio.ImageBufAlgo.compare(oiio.ImageBuf(str(plates / f"t.{s:04d}.exr")),
+                                            oiio.ImageBuf(str(out.parent / f"s.{1001 + k:04d}.exr")), 1e-3, 1e-3)
+            assert cmp.nfail == 0

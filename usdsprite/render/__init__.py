@@ -1,0 +1,232 @@
+"""``usdsprite render``: the remap and the source footage in, an EXR sequence out.
+
+For every output frame (``start + k`` for target frame k) the plan names the source
+frames it is made of (one for a cut, two while a crossfade runs) and a key that
+identifies the result; a frame already on disk with the same key is complete and
+skipped, so an interrupted farm task resumes where it stopped. A pure retime of
+EXR sources keeps the pixels byte for byte (OpenImageIO's ``copy_image``); a
+matte, a crossfade or a change of compression or type re-encodes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+import usdsprite
+from usdsprite.errors import InputError, OutputError
+from usdsprite.formats.files import check_writable_dir
+from usdsprite.render import exr
+
+TRANSITIONS = ("cut", "crossfade")
+_TOKEN = re.compile(r"#+|@+|%0?(\d*)d|\$F(\d*)")
+
+
+@dataclass(frozen=True)
+class RenderSettings:
+    """How the EXR sequence is written."""
+
+    start: int = field(default=1001, metadata={"doc": "frame number of the first output frame"})
+    compression: str | None = field(
+        default=None, metadata={"doc": "EXR compression; None keeps an EXR source's (and zip otherwise)"})
+    half: bool = field(default=True, metadata={"doc": "half floats (else 32-bit float) when re-encoding"})
+    transition: str = field(default="cut", metadata={"doc": "at jumps: cut or crossfade"})
+    transition_frames: int = field(default=4, metadata={"doc": "length of a crossfade, frames"})
+
+    def __post_init__(self):
+        if self.compression is not None and self.compression not in exr.COMPRESSIONS:
+            raise InputError(f"unknown EXR compression {self.compression!r}; one of "
+                             + ", ".join(exr.COMPRESSIONS))
+        if self.transition not in TRANSITIONS:
+            raise InputError(f"transition must be one of {', '.join(TRANSITIONS)}")
+        if self.transition_frames < 1:
+            raise InputError("transition_frames must be at least 1")
+
+
+def frame_path(pattern: str, frame: int) -> Path:
+    """``out/sprite.####.exr`` (one digit per #), ``%04d`` or ``$F4`` filled with ``frame``."""
+    m = list(_TOKEN.finditer(pattern))
+    if not m:
+        raise OutputError("the output needs a frame pattern such as out/sprite.####.exr", path=pattern)
+    tok = m[-1]
+    text = tok.group(0)
+    if text[0] in "#@":
+        digits = len(text)
+    else:
+        digits = int((tok.group(1) or tok.group(2) or "1") or 1)
+    return Path(pattern[:tok.start()] + f"{frame:0{digits}d}" + pattern[tok.end():])
+
+
+@dataclass(frozen=True)
+class FramePlan:
+    out_frame: int
+    target_frame: int
+    sources: tuple[tuple[int, float], ...]  # (source frame, weight)
+    cost: float
+    segment: str
+    key: str
+
+
+def plan(remap, footage_frames, settings: RenderSettings) -> list[FramePlan]:
+    """What every output frame is made of, with its completion key."""
+    src = remap.source_frames
+    have = set(int(f) for f in footage_frames)
+    outside = [k for k, s in enumerate(src.tolist()) if s not in have]
+    if outside:
+        k = outside[0]
+        raise InputError(f"the remap points outside the footage: target frame "
+                         f"{int(remap.target_frames[k])} shows source frame {int(src[k])}, the "
+                         f"footage has {min(have)}-{max(have)}", path=remap.path)
+    segs = [(int(a), int(b)) for a, b in remap.segments]
+    base = hashlib.sha256(json.dumps({"remap": remap.settings, "render": asdict(settings),
+                                      "version": usdsprite.__version__}, sort_keys=True).encode())
+    jumps = [k for k in range(1, len(src)) if not 0 <= src[k] - src[k - 1] <= 3]
+    fade: dict[int, tuple[int, float]] = {}
+    if settings.transition == "crossfade":
+        n = settings.transition_frames
+        for k in jumps:
+            for i in range(n):
+                old = int(src[k - 1]) + 1 + i  # where the old shot would have gone on
+                if k + i < len(src) and old in have:
+                    fade[k + i] = (old, 1 - (i + 1) / (n + 1))
+    out = []
+    for k, (t, s) in enumerate(zip(remap.target_frames.tolist(), src.tolist())):
+        sources = ((s, 1.0),) if k not in fade else ((s, 1 - fade[k][1]), (fade[k][0], fade[k][1]))
+        seg = next((f"{a}-{b}" for a, b in segs if a <= s <= b), "")
+        h = base.copy()
+        h.update(repr((k, sources)).encode())
+        out.append(FramePlan(settings.start + k, int(t), sources, float(remap.cost[k]), seg,
+                             h.hexdigest()[:32]))
+    return out
+
+
+def _srgb_to_linear(v: np.ndarray) -> np.ndarray:
+    return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4).astype(np.float32)
+
+
+class _Sources:
+    """Source pixels by frame number: EXR and other sequences through OpenImageIO, videos
+    through OpenCV (8-bit display values made linear for the EXR)."""
+
+    def __init__(self, footage_file):
+        self.foot = footage_file
+        self.cap = None
+
+    def path(self, frame: int) -> str | None:
+        return self.foot.files.get(frame) if self.foot.kind == "sequence" else None
+
+    def pixels(self, frame: int):
+        if self.foot.kind == "sequence":
+            return exr.read_pixels(self.foot.files[frame], frame)
+        import cv2
+        import OpenImageIO as oiio
+
+        if self.cap is None:
+            self.cap = cv2.VideoCapture(self.foot.path)
+        self.cap.set(cv2.CAP_PROP_POS_FRAMES, frame - self.foot.first_frame)
+        ok, img = self.cap.read()
+        if not ok:
+            raise InputError(f"cannot decode source frame {frame}", path=self.foot.path)
+        rgb = _srgb_to_linear(img[..., ::-1].astype(np.float32) / 255)
+        w, h = self.foot.size
+        return rgb, oiio.ImageSpec(w, h, 3, oiio.HALF)
+
+
+def _alpha(pattern: str, frame: int, shape) -> np.ndarray:
+    """The matte of a source frame as ``float32 (H, W, 1)`` in [0, 1]."""
+    import cv2
+
+    path = frame_path(pattern, frame)
+    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise InputError(f"cannot read the matte of source frame {frame}", path=path)
+    if img.shape != shape[:2]:
+        raise InputError(f"the matte of frame {frame} is {img.shape[1]}x{img.shape[0]}, the frame "
+                         f"{shape[1]}x{shape[0]}", path=path)
+    return (img.astype(np.float32) / 255)[..., None]
+
+
+def _with_alpha(pixels: np.ndarray, spec, alpha: np.ndarray):
+    """RGB premultiplied by the matte, plus an A channel."""
+    import OpenImageIO as oiio
+
+    rgb = pixels[..., :3] * alpha
+    out = np.concatenate([rgb, alpha], axis=2).astype(np.float32)
+    spec = oiio.ImageSpec(spec)
+    spec.nchannels = 4
+    spec.channelnames = ("R", "G", "B", "A")
+    spec.alpha_channel = 3
+    return out, spec
+
+
+def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettings(),
+           frames: tuple[int, int] | None = None, say=None) -> dict:
+    """Render the remap's EXR sequence (or the output frames in ``frames``, inclusive)."""
+    from usdsprite.formats.footage import open_footage
+    from usdsprite.formats.remap import read_remap_stage
+    from usdsprite.formats.usdskel import read_skeleton_stage
+
+    remap = read_remap_stage(remap_path)
+    _, footage = read_skeleton_stage(remap.source)
+    if footage is None:
+        raise InputError("the source stage records no footage (SpriteFootageAPI)", path=remap.source)
+    foot = open_footage(footage.path, footage.frame_range[0], footage.fps)
+    steps = plan(remap, foot.frames, settings)
+    if frames is not None:
+        a, b = frames
+        steps = [p for p in steps if a <= p.out_frame <= b]
+        if not steps:
+            raise InputError(f"no output frame in {a}-{b}: the sequence is "
+                             f"{settings.start}-{settings.start + len(remap.target_frames) - 1}")
+    first = frame_path(out_pattern, steps[0].out_frame)
+    try:
+        first.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot create the output folder: {exc.strerror}", path=first.parent) from None
+    check_writable_dir(first.parent, first)
+    src = _Sources(foot)
+    matte = footage.matte_path or ""
+    written = skipped = copied = 0
+    for p in steps:
+        target = frame_path(out_pattern, p.out_frame)
+        if target.exists() and exr.header_value(target, "usdsprite:renderKey") == p.key:
+            skipped += 1
+            continue
+        attrs = {"usdsprite:sourceFootage": footage.path, "usdsprite:sourceFrame": p.sources[0][0],
+                 "usdsprite:targetFrame": p.target_frame, "usdsprite:cost": p.cost,
+                 "usdsprite:segment": p.segment, "usdsprite:version": usdsprite.__version__,
+                 "usdsprite:settings": json.dumps(remap.settings, sort_keys=True),
+                 "usdsprite:render": json.dumps(asdict(settings), sort_keys=True),
+                 "usdsprite:renderKey": p.key}
+        source_path = src.path(p.sources[0][0])
+        same_codec = source_path is not None and source_path.lower().endswith(".exr") and (
+            settings.compression is None
+            or exr.read_spec(source_path, p.sources[0][0]).get_string_attribute("compression")
+            .split(":")[0] == settings.compression)
+        if len(p.sources) == 1 and not matte and same_codec:
+            if exr.copy_frame(source_path, p.sources[0][0], target, attrs):
+                copied += 1
+                written += 1
+                continue
+        pixels, spec = src.pixels(p.sources[0][0])
+        if matte:
+            pixels, spec = _with_alpha(pixels, spec, _alpha(matte, p.sources[0][0], pixels.shape))
+        if len(p.sources) == 2:
+            other, _ = src.pixels(p.sources[1][0])
+            if matte:
+                other, _ = _with_alpha(other, spec, _alpha(matte, p.sources[1][0], other.shape))
+            pixels = pixels * p.sources[0][1] + other * p.sources[1][1]
+        compression = settings.compression or (
+            spec.get_string_attribute("compression").split(":")[0] if source_path and
+            source_path.lower().endswith(".exr") else "zip") or "zip"
+        exr.write_frame(pixels, spec, target, attrs, compression, settings.half)
+        written += 1
+    if say:
+        say(f"wrote {written} frames ({copied} copied without re-encoding), {skipped} already "
+            f"complete: {out_pattern}")
+    return {"written": written, "copied": copied, "skipped": skipped}

@@ -1,0 +1,145 @@
+"""EXR frames through OpenImageIO: read a source frame, write an output frame, check it.
+
+OpenImageIO never raises: a ``None`` or ``False`` comes with ``geterror()``, and reads
+are lazy, so every step is checked and turned into one error naming the file and
+frame (FIELD-NOTES: a truncated source otherwise becomes a half-black frame).
+Header attributes are ints, floats and strings only (doubles, matrices and arrays
+are dropped silently); the compression is read back after writing, since an
+unknown name silently becomes zip.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import OpenImageIO as oiio
+
+from usdsprite.errors import InputError, OutputError
+
+COMPRESSIONS = ("none", "rle", "zip", "zips", "piz", "pxr24", "b44", "b44a", "dwaa", "dwab")
+
+
+def _error(obj=None) -> str:
+    try:
+        text = (obj.geterror() if obj is not None else "") or oiio.geterror()
+    except UnicodeDecodeError:  # seen on damaged files: the message is not UTF-8
+        text = "damaged file"
+    text = (text or "unknown OpenImageIO error").strip().splitlines()
+    return text[0][:200] if text else "unknown OpenImageIO error"
+
+
+def read_spec(path: str, frame: int) -> oiio.ImageSpec:
+    inp = oiio.ImageInput.open(path)
+    if inp is None:
+        raise InputError(f"cannot open source frame {frame}: {_error()}", path=path)
+    spec = oiio.ImageSpec(inp.spec())
+    inp.close()
+    return spec
+
+
+def read_pixels(path: str, frame: int) -> tuple[np.ndarray, oiio.ImageSpec]:
+    """``float32 (H, W, C)`` pixels of the data window, and the spec."""
+    buf = oiio.ImageBuf(path)
+    if buf.has_error:
+        raise InputError(f"cannot read source frame {frame}: {_error(buf)}", path=path)
+    pixels = buf.get_pixels(oiio.FLOAT)
+    if pixels is None or buf.has_error:
+        raise InputError(f"cannot read source frame {frame}: {_error(buf)}", path=path)
+    return np.asarray(pixels, dtype=np.float32), oiio.ImageSpec(buf.spec())
+
+
+def _attributes(spec: oiio.ImageSpec, attrs: dict) -> None:
+    for key, value in attrs.items():
+        if isinstance(value, bool):
+            value = int(value)
+        if isinstance(value, (int, np.integer)):
+            spec.attribute(key, int(value))
+        elif isinstance(value, (float, np.floating)):
+            spec.attribute(key, float(value))
+        else:
+            spec.attribute(key, str(value))
+
+
+def _temporary(target: Path) -> Path:
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".exr", dir=target.parent)
+    os.close(fd)
+    return Path(tmp)
+
+
+def _finish(tmp: Path, target: Path, compression: str) -> None:
+    """Check what was written (an independent open, the compression), then rename."""
+    inp = oiio.ImageInput.open(str(tmp))
+    if inp is None:
+        raise OutputError(f"the written frame does not read back: {_error()}", path=target)
+    written = inp.spec().get_string_attribute("compression")
+    inp.close()
+    if written.split(":")[0] != compression:
+        raise OutputError(f"OpenImageIO wrote {written!r} compression, not {compression!r}", path=target)
+    os.replace(tmp, target)
+
+
+def copy_frame(source: str, frame: int, target: Path, attrs: dict) -> bool:
+    """Copy a source EXR into ``target`` with new header attributes, pixels untouched.
+
+    Returns False (and leaves nothing) when the fast path cannot be used.
+    """
+    inp = oiio.ImageInput.open(source)
+    if inp is None:
+        raise InputError(f"cannot open source frame {frame}: {_error()}", path=source)
+    tmp = _temporary(target)
+    ok = False
+    try:
+        spec = oiio.ImageSpec(inp.spec())
+        _attributes(spec, attrs)
+        out = oiio.ImageOutput.create(str(tmp))
+        oiio.attribute("openexr:core", 0)  # the fast copy path needs the classic library
+        if out is None or not out.open(str(tmp), spec):
+            raise OutputError(f"cannot write: {_error(out)}", path=target)
+        ok = out.copy_image(inp)
+        closed = out.close()
+        if not (ok and closed):
+            return False
+        _finish(tmp, target, spec.get_string_attribute("compression").split(":")[0])
+        return True
+    finally:
+        inp.close()
+        if tmp.exists():
+            tmp.unlink()
+
+
+def write_frame(pixels: np.ndarray, spec: oiio.ImageSpec, target: Path, attrs: dict,
+                compression: str, half: bool) -> None:
+    """Write ``pixels`` (H, W, C float32) with ``spec``'s windows and channels, atomically."""
+    spec = oiio.ImageSpec(spec)
+    spec.set_format(oiio.HALF if half else oiio.FLOAT)
+    spec.attribute("compression", compression)
+    _attributes(spec, attrs)
+    tmp = _temporary(target)
+    try:
+        out = oiio.ImageOutput.create(str(tmp))
+        if out is None or not out.open(str(tmp), spec):
+            raise OutputError(f"cannot write: {_error(out)}", path=target)
+        ok = out.write_image(np.ascontiguousarray(pixels, dtype=np.float32))
+        closed = out.close()
+        if not (ok and closed):
+            raise OutputError(f"cannot write: {_error(out)}", path=target)
+        _finish(tmp, target, compression)
+    except OSError as exc:
+        raise OutputError(f"cannot write: {exc.strerror or exc}", path=target) from exc
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def header_value(path: Path, key: str):
+    """An attribute of an existing EXR, or None (unreadable file included)."""
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        oiio.geterror()
+        return None
+    value = inp.spec().getattribute(key)
+    inp.close()
+    return value
