@@ -1,13 +1,22 @@
-"""The README's main job runs from the shipped samples."""
+"""The README's main job runs from the shipped samples: footage, track, import, match, render."""
 
+import OpenEXR
+
+from usdsprite.formats.remap import read_remap_stage
 from usdsprite.formats.usdcheck import check_file
 
 
 def test_demo_runs(cli, tmp_path):
-    code, stdout, err = cli("demo", "-o", tmp_path / "demo")
+    out = tmp_path / "demo"
+    code, stdout, err = cli("demo", "-o", out)
     assert code == 0, err
     for name in ("source.usda", "target.usda", "target_from_keypoints.usda", "remap.usda"):
-        assert (tmp_path / "demo" / name).exists()
-        assert str(tmp_path / "demo" / name) in stdout
-        assert check_file(tmp_path / "demo" / name) == []
-    assert (tmp_path / "demo" / "remap.json").exists()
+        assert (out / name).exists() and str(out / name) in stdout
+        assert check_file(out / name) == []
+    assert (out / "remap.json").exists()
+    remap = read_remap_stage(out / "remap.usda")
+    exrs = sorted((out / "exr").glob("sprite.*.exr"))
+    assert [p.name for p in exrs[:2]] == ["sprite.1001.exr", "sprite.1002.exr"]
+    assert len(exrs) == len(remap.target_frames)
+    header = OpenEXR.File(str(exrs[0])).header()
+    assert header["usdsprite:sourceFrame"] == int(remap.source_frames[0])

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from conftest import SAMPLES, shared_path
-from synthetic_footage import render
 from usdsprite import errors
 from usdsprite.core.skeleton import HUMAN15
 from usdsprite.errors import InputError
 from usdsprite.formats.footage import open_footage
 from usdsprite.formats.usdskel import read_skeleton_stage
+from usdsprite.synthetic import render
 from usdsprite.track import parse_occlusion, track_footage
 from usdsprite.track.lk import TrackSettings, fill_occlusion, track
 

@@ -416,7 +416,7 @@ def main(argv: list[str] | None = None) -> int:
         args.func(args)
     except errors.CheckFailed as exc:
         for problem in exc.problems:
-            print(f"{args.file}: {problem}", file=sys.stderr)
+            print(f"{exc.path}: {problem}", file=sys.stderr)
         print(f"usdsprite: {exc}", file=sys.stderr)
         return exc.exit_code
     except errors.UsdSpriteError as exc:

@@ -1,26 +1,40 @@
 """``usdsprite demo``: the whole pipeline that exists today, on the samples shipped in ``samples/``.
 
-Imports the CMU motion capture in ``samples/mocap`` as a source (jumps, a turn
-and walking, seen from the front at 30 fps) and a target (another subject's
-hop, seen three-quarter at 24 fps from frame 1001), validates both stages,
-round-trips the target through OpenPose keypoints, and matches the target to
-the source: a remap stage (value clips retime the source skeleton) and its JSON.
+1. footage: ``samples/make_footage.py`` renders a textured figure performing CMU 01_01
+   (jumps, a turn, walking) as a 1280x720 PNG sequence, with its first-frame joints;
+2. track: the joints are tracked through it into a source skeleton stage (footage recorded);
+3. import: another subject's hop (CMU 131_03), seen from the front at 24 fps, from frame
+   1001, is the target; it is also round-tripped through OpenPose keypoints;
+4. match: a remap stage (value clips retime the source skeleton) and its JSON;
+5. render: the EXR sequence, header-stamped, frames 1001 on.
+
+Every stage is checked with ``usdsprite check``'s validators.
 """
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 
-from usdsprite.core.projection import VIEWS, OrbitCamera
+from usdsprite.core.projection import OrbitCamera
 from usdsprite.errors import CheckFailed, InputError
 from usdsprite.formats.openpose import write_folder
+from usdsprite.formats.remap import write_remap_json, write_remap_stage
 from usdsprite.formats.usdcheck import check_file
 from usdsprite.formats.usdskel import write_skeleton_stage
-from usdsprite.formats.remap import write_remap_json, write_remap_stage
 from usdsprite.importers import import_bvh, import_openpose
 from usdsprite.match import match
+from usdsprite.render import RenderSettings, render
+from usdsprite.track import track_footage
 
 SAMPLES = Path(__file__).resolve().parent.parent / "samples"
+
+
+def _checked(path: Path) -> Path:
+    problems = check_file(path)
+    if problems:
+        raise CheckFailed(problems, path=path)
+    return path
 
 
 def run_demo(out: Path, say=print) -> dict[str, Path]:
@@ -30,38 +44,43 @@ def run_demo(out: Path, say=print) -> dict[str, Path]:
         raise InputError("the samples are missing (usdsprite demo runs from a source checkout)",
                          path=mocap)
     out.mkdir(parents=True, exist_ok=True)
-    size = (1280, 720)
-    source = import_bvh(mocap / "01_01.bvh", OrbitCamera(image_size=size), fps=30,
-                        frame_range=(1, 2751))  # frame 0 is an added T-pose
-    target = import_bvh(mocap / "131_03.bvh", OrbitCamera(*VIEWS["three-quarter"], image_size=size),
-                        fps=24, first_frame=1001)
-    outputs = {
-        "source": write_skeleton_stage(source, out / "source.usda", provenance={"command": "demo"}),
-        "target": write_skeleton_stage(target, out / "target.usda", provenance={"command": "demo"}),
-    }
-    for name in ("source", "target"):
-        problems = check_file(outputs[name])
-        if problems:
-            raise CheckFailed(problems, path=outputs[name])
+    spec = importlib.util.spec_from_file_location("make_footage", SAMPLES / "make_footage.py")
+    maker = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(maker)
+    pattern, init = maker.make(out)
+    provenance = {"command": "usdsprite demo"}
+
+    tracked = track_footage(pattern, init)
+    footage = tracked.footage
+    rel = Path(pattern).relative_to(out)
+    from dataclasses import replace
+    source_path = out / "source.usda"
+    write_skeleton_stage(tracked.sequence, source_path, footage=replace(footage, path=str(rel)),
+                         provenance=provenance)
+    target = import_bvh(mocap / "131_03.bvh", OrbitCamera(image_size=(1280, 720)), fps=24,
+                        first_frame=1001)
+    target_path = write_skeleton_stage(target, out / "target.usda", provenance=provenance)
     keypoints = out / "target_openpose"
     write_folder(target, keypoints, prefix="target")
     back = import_openpose(keypoints, fps=target.fps, image_size=target.image_size)
-    outputs["keypoints"] = keypoints
-    outputs["target_from_keypoints"] = write_skeleton_stage(
-        back, out / "target_from_keypoints.usda", provenance={"command": "demo"})
-    result = match(source, target)
-    outputs["remap"] = write_remap_stage(result, outputs["source"], outputs["target"],
-                                         out / "remap.usda", command="usdsprite demo")
-    outputs["remap_json"] = write_remap_json(result, out / "remap.json")
-    problems = check_file(outputs["remap"])
-    if problems:
-        raise CheckFailed(problems, path=outputs["remap"])
+    round_trip = write_skeleton_stage(back, out / "target_from_keypoints.usda", provenance=provenance)
+
+    result = match(tracked.sequence, target)
+    remap = write_remap_stage(result, source_path, target_path, out / "remap.usda",
+                              command="usdsprite demo")
+    remap_json = write_remap_json(result, out / "remap.json")
+    for path in (source_path, target_path, round_trip, remap):
+        _checked(path)
+    exrs = out / "exr" / "sprite.####.exr"
+    done = render(remap, str(exrs), RenderSettings(start=1001, compression="zip"))
     st = result.stats
-    say(f"source skeleton   {outputs['source']}  ({source.n_frames} frames, checked)")
-    say(f"target skeleton   {outputs['target']}  ({target.n_frames} frames, checked)")
-    say(f"target keypoints  {keypoints}/  (OpenPose BODY_25)")
-    say(f"round trip        {outputs['target_from_keypoints']}")
-    say(f"remap             {outputs['remap']}  ({st['jumps']} jumps, longest freeze "
-        f"{st['longest_freeze']}, {st['stutters']} stutters; checked)")
-    say(f"remap as JSON     {outputs['remap_json']}")
-    return outputs
+    say(f"footage           {pattern}  ({tracked.sequence.n_frames} frames, made from CMU 01_01)")
+    say(f"source skeleton   {source_path}  (tracked, {len(tracked.flagged)} joint-frames flagged; checked)")
+    say(f"target skeleton   {target_path}  ({target.n_frames} frames from CMU 131_03; checked)")
+    say(f"target keypoints  {keypoints}/  (OpenPose BODY_25, read back into {round_trip})")
+    say(f"remap             {remap}  ({st['jumps']} jumps, longest freeze {st['longest_freeze']}, "
+        f"{st['stutters']} stutters; checked) and {remap_json}")
+    say(f"EXR sequence      {exrs}  ({done['written'] + done['skipped']} frames from 1001)")
+    return {"footage": Path(pattern), "source": source_path, "target": target_path,
+            "keypoints": keypoints, "target_from_keypoints": round_trip, "remap": remap,
+            "remap_json": remap_json, "exr": exrs}

@@ -176,12 +176,12 @@ def author_footage(prim: Usd.Prim, footage: Footage) -> None:
     """Apply ``SpriteFootageAPI`` on ``prim`` and author its attributes."""
     prim.ApplyAPI(FOOTAGE_API)
     uni = Sdf.VariabilityUniform
-    prim.CreateAttribute(FOOTAGE_ATTRS["path"], Sdf.ValueTypeNames.Asset, variability=uni).Set(Sdf.AssetPath(footage.path))
+    prim.CreateAttribute(FOOTAGE_ATTRS["path"], Sdf.ValueTypeNames.String, variability=uni).Set(footage.path)
     prim.CreateAttribute(FOOTAGE_ATTRS["frame_range"], Sdf.ValueTypeNames.Int2, variability=uni).Set(Gf.Vec2i(*footage.frame_range))
     prim.CreateAttribute(FOOTAGE_ATTRS["resolution"], Sdf.ValueTypeNames.Int2, variability=uni).Set(Gf.Vec2i(*footage.resolution))
     prim.CreateAttribute(FOOTAGE_ATTRS["fps"], Sdf.ValueTypeNames.Double, variability=uni).Set(footage.fps)
     if footage.matte_path:
-        prim.CreateAttribute(FOOTAGE_ATTRS["matte_path"], Sdf.ValueTypeNames.Asset, variability=uni).Set(Sdf.AssetPath(footage.matte_path))
+        prim.CreateAttribute(FOOTAGE_ATTRS["matte_path"], Sdf.ValueTypeNames.String, variability=uni).Set(footage.matte_path)
 
 
 def _local_to_skel_space(local: np.ndarray, parents: np.ndarray) -> np.ndarray:
@@ -280,14 +280,14 @@ def read_footage(prim: Usd.Prim) -> Footage | None:
         attr = prim.GetAttribute(FOOTAGE_ATTRS[key])
         return attr.Get() if attr else None
 
-    asset = get("path")
+    path = get("path")
     matte = get("matte_path")
     where = f"<{prim.GetPath()}>"
-    if asset is None or not asset.path:
+    if not path:
         raise InputError(f"SpriteFootageAPI without {FOOTAGE_ATTRS['path']}", where=where)
     layer_dir = Path(prim.GetStage().GetRootLayer().realPath).parent
-    resolved = asset.resolvedPath or str(layer_dir / asset.path)
-    matte_path = (matte.resolvedPath or str(layer_dir / matte.path)) if matte and matte.path else ""
+    resolved = str(layer_dir / path)  # an absolute path stays as it is
+    matte_path = str(layer_dir / matte) if matte else ""
     try:
         return Footage(resolved, tuple(get("frame_range")), tuple(get("resolution")),
                        get("fps"), matte_path)

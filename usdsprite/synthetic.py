@@ -1,5 +1,8 @@
 """Synthetic footage with known joints: a textured stick figure driven by real motion capture.
 
+Used by the tests (tracking accuracy against ground truth) and by ``usdsprite demo``
+(footage to track, made reproducibly from the CMU motion capture in ``samples/``).
+
 Every limb is a textured band and every joint a textured disk; each moves rigidly
 with the skeleton (placed with sub-pixel affine warps), over a textured static
 background, drawn far to near, so limbs really pass in front of each other. The
@@ -12,11 +15,11 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from usdsprite.core.projection import OrbitCamera, project_orbit, to_y_up, _view_basis
+from usdsprite.core.projection import OrbitCamera, _view_basis, project_orbit, to_y_up
 from usdsprite.core.skeleton import HUMAN15
 
-RADIUS = 14  # joint disks, pixels
-WIDTH = 22  # limb bands, pixels
+RADIUS = 14  # joint disks, pixels at 1080 lines (scaled with the image, at least 8)
+WIDTH = 22  # half-width of the limb bands, pixels at 1080 lines (scaled likewise)
 
 
 def _texture(rng, h, w, scale):
@@ -31,6 +34,8 @@ def render(points3d: np.ndarray, size=(1920, 1080), azimuth=35.0, seed=0):
     the figure's true masks ``bool (F, H, W)``."""
     rng = np.random.default_rng(seed)
     w, h = size
+    RADIUS = max(8, round(globals()["RADIUS"] * h / 1080))  # noqa: N806
+    WIDTH = max(8, round(globals()["WIDTH"] * h / 1080))  # noqa: N806
     cam = OrbitCamera(azimuth=azimuth, elevation=5, image_size=size, margin=0.1)
     px = project_orbit(points3d, cam)
     depth = (to_y_up(points3d, "Y") @ _view_basis(cam.azimuth, cam.elevation).T)[..., 2]
@@ -89,3 +94,14 @@ def render(points3d: np.ndarray, size=(1920, 1080), azimuth=35.0, seed=0):
         frames[f] = img
         masks[f] = ids >= 0
     return frames, px, covered, masks
+
+
+def write_png_sequence(frames: np.ndarray, folder, first: int = 1, name: str = "plate") -> str:
+    """Write grey frames as ``folder/name.####.png`` from ``first``; return the pattern."""
+    from pathlib import Path
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    for i, img in enumerate(frames):
+        cv2.imwrite(str(folder / f"{name}.{first + i:04d}.png"), img)
+    return str(folder / f"{name}.####.png")

@@ -1,0 +1,36 @@
+"""Make the demo's source footage from the CMU motion capture in samples/mocap.
+
+A textured figure performing 01_01 (jumps, a turn, walking), seen three-quarter,
+1280x720, as a PNG sequence, plus the figure's joints on the first frame
+(``init.json``) for ``usdsprite track``. Reproducible: the same files every run.
+
+    .venv/bin/python samples/make_footage.py OUTDIR
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+
+def make(out: Path, frames: int = 240, first: int = 1) -> tuple[str, Path]:
+    from usdsprite.core.skeleton import HUMAN15
+    from usdsprite.formats.bvh import read_bvh
+    from usdsprite.match.evaluation import joints15
+    from usdsprite.synthetic import render, write_png_sequence
+
+    pts = joints15(read_bvh(HERE / "mocap" / "01_01.bvh").resampled(30))[1:frames + 1]
+    images, truth, _, _ = render(pts, size=(1280, 720), azimuth=35.0, seed=7)
+    pattern = write_png_sequence(images, out / "footage", first)
+    init = out / "init.json"
+    init.write_text(json.dumps({"frame": first, "joints": {
+        n: [round(float(x), 3), round(float(y), 3)] for n, (x, y) in zip(HUMAN15.names, truth[0])}}))
+    return pattern, init
+
+
+if __name__ == "__main__":
+    pattern, init = make(Path(sys.argv[1] if len(sys.argv) > 1 else "out/footage"))
+    print(f"wrote {pattern} and {init}")
