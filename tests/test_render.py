@@ -142,7 +142,12 @@ def test_damaged_source_frames_name_the_file(shot, cli):
     assert code == errors.EXIT_INPUT, err
     assert f"plate.{victim:04d}.exr" in err and f"frame {victim}" in err
     done = sorted((d / "o").glob("*.exr"))
-    assert [p.name for p in done] == [f"s.{1001 + k:04d}.exr" for k in range(3)]  # the good ones stay
+    assert f"s.{1004:04d}.exr" not in [p.name for p in done]  # the damaged frame is not written
+    for k in range(3):
+        assert (d / "o" / f"s.{1001 + k:04d}.exr") in done
+    for p in done:  # what is on disk is whole
+        header = OpenEXR.File(str(p)).header()
+        assert header["usdsprite:renderKey"]
     assert not list((d / "o").glob(".*"))  # no temporary left
 
 

@@ -85,8 +85,20 @@ def _open_sequence(pattern: str, fps: float | None) -> FootageFile:
     if missing:
         raise InputError(f"the sequence has gaps: frames {_ranges(missing)} are missing", path=pattern)
     files = {f: seq.frame(f) for f in frames}
-    first = read_image(files[frames[0]], frames[0])
-    return FootageFile(pattern, frames, (first.shape[1], first.shape[0]), fps or 24.0, "sequence", files)
+    return FootageFile(pattern, frames, _image_size(files[frames[0]], frames[0]), fps or 24.0,
+                       "sequence", files)
+
+
+def _image_size(path: str, frame: int) -> tuple[int, int]:
+    """Width and height from the file's header (the display window for EXR)."""
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(path)
+    if inp is None:
+        raise InputError(f"cannot read frame {frame}: {_oiio_error(None)}", path=path)
+    spec = inp.spec()
+    inp.close()
+    return spec.full_width or spec.width, spec.full_height or spec.height
 
 
 def _ranges(numbers: list[int]) -> str:
@@ -123,8 +135,10 @@ def read_image(path: str, frame: int) -> np.ndarray:
 
 
 def _oiio_error(buf) -> str:
+    import OpenImageIO as oiio
+
     try:
-        text = buf.geterror() or "unknown OpenImageIO error"
+        text = (buf.geterror() if buf is not None else oiio.geterror()) or "unknown OpenImageIO error"
     except UnicodeDecodeError:  # seen on damaged files: the message itself is not UTF-8
         text = "damaged file"
     return text.strip().splitlines()[0][:200] if text.strip() else "unknown OpenImageIO error"

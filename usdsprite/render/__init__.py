@@ -120,9 +120,9 @@ class _Sources:
     def path(self, frame: int) -> str | None:
         return self.foot.files.get(frame) if self.foot.kind == "sequence" else None
 
-    def pixels(self, frame: int):
+    def pixels(self, frame: int, half: bool = False):
         if self.foot.kind == "sequence":
-            return exr.read_pixels(self.foot.files[frame], frame)
+            return exr.read_pixels(self.foot.files[frame], frame, half)
         import cv2
         import OpenImageIO as oiio
 
@@ -164,6 +164,56 @@ def _with_alpha(pixels: np.ndarray, spec, alpha: np.ndarray):
     return out, spec
 
 
+def _render_frame(p: FramePlan, target: Path, attrs: dict, src: "_Sources", matte: str,
+                  settings: RenderSettings) -> bool:
+    """Write one output frame; True when it was copied without re-encoding."""
+    source_path = src.path(p.sources[0][0])
+    is_exr = source_path is not None and source_path.lower().endswith(".exr")
+    plain = len(p.sources) == 1 and not matte
+    if plain and is_exr and exr.copy_frame(source_path, p.sources[0][0], target, attrs,
+                                           settings.compression):
+        return True
+    pixels, spec = src.pixels(p.sources[0][0], half=plain and settings.half)
+    source_compression = spec.get_string_attribute("compression").split(":")[0] if is_exr else ""
+    if matte:
+        pixels, spec = _with_alpha(pixels, spec, _alpha(matte, p.sources[0][0], pixels.shape))
+    if len(p.sources) == 2:
+        other, _ = src.pixels(p.sources[1][0])
+        if matte:
+            other, _ = _with_alpha(other, spec, _alpha(matte, p.sources[1][0], other.shape))
+        pixels = pixels * p.sources[0][1] + other * p.sources[1][1]
+    compression = settings.compression or source_compression or "zip"
+    exr.write_frame(pixels, spec, target, attrs, compression, settings.half)
+    return False
+
+
+def _run_in_order(todo, one, foot) -> int:
+    """Render ``todo`` on every core (OpenImageIO and OpenCV release the interpreter lock).
+
+    Frames are handed out in order and the first failure cancels those not started; every
+    frame on disk is complete (each is renamed into place when whole). Returns how many
+    were copied.
+    """
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
+    workers = max(1, min(os.cpu_count() or 1, len(todo)))
+    src = _Sources(foot)  # stateless for sequences; a video's reader is used by one thread
+    if workers == 1 or foot.kind != "sequence":
+        return sum(one(item, src) for item in todo)
+    copied = 0
+    with ThreadPoolExecutor(workers) as pool:
+        futures = [pool.submit(one, item, src) for item in todo]
+        try:
+            for f in futures:
+                copied += f.result()
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+    return copied
+
+
 def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettings(),
            frames: tuple[int, int] | None = None, say=None) -> dict:
     """Render the remap's EXR sequence (or the output frames in ``frames``, inclusive)."""
@@ -189,43 +239,28 @@ def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettin
     except OSError as exc:
         raise OutputError(f"cannot create the output folder: {exc.strerror}", path=first.parent) from None
     check_writable_dir(first.parent, first)
-    src = _Sources(foot)
     matte = footage.matte_path or ""
-    written = skipped = copied = 0
+    todo = []
+    skipped = 0
     for p in steps:
         target = frame_path(out_pattern, p.out_frame)
         if target.exists() and exr.header_value(target, "usdsprite:renderKey") == p.key:
             skipped += 1
-            continue
+        else:
+            todo.append((p, target))
+
+    def one(item, src):
+        p, target = item
         attrs = {"usdsprite:sourceFootage": footage.path, "usdsprite:sourceFrame": p.sources[0][0],
                  "usdsprite:targetFrame": p.target_frame, "usdsprite:cost": p.cost,
                  "usdsprite:segment": p.segment, "usdsprite:version": usdsprite.__version__,
                  "usdsprite:settings": json.dumps(remap.settings, sort_keys=True),
                  "usdsprite:render": json.dumps(asdict(settings), sort_keys=True),
                  "usdsprite:renderKey": p.key}
-        source_path = src.path(p.sources[0][0])
-        same_codec = source_path is not None and source_path.lower().endswith(".exr") and (
-            settings.compression is None
-            or exr.read_spec(source_path, p.sources[0][0]).get_string_attribute("compression")
-            .split(":")[0] == settings.compression)
-        if len(p.sources) == 1 and not matte and same_codec:
-            if exr.copy_frame(source_path, p.sources[0][0], target, attrs):
-                copied += 1
-                written += 1
-                continue
-        pixels, spec = src.pixels(p.sources[0][0])
-        if matte:
-            pixels, spec = _with_alpha(pixels, spec, _alpha(matte, p.sources[0][0], pixels.shape))
-        if len(p.sources) == 2:
-            other, _ = src.pixels(p.sources[1][0])
-            if matte:
-                other, _ = _with_alpha(other, spec, _alpha(matte, p.sources[1][0], other.shape))
-            pixels = pixels * p.sources[0][1] + other * p.sources[1][1]
-        compression = settings.compression or (
-            spec.get_string_attribute("compression").split(":")[0] if source_path and
-            source_path.lower().endswith(".exr") else "zip") or "zip"
-        exr.write_frame(pixels, spec, target, attrs, compression, settings.half)
-        written += 1
+        return _render_frame(p, target, attrs, src, matte, settings)
+
+    copied = _run_in_order(todo, one, foot)
+    written = len(todo)
     if say:
         say(f"wrote {written} frames ({copied} copied without re-encoding), {skipped} already "
             f"complete: {out_pattern}")

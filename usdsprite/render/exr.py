@@ -21,6 +21,10 @@ from usdsprite.errors import InputError, OutputError
 
 COMPRESSIONS = ("none", "rle", "zip", "zips", "piz", "pxr24", "b44", "b44a", "dwaa", "dwab")
 
+# The copy that keeps compressed pixels as they are works through the classic OpenEXR
+# library only (FIELD-NOTES: ~150 frames/s at 1080p); set before any EXR is opened.
+oiio.attribute("openexr:core", 0)
+
 
 def _error(obj=None) -> str:
     try:
@@ -40,15 +44,16 @@ def read_spec(path: str, frame: int) -> oiio.ImageSpec:
     return spec
 
 
-def read_pixels(path: str, frame: int) -> tuple[np.ndarray, oiio.ImageSpec]:
-    """``float32 (H, W, C)`` pixels of the data window, and the spec."""
+def read_pixels(path: str, frame: int, half: bool = False) -> tuple[np.ndarray, oiio.ImageSpec]:
+    """``float32`` (or, with ``half``, ``float16``) ``(H, W, C)`` pixels of the data window,
+    and the spec."""
     buf = oiio.ImageBuf(path)
     if buf.has_error:
         raise InputError(f"cannot read source frame {frame}: {_error(buf)}", path=path)
-    pixels = buf.get_pixels(oiio.FLOAT)
+    pixels = buf.get_pixels(oiio.HALF if half else oiio.FLOAT)
     if pixels is None or buf.has_error:
         raise InputError(f"cannot read source frame {frame}: {_error(buf)}", path=path)
-    return np.asarray(pixels, dtype=np.float32), oiio.ImageSpec(buf.spec())
+    return np.asarray(pixels), oiio.ImageSpec(buf.spec())
 
 
 def _attributes(spec: oiio.ImageSpec, attrs: dict) -> None:
@@ -81,21 +86,24 @@ def _finish(tmp: Path, target: Path, compression: str) -> None:
     os.replace(tmp, target)
 
 
-def copy_frame(source: str, frame: int, target: Path, attrs: dict) -> bool:
+def copy_frame(source: str, frame: int, target: Path, attrs: dict, compression: str | None) -> bool:
     """Copy a source EXR into ``target`` with new header attributes, pixels untouched.
 
-    Returns False (and leaves nothing) when the fast path cannot be used.
+    Returns False (and leaves nothing) when the fast path cannot be used: another
+    ``compression`` is wanted, or OpenImageIO refuses the copy.
     """
     inp = oiio.ImageInput.open(source)
     if inp is None:
         raise InputError(f"cannot open source frame {frame}: {_error()}", path=source)
+    if compression not in (None, inp.spec().get_string_attribute("compression").split(":")[0]):
+        inp.close()
+        return False
     tmp = _temporary(target)
     ok = False
     try:
         spec = oiio.ImageSpec(inp.spec())
         _attributes(spec, attrs)
         out = oiio.ImageOutput.create(str(tmp))
-        oiio.attribute("openexr:core", 0)  # the fast copy path needs the classic library
         if out is None or not out.open(str(tmp), spec):
             raise OutputError(f"cannot write: {_error(out)}", path=target)
         ok = out.copy_image(inp)
@@ -122,7 +130,9 @@ def write_frame(pixels: np.ndarray, spec: oiio.ImageSpec, target: Path, attrs: d
         out = oiio.ImageOutput.create(str(tmp))
         if out is None or not out.open(str(tmp), spec):
             raise OutputError(f"cannot write: {_error(out)}", path=target)
-        ok = out.write_image(np.ascontiguousarray(pixels, dtype=np.float32))
+        # half pixels into a half file go straight through, with no conversion
+        data = pixels if (half and pixels.dtype == np.float16) else pixels.astype(np.float32, copy=False)
+        ok = out.write_image(np.ascontiguousarray(data))
         closed = out.close()
         if not (ok and closed):
             raise OutputError(f"cannot write: {_error(out)}", path=target)

@@ -1,0 +1,104 @@
+"""EXR assembly speed on 1920x1080 frames, against a plain file copy and one oiiotool run.
+
+Makes 48 RGBA half zip frames, a source stage recording them and a remap that retimes
+them (every frame shown once, in another order). Then, in one run:
+
+1. pure retime (compression unchanged: no pixel re-encoded) against copying the same
+   frames with ``shutil.copyfile``; goal >= 0.5 of the copy's throughput;
+2. a conversion (zip to piz) against one ``oiiotool --frames`` run doing the same
+   conversion on the same frames; goal >= 1.5 times oiiotool's throughput, both cores.
+
+Medians of ``--repeat`` runs; prints frames/s and the ratios.
+
+    .venv/bin/python benchmarks/render_speed.py [--repeat 3] [--frames 48]
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import OpenImageIO as oiio
+
+
+def make_shot(folder: Path, n: int) -> Path:
+    from usdsprite.core.footage import Footage
+    from usdsprite.core.skeleton import HUMAN15, SkeletonSequence
+    from usdsprite.formats.remap import write_remap_stage
+    from usdsprite.formats.usdskel import write_skeleton_stage
+    from usdsprite.match import MatchSettings, RemapResult
+
+    plates = folder / "plates"
+    plates.mkdir()
+    rng = np.random.default_rng(0)
+    base = rng.uniform(0, 1, (1080, 1920, 4)).astype(np.float32)
+    for f in range(1, n + 1):
+        spec = oiio.ImageSpec(1920, 1080, 4, oiio.HALF)
+        spec.attribute("compression", "zip")
+        out = oiio.ImageOutput.create(str(plates / f"plate.{f:04d}.exr"))
+        out.open(str(plates / f"plate.{f:04d}.exr"), spec)
+        out.write_image(np.roll(base, f * 7, axis=1))
+        out.close()
+    pos = rng.uniform(100, 900, (n, 15, 2))
+    seq = SkeletonSequence(HUMAN15, np.arange(1, n + 1), pos, np.ones((n, 15)), np.ones((n, 15), bool),
+                           24, (1920, 1080))
+    write_skeleton_stage(seq, folder / "src.usda",
+                         footage=Footage("plates/plate.####.exr", (1, n), (1920, 1080), 24.0))
+    write_skeleton_stage(seq, folder / "tgt.usda")
+    order = np.r_[n // 2:n, 0:n // 2]  # every frame once, in another order
+    result = RemapResult(seq.frames, seq.frames[order], order, np.zeros(n, np.float32),
+                         np.array([[1, n]]), np.array([[1, n]]), MatchSettings(), {}, 24.0)
+    write_remap_stage(result, folder / "src.usda", folder / "tgt.usda", folder / "remap.usda")
+    return folder / "remap.usda"
+
+
+def timed(fn) -> float:
+    t = time.perf_counter()
+    fn()
+    return time.perf_counter() - t
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--frames", type=int, default=48)
+    args = p.parse_args()
+    from usdsprite.render import RenderSettings, render
+    oiiotool = shutil.which("oiiotool", path=str(Path(sys.executable).parent)) or shutil.which("oiiotool")
+    if not oiiotool:
+        sys.exit("needs oiiotool (it comes with the OpenImageIO wheel)")
+    n = args.frames
+    with tempfile.TemporaryDirectory() as tmp:
+        d = Path(tmp)
+        remap = make_shot(d, n)
+        plates = d / "plates"
+        copy, retime, tool, convert = [], [], [], []
+        for r in range(args.repeat):
+            out = d / f"copy{r}"
+            out.mkdir()
+            copy.append(n / timed(lambda: [shutil.copyfile(f, out / f.name) for f in sorted(plates.glob("*.exr"))]))
+            retime.append(n / timed(lambda: render(remap, str(d / f"retime{r}" / "s.####.exr"))))
+            # oiiotool reads one "#" as four digits: give it printf padding
+            cmd = [oiiotool, "--frames", f"1-{n}", str(plates / "plate.%04d.exr"), "--compression", "piz",
+                   "-o", str(d / f"tool{r}" / "s.%04d.exr")]
+            (d / f"tool{r}").mkdir()
+            tool.append(n / timed(lambda: subprocess.run(cmd, check=True, capture_output=True)))
+            convert.append(n / timed(lambda: render(remap, str(d / f"conv{r}" / "s.####.exr"),
+                                                    RenderSettings(compression="piz"))))
+    med = statistics.median
+    print(f"{n} frames 1920x1080 RGBA half, zip sources, 2 cores; medians of {args.repeat}")
+    print(f"plain file copy        {med(copy):7.1f} frames/s")
+    print(f"render, pure retime    {med(retime):7.1f} frames/s   ratio to copy {med(retime) / med(copy):.2f} (goal >= 0.5)")
+    print(f"oiiotool --frames piz  {med(tool):7.1f} frames/s")
+    print(f"render, zip to piz     {med(convert):7.1f} frames/s   ratio to oiiotool {med(convert) / med(tool):.2f} (goal >= 1.5)")
+
+
+if __name__ == "__main__":
+    main()
