@@ -2,6 +2,7 @@
 
 import json
 
+import cv2
 import numpy as np
 import OpenEXR
 import OpenImageIO as oiio
@@ -183,3 +184,25 @@ def test_data_and_display_windows_survive(tmp_path, cli):
             cmp = oiio.ImageBufAlgo.compare(oiio.ImageBuf(str(plates / f"t.{s:04d}.exr")),
                                             oiio.ImageBuf(str(out.parent / f"s.{1001 + k:04d}.exr")), 1e-3, 1e-3)
             assert cmp.nfail == 0
+
+
+def test_flow_blend_moves_a_pattern_instead_of_ghosting():
+    from usdsprite.render.flow import flow_blend
+    rng = np.random.default_rng(0)
+    tex = cv2.GaussianBlur(rng.uniform(0, 1, (120, 200)).astype(np.float32), (9, 9), 3)
+    old = np.repeat(tex[:, 20:180, None], 3, axis=2)
+    new = np.repeat(tex[:, 28:188, None], 3, axis=2)  # the same pattern 8 px to the left
+    mid = flow_blend(old, new, 0.5)
+    between = np.repeat(tex[:, 24:184, None], 3, axis=2)  # where it is halfway
+    inner = (slice(20, -20), slice(20, -20))
+    flow_err = np.abs(mid - between)[inner].mean()
+    fade_err = np.abs((old + new) / 2 - between)[inner].mean()
+    assert flow_err < 0.3 * fade_err
+
+
+def test_flow_transition_renders(shot, cli):
+    d, _ = shot
+    code, _, err = cli("render", d / "remap.usda", "-o", d / "fl" / "s.####.exr", "--transition", "flow",
+                       "--transition-frames", "2", "--compression", "zip")
+    assert code == 0, err
+    assert len(list((d / "fl").glob("*.exr"))) == len(read_remap_stage(d / "remap.usda").target_frames)

@@ -388,8 +388,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=_range, metavar="FIRST-LAST", help="only these output frames (a farm chunk)")
     p.add_argument("--compression", help="EXR compression (default: keep an EXR source's, else zip)")
     p.add_argument("--float", action="store_true", help="32-bit float instead of half when re-encoding")
-    p.add_argument("--transition", choices=("cut", "crossfade"), default="cut", help="at jumps")
-    p.add_argument("--transition-frames", type=int, default=4, help="crossfade length, frames")
+    p.add_argument("--transition", choices=("cut", "crossfade", "flow"), default="cut",
+                   help="at jumps: cut, crossfade, or flow (optical-flow blend of both sides)")
+    p.add_argument("--transition-frames", type=int, default=4, help="length of the blend, frames")
     p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("inspect", help="joints, frames, fps, footage and visibility of a stage")

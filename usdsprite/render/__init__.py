@@ -23,7 +23,7 @@ from usdsprite.errors import InputError, OutputError
 from usdsprite.formats.files import check_writable_dir
 from usdsprite.render import exr
 
-TRANSITIONS = ("cut", "crossfade")
+TRANSITIONS = ("cut", "crossfade", "flow")
 _TOKEN = re.compile(r"#+|@+|%0?(\d*)d|\$F(\d*)")
 
 
@@ -35,8 +35,9 @@ class RenderSettings:
     compression: str | None = field(
         default=None, metadata={"doc": "EXR compression; None keeps an EXR source's (and zip otherwise)"})
     half: bool = field(default=True, metadata={"doc": "half floats (else 32-bit float) when re-encoding"})
-    transition: str = field(default="cut", metadata={"doc": "at jumps: cut or crossfade"})
-    transition_frames: int = field(default=4, metadata={"doc": "length of a crossfade, frames"})
+    transition: str = field(default="cut", metadata={
+        "doc": "at jumps: cut, crossfade, or flow (an optical-flow blend of both sides)"})
+    transition_frames: int = field(default=4, metadata={"doc": "length of a crossfade or flow blend, frames"})
 
     def __post_init__(self):
         if self.compression is not None and self.compression not in exr.COMPRESSIONS:
@@ -87,7 +88,7 @@ def plan(remap, footage_frames, settings: RenderSettings) -> list[FramePlan]:
                                       "version": usdsprite.__version__}, sort_keys=True).encode())
     jumps = [k for k in range(1, len(src)) if not 0 <= src[k] - src[k - 1] <= 3]
     fade: dict[int, tuple[int, float]] = {}
-    if settings.transition == "crossfade":
+    if settings.transition in ("crossfade", "flow"):
         n = settings.transition_frames
         for k in jumps:
             for i in range(n):
@@ -181,7 +182,11 @@ def _render_frame(p: FramePlan, target: Path, attrs: dict, src: "_Sources", matt
         other, _ = src.pixels(p.sources[1][0])
         if matte:
             other, _ = _with_alpha(other, spec, _alpha(matte, p.sources[1][0], other.shape))
-        pixels = pixels * p.sources[0][1] + other * p.sources[1][1]
+        if settings.transition == "flow":
+            from usdsprite.render.flow import flow_blend
+            pixels = flow_blend(other, pixels, p.sources[0][1])  # old shot, new shot, share of new
+        else:
+            pixels = pixels * p.sources[0][1] + other * p.sources[1][1]
     compression = settings.compression or source_compression or "zip"
     exr.write_frame(pixels, spec, target, attrs, compression, settings.half)
     return False
