@@ -206,3 +206,86 @@ def test_flow_transition_renders(shot, cli):
                        "--transition-frames", "2", "--compression", "zip")
     assert code == 0, err
     assert len(list((d / "fl").glob("*.exr"))) == len(read_remap_stage(d / "remap.usda").target_frames)
+
+
+def test_matte_as_premultiplied_alpha_or_a_matte_part(shot, cli):
+    d, _ = shot
+    (d / "mattes").mkdir()
+    alpha = np.zeros((48, 64), np.uint8)
+    alpha[10:40, 20:50] = 255
+    for f in range(1, 41):
+        cv2.imwrite(str(d / "mattes" / f"matte.{f:04d}.png"), alpha)
+    source = _poses(40, 0)
+    write_skeleton_stage(source, d / "src.usda", footage=Footage(
+        "plates/plate.####.exr", (1, 40), (64, 48), 24.0, "mattes/matte.####.png"))
+    remap = read_remap_stage(d / "remap.usda")
+    s0 = int(remap.source_frames[0])
+    plate = _pixels(d / "plates" / f"plate.{s0:04d}.exr")
+    code, _, err = cli("render", d / "remap.usda", "-o", d / "pm" / "s.####.exr")
+    assert code == 0, err
+    got = _pixels(d / "pm" / "s.1001.exr")
+    a = alpha[..., None] / 255.0
+    np.testing.assert_allclose(got[..., :3], plate[..., :3] * a, atol=2e-3)
+    np.testing.assert_allclose(got[..., 3:], a, atol=1e-3)
+    code, _, err = cli("render", d / "remap.usda", "-o", d / "mp" / "s.####.exr", "--multipart")
+    assert code == 0, err
+    f = OpenEXR.File(str(d / "mp" / "s.1001.exr"))
+    assert [p.name() for p in f.parts] == ["beauty", "matte"]
+    beauty = np.asarray(f.parts[0].channels["RGB"].pixels, dtype=np.float32)
+    inside = alpha > 0
+    np.testing.assert_allclose(beauty[inside], plate[..., :3][inside], atol=2e-3)
+    assert f.parts[1].header["usdsprite:sourceFrame"] == s0
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize("name", sorted(p.name for p in (
+    __import__("pathlib").Path(__file__).resolve().parent.parent.parent
+    / "shared/data/exr/openexr_images/Damaged").glob("*") if p.suffix != ".rst") or ["(none)"])
+def test_every_damaged_openexr_file_as_a_source(shot, cli, name):
+    d, _ = shot
+    bad = shared_path("exr", "openexr_images", "Damaged", name)
+    remap = read_remap_stage(d / "remap.usda")
+    victim = int(remap.source_frames[0])
+    (d / "plates" / f"plate.{victim:04d}.exr").write_bytes(bad.read_bytes())
+    for argv in ([], ["--compression", "zip"]):  # the copy path and the re-encoding path
+        out = d / ("a" if not argv else "b")
+        code, _, err = cli("render", d / "remap.usda", "-o", out / "s.####.exr", *argv)
+        if code == 0:  # OpenImageIO read it: then the frame on disk must be whole
+            assert OpenEXR.File(str(out / "s.1001.exr")).header()["usdsprite:sourceFrame"] == victim
+            continue
+        assert code == errors.EXIT_INPUT, err
+        assert len(err.strip().splitlines()) == 1 and f"plate.{victim:04d}.exr" in err
+        assert not (out / "s.1001.exr").exists() and not list(out.glob(".*"))
+
+
+def test_disk_full_keeps_what_was_written(shot, cli, monkeypatch):
+    import errno
+    import os as _os
+
+    from usdsprite.render import exr as exr_mod
+    d, _ = shot
+    calls = {"n": 0}
+    real = _os.replace
+
+    def replace(a, b):
+        calls["n"] += 1
+        if calls["n"] == 4:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(a, b)
+
+    monkeypatch.setattr(exr_mod.os, "replace", replace)
+    code, _, err = cli("render", d / "remap.usda", "-o", d / "full" / "s.####.exr", "--compression", "zip")
+    assert code == errors.EXIT_OUTPUT, err
+    assert "No space left on device" in err and len(err.strip().splitlines()) == 1
+    assert not list((d / "full").glob(".*"))  # no temporary left
+    for p in (d / "full").glob("*.exr"):
+        assert OpenEXR.File(str(p)).header()["usdsprite:renderKey"]
+
+
+def test_unwritable_output(shot, cli):
+    d, _ = shot
+    (d / "blocker").write_text("a file")
+    code, _, err = cli("render", d / "remap.usda", "-o", d / "blocker" / "s.####.exr")
+    assert code == errors.EXIT_OUTPUT and "cannot create the output folder" in err
+    code, _, err = cli("render", d / "remap.usda", "-o", d / "nopattern.exr")
+    assert code == errors.EXIT_OUTPUT and "frame pattern" in err

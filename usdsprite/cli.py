@@ -282,7 +282,8 @@ def cmd_annotate(args) -> None:
 def cmd_render(args) -> None:
     from usdsprite.render import RenderSettings, render
     settings = RenderSettings(start=args.start, compression=args.compression, half=not args.float,
-                              transition=args.transition, transition_frames=args.transition_frames)
+                              transition=args.transition, transition_frames=args.transition_frames,
+                              multipart=args.multipart)
     render(args.remap, args.output, settings, args.frames, say=lambda t: _say(args, t))
 
 
@@ -391,6 +392,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--transition", choices=("cut", "crossfade", "flow"), default="cut",
                    help="at jumps: cut, crossfade, or flow (optical-flow blend of both sides)")
     p.add_argument("--transition-frames", type=int, default=4, help="length of the blend, frames")
+    p.add_argument("--multipart", action="store_true",
+                   help="with a matte: a beauty part and a matte part instead of premultiplied RGBA")
     p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("inspect", help="joints, frames, fps, footage and visibility of a stage")

@@ -38,6 +38,8 @@ class RenderSettings:
     transition: str = field(default="cut", metadata={
         "doc": "at jumps: cut, crossfade, or flow (an optical-flow blend of both sides)"})
     transition_frames: int = field(default=4, metadata={"doc": "length of a crossfade or flow blend, frames"})
+    multipart: bool = field(default=False, metadata={
+        "doc": "with a matte: a beauty part (RGB) and a matte part (A) instead of premultiplied RGBA"})
 
     def __post_init__(self):
         if self.compression is not None and self.compression not in exr.COMPRESSIONS:
@@ -188,6 +190,17 @@ def _render_frame(p: FramePlan, target: Path, attrs: dict, src: "_Sources", matt
         else:
             pixels = pixels * p.sources[0][1] + other * p.sources[1][1]
     compression = settings.compression or source_compression or "zip"
+    if matte and settings.multipart:
+        import OpenImageIO as oiio
+        alpha = pixels[..., 3:4]
+        beauty = np.where(alpha > 0, pixels[..., :3] / np.maximum(alpha, 1e-6), 0)  # not premultiplied
+        rgb_spec = oiio.ImageSpec(spec)
+        rgb_spec.nchannels, rgb_spec.channelnames, rgb_spec.alpha_channel = 3, ("R", "G", "B"), -1
+        a_spec = oiio.ImageSpec(spec)
+        a_spec.nchannels, a_spec.channelnames, a_spec.alpha_channel = 1, ("A",), 0
+        exr.write_parts([("beauty", beauty, rgb_spec), ("matte", alpha, a_spec)], target, attrs,
+                        compression, settings.half)
+        return False
     exr.write_frame(pixels, spec, target, attrs, compression, settings.half)
     return False
 

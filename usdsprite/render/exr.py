@@ -153,3 +153,34 @@ def header_value(path: Path, key: str):
     value = inp.spec().getattribute(key)
     inp.close()
     return value
+
+
+def write_parts(parts: list[tuple[str, np.ndarray, oiio.ImageSpec]], target: Path, attrs: dict,
+                compression: str, half: bool) -> None:
+    """Write a multi-part EXR (``[(part name, pixels, spec), ...]``), atomically."""
+    specs = []
+    for name, pixels, spec in parts:
+        spec = oiio.ImageSpec(spec)
+        spec.set_format(oiio.HALF if half else oiio.FLOAT)
+        spec.attribute("compression", compression)
+        spec.attribute("name", name)
+        _attributes(spec, attrs)
+        specs.append(spec)
+    tmp = _temporary(target)
+    try:
+        out = oiio.ImageOutput.create(str(tmp))
+        if out is None or not out.open(str(tmp), tuple(specs)):
+            raise OutputError(f"cannot write: {_error(out)}", path=target)
+        for i, (_, pixels, _) in enumerate(parts):
+            if i and not out.open(str(tmp), specs[i], "AppendSubimage"):
+                raise OutputError(f"cannot write part {i}: {_error(out)}", path=target)
+            if not out.write_image(np.ascontiguousarray(pixels, dtype=np.float32)):
+                raise OutputError(f"cannot write part {i}: {_error(out)}", path=target)
+        if not out.close():
+            raise OutputError(f"cannot write: {_error(out)}", path=target)
+        _finish(tmp, target, compression)
+    except OSError as exc:
+        raise OutputError(f"cannot write: {exc.strerror or exc}", path=target) from exc
+    finally:
+        if tmp.exists():
+            tmp.unlink()
