@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+import OpenImageIO as oiio
 
 import usdsprite
 from usdsprite.errors import InputError, OutputError
@@ -125,9 +126,12 @@ class _Sources:
 
     def pixels(self, frame: int, half: bool = False):
         if self.foot.kind == "sequence":
-            return exr.read_pixels(self.foot.files[frame], frame, half)
+            pixels, spec = exr.read_pixels(self.foot.files[frame], frame, half)
+            if spec.format.basetype in (oiio.UINT8, oiio.UINT16):
+                # 8/16-bit images are display-referred (sRGB): EXRs are linear
+                pixels = _srgb_to_linear(pixels.astype(np.float32))
+            return pixels, spec
         import cv2
-        import OpenImageIO as oiio
 
         if self.cap is None:
             self.cap = cv2.VideoCapture(self.foot.path)
@@ -156,8 +160,6 @@ def _alpha(pattern: str, frame: int, shape) -> np.ndarray:
 
 def _with_alpha(pixels: np.ndarray, spec, alpha: np.ndarray):
     """RGB premultiplied by the matte, plus an A channel."""
-    import OpenImageIO as oiio
-
     rgb = pixels[..., :3] * alpha
     out = np.concatenate([rgb, alpha], axis=2).astype(np.float32)
     spec = oiio.ImageSpec(spec)
@@ -191,7 +193,6 @@ def _render_frame(p: FramePlan, target: Path, attrs: dict, src: "_Sources", matt
             pixels = pixels * p.sources[0][1] + other * p.sources[1][1]
     compression = settings.compression or source_compression or "zip"
     if matte and settings.multipart:
-        import OpenImageIO as oiio
         alpha = pixels[..., 3:4]
         beauty = np.where(alpha > 0, pixels[..., :3] / np.maximum(alpha, 1e-6), 0)  # not premultiplied
         rgb_spec = oiio.ImageSpec(spec)
