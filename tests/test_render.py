@@ -289,3 +289,34 @@ def test_unwritable_output(shot, cli):
     assert code == errors.EXIT_OUTPUT and "cannot create the output folder" in err
     code, _, err = cli("render", d / "remap.usda", "-o", d / "nopattern.exr")
     assert code == errors.EXIT_OUTPUT and "frame pattern" in err
+
+
+@pytest.mark.shared
+def test_openexr_two_frame_and_multipart_sources(tmp_path, cli):
+    """OpenEXR's two-frame Beachball sequence as footage; its multi-part file as one frame."""
+    import shutil
+    src = shared_path("exr", "openexr_images", "Beachball")
+    plates = tmp_path / "plates"
+    plates.mkdir()
+    shutil.copy(src / "singlepart.0001.exr", plates / "b.0001.exr")
+    shutil.copy(src / "multipart.0001.exr", plates / "b.0002.exr")
+    spec = oiio.ImageInput.open(str(plates / "b.0001.exr")).spec()
+    size = (spec.full_width, spec.full_height)
+    seq = _poses(2, 5)
+    seq = SkeletonSequence(HUMAN15, seq.frames, seq.positions, seq.confidence, seq.visible, 24, size)
+    write_skeleton_stage(seq, tmp_path / "src.usda", footage=Footage("plates/b.####.exr", (1, 2), size, 24.0))
+    write_skeleton_stage(seq, tmp_path / "tgt.usda")
+    from usdsprite.match import RemapResult
+    result = RemapResult(np.array([1, 2, 3]), np.array([2, 1, 2]), np.array([1, 0, 1]),
+                         np.zeros(3, np.float32), np.array([[1, 2]]), np.array([[1, 3]]),
+                         MatchSettings(), {}, 24.0)
+    write_remap_stage(result, tmp_path / "src.usda", tmp_path / "tgt.usda", tmp_path / "remap.usda")
+    for argv in ([], ["--compression", "zip"]):
+        out = tmp_path / ("a" if not argv else "b")
+        code, _, err = cli("render", tmp_path / "remap.usda", "-o", out / "s.####.exr", *argv)
+        assert code == 0, err
+        for k, s in enumerate([2, 1, 2]):
+            want = oiio.ImageBuf(str(plates / f"b.{s:04d}.exr"))  # part 0 of the multi-part file
+            got = oiio.ImageBuf(str(out / f"s.{1001 + k:04d}.exr"))
+            assert oiio.ImageBufAlgo.compare(want, got, 1e-3, 1e-3).nfail == 0
+            assert OpenEXR.File(str(out / f"s.{1001 + k:04d}.exr")).header()["usdsprite:sourceFrame"] == s

@@ -185,3 +185,12 @@ def test_same_input_gives_byte_identical_files(tmp_path):
     a = usdskel.write_skeleton_stage(seq, tmp_path / "a.usda").read_bytes()
     b = usdskel.write_skeleton_stage(seq, tmp_path / "b.usda").read_bytes()
     assert a == b
+
+
+def test_outputs_get_ordinary_permissions(tmp_path):
+    import os
+    import stat
+    path = usdskel.write_skeleton_stage(random_seq(2), tmp_path / "s.usda")
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~mask  # not mkstemp's 0600

@@ -287,6 +287,13 @@ def cmd_render(args) -> None:
     render(args.remap, args.output, settings, args.frames, say=lambda t: _say(args, t))
 
 
+def cmd_report(args) -> None:
+    from usdsprite.report import build_report
+    out = build_report(args.remap, args.output, png=args.png, movie=args.movie)
+    for kind, path in out.items():
+        _say(args, f"wrote {kind} {path}")
+
+
 def cmd_demo(args) -> None:
     from usdsprite.demo import run_demo
     run_demo(Path(args.output), say=lambda text: _say(args, text))
@@ -395,6 +402,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--multipart", action="store_true",
                    help="with a matte: a beauty part and a matte part instead of premultiplied RGBA")
     p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("report", help="an HTML page (and PNG, movie) showing what the matcher chose")
+    p.add_argument("remap")
+    p.add_argument("-o", "--output", required=True, help="HTML file to write")
+    p.add_argument("--png", help="also the report as one PNG image")
+    p.add_argument("--movie", help="also a preview movie: target skeleton beside the assembled frames (.mp4)")
+    p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("inspect", help="joints, frames, fps, footage and visibility of a stage")
     p.add_argument("file")

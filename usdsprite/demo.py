@@ -6,7 +6,8 @@
 3. import: another subject's hop (CMU 131_03), seen from the front at 24 fps, from frame
    1001, is the target; it is also round-tripped through OpenPose keypoints;
 4. match: a remap stage (value clips retime the source skeleton) and its JSON;
-5. render: the EXR sequence, header-stamped, frames 1001 on.
+5. render: the EXR sequence, header-stamped, frames 1001 on;
+6. report: the HTML page (plot, costs, contact sheet), its PNG and a preview movie.
 
 Every stage is checked with ``usdsprite check``'s validators.
 """
@@ -25,6 +26,7 @@ from usdsprite.formats.usdskel import write_skeleton_stage
 from usdsprite.importers import import_bvh, import_openpose
 from usdsprite.match import match
 from usdsprite.render import RenderSettings, render
+from usdsprite.report import build_report
 from usdsprite.track import track_footage
 
 SAMPLES = Path(__file__).resolve().parent.parent / "samples"
@@ -73,6 +75,7 @@ def run_demo(out: Path, say=print) -> dict[str, Path]:
         _checked(path)
     exrs = out / "exr" / "sprite.####.exr"
     done = render(remap, str(exrs), RenderSettings(start=1001, compression="zip"))
+    report = build_report(remap, out / "report.html", png=out / "report.png", movie=out / "preview.mp4")
     st = result.stats
     say(f"footage           {pattern}  ({tracked.sequence.n_frames} frames, made from CMU 01_01)")
     say(f"source skeleton   {source_path}  (tracked, {len(tracked.flagged)} joint-frames flagged; checked)")
@@ -81,6 +84,8 @@ def run_demo(out: Path, say=print) -> dict[str, Path]:
     say(f"remap             {remap}  ({st['jumps']} jumps, longest freeze {st['longest_freeze']}, "
         f"{st['stutters']} stutters; checked) and {remap_json}")
     say(f"EXR sequence      {exrs}  ({done['written'] + done['skipped']} frames from 1001)")
-    return {"footage": Path(pattern), "source": source_path, "target": target_path,
+    say(f"report            {report['html']}  (and {report['png']}, preview movie {report['movie']})")
+    return {"report": report["html"], "report_png": report["png"], "movie": report["movie"],
+            "footage": Path(pattern), "source": source_path, "target": target_path,
             "keypoints": keypoints, "target_from_keypoints": round_trip, "remap": remap,
             "remap_json": remap_json, "exr": exrs}

@@ -30,7 +30,8 @@ def load_annotations(folder) -> dict:
 def save_annotations(folder, init: dict | None, keys: list[dict], occluded: list[str]) -> list[Path]:
     """Write the annotations (each file whole: temporary name, then rename); return the files."""
     import os
-    import tempfile
+
+    from usdsprite.formats.files import temporary_beside
 
     folder = Path(folder)
     try:
@@ -48,9 +49,8 @@ def save_annotations(folder, init: dict | None, keys: list[dict], occluded: list
             old.unlink()
     written = []
     for name, text in docs.items():
-        fd, tmp = tempfile.mkstemp(prefix=f".{name}.", dir=folder)
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
+        tmp = temporary_beside(folder / name)
+        tmp.write_text(text, encoding="utf-8")
         os.replace(tmp, folder / name)
         written.append(folder / name)
     return written

@@ -18,6 +18,23 @@ def check_writable_dir(directory: Path, what: Path) -> None:
         raise OutputError(f"output folder {str(directory)!r} is not writable", path=what)
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def temporary_beside(target: Path, suffix: str | None = None) -> Path:
+    """A new empty file beside ``target`` (hidden, same suffix), with the permissions a
+    plain new file would get (mkstemp's 0600 would survive the rename and lock others out)."""
+    target = Path(target)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=target.suffix if suffix is None else suffix,
+                               dir=target.parent if str(target.parent) else ".")
+    os.close(fd)
+    os.chmod(tmp, 0o666 & ~_umask())
+    return Path(tmp)
+
+
 @contextlib.contextmanager
 def atomic_output(path, suffix: str | None = None):
     """Yield a temporary path beside ``path``; rename it to ``path`` on success.
@@ -31,9 +48,7 @@ def atomic_output(path, suffix: str | None = None):
         raise OutputError("output path is a folder, not a file", path=path)
     directory = path.parent if str(path.parent) else Path(".")
     check_writable_dir(directory, path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or path.suffix, dir=directory)
-    os.close(fd)
-    tmp = Path(tmp)
+    tmp = temporary_beside(path, suffix)
     try:
         yield tmp
         os.replace(tmp, path)

@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import os
 import re
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +18,7 @@ import numpy as np
 from usdsprite.core.keypoints import BODY_25, OPENPOSE_COCO_18
 from usdsprite.core.skeleton import SkeletonSequence
 from usdsprite.errors import InputError, OutputError
-from usdsprite.formats.files import check_writable_dir
+from usdsprite.formats.files import check_writable_dir, temporary_beside
 
 LAYOUTS = {len(BODY_25): BODY_25, len(OPENPOSE_COCO_18): OPENPOSE_COCO_18}
 
@@ -138,9 +137,8 @@ def write_folder(seq: SkeletonSequence, folder, prefix: str = "") -> list[Path]:
         target = folder / f"{prefix}_{frame:012d}_keypoints.json"
         tmp = None
         try:
-            fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", dir=folder)
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                json.dump(doc, fh)
+            tmp = temporary_beside(target)
+            tmp.write_text(json.dumps(doc), encoding="utf-8")
             os.replace(tmp, target)
         except OSError as exc:
             if tmp and os.path.exists(tmp):

@@ -11,13 +11,13 @@ unknown name silently becomes zip.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import OpenImageIO as oiio
 
 from usdsprite.errors import InputError, OutputError
+from usdsprite.formats.files import temporary_beside
 
 COMPRESSIONS = ("none", "rle", "zip", "zips", "piz", "pxr24", "b44", "b44a", "dwaa", "dwab")
 
@@ -69,9 +69,7 @@ def _attributes(spec: oiio.ImageSpec, attrs: dict) -> None:
 
 
 def _temporary(target: Path) -> Path:
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".exr", dir=target.parent)
-    os.close(fd)
-    return Path(tmp)
+    return temporary_beside(target, ".exr")
 
 
 def _finish(tmp: Path, target: Path, compression: str) -> None:

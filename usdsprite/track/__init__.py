@@ -108,11 +108,11 @@ def write_mattes(footage_path, seq: SkeletonSequence, folder, first_frame: int =
     Each file is written under a temporary name and renamed, so a matte on disk is whole.
     """
     import os
-    import tempfile
 
     import cv2
 
     from usdsprite.errors import OutputError
+    from usdsprite.formats.files import temporary_beside
     from usdsprite.formats.footage import color_frames
     from usdsprite.track.matte import matte
 
@@ -127,8 +127,7 @@ def write_mattes(footage_path, seq: SkeletonSequence, folder, first_frame: int =
     for i, (frame, img) in enumerate(color_frames(foot)):
         alpha = matte(img, seq.positions[i], seq.topology, width)
         target = folder / f"matte.{frame:04d}.png"
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".png", dir=folder)
-        os.close(fd)
+        tmp = str(temporary_beside(target))
         try:
             if not cv2.imwrite(tmp, alpha):
                 raise OutputError("cannot write the matte", path=target)
