@@ -294,6 +294,13 @@ def cmd_report(args) -> None:
         _say(args, f"wrote {kind} {path}")
 
 
+def cmd_batch(args) -> int:
+    from usdsprite.batch import run_batch, table
+    results = run_batch(args.manifest, args.scheduler, say=lambda t: _say(args, t))
+    print(table(results))
+    return errors.EXIT_OK if all(r.status == "done" for r in results) else errors.EXIT_BATCH
+
+
 def cmd_demo(args) -> None:
     from usdsprite.demo import run_demo
     run_demo(Path(args.output), say=lambda text: _say(args, text))
@@ -410,6 +417,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--movie", help="also a preview movie: target skeleton beside the assembled frames (.mp4)")
     p.set_defaults(func=cmd_report)
 
+    p = sub.add_parser("batch", help="run the shots of a TOML manifest on a Dask cluster")
+    p.add_argument("manifest")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler (default: a "
+                                                        "local cluster of 2 worker processes)")
+    p.set_defaults(func=cmd_batch)
+
     p = sub.add_parser("inspect", help="joints, frames, fps, footage and visibility of a stage")
     p.add_argument("file")
     p.add_argument("--json", action="store_true", help="print JSON")
@@ -431,7 +444,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     args.command_line = shlex.join(["usdsprite", *argv])
     try:
-        args.func(args)
+        code = args.func(args)
     except errors.CheckFailed as exc:
         for problem in exc.problems:
             print(f"{exc.path}: {problem}", file=sys.stderr)
@@ -452,7 +465,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"usdsprite: internal error: {type(exc).__name__}: {text[0] if text else ''} "
               "(run with --traceback and report it)", file=sys.stderr)
         return errors.EXIT_INTERNAL
-    return errors.EXIT_OK
+    return code if isinstance(code, int) else errors.EXIT_OK
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ EXIT_INPUT = 3  # an input file is missing, unreadable or invalid
 EXIT_OUTPUT = 4  # an output cannot be written
 EXIT_CHECK = 5  # `usdsprite check` found problems
 EXIT_MATCH = 6  # the matcher cannot honour the request (pins, topology)
+EXIT_BATCH = 7  # a batch ran, and at least one shot failed
 
 
 class UsdSpriteError(Exception):

@@ -1,0 +1,120 @@
+"""Batches on a real Dask cluster: a scheduler and two worker processes on 127.0.0.1."""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import OpenEXR
+import pytest
+
+from conftest import SAMPLES
+from usdsprite import errors
+
+BIN = Path(sys.executable).parent
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _manifest(tmp_path, out="out"):
+    from usdsprite.synthetic import render, write_png_sequence
+    from usdsprite.formats.bvh import read_bvh
+    from usdsprite.match.evaluation import joints15
+    from usdsprite.core.skeleton import HUMAN15
+    foot = tmp_path / "plates"
+    if not foot.exists():
+        pts = joints15(read_bvh(SAMPLES / "mocap" / "131_01.bvh").resampled(30))[:60]
+        frames, truth, _, _ = render(pts, size=(480, 270), seed=2)
+        write_png_sequence(frames, foot, 1)
+        (tmp_path / "init.json").write_text(json.dumps({"frame": 1, "joints": {
+            n: [float(x), float(y)] for n, (x, y) in zip(HUMAN15.names, truth[0])}}))
+    shots = []
+    for name, bvh in (("sh010", "131_03.bvh"), ("sh020", "01_01.bvh")):
+        shots.append(f"""
+[[shot]]
+name = "{name}"
+source = {{ footage = "plates/plate.####.png", init = "init.json" }}
+target = {{ bvh = "{SAMPLES / 'mocap' / bvh}", fps = 12, image_size = [480, 270] }}
+output = "{out}/{name}"
+render = {{ chunk = 10 }}
+""")
+    path = tmp_path / f"{out}.toml"
+    path.write_text('[defaults]\nrender = { compression = "zip" }\n' + "".join(shots))
+    return path
+
+
+def test_manifest_errors_name_the_shot_and_key(tmp_path, cli):
+    path = tmp_path / "bad.toml"
+    path.write_text('[[shot]]\nname = "a"\nsource = { stage = "none.usda", colour = 1 }\n'
+                    'target = { bvh = "x.bvh" }\noutput = "o"\nspeed = 2\n'
+                    '[[shot]]\nname = "b"\nsource = { stage = "s.usda" }\ntarget = {}\noutput = "o"\n'
+                    'match = { freeze_penalty = -1 }\n')
+    code, _, err = cli("batch", path)
+    assert code == errors.EXIT_CHECK
+    for text in ("shot 'a': unknown key 'speed'", "shot 'a': source: unknown key 'colour'",
+                 "shot 'a': source.stage: no such file", "shot 'b': target needs exactly one of",
+                 "shot 'b': match: bad match settings: freeze_penalty"):
+        assert text in err, err
+    path.write_text("not = [toml")
+    code, _, err = cli("batch", path)
+    assert code == errors.EXIT_INPUT and "not valid TOML" in err
+
+
+@pytest.mark.slow
+def test_batch_survives_a_killed_worker_and_matches_a_serial_run(tmp_path, cli):
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    env = dict(os.environ, DASK_DISTRIBUTED__WORKER__DAEMON="False")
+    sched = subprocess.Popen([str(BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                              "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    workers = []
+    try:
+        time.sleep(2)
+        for _ in range(2):
+            workers.append(subprocess.Popen([str(BIN / "dask"), "worker", address, "--nthreads", "1",
+                                             "--no-dashboard", "--host", "127.0.0.1"],
+                                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env))
+        time.sleep(3)
+        manifest = _manifest(tmp_path, "dist")
+        run = subprocess.Popen([str(BIN / "usdsprite"), "batch", str(manifest), "--scheduler", address],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        # kill one worker once the first task has finished
+        deadline = time.time() + 120
+        while time.time() < deadline and not list((tmp_path / "dist").glob("*/target.usda")):
+            time.sleep(0.2)
+        workers[0].send_signal(signal.SIGKILL)
+        out, err = run.communicate(timeout=600)
+        assert run.returncode == 0, out + err
+        assert "sh010" in out and "done" in out
+    finally:
+        for p in workers + [sched]:
+            p.kill()
+            p.wait()
+    serial = _manifest(tmp_path, "serial")
+    code, out, err = cli("batch", serial)
+    assert code == 0, err
+    for shot in ("sh010", "sh020"):
+        a, b = tmp_path / "dist" / shot, tmp_path / "serial" / shot
+        assert (a / "remap.json").read_bytes() == (b / "remap.json").read_bytes()
+        exrs = sorted((a / "exr").glob("*.exr"))
+        assert exrs and [p.name for p in exrs] == [p.name for p in sorted((b / "exr").glob("*.exr"))]
+        for p in exrs:
+            fa, fb = OpenEXR.File(str(p)), OpenEXR.File(str(b / "exr" / p.name))
+            assert fa.header()["usdsprite:sourceFrame"] == fb.header()["usdsprite:sourceFrame"]
+            ca, cb = fa.channels(), fb.channels()
+            assert ca.keys() == cb.keys()
+            for name in ca:
+                np.testing.assert_array_equal(np.asarray(ca[name].pixels), np.asarray(cb[name].pixels))
+        assert not list(a.rglob(".*.exr"))  # nothing partial
+    # a rerun redoes nothing
+    code, out, err = cli("batch", serial)
+    assert code == 0 and "already complete" not in err

@@ -1,0 +1,108 @@
+"""``usdsprite batch SHOTS.toml``: many shots on a Dask cluster (local, or any existing one).
+
+Per shot: source (track) and target (import) in parallel, then match, then one render task
+per frame chunk, then the report. A shot that fails does not stop the others; the end
+prints a table of shots with status, time and outputs. Every task is idempotent
+(:mod:`usdsprite.batch.tasks`), so a rerun redoes only what is missing or stale, and a
+task lost with a worker is simply run again elsewhere.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+from usdsprite.batch import tasks
+from usdsprite.batch.manifest import Shot, load_manifest
+
+__all__ = ["run_batch", "load_manifest", "ShotResult"]
+
+
+@dataclass
+class ShotResult:
+    name: str
+    status: str = "pending"
+    error: str = ""
+    started: float = field(default_factory=time.perf_counter)
+    seconds: float = 0.0
+    outputs: list[str] = field(default_factory=list)
+
+
+def _client(scheduler: str | None):
+    from distributed import Client, LocalCluster
+    if scheduler:
+        return Client(scheduler, timeout="20s"), None
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                           dashboard_address=None)
+    return Client(cluster), cluster
+
+
+def run_batch(manifest, scheduler: str | None = None, say=print) -> list[ShotResult]:
+    """Run every shot of ``manifest``; return their results (status ``done`` or ``failed``)."""
+    from distributed import as_completed
+
+    shots = load_manifest(manifest)
+    client, cluster = _client(scheduler)
+    results = {s.name: ShotResult(s.name) for s in shots}
+    outstanding = {s.name: 0 for s in shots}
+    try:
+        futures = {}
+        pending = as_completed()
+
+        def track(fut, shot, step):
+            futures[fut] = (shot, step)
+            outstanding[shot.name] += 1
+            pending.add(fut)
+
+        for shot in shots:
+            src = client.submit(tasks.source_task, shot, key=f"{shot.name}-source", pure=False)
+            tgt = client.submit(tasks.target_task, shot, key=f"{shot.name}-target", pure=False)
+            track(client.submit(tasks.match_task, shot, src, tgt, key=f"{shot.name}-match",
+                                pure=False), shot, "match")
+        done = 0
+        for fut in pending:
+            shot, step = futures[fut]
+            res = results[shot.name]
+            outstanding[shot.name] -= 1
+            done += 1
+            if fut.status == "error":
+                if res.status != "failed":
+                    res.status, res.error = "failed", f"{step}: {_one_line(fut.exception())}"
+                say(f"[{done}/{len(futures)}] {shot.name}: {step} failed: {_one_line(fut.exception())}")
+            else:
+                value = fut.result()
+                say(f"[{done}/{len(futures)}] {shot.name}: {step} done")
+                if step == "match":
+                    res.outputs.append(value)
+                    parts = [client.submit(tasks.render_task, shot, value, a, b,
+                                           key=f"{shot.name}-render-{a}-{b}", pure=False)
+                             for a, b in tasks.chunks(shot, value)]
+                    for part in parts:
+                        track(part, shot, "render chunk")
+                    res.outputs.append(str(shot.output / "exr" / "sprite.####.exr"))
+                    if shot.report:
+                        track(client.submit(tasks.report_task, shot, value, *parts,
+                                            key=f"{shot.name}-report", pure=False), shot, "report")
+                elif step == "report":
+                    res.outputs.append(value)
+            if outstanding[shot.name] == 0 and res.status != "failed":
+                res.status = "done"
+            res.seconds = time.perf_counter() - res.started
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    return list(results.values())
+
+
+def _one_line(exc) -> str:
+    text = " ".join(str(exc).split())
+    return text[:300] or type(exc).__name__
+
+
+def table(results: list[ShotResult]) -> str:
+    rows = [f"{'shot':16} {'status':8} {'seconds':>8}  outputs"]
+    for r in results:
+        rows.append(f"{r.name:16} {r.status:8} {r.seconds:8.1f}  "
+                    + (", ".join(r.outputs) if r.status == "done" else r.error))
+    return "\n".join(rows)

@@ -1,0 +1,139 @@
+"""The batch manifest (TOML): shots, each a source, a target, settings and an output folder.
+
+    [defaults]
+    match = { freeze_penalty = 0.2 }
+    render = { compression = "zip", start = 1001, chunk = 50 }
+
+    [[shot]]
+    name = "sh010"
+    source = { footage = "plates/sh010.####.exr", init = "sh010_init.json" }   # or { stage = "src.usda" }
+    target = { bvh = "walk.bvh", fps = 24, view = "front" }                    # or keypoints / usdskel / stage
+    output = "out/sh010"
+
+The whole manifest is checked before anything runs; every problem is reported with the
+shot and the key. Relative paths are relative to the manifest's folder.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from usdsprite.errors import CheckFailed, InputError
+
+SOURCE_KEYS = {"stage", "footage", "init", "keys", "occluded", "first_frame", "fps", "matte"}
+TARGET_KINDS = {"bvh", "keypoints", "usdskel", "stage"}
+TARGET_KEYS = TARGET_KINDS | {"fps", "view", "azimuth", "elevation", "projection", "image_size",
+                              "joint_map", "format", "first_frame", "camera", "person", "video"}
+RENDER_KEYS = {"compression", "start", "chunk", "half", "transition", "transition_frames", "multipart"}
+SHOT_KEYS = {"name", "source", "target", "output", "match", "render", "report"}
+
+
+@dataclass(frozen=True)
+class Shot:
+    name: str
+    source: dict
+    target: dict
+    output: Path
+    match: dict = field(default_factory=dict)
+    render: dict = field(default_factory=dict)
+    report: bool = True
+
+
+def _paths(d: dict, keys, base: Path) -> dict:
+    out = dict(d)
+    for k in keys:
+        if k in out and isinstance(out[k], str):
+            out[k] = str((base / out[k]) if not Path(out[k]).is_absolute() else Path(out[k]))
+    return out
+
+
+def load_manifest(path) -> list[Shot]:
+    """Read and check a manifest; raises :class:`CheckFailed` listing every problem."""
+    from usdsprite.match import MatchSettings
+    from usdsprite.render import RenderSettings
+
+    path = Path(path)
+    try:
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise InputError(f"cannot read the manifest: {exc.strerror}", path=path) from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"not valid TOML: {exc}", path=path) from None
+    base = path.resolve().parent
+    problems: list[str] = []
+    unknown = set(doc) - {"defaults", "shot"}
+    problems += [f"unknown top-level key {k!r} (expected [defaults] and [[shot]])" for k in sorted(unknown)]
+    defaults = doc.get("defaults", {})
+    if not isinstance(defaults, dict):
+        problems.append("[defaults] must be a table")
+        defaults = {}
+    problems += [f"[defaults]: unknown key {k!r}" for k in sorted(set(defaults) - {"match", "render"})]
+    shots_doc = doc.get("shot", [])
+    if not isinstance(shots_doc, list) or not shots_doc:
+        problems.append("no [[shot]] tables")
+        shots_doc = []
+    shots, names = [], set()
+    for i, raw in enumerate(shots_doc):
+        label = f"shot {raw.get('name', i + 1)!r}" if isinstance(raw, dict) else f"shot {i + 1}"
+        if not isinstance(raw, dict):
+            problems.append(f"{label}: must be a table")
+            continue
+        for k in sorted(set(raw) - SHOT_KEYS):
+            problems.append(f"{label}: unknown key {k!r}")
+        name = raw.get("name")
+        if not isinstance(name, str) or not name or "/" in name:
+            problems.append(f"{label}: 'name' must be a plain non-empty string")
+            continue
+        if name in names:
+            problems.append(f"{label}: the name is used twice")
+        names.add(name)
+        src, tgt = raw.get("source"), raw.get("target")
+        if not isinstance(src, dict):
+            problems.append(f"{label}: 'source' must be a table")
+            src = {}
+        for k in sorted(set(src) - SOURCE_KEYS):
+            problems.append(f"{label}: source: unknown key {k!r}")
+        if ("stage" in src) == ("footage" in src):
+            problems.append(f"{label}: source needs exactly one of 'stage' or 'footage' (+ 'init')")
+        if "footage" in src and "init" not in src:
+            problems.append(f"{label}: source: 'footage' needs 'init'")
+        if not isinstance(tgt, dict):
+            problems.append(f"{label}: 'target' must be a table")
+            tgt = {}
+        for k in sorted(set(tgt) - TARGET_KEYS):
+            problems.append(f"{label}: target: unknown key {k!r}")
+        kinds = TARGET_KINDS & set(tgt)
+        if len(kinds) != 1:
+            problems.append(f"{label}: target needs exactly one of {', '.join(sorted(TARGET_KINDS))}")
+        src = _paths(src, ("stage", "footage", "init", "matte"), base)
+        tgt = _paths(tgt, tuple(TARGET_KINDS) + ("joint_map",), base)
+        for where, d, keys in (("source", src, ("stage", "init")), ("target", tgt, tuple(TARGET_KINDS))):
+            for k in keys:
+                if k in d and not Path(d[k]).exists():
+                    problems.append(f"{label}: {where}.{k}: no such file {d[k]!r}")
+        match = {**defaults.get("match", {}), **raw.get("match", {})}
+        render = {**defaults.get("render", {}), **raw.get("render", {})}
+        try:
+            MatchSettings(**match)
+        except TypeError as exc:
+            problems.append(f"{label}: match: {exc}")
+        except Exception as exc:  # a settings error: say which shot
+            problems.append(f"{label}: match: {exc}")
+        for k in sorted(set(render) - RENDER_KEYS):
+            problems.append(f"{label}: render: unknown key {k!r}")
+        try:
+            RenderSettings(**{k: v for k, v in render.items() if k in RENDER_KEYS - {"chunk"}})
+        except Exception as exc:
+            problems.append(f"{label}: render: {exc}")
+        if not isinstance(render.get("chunk", 50), int) or render.get("chunk", 50) < 1:
+            problems.append(f"{label}: render.chunk must be a positive whole number")
+        output = raw.get("output")
+        if not isinstance(output, str) or not output:
+            problems.append(f"{label}: 'output' must name a folder")
+            continue
+        shots.append(Shot(name, src, tgt, base / output, match, render, bool(raw.get("report", True))))
+    if problems:
+        raise CheckFailed(problems, path=path)
+    return shots
