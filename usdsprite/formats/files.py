@@ -41,9 +41,12 @@ def atomic_output(path, suffix: str | None = None):
 
     The temporary name keeps ``path``'s suffix (USD picks the file format from
     it). On any exception the temporary file is removed and ``path`` is left
-    as it was.
+    as it was. A symbolic link is written through: the file it points at is replaced
+    and the link stays.
     """
     path = Path(path)
+    if path.is_symlink():  # write through the link: replace what it points at, keep the link
+        path = Path(os.path.realpath(path))
     if path.is_dir():
         raise OutputError("output path is a folder, not a file", path=path)
     directory = path.parent if str(path.parent) else Path(".")

@@ -242,7 +242,13 @@ def open_stage(path) -> Usd.Stage:
 
 
 def _first_line(exc: Exception) -> str:
-    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    try:
+        text = str(exc)
+    except UnicodeDecodeError:  # USD quotes the garbage it could not parse
+        return "the file holds bytes that are not text"
+    if isinstance(exc, UnicodeDecodeError):
+        return "the file holds bytes that are not text"
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
     text = lines[-1] if lines else type(exc).__name__
     return text[:300]
 

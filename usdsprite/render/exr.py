@@ -68,8 +68,13 @@ def _attributes(spec: oiio.ImageSpec, attrs: dict) -> None:
             spec.attribute(key, str(value))
 
 
+def _real(target: Path) -> Path:
+    """Where a frame really goes: a symbolic link is written through, not replaced."""
+    return Path(os.path.realpath(target)) if target.is_symlink() else target
+
+
 def _temporary(target: Path) -> Path:
-    return temporary_beside(target, ".exr")
+    return temporary_beside(_real(target), ".exr")
 
 
 def _finish(tmp: Path, target: Path, compression: str) -> None:
@@ -81,7 +86,7 @@ def _finish(tmp: Path, target: Path, compression: str) -> None:
     inp.close()
     if written.split(":")[0] != compression:
         raise OutputError(f"OpenImageIO wrote {written!r} compression, not {compression!r}", path=target)
-    os.replace(tmp, target)
+    os.replace(tmp, _real(target))
 
 
 def copy_frame(source: str, frame: int, target: Path, attrs: dict, compression: str | None) -> bool:
