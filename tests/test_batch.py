@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -118,3 +119,26 @@ def test_batch_survives_a_killed_worker_and_matches_a_serial_run(tmp_path, cli):
     # a rerun redoes nothing
     code, out, err = cli("batch", serial)
     assert code == 0 and "already complete" not in err
+
+
+@pytest.mark.slow
+def test_a_failing_shot_does_not_stop_the_others_and_reruns_redo_nothing(tmp_path, cli):
+    manifest = _manifest(tmp_path, "mixed")
+    (tmp_path / "bad_init.json").write_text('{"frame": 1, "joints": {"tail": [1, 2]}}')
+    manifest.write_text(manifest.read_text() + f"""
+[[shot]]
+name = "sh030"
+source = {{ footage = "plates/plate.####.png", init = "bad_init.json" }}
+target = {{ bvh = "{SAMPLES / 'mocap' / '131_03.bvh'}", fps = 12, image_size = [480, 270] }}
+output = "mixed/sh030"
+""")
+    code, out, err = cli("batch", manifest)
+    assert code == errors.EXIT_BATCH, out + err
+    table = out[out.index("shot "):]
+    assert re.search(r"sh030\s+failed .*unknown joint 'tail'", table), table
+    assert re.search(r"sh010\s+done", table) and re.search(r"sh020\s+done", table)
+    files = sorted(p for p in (tmp_path / "mixed").rglob("*") if p.is_file())
+    stamps = {p: p.stat().st_mtime_ns for p in files}
+    code, out, _ = cli("batch", manifest)
+    assert code == errors.EXIT_BATCH
+    assert {p: p.stat().st_mtime_ns for p in files} == stamps  # nothing redone
