@@ -123,28 +123,8 @@ def copy_frame(source: str, frame: int, target: Path, attrs: dict, compression: 
 
 def write_frame(pixels: np.ndarray, spec: oiio.ImageSpec, target: Path, attrs: dict,
                 compression: str, half: bool) -> None:
-    """Write ``pixels`` (H, W, C float32) with ``spec``'s windows and channels, atomically."""
-    spec = oiio.ImageSpec(spec)
-    spec.set_format(oiio.HALF if half else oiio.FLOAT)
-    spec.attribute("compression", compression)
-    _attributes(spec, attrs)
-    tmp = _temporary(target)
-    try:
-        out = oiio.ImageOutput.create(str(tmp))
-        if out is None or not out.open(str(tmp), spec):
-            raise OutputError(f"cannot write: {_error(out)}", path=target)
-        # half pixels into a half file go straight through, with no conversion
-        data = pixels if (half and pixels.dtype == np.float16) else pixels.astype(np.float32, copy=False)
-        ok = out.write_image(np.ascontiguousarray(data))
-        closed = out.close()
-        if not (ok and closed):
-            raise OutputError(f"cannot write: {_error(out)}", path=target)
-        _finish(tmp, target, compression)
-    except OSError as exc:
-        raise OutputError(f"cannot write: {exc.strerror or exc}", path=target) from exc
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    """Write ``pixels`` (H, W, C) with ``spec``'s windows and channels, atomically."""
+    write_parts([(None, pixels, spec)], target, attrs, compression, half)
 
 
 def header_value(path: Path, key: str):
@@ -158,27 +138,31 @@ def header_value(path: Path, key: str):
     return value
 
 
-def write_parts(parts: list[tuple[str, np.ndarray, oiio.ImageSpec]], target: Path, attrs: dict,
-                compression: str, half: bool) -> None:
-    """Write a multi-part EXR (``[(part name, pixels, spec), ...]``), atomically."""
+def write_parts(parts: list[tuple[str | None, np.ndarray, oiio.ImageSpec]], target: Path,
+                attrs: dict, compression: str, half: bool) -> None:
+    """Write an EXR of one or more parts (``[(part name or None, pixels, spec), ...]``),
+    atomically, then check it (:func:`_finish`)."""
     specs = []
     for name, pixels, spec in parts:
         spec = oiio.ImageSpec(spec)
         spec.set_format(oiio.HALF if half else oiio.FLOAT)
         spec.attribute("compression", compression)
-        spec.attribute("name", name)
+        if name:
+            spec.attribute("name", name)
         _attributes(spec, attrs)
         specs.append(spec)
     tmp = _temporary(target)
     try:
         out = oiio.ImageOutput.create(str(tmp))
-        if out is None or not out.open(str(tmp), tuple(specs)):
+        if out is None or not out.open(str(tmp), tuple(specs) if len(specs) > 1 else specs[0]):
             raise OutputError(f"cannot write: {_error(out)}", path=target)
         for i, (_, pixels, _) in enumerate(parts):
             if i and not out.open(str(tmp), specs[i], "AppendSubimage"):
                 raise OutputError(f"cannot write part {i}: {_error(out)}", path=target)
-            if not out.write_image(np.ascontiguousarray(pixels, dtype=np.float32)):
-                raise OutputError(f"cannot write part {i}: {_error(out)}", path=target)
+            # half pixels into a half file go straight through, with no conversion
+            data = pixels if (half and pixels.dtype == np.float16) else pixels.astype(np.float32, copy=False)
+            if not out.write_image(np.ascontiguousarray(data)):
+                raise OutputError(f"cannot write: {_error(out)}", path=target)
         if not out.close():
             raise OutputError(f"cannot write: {_error(out)}", path=target)
         _finish(tmp, target, compression)
