@@ -35,15 +35,6 @@ def _error(obj=None) -> str:
     return text[0][:200] if text else "unknown OpenImageIO error"
 
 
-def read_spec(path: str, frame: int) -> oiio.ImageSpec:
-    inp = oiio.ImageInput.open(path)
-    if inp is None:
-        raise InputError(f"cannot open source frame {frame}: {_error()}", path=path)
-    spec = oiio.ImageSpec(inp.spec())
-    inp.close()
-    return spec
-
-
 def read_pixels(path: str, frame: int, half: bool = False) -> tuple[np.ndarray, oiio.ImageSpec]:
     """``float32`` (or, with ``half``, ``float16``) ``(H, W, C)`` pixels of the data window,
     and the spec."""
