@@ -14,13 +14,14 @@ from pathlib import Path
 
 from usdsprite.batch.manifest import Shot
 from usdsprite.formats.files import temporary_beside
+from usdsprite.formats.footage import is_sequence_pattern, pattern_glob
 
 
 def _fingerprint(paths) -> list:
     out = []
     for p in paths:
         p = Path(p)
-        files = sorted(p.parent.glob(p.name.replace("####", "*"))) if "####" in p.name else [p]
+        files = sorted(p.parent.glob(pattern_glob(p))) if is_sequence_pattern(str(p)) else [p]
         for f in files:
             st = f.stat()
             out.append([str(f), st.st_size, st.st_mtime_ns])

@@ -17,7 +17,7 @@ import numpy as np
 from usdsprite.errors import InputError
 
 VIDEO_SUFFIXES = (".mp4", ".mov", ".avi", ".mkv", ".m4v", ".webm", ".mpg", ".mpeg")
-_PATTERN = re.compile(r"#+|@+|%0?\d*d|\$F\d*")
+_PATTERN = re.compile(r"#+|@+|%0?(\d*)d|\$F(\d*)")
 _CV2_IMAGES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
 
 
@@ -40,6 +40,24 @@ class FootageFile:
 
 def is_sequence_pattern(path: str) -> bool:
     return bool(_PATTERN.search(Path(path).name))
+
+
+def frame_path(pattern: str, frame: int) -> Path:
+    """``out/sprite.####.exr`` (one digit per #), ``%04d``, ``$F4`` or ``@@@@`` filled with ``frame``."""
+    from usdsprite.errors import OutputError
+
+    m = list(_PATTERN.finditer(pattern))
+    if not m:
+        raise OutputError("the output needs a frame pattern such as out/sprite.####.exr", path=pattern)
+    tok = m[-1]
+    text = tok.group(0)
+    digits = len(text) if text[0] in "#@" else int(tok.group(1) or tok.group(2) or 1)
+    return Path(pattern[:tok.start()] + f"{frame:0{digits}d}" + pattern[tok.end():])
+
+
+def pattern_glob(path) -> str:
+    """A glob for every file of a frame pattern (the name itself when it is no pattern)."""
+    return _PATTERN.sub("*", Path(path).name)
 
 
 def open_footage(path, first_frame: int = 0, fps: float | None = None) -> FootageFile:

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -22,10 +21,10 @@ import OpenImageIO as oiio
 import usdsprite
 from usdsprite.errors import InputError, OutputError
 from usdsprite.formats.files import check_writable_dir
+from usdsprite.formats.footage import frame_path
 from usdsprite.render import exr
 
 TRANSITIONS = ("cut", "crossfade", "flow")
-_TOKEN = re.compile(r"#+|@+|%0?(\d*)d|\$F(\d*)")
 
 
 @dataclass(frozen=True)
@@ -52,20 +51,6 @@ class RenderSettings:
             raise InputError("transition_frames must be at least 1")
 
 
-def frame_path(pattern: str, frame: int) -> Path:
-    """``out/sprite.####.exr`` (one digit per #), ``%04d`` or ``$F4`` filled with ``frame``."""
-    m = list(_TOKEN.finditer(pattern))
-    if not m:
-        raise OutputError("the output needs a frame pattern such as out/sprite.####.exr", path=pattern)
-    tok = m[-1]
-    text = tok.group(0)
-    if text[0] in "#@":
-        digits = len(text)
-    else:
-        digits = int((tok.group(1) or tok.group(2) or "1") or 1)
-    return Path(pattern[:tok.start()] + f"{frame:0{digits}d}" + pattern[tok.end():])
-
-
 @dataclass(frozen=True)
 class FramePlan:
     out_frame: int
@@ -89,7 +74,8 @@ def plan(remap, footage_frames, settings: RenderSettings) -> list[FramePlan]:
     segs = [(int(a), int(b)) for a, b in remap.segments]
     base = hashlib.sha256(json.dumps({"remap": remap.settings, "render": asdict(settings),
                                       "version": usdsprite.__version__}, sort_keys=True).encode())
-    jumps = [k for k in range(1, len(src)) if not 0 <= src[k] - src[k - 1] <= 3]
+    max_skip = int(remap.settings.get("max_skip", 3))  # what the matcher called playing on
+    jumps = [k for k in range(1, len(src)) if not 0 <= src[k] - src[k - 1] <= max_skip]
     fade: dict[int, tuple[int, float]] = {}
     if settings.transition in ("crossfade", "flow"):
         n = settings.transition_frames
