@@ -221,3 +221,61 @@ def test_coco_hidden_keypoints_are_kept_but_not_visible(tmp_path):
     assert not seq.visible[0, lk] and not seq.missing[0, lk]
     assert seq.missing[0, ra]
     assert seq.visible[0, HUMAN_JOINTS.index("r_knee")]
+
+
+SIZE = float(np.hypot(44, 120))  # the extent of pose(): one body size
+
+
+def _walk(t, cx, cy, s=1.0):
+    p = pose(cx + 2 * t, cy, s)
+    p[4, 0] += 8 * np.sin(t / 3)  # a swinging wrist, so the poses are not all alike
+    return p
+
+
+@pytest.mark.parametrize("move", [0.6, 1.0, 2.0, 3.0])
+def test_a_cut_where_the_only_person_moves_loses_nobody(tmp_path, move):
+    before = [_walk(t, 200, 300) for t in range(10)]
+    after = [_walk(t, 200 + move * SIZE, 300 - 0.3 * move * SIZE) for t in range(10, 20)]
+    truth = before + after
+    seq = import_openpose(write_frames(tmp_path / "op", {t: [body25(p)] for t, p in enumerate(truth)}))
+    assert not seq.missing.any()
+    np.testing.assert_allclose(seq.positions, np.array(truth), atol=1e-6)
+    assert seq.empty_summary() == "every one of the 20 frames has a person"
+
+
+def test_two_people_with_a_cut_follows_the_same_one(tmp_path):
+    """Both people are elsewhere after the cut; the followed one is told by size and shape."""
+    a = [_walk(t, 200, 300) for t in range(10)] + [_walk(t, 700, 250) for t in range(10, 20)]
+    b = [pose(600, 320, 0.7) for _ in range(10)] + [pose(250, 330, 0.7) for _ in range(10)]
+    frames = {t: ([body25(a[t]), body25(b[t])] if t % 2 else [body25(b[t]), body25(a[t])])
+              for t in range(20)}
+    seq = import_openpose(write_frames(tmp_path / "op", frames))
+    np.testing.assert_allclose(seq.positions, np.array(a), atol=1e-6)
+    # asked for the other one, that one is followed across the cut
+    seq_b = import_openpose(write_frames(tmp_path / "op2", frames), person=0)  # b is first in frame 0
+    np.testing.assert_allclose(seq_b.positions, np.array(b), atol=1e-6)
+
+
+def test_a_person_leaving_and_coming_back_elsewhere(tmp_path):
+    frames = {t: [body25(_walk(t, 200, 300))] for t in range(10)}
+    frames.update({t: [] for t in range(10, 30)})
+    frames[15] = [body25(pose(600, 100, 0.3), np.full(15, 0.1))]  # a faint speck: not a person
+    frames.update({t: [body25(_walk(t, 900, 420))] for t in range(30, 40)})
+    seq = import_openpose(write_frames(tmp_path / "op", frames))
+    empty = seq.missing.all(axis=1)
+    assert not empty[:10].any() and empty[10:30].all() and not empty[30:].any()
+    np.testing.assert_allclose(seq.positions[30:], np.array([_walk(t, 900, 420) for t in range(30, 40)]),
+                               atol=1e-6)
+    assert seq.empty_summary() == "20 of 40 frames have no person (50.0 %), longest gap 20 frames (10-29)"
+
+
+def test_import_and_inspect_say_how_many_frames_have_no_person(tmp_path, capsys):
+    from usdsprite.cli import main
+    frames = {t: [body25(_walk(t, 200, 300))] for t in range(6)}
+    frames.update({6: [], 7: [], 8: [body25(_walk(8, 200, 300))]})
+    folder = write_frames(tmp_path / "op", frames)
+    assert main(["import", "keypoints", str(folder), "--format", "openpose", "-o", str(tmp_path / "t.usda")]) == 0
+    out = capsys.readouterr().out
+    assert "2 of 9 frames have no person (22.2 %), longest gap 2 frames (6-7)" in out
+    assert main(["inspect", str(tmp_path / "t.usda")]) == 0
+    assert "people      2 of 9 frames have no person" in capsys.readouterr().out

@@ -42,9 +42,9 @@ def test_compact_embedding_gives_the_same_cost():
     from usdsprite.match.features import cost_block, embed
     s = MatchSettings()
     a, b = pose_features(random_poses(6, 1), s), pose_features(random_poses(8, 2), s)
-    full = cost_block(embed(a, s, "left"), embed(b, s, "right"), a.weights, s)
-    compact = cost_block(embed(a, s, "left", True), embed(b, s, "right", True), a.weights, s)
-    assert embed(a, s, "left", True).shape[1] == 3 * 17 + 2
+    full = cost_block(embed(a, "left"), embed(b, "right"), a.constant)
+    compact = cost_block(embed(a, "left", True), embed(b, "right", True), a.constant)
+    assert embed(a, "left", True).shape[1] == 3 * 17 + 2 * 14 + 2  # pairs: 3 values, limbs: 2
     np.testing.assert_allclose(compact, full, atol=2e-5)
 
 
@@ -61,17 +61,65 @@ def test_fast_cost_equals_the_reference(missing):
     np.testing.assert_allclose(cost_matrix(a, b, s), cost_reference(a, b, s), atol=2e-5)
 
 
-def test_cost_ignores_position_scale_and_roll():
+def _moved(seq, degrees, scale=0.4):
+    angle = np.radians(degrees)
+    rot = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+    return SkeletonSequence(HUMAN15, seq.frames, (seq.positions - 300) @ rot.T * scale + 250,
+                            seq.confidence, seq.visible, 30, (800, 800))
+
+
+def test_cost_ignores_position_and_scale():
     s = MatchSettings()
     seq = random_poses(5, 3)
-    angle = np.radians(17)
-    rot = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
-    moved = SkeletonSequence(HUMAN15, seq.frames, (seq.positions - 300) @ rot.T * 0.4 + 250,
-                             seq.confidence, seq.visible, 30, (800, 800))
-    c = cost_matrix(pose_features(seq, s), pose_features(moved, s), s)
+    c = cost_matrix(pose_features(seq, s), pose_features(_moved(seq, 0), s), s)
     assert np.diag(c).max() < 1e-5
     off = c + np.eye(5) * 10
     assert off.min() > 0.05
+
+
+def test_directions_see_roll_and_the_roll_estimate_takes_it_off():
+    seq = random_poses(5, 3)
+    rolled = _moved(seq, 8)
+    s = MatchSettings()
+    c = cost_matrix(pose_features(seq, s), pose_features(rolled, s))
+    assert np.diag(c).min() > 0.01  # the sprite is shown as filmed: a rolled pose differs
+    relative_only = s.replace(direction_weight=0.0)
+    c0 = cost_matrix(pose_features(seq, relative_only), pose_features(rolled, relative_only))
+    assert np.diag(c0).max() < 1e-5  # the paper's terms ignore the roll
+    back = cost_matrix(pose_features(seq, s), pose_features(rolled, s, roll=np.radians(8)))
+    assert np.diag(back).max() < 1e-5
+
+
+@pytest.mark.parametrize("degrees", [-9.0, -3.0, 0.0, 6.0])
+def test_roll_estimate_recovers_a_camera_roll(degrees):
+    from usdsprite.match.features import estimate_roll
+    src = walking(200, 1)
+    tgt = _moved(walking(90, 2, phase=3.0, speed=1.3), degrees, 0.7)
+    roll = estimate_roll(src, tgt, MatchSettings())
+    assert abs(np.degrees(roll) - degrees) < 0.5
+    # beyond max_roll the estimate is clipped; with max_roll 0 there is none
+    assert np.degrees(estimate_roll(src, tgt, MatchSettings(max_roll=2.0))) == pytest.approx(
+        np.clip(degrees, -2, 2), abs=0.5)
+    assert estimate_roll(src, tgt, MatchSettings(max_roll=0.0)) == 0.0
+
+
+def test_another_body_matches_as_well_as_the_same_body():
+    """Limbs +-20 % longer shift every log ratio by a constant; the median takes it out."""
+    s = MatchSettings()
+    src = walking(120, 4)
+    rng = np.random.default_rng(9)
+    scales = 1 + rng.uniform(-0.2, 0.2, 15)
+    pos = src.positions.copy()
+    for j, p in enumerate(HUMAN15.parents):  # parents come first: rebuild from the root
+        if p >= 0:
+            pos[:, j] = pos[:, p] + (src.positions[:, j] - src.positions[:, p]) * scales[j]
+    other = SkeletonSequence(HUMAN15, src.frames, pos, src.confidence, src.visible, 30, (800, 800))
+    same = cost_matrix(pose_features(src, s), pose_features(src, s))
+    body = cost_matrix(pose_features(other, s), pose_features(src, s))
+    assert (np.argmin(body, axis=1) == np.arange(120)).mean() >= 0.95
+    assert np.diag(body).mean() < 1e-4 and np.diag(same).max() < 1e-5
+    r = match(src, other, s)
+    np.testing.assert_array_equal(r.source_index, np.arange(120))
 
 
 def test_missing_target_joint_does_not_change_the_ranking():
@@ -85,7 +133,8 @@ def test_missing_target_joint_does_not_change_the_ranking():
     part = cost_reference(pose_features(tgt_missing, s), src, s)[0]
     # the missing joint's two pairs become the same constant for every source frame
     t = pose_features(tgt_missing, s)
-    assert (~t.mask[0]).sum() == 1  # only the l_elbow pair (l_shoulder, l_wrist) is lost
+    # only the l_elbow pair (l_shoulder, l_wrist) and the forearm's direction are lost
+    assert (~t.mask[0]).sum() == 2
     assert np.isfinite(part).all()
     assert np.corrcoef(full, part)[0, 1] > 0.9
 
@@ -174,10 +223,10 @@ def test_skip_and_jump_prices():
     prev[0, 6] = 0.4  # the pose on screen before the cut is 0.4 away from the landing frame
     assert path_cost([2, 6], prev, graph, s) == pytest.approx(1.5 + 1.0 * 0.4)
     s2 = s.replace(jump_candidates=4)
-    g2 = build_graph(src.frames, pose_features(src, s2), s2)
+    f2 = pose_features(src, s2)
+    g2 = build_graph(src.frames, f2, s2)
     for dep, land, cost in g2.edges():
-        d = cost_reference(pose_features(src.take([dep + 1 if dep < 9 else dep]), s2),
-                           pose_features(src.take([land]), s2), s2)[0, 0]
+        d = cost_reference(f2.take(dep + 1 if dep < 9 else dep), f2.take(land))[0, 0]
         assert cost == pytest.approx(1.5 + d + (s2.stutter_penalty if 0 < dep - land <= 30 else 0), abs=1e-5)
         assert not 0 <= land - dep <= 3
 

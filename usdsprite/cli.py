@@ -104,6 +104,7 @@ def cmd_import_keypoints(args) -> None:
     if args.first_frame is not None:
         seq = seq.renumbered(args.first_frame)
     _write(seq, args)
+    _say(args, f"  {seq.empty_summary()}")
 
 
 def cmd_import_usdskel(args) -> None:
@@ -199,6 +200,11 @@ def cmd_match(args) -> None:
     if args.json:
         write_remap_json(result, args.json)
     st = result.stats
+    if st["fallback_frames"]:
+        from usdsprite.core.skeleton import format_ranges, ranges_of
+        print(f"usdsprite: warning: {len(st['fallback_frames'])} target frames have too few usable "
+              f"joints and were bridged by the time model, not matched: "
+              f"{format_ranges(ranges_of(st['fallback_frames']))} [{args.target}]", file=sys.stderr)
     _say(args, f"wrote {args.output}" + (f" and {args.json}" if args.json else "")
          + f": {len(result.target_frames)} target frames from {len(set(result.source_frames.tolist()))} "
          f"source frames, {st['jumps']} jumps, longest freeze {st['longest_freeze']}, "

@@ -9,6 +9,8 @@ no position, never (0, 0).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from usdsprite.core.skeleton import HUMAN_JOINTS
@@ -94,10 +96,107 @@ def _distance(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.median(np.linalg.norm(a[both] - b[both], axis=1)))
 
 
+def _shape_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Median joint distance of two poses with position and size taken out, in body sizes."""
+    both = ~np.isnan(a[:, 0]) & ~np.isnan(b[:, 0])
+    if both.sum() < 3:
+        return 1.0
+    pa, pb = a[both] - a[both].mean(axis=0), b[both] - b[both].mean(axis=0)
+    na, nb = np.linalg.norm(pa), np.linalg.norm(pb)
+    if na < 1e-9 or nb < 1e-9:
+        return 1.0
+    return float(np.median(np.linalg.norm(pa / na - pb / nb, axis=1)) * np.sqrt(both.sum()))
+
+
+@dataclass
+class _Tracklet:
+    """Candidates of consecutive (or nearly consecutive) frames that are one person."""
+
+    frames: list
+    picks: list
+    last: np.ndarray
+    pid: object = None
+
+    def extend(self, f: int, k: int, pose: np.ndarray) -> None:
+        self.frames.append(f)
+        self.picks.append(k)
+        seen = ~np.isnan(pose[:, 0])
+        self.last[seen] = pose[seen]
+
+
+def _size_ratio(a: np.ndarray, b: np.ndarray) -> float:
+    """Size of pose ``a`` over that of ``b``, both measured on the joints they share."""
+    both = ~np.isnan(a[:, 0]) & ~np.isnan(b[:, 0])
+    if both.sum() < 2:
+        return 1.0
+    return _scale(a[both]) / _scale(b[both])
+
+
+def _tracklets(people, ids, gate: float, max_gap: int, link_size: float = 1.3) -> list[_Tracklet]:
+    """Link each frame's candidates to the people of the frames before.
+
+    With track ids a tracklet is one id. Otherwise a candidate continues the tracklet whose
+    last pose is nearest, within ``gate`` body sizes (growing by a quarter for every frame
+    missed, up to ``max_gap`` frames) and no more than ``link_size`` times larger or smaller,
+    each tracklet taking one candidate a frame.
+    """
+    out: list[_Tracklet] = []
+    by_id: dict = {}
+    active: list[_Tracklet] = []
+    for f, cands in enumerate(people):
+        if not len(cands):
+            continue
+        frame_ids = ids[f] if ids is not None and f < len(ids) else []
+        if frame_ids and len(frame_ids) == len(cands) and all(i is not None for i in frame_ids):
+            for k, pid in enumerate(frame_ids):
+                tr = by_id.get(pid)
+                if tr is None:
+                    tr = by_id[pid] = _Tracklet([], [], np.full(cands[k].shape, np.nan), pid)
+                    out.append(tr)
+                tr.extend(f, k, cands[k])
+            continue
+        active = [t for t in active if f - t.frames[-1] <= max_gap + 1]
+        options = []
+        for ti, tr in enumerate(active):
+            gap = f - tr.frames[-1]
+            limit = gate * (1 + 0.25 * (gap - 1)) * _scale(tr.last)
+            for k, c in enumerate(cands):
+                d = _distance(c, tr.last)
+                if d <= limit and abs(np.log(_size_ratio(c, tr.last))) <= np.log(link_size):
+                    options.append((d / _scale(tr.last), ti, k))
+        used_t, used_k = set(), set()
+        for _, ti, k in sorted(options):
+            if ti in used_t or k in used_k:
+                continue
+            used_t.add(ti)
+            used_k.add(k)
+            active[ti].extend(f, k, cands[k])
+        for k in range(len(cands)):
+            if k not in used_k:
+                tr = _Tracklet([], [], np.full(cands[k].shape, np.nan))
+                tr.extend(f, k, cands[k])
+                out.append(tr)
+                active.append(tr)
+    return out
+
+
 def follow_person(people: list[np.ndarray], confidences: list[np.ndarray],
                   ids: list[list[int | None]] | None = None, person: int | None = None,
-                  gate: float = 0.5) -> np.ndarray:
-    """Pick one person per frame, following the same individual throughout.
+                  gate: float = 0.5, max_gap: int = 12, min_joints: int = 5,
+                  min_confidence: float = 0.15, size_range: tuple[float, float] = (0.5, 2.0)
+                  ) -> np.ndarray:
+    """Pick one person per frame, following the same individual throughout, across cuts.
+
+    Candidates are first linked into tracklets: frame to frame within ``gate`` body sizes
+    (or by the detector's track ids). The followed person starts as the chosen or the
+    largest, most confident person of the first frame with people and stays on that
+    tracklet, so another person standing nearby is never picked up while the followed one
+    is still seen (its frames missed in between stay empty). When the tracklet ends - a
+    cut, the person leaving the frame, a detector's jump - the person is re-acquired at
+    the first later frame with a *plausible* candidate: at least ``min_joints`` joints,
+    mean confidence of ``min_confidence`` or more and a body size within ``size_range`` of
+    the person's. Of several, the one most alike in size and shape is taken; a lone one is
+    taken wherever it stands.
 
     Parameters
     ----------
@@ -106,14 +205,10 @@ def follow_person(people: list[np.ndarray], confidences: list[np.ndarray],
     confidences : list of float32 (P_f, J)
         Their confidences.
     ids : list of list, optional
-        Detector track ids per candidate; when every candidate has one, the
-        person with that id is followed.
+        Detector track ids per candidate (None where there is none).
     person : int, optional
-        Track id, or else index in the first frame with people, of the person
-        to follow; by default the most confidently detected largest person.
-    gate : float
-        A candidate further than ``gate`` times the body size from the last
-        pose followed is another person; the frame is then left empty.
+        Track id, or else index in the first frame with people, of the person to follow;
+        with a track id, only that id is followed.
 
     Returns
     -------
@@ -122,44 +217,62 @@ def follow_person(people: list[np.ndarray], confidences: list[np.ndarray],
     """
     n_f = len(people)
     chosen = np.full(n_f, -1, dtype=np.int64)
-    if ids is not None and any(ids) and all(i is not None for frame in ids for i in frame):
-        totals: dict[int, float] = {}
-        for frame_ids, c in zip(ids, confidences):
-            for k, pid in enumerate(frame_ids):
-                totals[pid] = totals.get(pid, 0.0) + float(c[k].sum())
-        if person is not None and person not in totals:
-            raise InputError(f"no person with track id {person}; ids are {sorted(totals)}")
-        pid = person if person is not None else max(totals, key=totals.get)
-        for f, frame_ids in enumerate(ids):
-            if pid in frame_ids:
-                chosen[f] = frame_ids.index(pid)
+    with_ids = ids is not None and any(ids) and all(i is not None for frame in ids for i in frame)
+    tracks = _tracklets(people, ids if with_ids else None, gate, max_gap)
+    if not tracks:
         return chosen
-
-    start = next((f for f, p in enumerate(people) if len(p)), None)
-    if start is None:
+    if with_ids and person is not None:
+        known = {t.pid for t in tracks}
+        if person not in known:
+            raise InputError(f"no person with track id {person}; ids are {sorted(known)}")
+        tr = next(t for t in tracks if t.pid == person)
+        chosen[tr.frames] = tr.picks
         return chosen
+    start = next(f for f, p in enumerate(people) if len(p))
     cands = people[start]
     if person is not None:
         if not 0 <= person < len(cands):
             raise InputError(f"person {person} does not exist in the first frame with people "
                              f"(it has {len(cands)})")
         k = person
+    elif with_ids:  # the id seen most confidently over the whole clip
+        totals: dict = {}
+        for t in tracks:
+            totals[t.pid] = sum(float(confidences[f][k].sum()) for f, k in zip(t.frames, t.picks))
+        best = max(totals, key=totals.get)
+        tr = next(t for t in tracks if t.pid == best)
+        start, k = tr.frames[0], tr.picks[0]
     else:
         score = [_scale(c) * float(cf.sum()) for c, cf in zip(cands, confidences[start])]
         k = int(np.argmax(score))
-    chosen[start] = k
-    last = cands[k].copy()
-    for f in range(start + 1, n_f):
-        if not len(people[f]):
-            continue
-        d = [_distance(c, last) for c in people[f]]
-        k = int(np.argmin(d))
-        if d[k] > gate * _scale(last):
-            continue
-        chosen[f] = k
-        seen = ~np.isnan(people[f][k][:, 0])
-        last[seen] = people[f][k][seen]
-    return chosen
+    where = {(f, kk): t for t in tracks for f, kk in zip(t.frames, t.picks)}
+    current, f = where[(start, k)], start
+    while True:
+        for ff, kk in zip(current.frames, current.picks):
+            if ff >= f:
+                chosen[ff] = kk
+        end = current.frames[-1]
+        size = _scale(current.last)
+        shape = current.last
+        nxt = None
+        for f in range(end + 1, n_f):
+            options = []
+            for kk, c in enumerate(people[f]):
+                cf = confidences[f][kk]
+                seen = ~np.isnan(c[:, 0])
+                if seen.sum() < min_joints or float(cf[seen].mean()) < min_confidence:
+                    continue
+                ratio = _scale(c) / size
+                if not size_range[0] <= ratio <= size_range[1]:
+                    continue
+                options.append((abs(np.log(ratio)) + _shape_distance(c, shape), kk))
+            if options:
+                nxt = (f, min(options)[1])
+                break
+        if nxt is None:
+            return chosen
+        f = nxt[0]
+        current = where[nxt]
 
 
 def gather(per_frame: list[np.ndarray], chosen: np.ndarray, fill) -> np.ndarray:

@@ -252,3 +252,37 @@ class SkeletonSequence:
         """Inclusive ranges of frame numbers missing between first and last frame."""
         d = np.flatnonzero(np.diff(self.frames) > 1)
         return [(int(self.frames[i] + 1), int(self.frames[i + 1] - 1)) for i in d]
+
+    def empty_ranges(self) -> list[tuple[int, int]]:
+        """Inclusive frame-number ranges of consecutive frames in which no joint is known
+        (no person: a detector that found nobody, or a person not followed there)."""
+        return ranges_of(self.frames[self.missing.all(axis=1)])
+
+    def empty_summary(self) -> str:
+        """One line: how many frames have no person, and the longest such stretch."""
+        gaps = self.empty_ranges()
+        if not gaps:
+            return f"every one of the {self.n_frames} frames has a person"
+        n = int(self.missing.all(axis=1).sum())
+        a, b = max(gaps, key=lambda g: (g[1] - g[0], -g[0]))
+        return (f"{n} of {self.n_frames} frames have no person ({100 * n / self.n_frames:.1f} %), "
+                f"longest gap {b - a + 1} frames ({a}-{b})")
+
+
+def ranges_of(frames) -> list[tuple[int, int]]:
+    """Inclusive runs of consecutive numbers in sorted ``frames``: ``[3, 4, 5, 9]`` -> ``[(3, 5), (9, 9)]``."""
+    frames = np.asarray(frames, dtype=np.int64)
+    if not len(frames):
+        return []
+    breaks = np.flatnonzero(np.diff(frames) != 1)
+    starts = np.concatenate([[0], breaks + 1])
+    ends = np.concatenate([breaks, [len(frames) - 1]])
+    return [(int(frames[a]), int(frames[b])) for a, b in zip(starts, ends)]
+
+
+def format_ranges(ranges, most: int = 8) -> str:
+    """``"1001-1003, 1010"``, the first ``most`` ranges, then how many more."""
+    parts = [f"{a}-{b}" if b > a else f"{a}" for a, b in ranges[:most]]
+    if len(ranges) > most:
+        parts.append(f"and {len(ranges) - most} more")
+    return ", ".join(parts)

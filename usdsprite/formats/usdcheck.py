@@ -164,6 +164,9 @@ def inspect_file(path) -> dict:
         "visible_share": {n: round(float(v), 4) for n, v in zip(seq.topology.names, vis)},
         "visible_share_all": round(float(seq.visible.mean()), 4),
         "missing_share_all": round(float(seq.missing.mean()), 4),
+        "empty_frames": {"count": int(seq.missing.all(axis=1).sum()),
+                         "ranges": [list(r) for r in seq.empty_ranges()],
+                         "summary": seq.empty_summary()},
         "footage": None if footage is None else {
             "path": footage.path, "frame_range": list(footage.frame_range),
             "resolution": list(footage.resolution), "fps": footage.fps,
@@ -183,6 +186,7 @@ def format_inspection(info: dict) -> str:
         f"image       {info['image_size'][0]}x{info['image_size'][1]} px",
         f"visible     {100 * info['visible_share_all']:.1f}% of joints "
         f"({100 * info['missing_share_all']:.1f}% missing)",
+        f"people      {info['empty_frames']['summary']}",
     ]
     ft = info["footage"]
     if ft:

@@ -22,7 +22,7 @@ def pose_costs(source: SkeletonSequence, target: SkeletonSequence,
                settings: MatchSettings = MatchSettings()) -> np.ndarray:
     """``float32 (T, S)``: the matcher's pose cost, unusable source frames at +inf."""
     sf, tf = pose_features(source, settings), pose_features(target, settings)
-    c = cost_matrix(tf, sf, settings)
+    c = cost_matrix(tf, sf)
     c[:, ~sf.usable] = np.inf
     return c
 

@@ -1,21 +1,31 @@
-"""Pose features and the pose cost: relative angles and length ratios of adjacent limbs.
+"""Pose features and the pose cost: what the viewer compares when a filmed frame stands in
+for a target pose.
 
-Two limbs are adjacent when they share a joint. For each such pair, with
-``u`` and ``v`` the limbs pointing away from the shared joint, the feature is
-the relative angle ``theta = angle(v) - angle(u)`` and the log length ratio
-``rho = log(|v| / |u|)``. Both ignore where the person stands, how large they
-are and a camera roll; the ratios carry some foreshortening.
+Three kinds of term, each with its own weight in :class:`MatchSettings`:
 
-The cost between two frames is the weighted mean over pairs of
+- **relative angles** (the paper's): for every two limbs that share a joint, with ``u``
+  and ``v`` pointing away from it, ``theta = angle(v) - angle(u)``; term
+  ``angle_weight * (2 - 2 cos(theta_i - theta_j))``;
+- **length ratios**: ``rho = log(|v| / |u|)`` of the same pairs, minus that pair's median
+  over the whole sequence, so another body's proportions (limbs 20 % longer) shift
+  nothing and only foreshortening is compared; term ``ratio_weight * (rho_i - rho_j)^2``;
+- **on-screen directions**: for every limb, the angle ``phi`` it points at in the image;
+  term ``direction_weight * (2 - 2 cos(phi_i - phi_j))``.
 
-    d = (cos ti - cos tj)^2 + (sin ti - sin tj)^2 + ratio_weight * (rho_i - rho_j)^2
+Why the third: the sprite is shown as filmed, nothing rotates it. Relative angles alone
+let errors add up along each chain (shoulder, elbow and wrist each a little off give a
+hand pointing elsewhere) and cannot tell a standing pose from the same pose lying down;
+the viewer sees directions on screen. The directions do depend on camera roll, which the
+first two terms ignore: a target filmed with a slightly rolled camera is handled by the
+matcher's roll estimate (``max_roll``, see :func:`estimate_roll`), which turns the target's
+directions back by the roll between the two sequences before they are compared.
 
-(``2 - 2 cos`` of the angle difference plus the ratio term); a pair missing in
-either frame contributes ``missing_cost`` instead, which is the same for every
-candidate frame and so removes the term from the comparison rather than
-poisoning it. The fast path writes this as one matrix product of embedded
-feature vectors (:func:`embed`); :func:`cost_reference` is the readable
-definition the tests hold it to.
+The cost between two frames is the weighted mean of the terms over the limbs and pairs,
+each kind averaged on its own and the kinds added; a term missing in either frame (a joint
+not visible, confidence below ``min_confidence``) contributes ``missing_cost`` times its
+kind's weight instead, the same for every candidate frame, so it neither attracts nor
+repels. The fast path writes this as one matrix product of embedded feature vectors
+(:func:`embed`); :func:`cost_reference` is the readable definition the tests hold it to.
 """
 
 from __future__ import annotations
@@ -44,72 +54,181 @@ def limb_pairs(topology: Topology) -> np.ndarray:
     return np.array(pairs, dtype=np.int64).reshape(-1, 3)
 
 
-def pair_weights(topology: Topology, joint_weights=()) -> np.ndarray:
-    """``float64 (P,)``: each pair weighs the smallest weight of its three joints."""
+def _joint_weights(topology: Topology, joint_weights=()) -> np.ndarray:
     w = np.ones(topology.n_joints)
     for name, value in joint_weights:
         try:
             w[topology.index(name)] = value
         except Exception as exc:
             raise MatchError(f"joint weight for {name!r}: {exc}") from None
+    return w
+
+
+def pair_weights(topology: Topology, joint_weights=()) -> np.ndarray:
+    """``float64 (P,)``: each pair weighs the smallest weight of its three joints."""
     pairs = limb_pairs(topology)
+    w = _joint_weights(topology, joint_weights)
     return w[pairs].min(axis=1) if len(pairs) else np.zeros(0)
+
+
+def limb_angles(positions: np.ndarray, topology: Topology) -> np.ndarray:
+    """``float64 (F, L)``: the on-screen angle of every limb, parent to child (NaN where missing)."""
+    limbs = topology.limbs
+    d = positions[:, limbs[:, 1]] - positions[:, limbs[:, 0]]
+    return np.arctan2(d[..., 1], d[..., 0])
 
 
 @dataclass(frozen=True)
 class PoseFeatures:
-    """Features of every frame of one sequence.
+    """Features of every frame of one sequence: ``N`` terms (limb pairs, then limbs).
 
     Attributes
     ----------
-    values : float64 (F, P, 3)
-        ``cos theta``, ``sin theta``, ``sqrt(ratio_weight) * rho`` per pair (0 where missing).
-    mask : bool (F, P)
-        Pair usable in that frame.
-    weights : float64 (P,)
-        Pair weights.
+    values : float64 (F, N, 3)
+        Per term its feature vector, the kind's weight folded in: a pair's
+        ``sqrt(aw) cos theta, sqrt(aw) sin theta, sqrt(rw) rho``, a limb's
+        ``sqrt(dw) cos phi, sqrt(dw) sin phi, 0`` (0 where missing).
+    mask : bool (F, N)
+        Term usable in that frame.
+    weights : float64 (N,)
+        Term weights: joint weights, normalised to sum to 1 within each kind.
+    missing : float64 (N,)
+        What a term contributes when it is missing in one of the two frames.
+    columns : bool (N, 3)
+        Which of the three values a term has (limbs have two).
     usable : bool (F,)
-        Frame has at least ``min_terms`` usable pairs of non-zero weight.
+        Frame has at least ``min_terms`` usable terms of non-zero weight.
     """
 
     values: np.ndarray
     mask: np.ndarray
     weights: np.ndarray
+    missing: np.ndarray
+    columns: np.ndarray
     usable: np.ndarray
 
     @property
     def n_frames(self) -> int:
         return self.values.shape[0]
 
+    def take(self, index) -> "PoseFeatures":
+        """The features of the frames at ``index`` (positions in this sequence)."""
+        index = np.atleast_1d(np.asarray(index))
+        return PoseFeatures(self.values[index], self.mask[index], self.weights, self.missing,
+                            self.columns, self.usable[index])
 
-def pose_features(seq: SkeletonSequence, settings: MatchSettings) -> PoseFeatures:
-    """The pair features of every frame of ``seq``."""
+    @property
+    def constant(self) -> float:
+        """The cost two frames would have if every term were missing."""
+        return float((self.weights * self.missing).sum())
+
+
+def _median_where(x: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """``(N,)``: the median of each column of ``x`` over the rows where ``mask`` holds (0 if none)."""
+    out = np.zeros(x.shape[1])
+    for n in range(x.shape[1]):
+        if mask[:, n].any():
+            out[n] = np.median(x[mask[:, n], n])
+    return out
+
+
+def estimate_roll(source: SkeletonSequence, target: SkeletonSequence, settings: MatchSettings,
+                  max_frames: int = 1500) -> float:
+    """Radians the target's camera is rolled against the source's, within ``max_roll``.
+
+    Each of (at most ``max_frames``, evenly spread) target frames is paired with its nearest
+    source frame by the roll-free terms (relative angles and ratios); the roll is the median
+    difference of the on-screen limb directions over the better-matched half of those pairs,
+    then clipped to ``+-max_roll``. A target whose people really lean differently from the
+    source's can move the estimate by at most that much.
+    """
+    limit = np.radians(settings.max_roll)
+    if limit <= 0 or settings.direction_weight <= 0:
+        return 0.0
+    free = settings.replace(direction_weight=0.0, angle_weight=max(settings.angle_weight, 1.0))
+    ti = np.unique(np.linspace(0, target.n_frames - 1, min(max_frames, target.n_frames)).astype(int))
+    si = np.unique(np.linspace(0, source.n_frames - 1, min(4 * max_frames, source.n_frames)).astype(int))
+    tf, sf = pose_features(target.take(ti), free), pose_features(source.take(si), free)
+    if not tf.usable.any() or not sf.usable.any():
+        return 0.0
+    c = cost_matrix(tf, sf)
+    c[:, ~sf.usable] = np.inf
+    nn = np.argmin(c, axis=1)
+    best = c[np.arange(len(nn)), nn]
+    keep = tf.usable & (best <= np.median(best[tf.usable]))
+    ok_t, ok_s = _usable_joints(target, settings)[ti], _usable_joints(source, settings)[si]
+    limbs = target.topology.limbs
+    d = limb_angles(target.positions[ti], target.topology) - limb_angles(source.positions[si][nn],
+                                                                          target.topology)
+    both = ok_t[:, limbs].all(axis=2) & ok_s[nn][:, limbs].all(axis=2) & keep[:, None]
+    if not both.any():
+        return 0.0
+    d = (d[both] + np.pi) % (2 * np.pi) - np.pi
+    return float(np.clip(np.median(d), -limit, limit))
+
+
+def _usable_joints(seq: SkeletonSequence, settings: MatchSettings) -> np.ndarray:
+    return seq.visible & (seq.confidence >= settings.min_confidence) & ~seq.missing
+
+
+def pose_features(seq: SkeletonSequence, settings: MatchSettings, roll: float = 0.0) -> PoseFeatures:
+    """The features of every frame of ``seq``; ``roll`` (radians) is taken off its directions."""
     pairs = limb_pairs(seq.topology)
-    if len(pairs) == 0:
+    limbs = seq.topology.limbs
+    aw, rw, dw = settings.angle_weight, settings.ratio_weight, settings.direction_weight
+    if len(pairs) == 0 and aw + rw > 0:
         raise MatchError("the skeleton has no two adjacent limbs to compare")
-    weights = pair_weights(seq.topology, settings.joint_weights)
-    if weights.sum() <= 0:
-        raise MatchError("every limb pair has weight 0: nothing left to match")
-    ok = seq.visible & (seq.confidence >= settings.min_confidence) & ~seq.missing
+    jw = _joint_weights(seq.topology, settings.joint_weights)
+    ok = _usable_joints(seq, settings)
     pos = seq.positions
-    centre, a, b = pos[:, pairs[:, 0]], pos[:, pairs[:, 1]], pos[:, pairs[:, 2]]
-    u, v = a - centre, b - centre
-    lu, lv = np.hypot(u[..., 0], u[..., 1]), np.hypot(v[..., 0], v[..., 1])
-    mask = ok[:, pairs].all(axis=2) & (lu > 1e-6) & (lv > 1e-6)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        norm = lu * lv
-        cos = (u * v).sum(axis=-1) / norm
-        sin = (u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]) / norm
-        rho = np.log(lv / lu)
-    values = np.stack([cos, sin, np.sqrt(settings.ratio_weight) * rho], axis=-1)
+    values, masks, weights, missing, columns = [], [], [], [], []
+    if aw + rw > 0:
+        centre, a, b = pos[:, pairs[:, 0]], pos[:, pairs[:, 1]], pos[:, pairs[:, 2]]
+        u, v = a - centre, b - centre
+        lu, lv = np.hypot(u[..., 0], u[..., 1]), np.hypot(v[..., 0], v[..., 1])
+        mask = ok[:, pairs].all(axis=2) & (lu > 1e-6) & (lv > 1e-6)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            norm = lu * lv
+            cos = (u * v).sum(axis=-1) / norm
+            sin = (u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]) / norm
+            rho = np.log(lv / lu)
+        rho = rho - _median_where(rho, mask)  # this body's proportions taken out
+        values.append(np.stack([np.sqrt(aw) * cos, np.sqrt(aw) * sin, np.sqrt(rw) * rho], axis=-1))
+        masks.append(mask)
+        weights.append(jw[pairs].min(axis=1))
+        missing.append(np.full(len(pairs), settings.missing_cost * (aw + rw)))
+        columns.append(np.tile([True, True, rw > 0], (len(pairs), 1)))
+    if dw > 0 and len(limbs):
+        phi = limb_angles(pos, seq.topology) - roll
+        d = pos[:, limbs[:, 1]] - pos[:, limbs[:, 0]]
+        mask = ok[:, limbs].all(axis=2) & (np.hypot(d[..., 0], d[..., 1]) > 1e-6)
+        zero = np.zeros_like(phi)
+        values.append(np.stack([np.sqrt(dw) * np.cos(phi), np.sqrt(dw) * np.sin(phi), zero], axis=-1))
+        masks.append(mask)
+        weights.append(jw[limbs].min(axis=1))
+        missing.append(np.full(len(limbs), settings.missing_cost * dw))
+        columns.append(np.tile([True, True, False], (len(limbs), 1)))
+    if not values:
+        raise MatchError("every pose term has weight 0 (angle, ratio and direction weights): "
+                         "nothing left to match")
+    for k, w in enumerate(weights):
+        total = w.sum()
+        if total <= 0:
+            raise MatchError("every limb has joint weight 0: nothing left to match")
+        weights[k] = w / total
+    values = np.concatenate(values, axis=1)
+    mask = np.concatenate(masks, axis=1)
     values = np.where(mask[..., None], values, 0.0)
-    usable = (mask & (weights > 0)).sum(axis=1) >= max(settings.min_terms, 1)
-    return PoseFeatures(values, mask, weights, usable)
+    weights = np.concatenate(weights)
+    usable = (mask[:, :masks[0].shape[1]] & (weights[:masks[0].shape[1]] > 0)).sum(axis=1) \
+        >= max(settings.min_terms, 1)
+    return PoseFeatures(values, mask, weights, np.concatenate(missing), np.concatenate(columns),
+                        usable)
 
 
-def cost_reference(fa: PoseFeatures, fb: PoseFeatures, settings: MatchSettings) -> np.ndarray:
+def cost_reference(fa: PoseFeatures, fb: PoseFeatures, settings: MatchSettings | None = None) -> np.ndarray:
     """``float64 (Fa, Fb)``: the pose cost, term by term (the definition; slow)."""
-    w, c = fa.weights, settings.missing_cost
+    w, c = fa.weights, fa.missing
     out = np.empty((fa.n_frames, fb.n_frames))
     for i in range(fa.n_frames):
         for j in range(fb.n_frames):
@@ -118,53 +237,50 @@ def cost_reference(fa: PoseFeatures, fb: PoseFeatures, settings: MatchSettings) 
                 if fa.mask[i, p] and fb.mask[j, p]:
                     d = float(((fa.values[i, p] - fb.values[j, p]) ** 2).sum())
                 else:
-                    d = c
+                    d = c[p]
                 total += w[p] * d
-            out[i, j] = total / w.sum()
+            out[i, j] = total
     return out
 
 
-def embed(feat: PoseFeatures, settings: MatchSettings, side: str, compact: bool = False) -> np.ndarray:
-    """``float32 (F, 5P)`` vectors whose products give the cost (see :func:`cost_block`).
+def embed(feat: PoseFeatures, side: str, compact: bool = False) -> np.ndarray:
+    """``float32 (F, E)`` vectors whose products plus :attr:`PoseFeatures.constant` give the cost.
 
     With ``a = w m (|f|^2 - c/2)``: left ``[a, m, -2 w m f]``, right ``[m, a, m f]``, so
-    ``left_i . right_j = sum_p w m_i m_j (d_p - c)``. When no pair is missing in either
-    sequence, ``compact`` sums the first two blocks to one column each (3P + 2 wide).
+    ``left_i . right_j = sum_n w m_i m_j (d_n - c_n)``. When no term is missing in either
+    sequence, ``compact`` sums the first two blocks to one column each.
     """
     m = feat.mask.astype(np.float64)
     w = feat.weights[None, :]
     sq = (feat.values ** 2).sum(axis=-1)
-    a = w * m * (sq - settings.missing_cost / 2)
-    f = feat.values * m[..., None]
+    a = w * m * (sq - feat.missing[None, :] / 2)
+    n = len(m)
+    cols = feat.columns.ravel()
+    f = (feat.values * m[..., None]).reshape(n, -1)[:, cols]
+    wf = np.repeat(feat.weights, 3)[cols][None, :]
     if compact:
-        one = np.ones((len(m), 1))
+        one = np.ones((n, 1))
         a = a.sum(axis=1, keepdims=True)
-        parts = ([a, one, (-2 * w[..., None] * f).reshape(len(m), -1)] if side == "left"
-                 else [one, a, f.reshape(len(m), -1)])
-        return np.ascontiguousarray(np.concatenate(parts, axis=1), dtype=np.float32)
-    if side == "left":
-        parts = [a, m, (-2 * w[..., None] * f).reshape(len(m), -1)]
+        parts = [a, one, -2 * wf * f] if side == "left" else [one, a, f]
     else:
-        parts = [m, a, f.reshape(len(m), -1)]
+        parts = [a, m, -2 * wf * f] if side == "left" else [m, a, f]
     return np.ascontiguousarray(np.concatenate(parts, axis=1), dtype=np.float32)
 
 
-def cost_block(left: np.ndarray, right: np.ndarray, weights: np.ndarray,
-               settings: MatchSettings) -> np.ndarray:
+def cost_block(left: np.ndarray, right: np.ndarray, constant: float) -> np.ndarray:
     """``float32 (len(left), len(right))`` pose costs from embedded vectors (one GEMM)."""
-    total = float(weights.sum())
     out = left @ right.T
-    out += np.float32(settings.missing_cost * total)
-    out *= np.float32(1.0 / total)
+    out += np.float32(constant)
     np.maximum(out, 0.0, out=out)  # float rounding can dip a perfect match below zero
     return out
 
 
-def cost_matrix(fa: PoseFeatures, fb: PoseFeatures, settings: MatchSettings) -> np.ndarray:
+def cost_matrix(fa: PoseFeatures, fb: PoseFeatures, settings: MatchSettings | None = None) -> np.ndarray:
     """``float32 (Fa, Fb)``: all pose costs at once (for small inputs and tests)."""
-    return cost_block(embed(fa, settings, "left"), embed(fb, settings, "right"), fa.weights, settings)
+    return cost_block(embed(fa, "left"), embed(fb, "right"), fa.constant)
 
 
 def baseline_vectors(feat: PoseFeatures) -> np.ndarray:
-    """``float64 (F, 3P)``: weighted features as plain vectors (0 where missing), for DTW and k-NN."""
-    return (feat.values * np.sqrt(feat.weights)[None, :, None]).reshape(feat.n_frames, -1)
+    """``float64 (F, E)``: weighted features as plain vectors (0 where missing), for DTW and k-NN."""
+    v = feat.values * np.sqrt(feat.weights)[None, :, None]
+    return v.reshape(feat.n_frames, -1)[:, feat.columns.ravel()]

@@ -49,6 +49,8 @@ class SourceGraph:
         Jump edges into each frame: departures and costs.
     left, right : float32 (S, E)
         Embedded source features, for pose costs between source frames.
+    constant : float
+        Added to ``left[a] . right[b]`` gives the pose cost of ``a`` against ``b``.
     """
 
     valid: np.ndarray
@@ -59,6 +61,7 @@ class SourceGraph:
     in_cost: np.ndarray
     left: np.ndarray
     right: np.ndarray
+    constant: float
 
     @property
     def n_frames(self) -> int:
@@ -183,8 +186,7 @@ def build_graph(frames: np.ndarray, feat: PoseFeatures, settings: MatchSettings,
     step[:-1] = consecutive & valid[1:]
     nxt[step] += 1
 
-    left, right = embed(feat, settings, "left"), embed(feat, settings, "right")
-    total = float(feat.weights.sum())
+    left, right = embed(feat, "left"), embed(feat, "right")
     k = settings.jump_candidates
     dep, land, cost = np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
     if k > 0 and valid.sum() > 1:
@@ -197,18 +199,18 @@ def build_graph(frames: np.ndarray, feat: PoseFeatures, settings: MatchSettings,
         right_grid = right[grid]
         for r0 in range(0, len(grid), block_rows):
             rows = grid[r0:r0 + block_rows]
-            block = cost_block(left[rows], right_grid, feat.weights, settings)
+            block = cost_block(left[rows], right_grid, feat.constant)
             _local_minima_topk(block, rows, grid, valid_grid, k, exclusion, radius,
                                candidates[r0:r0 + block_rows])
         cap = n * k
         dep, land, cost = np.zeros(cap, np.int64), np.zeros(cap, np.int64), np.zeros(cap)
-        m = _refined_edges(candidates, grid, stride, nxt, valid, left, right, 1.0 / total,
-                           settings.missing_cost * total, k_max, settings.jump_penalty,
+        m = _refined_edges(candidates, grid, stride, nxt, valid, left, right, 1.0,
+                           feat.constant, k_max, settings.jump_penalty,
                            settings.jump_distance_weight, settings.stutter_penalty,
                            settings.stutter_window, dep, land, cost)
         dep, land, cost = dep[:m], land[:m], cost[:m]
     in_ptr, in_src, in_cost = _incoming(n, dep, land, cost, MAX_IN_DEGREE_CODES - k_max)
-    return SourceGraph(valid, adv, nxt, in_ptr, in_src, in_cost, left, right)
+    return SourceGraph(valid, adv, nxt, in_ptr, in_src, in_cost, left, right, feat.constant)
 
 
 def _incoming(n, dep, land, cost, cap):

@@ -24,7 +24,7 @@ from usdsprite.core.skeleton import SkeletonSequence
 from usdsprite.errors import MatchError
 from usdsprite.match import movements
 from usdsprite.match.dp import Movements, pin_bounds, viterbi
-from usdsprite.match.features import PoseFeatures, cost_block, embed, pose_features
+from usdsprite.match.features import PoseFeatures, embed, estimate_roll, pose_features
 from usdsprite.match.graph import SourceGraph, build_graph
 from usdsprite.match.settings import MatchSettings
 from usdsprite.match.stats import remap_stats
@@ -109,25 +109,22 @@ def _range_costs(left, right, offset, scale, lo, hi, flat, t0, t1, out):
 class _Costs:
     """Pose costs of target frames against source frames, computed on demand in blocks."""
 
-    def __init__(self, tfeat: PoseFeatures, sfeat: PoseFeatures, settings: MatchSettings):
+    def __init__(self, tfeat: PoseFeatures, sfeat: PoseFeatures):
         compact = bool(tfeat.mask.all() and sfeat.mask.all())
-        self.left = embed(tfeat, settings, "left", compact)
-        self.right = embed(sfeat, settings, "right", compact)
+        self.left = embed(tfeat, "left", compact)
+        self.right = embed(sfeat, "right", compact)
         self.flat = ~tfeat.usable
-        self.weights = tfeat.weights
-        self.settings = settings
-        # the constant and the scale of cost_block folded in, so one product gives the cost
-        total = float(self.weights.sum())
-        self.left_scaled = np.ascontiguousarray(np.concatenate(
-            [self.left / total, np.full((len(self.left), 1), settings.missing_cost)], axis=1),
-            dtype=np.float32)
+        self.constant = tfeat.constant
+        # the constant folded in, so one product gives the cost
+        self.left_one = np.ascontiguousarray(np.concatenate(
+            [self.left, np.full((len(self.left), 1), self.constant)], axis=1), dtype=np.float32)
         self.right_one = np.ascontiguousarray(np.concatenate(
             [self.right, np.ones((len(self.right), 1), np.float32)], axis=1))
 
     def block(self, t0: int, t1: int) -> np.ndarray:
         """``float32 (t1 - t0, S)`` pose costs (may dip a rounding error below 0)."""
         with threadpool_limits(BLAS_THREADS):  # only for the product itself (see match)
-            out = self.left_scaled[t0:t1] @ self.right_one.T
+            out = self.left_one[t0:t1] @ self.right_one.T
         out[self.flat[t0:t1]] = 0.0  # no usable joints: let the time model decide
         return out
 
@@ -139,25 +136,22 @@ class _Costs:
         """Like :meth:`rows`, but each row holds only the costs a bounded pass reads: its
         own range and the next row's (for the cut's distance term); the rest is garbage."""
         n = len(lo)
-        total = float(self.weights.sum())
         buf = np.empty((min(n, BLOCK_ROWS), self.right.shape[0]), dtype=np.float32)
         a = np.minimum(lo, np.append(lo[1:], lo[-1]))
         b = np.maximum(hi, np.append(hi[1:], hi[-1]))
         for t0 in range(0, n, BLOCK_ROWS):
             t1 = min(n, t0 + BLOCK_ROWS)
-            _range_costs(self.left, self.right, self.settings.missing_cost * total, 1.0 / total,
-                         a, b, self.flat, t0, t1, buf)
+            _range_costs(self.left, self.right, self.constant, 1.0, a, b, self.flat, t0, t1, buf)
             yield t0, buf[:t1 - t0]
 
     def at(self, t: np.ndarray, s: np.ndarray) -> np.ndarray:
-        total = float(self.weights.sum())
         dots = (self.left[t].astype(np.float64) * self.right[s].astype(np.float64)).sum(axis=1)
-        out = np.maximum((dots + self.settings.missing_cost * total) / total, 0.0)
+        out = np.maximum(dots + self.constant, 0.0)
         out[self.flat[t]] = 0.0
         return out.astype(np.float32)
 
 
-def _refine(path, costs: _Costs, graph: SourceGraph, pinned, weights, settings, lo0, hi0,
+def _refine(path, costs: _Costs, graph: SourceGraph, pinned, settings, lo0, hi0,
             segments, ids):
     """Match again with each target run held inside its source movement.
 
@@ -210,8 +204,9 @@ def match(source: SkeletonSequence, target: SkeletonSequence,
 
 
 def _match(source: SkeletonSequence, target: SkeletonSequence, settings: MatchSettings) -> RemapResult:
+    roll = estimate_roll(source, target, settings)
     sfeat = pose_features(source, settings)
-    tfeat = pose_features(target, settings)
+    tfeat = pose_features(target, settings, roll)
     graph = build_graph(source.frames, sfeat, settings)
     n_valid = int(graph.valid.sum())
     if n_valid == 0:
@@ -223,17 +218,16 @@ def _match(source: SkeletonSequence, target: SkeletonSequence, settings: MatchSe
     n_t, n_s = target.n_frames, graph.n_frames
     lo, hi = np.zeros(n_t, np.int64), np.full(n_t, n_s - 1, np.int64)
     pinned = pin_bounds(settings, target.frames, source.frames, graph.valid, lo, hi)
-    costs = _Costs(tfeat, sfeat, settings)
-    weights = sfeat.weights
+    costs = _Costs(tfeat, sfeat)
     path0, _ = viterbi(costs.rows(n_t), n_t, graph, settings, lo, hi)
 
     passes = {"global": {"cost": float(costs.at(np.arange(target.n_frames), path0).sum()),
                          **remap_stats(path0, source.frames, settings.max_skip, settings.stutter_window)}}
     path = path0
-    segments = movements.movement_segments(graph, weights, settings)
+    segments = movements.movement_segments(graph, settings)
     ids = movements.segment_ids(segments, graph.n_frames)
     if settings.refine:
-        path = _refine(path0, costs, graph, pinned, weights, settings, lo, hi, segments, ids)
+        path = _refine(path0, costs, graph, pinned, settings, lo, hi, segments, ids)
         passes["refine"] = _pass_summary(path, path0, costs, source.frames, settings)
         runs = movements.runs_of(path, ids, 1)
         fixed = pinned
@@ -246,6 +240,7 @@ def _match(source: SkeletonSequence, target: SkeletonSequence, settings: MatchSe
     stats = remap_stats(path, source.frames, settings.max_skip, settings.stutter_window)
     stats["fallback_frames"] = target.frames[~tfeat.usable].tolist()
     stats["total_cost"] = float(cost.sum())
+    stats["roll_degrees"] = round(float(np.degrees(roll)), 3)
     stats["passes"] = passes
     return RemapResult(target.frames.copy(), source.frames[path], path, cost, seg, runs_t,
                        settings, stats, target.fps)

@@ -19,7 +19,7 @@ from usdsprite.match.graph import SourceGraph
 from usdsprite.match.stats import ADVANCE, HOLD, classify_moves
 
 
-def sequential_cost(graph: SourceGraph, weights, settings) -> np.ndarray:
+def sequential_cost(graph: SourceGraph) -> np.ndarray:
     """``float64 (S,)``: D(s, nxt(s)), NaN where ``s`` ends a clip or is unusable."""
     n = graph.n_frames
     q = np.full(n, np.nan)
@@ -28,14 +28,13 @@ def sequential_cost(graph: SourceGraph, weights, settings) -> np.ndarray:
     if len(idx):
         left = graph.left[idx].astype(np.float64)
         right = graph.right[graph.nxt[idx]].astype(np.float64)
-        total = float(np.sum(weights))
-        q[idx] = np.maximum(((left * right).sum(axis=1) + settings.missing_cost * total) / total, 0)
+        q[idx] = np.maximum((left * right).sum(axis=1) + graph.constant, 0)
     return q
 
 
-def movement_segments(graph: SourceGraph, weights, settings) -> np.ndarray:
+def movement_segments(graph: SourceGraph, settings) -> np.ndarray:
     """``int64 (M, 2)``: inclusive source index ranges of the movements, in order."""
-    q = sequential_cost(graph, weights, settings)
+    q = sequential_cost(graph)
     n = graph.n_frames
     min_len = max(1, settings.movement_min_length)
     segments = []

@@ -23,9 +23,19 @@ class MatchSettings:
     """How target frames are matched to source frames (articulated video sprites)."""
 
     # --- pose cost ---------------------------------------------------------
+    angle_weight: float = _doc(
+        "weight of the relative angle of two adjacent limbs (2 - 2 cos of the difference, "
+        "averaged over the pairs)", default=1.0)
     ratio_weight: float = _doc(
-        "weight of the log length ratio of two adjacent limbs against their relative angle "
-        "(the angle term is 2 - 2 cos of the angle difference)", default=0.5)
+        "weight of the log length ratio of two adjacent limbs, each taken against its median "
+        "over the sequence so that another body's proportions do not count", default=0.5)
+    direction_weight: float = _doc(
+        "weight of the direction each limb points at on screen (2 - 2 cos of the difference, "
+        "averaged over the limbs): the sprite is shown as filmed, nothing rotates it",
+        default=1.0)
+    max_roll: float = _doc(
+        "largest camera roll, degrees, between target and source that the matcher estimates "
+        "and takes off the target's directions (0: none)", default=10.0)
     missing_cost: float = _doc(
         "cost of a term whose limbs are missing in one of the two frames: a neutral value, so "
         "missing joints neither attract nor repel a match", default=0.5)
@@ -98,11 +108,13 @@ class MatchSettings:
 
     def __post_init__(self):
         problems = []
-        for name in ("ratio_weight", "missing_cost", "skip_penalty", "hold_penalty", "freeze_penalty",
+        for name in ("angle_weight", "ratio_weight", "direction_weight", "missing_cost", "skip_penalty", "hold_penalty", "freeze_penalty",
                      "jump_penalty", "jump_distance_weight", "stutter_penalty",
                      "large_jump_penalty"):
             if not getattr(self, name) >= 0:
                 problems.append(f"{name} must be >= 0")
+        if not 0 <= self.max_roll <= 45:
+            problems.append("max_roll must lie in 0..45 degrees")
         if not 0 <= self.min_confidence <= 1:
             problems.append("min_confidence must lie in [0, 1]")
         if not 1 <= self.max_skip <= 8:
