@@ -1,39 +1,87 @@
 """Matching quality on real motion capture: the matcher against nearest neighbour and DTW.
 
 Runs the cases of :func:`usdsprite.match.evaluation.standard_cases` (built from
-``../shared/data/mocap``) and prints, per case and method: mean limb-angle error
-(degrees, between the chosen frame and the target), share of frames in the right
-source clip and frame error (retimed cases), jumps, jumps at true cuts, longest
-freeze, stutters, and the score used to rank methods (angle error plus one degree
-per glitch per second: stray jumps, stutters, frozen frames beyond two repeats).
+``../shared/data/mocap``) and prints, per case and method, the headline first: the mean
+on-screen limb-direction error (degrees, chosen frame against the target's clean pose)
+and its 90th percentile; then, for retimed cases, the share of frames from the right
+source clip and the frame error; the jumps (and the true cuts), the longest freeze and the
+stutters. Nearest neighbour is shown with whichever feature set does best on the case.
+Cases marked * are the ones the defaults were tuned on. The last column lists the goals
+the matcher misses (see ``evaluation.goals_missed``).
 
     .venv/bin/python benchmarks/match_quality.py
+    .venv/bin/python benchmarks/match_quality.py --tune    # the grid that chose the defaults
 """
 
 from __future__ import annotations
 
+import argparse
+import itertools
 import sys
 from pathlib import Path
 
-from usdsprite.match.evaluation import compare, standard_cases
+import numpy as np
+
+from usdsprite.match import MatchSettings
+from usdsprite.match.evaluation import compare, goals_missed, score, standard_cases
 
 ROOT = Path(__file__).resolve().parent.parent
 MOCAP = ROOT.parent / "shared" / "data" / "mocap"
-COLUMNS = ("limb_angle_error", "right_clip", "frame_error", "jumps", "jumps_at_cuts", "true_cuts",
-           "longest_freeze", "stutters", "score")
+COLUMNS = (("limb_dir_error", "dir_err"), ("p90_error", "p90"), ("right_clip", "right_clip"),
+           ("frame_error", "frame_err"), ("jumps", "jumps"), ("true_cuts", "cuts"),
+           ("longest_freeze", "freeze"), ("stutters", "stutters"))
+
+
+def table(cases, settings: MatchSettings) -> None:
+    print(f"{'case':15} {'method':17} " + " ".join(f"{h:>10}" for _, h in COLUMNS) + "  goals")
+    for case in cases:
+        res = compare(case, settings)
+        missed = goals_missed(case, res)
+        for method, sc in res.items():
+            label = method + (f" ({sc['features']})" if "features" in sc else "")
+            cells = []
+            for key, _ in COLUMNS:
+                v = sc.get(key, "")
+                cells.append(f"{v:10.3f}" if isinstance(v, float) else f"{v!s:>10}")
+            note = ("missed: " + "; ".join(missed) if missed else "met") if method == "matcher" else ""
+            name = case.name + ("*" if case.tuned else "")
+            print(f"{name:15} {label:17} " + " ".join(cells) + f"  {note}", flush=True)
+
+
+GRID = {"direction_weight": (0.0, 1.0, 2.0, 4.0), "ratio_weight": (0.0, 0.5),
+        "jump_penalty": (0.25, 0.5, 1.0), "jump_distance_weight": (0.3, 1.0)}
+
+
+def tune(cases) -> None:
+    """The grid over the pose-cost weights, on the tuned cases only."""
+    tuned = [c for c in cases if c.tuned]
+    print("tuning on: " + ", ".join(c.name for c in tuned))
+    names = list(GRID)
+    print(" ".join(f"{n:>16}" for n in names) + " " + " ".join(f"{c.name[:14]:>14}" for c in tuned)
+          + "      glitches")
+    from usdsprite.match import match
+    for values in itertools.product(*GRID.values()):
+        s = MatchSettings(**dict(zip(names, values)))
+        errs, glitches = [], 0
+        for c in tuned:
+            sc = score(c, match(c.source, c.target, s).source_index)
+            errs.append(sc["limb_dir_error"])
+            glitches += sc.get("stray_jumps", sc["jumps"]) + sc["stutters"]
+        print(" ".join(f"{v:16g}" for v in values) + " " + " ".join(f"{e:14.3f}" for e in errs)
+              + f" {glitches:13d}   mean {np.mean(errs):.3f}", flush=True)
 
 
 def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--tune", action="store_true", help="print the tuning grid instead")
+    args = ap.parse_args()
     if not MOCAP.exists():
         sys.exit(f"needs the shared motion capture at {MOCAP}")
-    print(f"{'case':14} {'method':8} " + " ".join(f"{c[:12]:>12}" for c in COLUMNS))
-    for case in standard_cases(MOCAP, ROOT / "samples" / "jointmaps"):
-        for method, sc in compare(case).items():
-            cells = []
-            for c in COLUMNS:
-                v = sc.get(c, "")
-                cells.append(f"{v:12.3f}" if isinstance(v, float) else f"{v!s:>12}")
-            print(f"{case.name:14} {method:8} " + " ".join(cells))
+    cases = standard_cases(MOCAP, ROOT / "samples" / "jointmaps")
+    if args.tune:
+        tune(cases)
+    else:
+        table(cases, MatchSettings())
 
 
 if __name__ == "__main__":

@@ -40,11 +40,13 @@ def walking(n, seed=0, phase=0.0, speed=1.0):
 
 def test_compact_embedding_gives_the_same_cost():
     from usdsprite.match.features import cost_block, embed
-    s = MatchSettings()
+    s = MatchSettings(ratio_weight=0.5)
     a, b = pose_features(random_poses(6, 1), s), pose_features(random_poses(8, 2), s)
     full = cost_block(embed(a, "left"), embed(b, "right"), a.constant)
     compact = cost_block(embed(a, "left", True), embed(b, "right", True), a.constant)
     assert embed(a, "left", True).shape[1] == 3 * 17 + 2 * 14 + 2  # pairs: 3 values, limbs: 2
+    no_ratio = pose_features(random_poses(6, 1), MatchSettings(ratio_weight=0.0))
+    assert embed(no_ratio, "left", True).shape[1] == 2 * 17 + 2 * 14 + 2
     np.testing.assert_allclose(compact, full, atol=2e-5)
 
 
@@ -55,8 +57,9 @@ def test_human_skeleton_has_17_adjacent_pairs():
 
 
 @pytest.mark.parametrize("missing", [0.0, 0.15])
-def test_fast_cost_equals_the_reference(missing):
-    s = MatchSettings()
+@pytest.mark.parametrize("ratio", [0.0, 0.5])
+def test_fast_cost_equals_the_reference(missing, ratio):
+    s = MatchSettings(ratio_weight=ratio)
     a, b = pose_features(random_poses(7, 1, missing), s), pose_features(random_poses(9, 2, missing), s)
     np.testing.assert_allclose(cost_matrix(a, b, s), cost_reference(a, b, s), atol=2e-5)
 
@@ -105,7 +108,7 @@ def test_roll_estimate_recovers_a_camera_roll(degrees):
 
 def test_another_body_matches_as_well_as_the_same_body():
     """Limbs +-20 % longer shift every log ratio by a constant; the median takes it out."""
-    s = MatchSettings()
+    s = MatchSettings(ratio_weight=0.5)
     src = walking(120, 4)
     rng = np.random.default_rng(9)
     scales = 1 + rng.uniform(-0.2, 0.2, 15)
@@ -221,13 +224,14 @@ def test_skip_and_jump_prices():
     assert path_cost([2, 6], zero, graph, s) == pytest.approx(1.5)  # a cut, no graph edge
     prev = np.zeros((2, 10))
     prev[0, 6] = 0.4  # the pose on screen before the cut is 0.4 away from the landing frame
-    assert path_cost([2, 6], prev, graph, s) == pytest.approx(1.5 + 1.0 * 0.4)
+    assert path_cost([2, 6], prev, graph, s) == pytest.approx(1.5 + s.jump_distance_weight * 0.4)
     s2 = s.replace(jump_candidates=4)
     f2 = pose_features(src, s2)
     g2 = build_graph(src.frames, f2, s2)
     for dep, land, cost in g2.edges():
         d = cost_reference(f2.take(dep + 1 if dep < 9 else dep), f2.take(land))[0, 0]
-        assert cost == pytest.approx(1.5 + d + (s2.stutter_penalty if 0 < dep - land <= 30 else 0), abs=1e-5)
+        stutter = s2.stutter_penalty if 0 < dep - land <= 30 else 0
+        assert cost == pytest.approx(1.5 + s2.jump_distance_weight * d + stutter, abs=1e-5)
         assert not 0 <= land - dep <= 3
 
 

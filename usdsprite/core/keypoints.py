@@ -132,13 +132,16 @@ def _size_ratio(a: np.ndarray, b: np.ndarray) -> float:
     return _scale(a[both]) / _scale(b[both])
 
 
-def _tracklets(people, ids, gate: float, max_gap: int, link_size: float = 1.3) -> list[_Tracklet]:
+def _tracklets(people, ids, gate: float, max_gap: int, link_size: float = 1.3,
+               link_shape: float = 0.4) -> list[_Tracklet]:
     """Link each frame's candidates to the people of the frames before.
 
     With track ids a tracklet is one id. Otherwise a candidate continues the tracklet whose
     last pose is nearest, within ``gate`` body sizes (growing by a quarter for every frame
-    missed, up to ``max_gap`` frames) and no more than ``link_size`` times larger or smaller,
-    each tracklet taking one candidate a frame.
+    missed, up to ``max_gap`` frames), no more than ``link_size`` times larger or smaller and
+    alike in shape (:func:`_shape_distance` at most ``link_shape``: another person who
+    appears where the followed one stood at a cut is not doing the same thing), each
+    tracklet taking one candidate a frame.
     """
     out: list[_Tracklet] = []
     by_id: dict = {}
@@ -162,8 +165,11 @@ def _tracklets(people, ids, gate: float, max_gap: int, link_size: float = 1.3) -
             limit = gate * (1 + 0.25 * (gap - 1)) * _scale(tr.last)
             for k, c in enumerate(cands):
                 d = _distance(c, tr.last)
-                if d <= limit and abs(np.log(_size_ratio(c, tr.last))) <= np.log(link_size):
-                    options.append((d / _scale(tr.last), ti, k))
+                if d > limit or abs(np.log(_size_ratio(c, tr.last))) > np.log(link_size):
+                    continue
+                shape = _shape_distance(c, tr.last)
+                if shape <= link_shape:
+                    options.append((d / _scale(tr.last) + shape, ti, k))
         used_t, used_k = set(), set()
         for _, ti, k in sorted(options):
             if ti in used_t or k in used_k:
@@ -265,7 +271,8 @@ def follow_person(people: list[np.ndarray], confidences: list[np.ndarray],
                 ratio = _scale(c) / size
                 if not size_range[0] <= ratio <= size_range[1]:
                     continue
-                options.append((abs(np.log(ratio)) + _shape_distance(c, shape), kk))
+                # after a cut the pose is another moment's: size says more than shape
+                options.append((2 * abs(np.log(ratio)) + 0.5 * _shape_distance(c, shape), kk))
             if options:
                 nxt = (f, min(options)[1])
                 break

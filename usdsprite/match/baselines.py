@@ -14,14 +14,16 @@ import numpy as np
 from numba import njit
 
 from usdsprite.core.skeleton import SkeletonSequence
-from usdsprite.match.features import cost_matrix, pose_features
+from usdsprite.match.features import cost_matrix, estimate_roll, pose_features
 from usdsprite.match.settings import MatchSettings
 
 
 def pose_costs(source: SkeletonSequence, target: SkeletonSequence,
                settings: MatchSettings = MatchSettings()) -> np.ndarray:
-    """``float32 (T, S)``: the matcher's pose cost, unusable source frames at +inf."""
-    sf, tf = pose_features(source, settings), pose_features(target, settings)
+    """``float32 (T, S)``: the matcher's pose cost (its roll estimate included), unusable
+    source frames at +inf."""
+    roll = estimate_roll(source, target, settings)
+    sf, tf = pose_features(source, settings), pose_features(target, settings, roll)
     c = cost_matrix(tf, sf)
     c[:, ~sf.usable] = np.inf
     return c

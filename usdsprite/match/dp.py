@@ -60,7 +60,7 @@ def _find(v, c0, c1, value, skip):
 
 
 @njit(cache=True, fastmath={"nsz", "contract"})
-def _fused_row(c0, c1, cr, cp, vo, ho, base, alt, b1, cut_penalty, cut_weight, adv_pen,
+def _fused_row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut_penalty, cut_weight, adv_pen,
                Vo, Vn, vn, hn, freeze_cost, codes, code_base):
     """One chunk of a row for max_skip = 3, max_freeze = 2 and no graph jumps: the same
     recurrence as the general passes in :func:`_dp_rows`, fused and branch-free so that
@@ -71,9 +71,13 @@ def _fused_row(c0, c1, cr, cp, vo, ho, base, alt, b1, cut_penalty, cut_weight, a
     f1, f2 = freeze_cost[1], freeze_cost[2]
     m1 = F32_INF  # the two lowest values of the chunk, tracked branch-free
     m2 = F32_INF
+    # a cut leaves from the best state of the row before (the second best when that is s);
+    # its code keeps that state's h, as an advance's does
+    h1 = np.int32(ho[b1]) if b1 >= 0 else np.int32(0)
+    h2 = np.int32(ho[b2]) if b2 >= 0 else np.int32(0)
     for s in range(c0, c1):
         best = (alt if s == b1 else np.float32(0.0)) + cut_penalty + cut_weight * cp[s]
-        code = np.int32(CUT_CODE)
+        code = np.int32(CUT_CODE) + (h2 if s == b1 else h1)
         v = (vo[s - 1] - base) + p0[s]
         take = np.int32(v < best)
         best = min(best, v)
@@ -116,9 +120,11 @@ def _general_row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut_penalty, cut_wei
     """States c0..c1-1 of a row, any settings: the recurrence pass by pass."""
     n_h = Vn.shape[0]
     # arrivals at h = 0: a cut, the advances, then the graph's jumps
+    h1 = np.int32(ho[b1]) if b1 >= 0 else np.int32(0)
+    h2 = np.int32(ho[b2]) if b2 >= 0 else np.int32(0)
     for s in range(c0, c1):
         arrive[s] = (alt if s == b1 else np.float32(0.0)) + cut_penalty + cut_weight * cp[s]
-        move[s] = CUT_CODE
+        move[s] = CUT_CODE + (h2 if s == b1 else h1)  # keeps the departure's h (see _fused_row)
     if large_jump > 0:
         for s in range(c0, c1):
             sp = b1 if s != b1 else b2
@@ -219,7 +225,7 @@ def _dp_rows(costs, prev_row, t0, lo, hi, offsets, adv_pen, in_ptr, in_src, in_c
                     m2 = min(m2, max(m1, vn[s]))
                     m1 = min(m1, vn[s])
             if split < c1:
-                f1, f2 = _fused_row(split, c1, cr, cp, vo, ho, base, alt, b1, cut,
+                f1, f2 = _fused_row(split, c1, cr, cp, vo, ho, base, alt, b1, b2, cut,
                                     cut_weight, adv_pen, Vo, Vn, vn, hn, freeze_cost, codes,
                                     code_base)
                 m2 = min(min(m2, f2), max(m1, f1))

@@ -28,11 +28,11 @@ class MatchSettings:
         "averaged over the pairs)", default=1.0)
     ratio_weight: float = _doc(
         "weight of the log length ratio of two adjacent limbs, each taken against its median "
-        "over the sequence so that another body's proportions do not count", default=0.5)
+        "over the sequence so that another body's proportions do not count", default=0.0)
     direction_weight: float = _doc(
         "weight of the direction each limb points at on screen (2 - 2 cos of the difference, "
         "averaged over the limbs): the sprite is shown as filmed, nothing rotates it",
-        default=1.0)
+        default=4.0)
     max_roll: float = _doc(
         "largest camera roll, degrees, between target and source that the matcher estimates "
         "and takes off the target's directions (0: none)", default=10.0)
@@ -68,7 +68,7 @@ class MatchSettings:
         "fixed cost of a jump (any move that is not a hold or a forward step)", default=1.0)
     jump_distance_weight: float = _doc(
         "weight of the pose distance between the landing frame and the frame that would "
-        "have followed the departure", default=1.0)
+        "have followed the departure", default=0.3)
     jump_candidates: int = _doc(
         "landing frames considered per departure: the source frames whose poses are nearest "
         "to the frame that would follow it, each the best in its neighbourhood; 0 leaves "
