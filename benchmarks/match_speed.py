@@ -3,7 +3,9 @@
 Both sequences are built from the shared motion capture (``../shared/data/mocap``),
 every clip repeated with variation (another body, speed and noise each time). In
 the same run it times ``dtaidistance.dtw_ndim.distance_fast`` on the same two
-sequences of features (the matcher's pose features as plain vectors). Each timing
+sequences of features: the matcher's pose features as plain vectors, and (``dtw28``, a
+peer that does not change with the matcher) the cos and sin of the 14 limbs' on-screen
+directions. Each timing
 runs in a fresh process, warm (numba compiled once before), and reports the peak
 resident memory of that process. Prints medians and the ratio.
 
@@ -84,9 +86,12 @@ def run_one(which: str, size: str, seed: int = 0) -> dict:
         extra = {"jumps": result.stats["jumps"]}
     else:
         from dtaidistance import dtw_ndim
-        s = MatchSettings()
-        a = baseline_vectors(pose_features(target, s))
-        b = baseline_vectors(pose_features(source, s))
+        if which == "dtw28":  # a fixed peer: cos and sin of the 14 limbs' on-screen directions
+            s = MatchSettings(angle_weight=0.0, ratio_weight=0.0, direction_weight=1.0)
+        else:  # the matcher's own features
+            s = MatchSettings()
+        a = np.ascontiguousarray(baseline_vectors(pose_features(target, s)))
+        b = np.ascontiguousarray(baseline_vectors(pose_features(source, s)))
         dtw_ndim.distance_fast(a[:50], b[:300])
         t = time.perf_counter()
         dtw_ndim.distance_fast(a, b)
@@ -108,10 +113,11 @@ def main() -> None:
     if not MOCAP.exists():
         sys.exit(f"needs the shared motion capture at {MOCAP}")
     sizes = ["small"] if args.small_only else ["small", "large"]
-    print(f"machine: {cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}")
+    print(f"machine: {cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
+          f"load average before: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
     results = {}
     for size in sizes:
-        for method in ("matcher", "dtw"):
+        for method in ("matcher", "dtw", "dtw28"):
             runs = []
             for _ in range(args.repeat):
                 out = subprocess.run([sys.executable, __file__, "--one", method, size],
@@ -123,8 +129,11 @@ def main() -> None:
                   f"(runs {', '.join(f'{s:.3f}' for s in secs)})  peak {max(r['peak_gib'] for r in runs):.2f} GiB")
         m = statistics.median(r["seconds"] for r in results[(size, "matcher")])
         d = statistics.median(r["seconds"] for r in results[(size, "dtw")])
+        d28 = statistics.median(r["seconds"] for r in results[(size, "dtw28")])
         n_src, n_tgt = SIZES[size]
-        print(f"{size:5} {n_src} x {n_tgt}: matcher / DTW = {m / d:.2f}")
+        print(f"{size:5} {n_src} x {n_tgt}: matcher / DTW = {m / d:.2f} "
+              f"(DTW on {results[(size, 'dtw')][0]['dims']} features); matcher / DTW28 = {m / d28:.2f}")
+    print(f"load average after: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
 
 
 if __name__ == "__main__":
