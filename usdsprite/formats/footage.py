@@ -258,15 +258,50 @@ class DecodedFrames:
     decoding error is raised to the reader.
     """
 
-    def __init__(self, footage: FootageFile):
+    def __init__(self, footage: FootageFile, colour: bool = False, keep_before: int = 0,
+                 ahead: int = 32):
         import threading
 
         self._n = len(footage.frames)
         self._frames: list = []
+        self._colour: dict = {}
+        self._keep_before, self._ahead = keep_before, ahead
         self._error: BaseException | None = None
         self._cond = threading.Condition()
-        self._thread = threading.Thread(target=self._decode, args=(footage,), daemon=True)
+        target = self._decode_colour if colour else self._decode
+        self._thread = threading.Thread(target=target, args=(footage,), daemon=True)
         self._thread.start()
+
+    def _decode_colour(self, footage):
+        """Colour frames too, each held until :meth:`colour` takes it; the decoder waits
+        while ``ahead`` of them past ``keep_before`` are untaken (1080p BGR is 6 MB)."""
+        import cv2
+
+        try:
+            for i, (_, img) in enumerate(color_frames(footage)):
+                if (img.shape[1], img.shape[0]) != footage.size:
+                    raise InputError(f"frame {footage.frames[i]} is {img.shape[1]}x{img.shape[0]}, "
+                                     f"the footage {footage.size[0]}x{footage.size[1]}",
+                                     path=footage.path)
+                grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+                with self._cond:
+                    while sum(k >= self._keep_before for k in self._colour) >= self._ahead:
+                        self._cond.wait()
+                    self._frames.append(grey)
+                    self._colour[i] = img
+                    self._cond.notify_all()
+        except BaseException as exc:  # handed to the reader
+            with self._cond:
+                self._error = exc
+                self._cond.notify_all()
+
+    def colour(self, i: int) -> np.ndarray:
+        """Frame ``i`` in colour (BGR), once: it is let go of after this."""
+        self[i]
+        with self._cond:
+            img = self._colour.pop(i)
+            self._cond.notify_all()
+        return img
 
     def _decode(self, footage):
         try:

@@ -27,6 +27,7 @@ class TrackResult:
     sequence: SkeletonSequence
     footage: Footage
     flagged: list[tuple[int, str]]  # (frame, joint) pairs that need a look
+    stats: dict = None  # with a model: model_share, side_swaps
 
 
 def read_joints(path, topology=HUMAN15) -> tuple[int | None, np.ndarray]:
@@ -138,18 +139,37 @@ def write_mattes(footage_path, seq: SkeletonSequence, folder, first_frame: int =
     return str(folder / "matte.####.png")
 
 
+def _check_box(box, size):
+    x, y, w, h = box
+    if not (w > 0 and h > 0):
+        raise InputError(f"--init-box {x:g},{y:g},{w:g},{h:g}: width and height must be positive")
+    if x >= size[0] or y >= size[1] or x + w <= 0 or y + h <= 0:
+        raise InputError(f"--init-box {x:g},{y:g},{w:g},{h:g} lies outside the "
+                         f"{size[0]}x{size[1]} image")
+
+
 def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSettings = TrackSettings(),
                   first_frame: int = 0, fps: float | None = None, init_frame: int | None = None,
-                  progress=None) -> TrackResult:
+                  progress=None, init_box=None) -> TrackResult:
     """Track the 15 joints through footage.
 
     ``init`` and each of ``keys`` are (frame or None, path); a None frame takes the one
-    the file names. ``occluded`` holds ``JOINT:FIRST-LAST`` strings.
+    the file names. With ``init`` None the person detector finds the person on the
+    first frame (``init_box`` (x, y, w, h) chooses among several) and the landmark model
+    gives the joints. ``occluded`` holds ``JOINT:FIRST-LAST`` strings.
     """
     foot: FootageFile = open_footage(footage_path, first_frame, fps)
     index = {f: i for i, f in enumerate(foot.frames)}
+    model = None
+    if settings.model != "none" or init is None:
+        from usdsprite.track.landmarks import LandmarkModel
+        name = settings.model if settings.model != "none" else "blazepose-full"
+        model = LandmarkModel(name.split("-", 1)[1], threads=2)
+    if init_box is not None:
+        _check_box(init_box, foot.size)
     key_pos: dict[int, np.ndarray] = {}
-    for frame, path in [(init_frame, init), *keys]:
+    inits = [(init_frame, init)] if init is not None else []
+    for frame, path in [*inits, *keys]:
         named, pos = read_joints(path)
         frame = frame if frame is not None else named
         if frame is None:
@@ -165,8 +185,35 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
         if a < foot.frames[0] or b > foot.frames[-1]:
             raise InputError(f"occluded range {a}-{b} lies outside the footage "
                              f"({foot.frames[0]}-{foot.frames[-1]})")
-    frames = DecodedFrames(foot)
-    tracks = track(frames, key_pos, settings, progress)
+    stats = {}
+    if model is None:
+        frames = DecodedFrames(foot)
+        tracks = track(frames, key_pos, settings, progress)
+    else:
+        from usdsprite.track.fuse import track_fused
+        start = min(key_pos) if init is not None else 0
+        frames = DecodedFrames(foot, colour=True, keep_before=start)
+        first = frames.colour(start)
+        start_var, start_crop = 0.0, None
+        if init is None:
+            from usdsprite.track.landmarks import choose_detection, detect_people
+            person = choose_detection(detect_people(first), init_box)
+            found = model(first, person.crop)
+            found = model(first, found.crop)  # a second look, on the crop the landmarks give
+            key_pos[start] = found.joints
+            start_var, start_crop = settings.model_noise ** 2, found.crop
+        done = [0]
+
+        def tick(_):
+            done[0] += 1
+            if progress is not None:
+                progress(done[0])
+        fused = None if settings.model == "none" else model
+        tracks, stats = track_fused(frames, frames.colour, key_pos, start, fused, settings,
+                                    start_var, start_crop, tick,
+                                    first if init is not None else None)
+        if init is None:
+            del key_pos[start]  # the detection is a measurement, not a user's key
     frames.join()
     n, n_j = tracks.positions.shape[:2]
     pos = tracks.positions.copy()
@@ -192,7 +239,7 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
                            foot.size, f"track:{Path(str(footage_path)).name}")
     record = Footage(str(footage_path), foot.frame_range, foot.size, foot.fps)
     flags = [(int(foot.frames[i]), HUMAN15.names[j]) for i, j in np.argwhere(flagged)]
-    return TrackResult(seq, record, flags)
+    return TrackResult(seq, record, flags, stats)
 
 
 def summarise_flags(flags: list[tuple[int, str]]) -> list[str]:

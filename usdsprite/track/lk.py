@@ -41,6 +41,34 @@ class TrackSettings:
         default=0.3, metadata={"doc": "confidence given to interpolated (occluded) joints"})
     support: int = dataclasses.field(
         default=6, metadata={"doc": "frames on each side of an occluded stretch the curve is fitted to"})
+    model: str = dataclasses.field(
+        default="none", metadata={"doc": "landmark model fused with the flow: none, or "
+                                         "blazepose-lite, -full or -heavy"})
+    lk_noise: float = dataclasses.field(
+        default=3.0, metadata={"doc": "with a model: how far, pixels, the flow may drift in one "
+                                      "frame (its standard deviation)"})
+    fb_noise_scale: float = dataclasses.field(
+        default=1.0, metadata={"doc": "with a model: the flow's drift grows by this times its "
+                                      "forward-backward error"})
+    lost_noise: float = dataclasses.field(
+        default=25.0, metadata={"doc": "with a model: the flow's drift, pixels, on a suspect step"})
+    model_noise: float = dataclasses.field(
+        default=5.0, metadata={"doc": "with a model: a landmark's error, pixels, at confidence 1 "
+                                      "(it grows as the confidence falls)"})
+    min_model_confidence: float = dataclasses.field(
+        default=0.3, metadata={"doc": "with a model: landmarks below this confidence are not used"})
+    min_agreeing: int = dataclasses.field(
+        default=8, metadata={"doc": "with a model: a frame's landmarks are used only when at least "
+                                    "this many of the 15 agree with the flow"})
+    min_presence: float = dataclasses.field(
+        default=0.9, metadata={"doc": "with a model: the model is used when its median presence "
+                                      "score over the first agreement_frames frames reaches this"})
+    agreement_frames: int = dataclasses.field(
+        default=4, metadata={"doc": "with a model: frames from the start, tracked by the flow "
+                                    "alone, over which the model's presence is judged"})
+    gate: float = dataclasses.field(
+        default=3.0, metadata={"doc": "with a model: a landmark this many standard deviations from "
+                                      "the flow's prediction is dropped (unless the flow is suspect)"})
 
     def __post_init__(self):
         if self.window < 5 or self.window % 2 == 0:
@@ -55,6 +83,14 @@ class TrackSettings:
             raise InputError("occluded_confidence must lie in (0, 1]")
         if self.support < 1:
             raise InputError("support must be at least 1")
+        if self.model not in ("none", "blazepose-lite", "blazepose-full", "blazepose-heavy"):
+            raise InputError(f"unknown model {self.model!r}; use none, blazepose-lite, "
+                             "blazepose-full or blazepose-heavy")
+        for name in ("lk_noise", "lost_noise", "model_noise", "gate"):
+            if not getattr(self, name) > 0:
+                raise InputError(f"{name} must be positive")
+        if not self.fb_noise_scale >= 0 or not 0 <= self.min_model_confidence <= 1:
+            raise InputError("fb_noise_scale must be >= 0 and min_model_confidence in [0, 1]")
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)

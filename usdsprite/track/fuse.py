@@ -1,0 +1,221 @@
+"""Fusion: the landmark model, Lucas–Kanade's flow and the user's keys, joint by joint.
+
+Each joint's image position is the state of a Kalman filter run out from the first key
+both ways in time, and then smoothed (Rauch–Tung–Striebel), so every frame is informed by
+the frames on both sides:
+
+- **prediction** — Lucas–Kanade carries the joint from the frame before (its flow is the
+  motion); its uncertainty grows by ``lk_noise`` a frame, more with the forward–backward
+  error, and by ``lost_noise`` where the step is suspect (lost, over the forward–backward
+  threshold, or the window stopped matching: something passed in front);
+- **measurement** — BlazePose's landmark for the joint, with an uncertainty of
+  ``model_noise`` over its confidence; a landmark below ``min_model_confidence`` is not
+  used, and one farther from the prediction than ``gate`` standard deviations is taken for
+  the model's mistake and dropped (a suspect step widens the prediction by ``lost_noise``,
+  which is how the model recovers a joint the flow lost). When fewer than ``min_agreeing``
+  landmarks of a frame pass, the model is lost or sees something else, and none is used.
+  Over the first ``agreement_frames`` frames out from the start, where the flow from a key
+  is at its best, the landmarks are not used but the model's presence score is watched:
+  on a person it stays near 1; when its median is under ``min_presence`` (or any frame's
+  under half that) the model does not read this figure, and the pass goes on with the flow
+  alone. Later frames whose presence is under 0.5 (the person left the crop) are skipped.
+  A landmark whose arm or leg matches the other side's prediction much better is a
+  left/right swap of the model's and is swapped back first;
+- **keys** — the user's joints are hard constraints (no uncertainty): the filter passes
+  through them, and the smoother carries each correction to the frames around it. At each
+  key the model is run too, and the difference between its joints and the user's (in the
+  body's own frame) moves every later landmark: the user's clicks say where they want a
+  hip, and the model's hip is put there.
+
+A joint the model is unsure of is carried by the flow; where the model fails outright
+(a figure that does not look human) every landmark is dropped and the result is the flow
+alone. The next frame's crop follows BlazePose (its alignment landmarks 33 and 34) while
+the model's hip centre agrees with the fused pelvis, and is made from the fused joints
+when it does not. Pure numpy and OpenCV plus the LiteRT interpreter.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from usdsprite.track.landmarks import Crop, Landmarks, crop_from_joints
+from usdsprite.track.lk import TrackSettings, Tracks, _step
+
+#: Joint index chains of each side (15-joint skeleton), for left/right swaps.
+SIDES = (((2, 3, 4), (5, 6, 7)), ((9, 10, 11), (12, 13, 14)))
+TINY = 1e-6
+
+
+def fix_sides(z: np.ndarray, pred: np.ndarray) -> tuple[np.ndarray, int]:
+    """``z`` with each arm/leg pair swapped back where the swap fits ``pred`` much better."""
+    z = z.copy()
+    swaps = 0
+    for right, left in SIDES:
+        r, l = list(right), list(left)
+        same = np.nansum((z[r] - pred[r]) ** 2) + np.nansum((z[l] - pred[l]) ** 2)
+        cross = np.nansum((z[r] - pred[l]) ** 2) + np.nansum((z[l] - pred[r]) ** 2)
+        if cross < 0.25 * same:
+            z[r], z[l] = z[l].copy(), z[r].copy()
+            swaps += 1
+    return z, swaps
+
+
+class JointBias:
+    """Where the user puts a joint against where the model does, learnt at the keys.
+
+    A model's joints are its own definitions (BlazePose's hip landmarks sit elsewhere than
+    OpenPose's or an artist's hips). At every key the difference per joint is taken in the
+    crop's own frame (turned with the body, in crop sides), and every landmark after that is
+    moved by the mean difference of the keys seen so far, shrunk by ``n / (n + 1)`` for
+    ``n`` keys (one key is one noisy look at the model's error as well as its definitions).
+    """
+
+    def __init__(self, n_joints: int):
+        self.total = np.zeros((n_joints, 2))
+        self.count = 0
+
+    def learn(self, lm: Landmarks, key: np.ndarray, crop: Crop, limit: float = 0.06) -> None:
+        """Learn from one key; a joint farther off than ``limit`` crop sides is the model's
+        mistake on that frame, not a definition, and counts as no difference."""
+        joints, _ = fix_sides(lm.joints, key)
+        d = key - joints
+        if not np.isfinite(d).all() or lm.presence < 0.5:
+            return
+        c, s = np.cos(-crop.rotation), np.sin(-crop.rotation)
+        d = (d @ np.array([[c, -s], [s, c]]).T) / crop.side
+        d[np.hypot(d[:, 0], d[:, 1]) > limit] = 0.0
+        self.total += d
+        self.count += 1
+
+    def correct(self, joints: np.ndarray, crop: Crop) -> np.ndarray:
+        if not self.count:
+            return joints
+        c, s = np.cos(crop.rotation), np.sin(crop.rotation)
+        mean = self.total / (self.count + 1)  # shrunk towards none: one key is one noisy look
+        return joints + mean @ np.array([[c, -s], [s, c]]).T * crop.side
+
+
+def _next_crop(lm: Landmarks, x: np.ndarray) -> Crop:
+    if lm.presence >= 0.5 and np.hypot(*(lm.crop.centre - x[8])) <= 0.25 * lm.crop.side:
+        return lm.crop
+    return crop_from_joints(x)
+
+
+def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: TrackSettings,
+            crop: Crop | None, progress, bias: JointBias | None):
+    """One filtering pass over the frame indices ``order`` (from the start frame out)."""
+    m = len(order)
+    n_j = start_pos.shape[0]
+    xf = np.zeros((m, n_j, 2))
+    pf = np.zeros((m, n_j))
+    xp = np.zeros((m, n_j, 2))
+    pp = np.zeros((m, n_j))
+    fb = np.zeros((m, n_j))
+    suspect = np.zeros((m, n_j), dtype=bool)
+    used = np.zeros((m, n_j), dtype=bool)
+    x, p = start_pos.astype(np.float64), np.full(n_j, float(start_var))
+    xf[0], pf[0], xp[0], pp[0] = x, p, x, p
+    used[0] = True
+    crop = crop or crop_from_joints(x)
+    swaps = 0
+    seen: list[float] = []
+    model_fails = False
+    for k in range(1, m):
+        i, prev = order[k], order[k - 1]
+        nxt, fbe, lost, bad = _step(frames[prev], frames[i], x, settings)
+        nxt[lost] = x[lost]
+        q = settings.lk_noise ** 2 + (settings.fb_noise_scale * fbe) ** 2
+        q = np.where(bad, q + settings.lost_noise ** 2, q)
+        pred, ppred = nxt, p + q
+        xp[k], pp[k], fb[k], suspect[k] = pred, ppred, fbe, bad
+        image = colour(i) if colour is not None else None  # taken, so the decoder goes on
+        if i in keys:
+            x, p = keys[i].astype(np.float64), np.full(n_j, TINY)
+            used[k] = True
+            if model is not None and bias is not None:
+                key_crop = crop_from_joints(x)
+                bias.learn(model(image, key_crop), x, key_crop)
+                crop = key_crop
+        elif model is not None:
+            lm = model(image, crop)
+            joints = bias.correct(lm.joints, crop) if bias is not None else lm.joints
+            z, s = fix_sides(joints, pred)
+            swaps += s
+            conf = lm.confidence
+            r = (settings.model_noise / np.maximum(conf, 0.05)) ** 2
+            e2 = ((z - pred) ** 2).sum(axis=1)
+            ok = (conf >= settings.min_model_confidence) & np.isfinite(z).all(axis=1)
+            ok &= e2 <= settings.gate ** 2 * 2 * (ppred + r)
+            if k <= settings.agreement_frames:
+                # probation: is there a person the model reads? (its own presence score: on a
+                # person it stays near 1, on a figure it does not read it wanders)
+                seen.append(lm.presence)
+                ok[:] = False
+                if k == settings.agreement_frames:
+                    model_fails = (np.median(seen) < settings.min_presence
+                                   or min(seen) < settings.min_presence / 2)
+            elif model_fails or ok.sum() < settings.min_agreeing or lm.presence < 0.5:
+                ok[:] = False  # the model is lost or sees something else: the flow carries on
+            gain = np.where(ok, ppred / (ppred + r), 0.0)
+            x = pred + gain[:, None] * np.where(ok[:, None], z - pred, 0.0)
+            p = (1 - gain) * ppred
+            used[k] = ok
+            crop = _next_crop(lm, x)
+        else:
+            x, p = pred, ppred
+        xf[k], pf[k] = x, p
+        if progress is not None:
+            progress()
+    return xf, pf, xp, pp, fb, suspect, used, swaps
+
+
+def _smooth(xf, pf, xp, pp):
+    """Rauch–Tung–Striebel: each frame informed by the frames after it in the pass."""
+    xs, ps = xf.copy(), pf.copy()
+    for k in range(len(xf) - 2, -1, -1):
+        c = pf[k] / np.maximum(pp[k + 1], TINY)
+        xs[k] = xf[k] + c[:, None] * (xs[k + 1] - xp[k + 1])
+        ps[k] = pf[k] + c ** 2 * (ps[k + 1] - pp[k + 1])
+    return xs, ps
+
+
+def track_fused(frames, colour, keys: dict[int, np.ndarray], start: int, model,
+                settings: TrackSettings = TrackSettings(), start_var: float = TINY,
+                start_crop: Crop | None = None, progress=None,
+                start_image: np.ndarray | None = None) -> tuple[Tracks, dict]:
+    """Track from frame index ``start`` both ways through ``frames`` (grey images), with
+    ``colour(i)`` giving frame ``i``'s BGR image for ``model`` (a :class:`LandmarkModel`,
+    or None for the flow and the keys alone). ``keys`` includes ``start``; ``start_var`` is
+    the start position's variance (0 for clicked joints, the model's for a detection);
+    ``start_image`` (the start frame in colour, with clicked joints) lets the model's
+    joint definitions be fitted to the user's there, as at every other key
+    (:class:`JointBias`).
+
+    Returns the tracks (flagged: the flow was suspect and no landmark confirmed the joint)
+    and counts (``model_share``: joint-frames a landmark was used for; ``side_swaps``).
+    """
+    n = len(frames)
+    n_j = keys[start].shape[0]
+    pos = np.zeros((n, n_j, 2))
+    fb = np.zeros((n, n_j))
+    flagged = np.zeros((n, n_j), dtype=bool)
+    used_all = np.zeros((n, n_j), dtype=bool)
+    swaps = 0
+    tick = (lambda: progress(1)) if progress is not None else None
+    for order in (list(range(start, -1, -1)), list(range(start, n))):
+        bias = None
+        if model is not None and start_image is not None:  # clicked joints at the start
+            bias = JointBias(n_j)
+            key_crop = crop_from_joints(keys[start])
+            bias.learn(model(start_image, key_crop), keys[start], key_crop)
+        xf, pf, xp, pp, fbe, bad, used, s = _filter(frames, colour, order, keys[start], start_var,
+                                                    keys, model, settings, start_crop, tick, bias)
+        xs, _ = _smooth(xf, pf, xp, pp)
+        idx = np.array(order)
+        pos[idx], fb[idx] = xs, fbe
+        flagged[idx] = bad & ~used
+        used_all[idx] |= used
+        swaps += s
+    flagged[start] = False
+    stats = {"model_share": float(used_all.mean()) if model is not None else 0.0, "side_swaps": swaps}
+    return Tracks(pos, fb, flagged), stats
