@@ -212,6 +212,15 @@ def cmd_match(args) -> None:
                                          if st["fallback_frames"] else ""))
 
 
+def _box(text: str) -> tuple[float, float, float, float]:
+    try:
+        x, y, w, h = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected X,Y,W,H in pixels such as 600,100,300,800, "
+                                         f"got {text!r}") from None
+    return x, y, w, h
+
+
 def _key(text: str) -> tuple[int, str]:
     frame, sep, path = text.partition("=")
     try:
@@ -225,7 +234,8 @@ def cmd_track(args) -> None:
     import os
 
     from usdsprite.track import TrackSettings, summarise_flags, track_footage
-    settings = TrackSettings(window=args.window, levels=args.levels, fb_threshold=args.fb_threshold)
+    settings = TrackSettings(window=args.window, levels=args.levels, fb_threshold=args.fb_threshold,
+                             model=args.model)
     keys, occluded = list(args.key or ()), list(args.occluded or ())
     if args.annotations:
         from usdsprite.annotate import load_annotations
@@ -235,8 +245,9 @@ def cmd_track(args) -> None:
         args.init = args.init or found["init"]
         keys += [(None, k) for k in found["keys"]]
         occluded += found["occluded"]
-    if not args.init:
-        raise errors.InputError("give the joints of one frame: --init FILE or --annotations DIR")
+    if not args.init and settings.model == "none":
+        raise errors.InputError("give the joints of one frame (--init FILE or --annotations DIR), "
+                                "or let the person detector find them: --model blazepose-full")
     progress = None
     if sys.stderr.isatty() and not args.quiet:
         from rich.progress import Progress
@@ -246,7 +257,7 @@ def cmd_track(args) -> None:
         progress = lambda done: bar.update(task, completed=done)  # noqa: E731
     try:
         result = track_footage(args.footage, args.init, keys, occluded, settings,
-                               args.first_frame, args.fps, args.init_frame, progress)
+                               args.first_frame, args.fps, args.init_frame, progress, args.init_box)
     finally:
         if progress is not None:
             bar.stop()
@@ -263,6 +274,12 @@ def cmd_track(args) -> None:
                          provenance={"command": args.command_line, "track": settings.as_dict()})
     _say(args, f"wrote {args.output} ({seq.n_frames} frames {seq.frames[0]}-{seq.frames[-1]}, "
                f"{seq.image_size[0]}x{seq.image_size[1]}, {seq.fps:g} fps)")
+    if result.stats:
+        _say(args, f"landmarks ({settings.model}) used for {100 * result.stats['model_share']:.1f} % "
+                   f"of joint-frames, {result.stats['side_swaps']} left/right swaps of the model's "
+                   "put back" if result.stats["model_share"] else
+             f"the landmark model ({settings.model}) does not read this figure: tracked by the "
+             "flow alone")
     lines = summarise_flags(result.flagged)
     if lines:
         _say(args, "needs a look (lost, or forward-backward error over "
@@ -367,7 +384,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("track", help="track the joints through footage into a source skeleton stage")
     p.add_argument("footage", help="video (mp4, mov, avi, mkv) or image sequence (frame.####.exr, "
                                    "frame.%%04d.png, frame.$F4.jpg)")
-    p.add_argument("--init", help="joints on one frame: joints JSON, OpenPose JSON or stage")
+    p.add_argument("--init", help="joints on one frame: joints JSON, OpenPose JSON or stage "
+                                  "(without it, with --model, the person detector finds them on "
+                                  "the first frame)")
+    p.add_argument("--model", default="blazepose-full",
+                   choices=("none", "blazepose-lite", "blazepose-full", "blazepose-heavy"),
+                   help="learned landmark model fused with the flow and the keys; none: Lucas-Kanade "
+                        "and the keys alone (default blazepose-full)")
+    p.add_argument("--init-box", type=_box, metavar="X,Y,W,H",
+                   help="without --init: the person to track, when the first frame has several")
     p.add_argument("--annotations", metavar="DIR", help="what `usdsprite annotate` saved: init, "
                                                        "corrections and occlusions")
     p.add_argument("--init-frame", type=int, help="the frame INIT shows, if the file does not say")

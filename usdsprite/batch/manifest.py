@@ -20,9 +20,9 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from usdsprite.errors import CheckFailed, InputError
+from usdsprite.errors import CheckFailed, InputError, UsdSpriteError
 
-SOURCE_KEYS = {"stage", "footage", "init", "keys", "occluded", "first_frame", "fps", "matte"}
+SOURCE_KEYS = {"stage", "footage", "init", "keys", "occluded", "first_frame", "fps", "matte", "model"}
 TARGET_KINDS = {"bvh", "keypoints", "usdskel", "stage"}
 TARGET_KEYS = TARGET_KINDS | {"fps", "view", "azimuth", "elevation", "projection", "image_size",
                               "joint_map", "format", "first_frame", "camera", "person", "video"}
@@ -99,6 +99,12 @@ def load_manifest(path) -> list[Shot]:
             problems.append(f"{label}: source needs exactly one of 'stage' or 'footage' (+ 'init')")
         if "footage" in src and "init" not in src:
             problems.append(f"{label}: source: 'footage' needs 'init'")
+        if "model" in src:
+            from usdsprite.track import TrackSettings
+            try:
+                TrackSettings(model=src["model"])
+            except UsdSpriteError as exc:
+                problems.append(f"{label}: source.model: {exc}")
         if not isinstance(tgt, dict):
             problems.append(f"{label}: 'target' must be a table")
             tgt = {}

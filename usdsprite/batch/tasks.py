@@ -65,7 +65,9 @@ def source_task(shot: Shot) -> str:
         return str(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     keys = [(int(f), str(Path(src["init"]).parent / p)) for f, p in src.get("keys", [])]
-    result = track_footage(src["footage"], src["init"], keys, src.get("occluded", ()),
+    from usdsprite.track import TrackSettings
+    settings = TrackSettings(model=src.get("model", TrackSettings().model))
+    result = track_footage(src["footage"], src["init"], keys, src.get("occluded", ()), settings,
                            first_frame=src.get("first_frame", 0), fps=src.get("fps"))
     footage = dataclasses.replace(result.footage, path=os.path.relpath(src["footage"], out.parent))
     if src.get("matte"):

@@ -42,7 +42,7 @@ class TrackSettings:
     support: int = dataclasses.field(
         default=6, metadata={"doc": "frames on each side of an occluded stretch the curve is fitted to"})
     model: str = dataclasses.field(
-        default="none", metadata={"doc": "landmark model fused with the flow: none, or "
+        default="blazepose-full", metadata={"doc": "landmark model fused with the flow: none, or "
                                          "blazepose-lite, -full or -heavy"})
     lk_noise: float = dataclasses.field(
         default=3.0, metadata={"doc": "with a model: how far, pixels, the flow may drift in one "

@@ -1,0 +1,201 @@
+"""Tracking with BlazePose's landmark model: the shipped models, the crop geometry, the fusion
+with Lucas-Kanade and keys, the real treadmill clips, the synthetic figure, bad input."""
+
+import hashlib
+import json
+import shutil
+
+import cv2
+import numpy as np
+import pytest
+
+from conftest import shared_path
+from usdsprite.core.skeleton import HUMAN15
+from usdsprite.errors import InputError
+from usdsprite.track import TrackSettings, track_footage
+from usdsprite.track import landmarks as lm
+from usdsprite.track.fuse import fix_sides, track_fused
+from usdsprite.track.lk import track
+
+TREADMILL = {"27": "27_Tennage_Hooligan.mp4", "32": "32_SCUBA_Diver.mp4", "95": "95_Collapsing.mp4"}
+
+
+def test_shipped_models_are_the_published_files():
+    listed = json.loads((lm.MODEL_DIR / "MODELS.json").read_text())
+    assert "@mediapipe/pose 0.5.1675469404" in listed["source"]
+    assert (lm.MODEL_DIR / "LICENSE").read_text().lstrip().startswith("Apache License")
+    for name, info in listed["files"].items():
+        assert hashlib.sha256((lm.MODEL_DIR / name).read_bytes()).hexdigest() == info["sha256"], name
+    assert set(listed["files"]) == {f"pose_landmark_{m}.tflite" for m in lm.MODELS} | {"pose_detection.tflite"}
+
+
+def test_a_corrupt_model_file_is_refused(tmp_path, monkeypatch):
+    broken = tmp_path / "models"
+    shutil.copytree(lm.MODEL_DIR, broken)
+    data = bytearray((broken / "pose_landmark_lite.tflite").read_bytes())
+    data[5000] ^= 0xFF
+    (broken / "pose_landmark_lite.tflite").write_bytes(bytes(data))
+    monkeypatch.setattr(lm, "MODEL_DIR", broken)
+    lm._interpreter.cache_clear()
+    with pytest.raises(InputError, match="model file is damaged"):
+        lm.LandmarkModel("lite")
+    (broken / "pose_landmark_lite.tflite").unlink()
+    with pytest.raises(InputError, match="cannot read the model file"):
+        lm.LandmarkModel("lite")
+    lm._interpreter.cache_clear()
+    with pytest.raises(InputError, match="unknown landmark model 'medium'"):
+        lm.model_file("medium")
+
+
+def test_detector_anchors_are_mediapipes():
+    a = lm._anchors()
+    assert a.shape == (2254, 2)
+    assert np.allclose(a[0], [0.5 / 28, 0.5 / 28]) and np.allclose(a[-1], [6.5 / 7, 6.5 / 7])
+    assert np.allclose(a[1568], [0.5 / 14, 0.5 / 14])  # 28 x 28 cells x 2 anchors, then stride 16
+
+
+def test_crop_geometry():
+    # a body leaning 30 degrees to the right: the crop turns with it
+    centre = np.array([400.0, 300.0])
+    up = centre + 100 * np.array([np.sin(np.radians(30)), -np.cos(np.radians(30))])
+    crop = lm.crop_from_points(centre, up)
+    assert crop.rotation == pytest.approx(np.radians(30)) and crop.side == pytest.approx(250)
+    m = crop.matrix(256)
+    into = m[:, :2] @ up + m[:, 2]
+    assert np.allclose(into, [128, 128 - 100 * 256 / 250])  # up in the image is up in the crop
+    pts = np.array([[10.0, 20.0], [200.0, 100.0]])
+    assert np.allclose(crop.to_image(pts @ m[:, :2].T + m[:, 2], 256), pts)
+
+
+def test_side_swaps_are_put_back():
+    pose = np.array([[0, -60], [0, -40], [-15, -40], [-20, -20], [-22, 0], [15, -40], [20, -20],
+                     [22, 0], [0, 0], [-10, 0], [-10, 30], [-10, 60], [10, 0], [10, 30], [10, 60]], float)
+    swapped = pose.copy()
+    swapped[[9, 10, 11, 12, 13, 14]] = pose[[12, 13, 14, 9, 10, 11]]
+    fixed, n = fix_sides(swapped + 1.0, pose)
+    assert n == 1 and np.allclose(fixed, pose + 1.0)
+    same, n = fix_sides(pose + 1.0, pose)
+    assert n == 0 and np.allclose(same, pose + 1.0)
+
+
+@pytest.mark.slow
+def test_the_model_cannot_make_the_synthetic_figure_worse():
+    """The demo's textured figure does not look human to BlazePose: the presence probation
+    turns the model off and the flow alone tracks it, as well as Lucas-Kanade alone."""
+    from conftest import SAMPLES
+    from usdsprite.formats.bvh import read_bvh
+    from usdsprite.match.evaluation import joints15
+    from usdsprite.synthetic import render
+    pts = joints15(read_bvh(SAMPLES / "mocap" / "131_01.bvh").resampled(60))[:300]
+    frames, truth, _, _ = render(pts, size=(1920, 1080), azimuth=35.0)
+    frames = list(frames)
+    fused, stats = track_fused(frames, lambda i: cv2.cvtColor(frames[i], cv2.COLOR_GRAY2BGR),
+                               {0: truth[0]}, 0, lm.LandmarkModel("full", 2),
+                               TrackSettings(model="blazepose-full"))
+    alone = track(frames, {0: truth[0]})
+    e_fused = np.median(np.linalg.norm(fused.positions - truth, axis=2))
+    e_alone = np.median(np.linalg.norm(alone.positions - truth, axis=2))
+    assert e_fused <= 1.0 and e_fused <= e_alone + 0.05
+    assert stats["model_share"] < 0.01
+
+
+# --- the real treadmill clips, against their OpenPose detections -------------------------------
+
+def _detections(clip):
+    from usdsprite.importers import import_openpose
+    return import_openpose(shared_path("video", "treadmill") / f"openpose_json_{clip}",
+                           fps=23.976, image_size=(720, 720))
+
+
+def _errors(seq, det, lag, skip=()):
+    errs = [np.linalg.norm(seq.positions[i + lag] - det.positions[i], axis=1)
+            for i in range(det.n_frames) if i + lag < seq.n_frames and i not in skip]
+    e = np.concatenate(errs)
+    return e[np.isfinite(e)]
+
+
+def _find_lag(seq, det):
+    """The detector's frame offset: the lag at which the tracked joints agree best."""
+    return min(range(0, 16), key=lambda lag: np.median(_errors(seq, det, lag)))
+
+
+def _init(tmp_path, det, i, lag):
+    path = tmp_path / f"k{i}.json"
+    path.write_text(json.dumps({"frame": i + lag, "joints": {
+        n: [float(x), float(y)] for n, (x, y) in zip(HUMAN15.names, det.positions[i])}}))
+    return path
+
+
+@pytest.fixture(scope="module")
+def lags():
+    """Found from a start with no clicks (the detector), so no lag is assumed anywhere."""
+    out, results = {}, {}
+    for clip, video in TREADMILL.items():
+        det = _detections(clip)
+        r = track_footage(shared_path("video", "treadmill") / video, None,
+                          settings=TrackSettings(model="blazepose-full"))
+        out[clip] = _find_lag(r.sequence, det)
+        results[clip] = (r, det)
+    return out, results
+
+
+@pytest.mark.shared
+@pytest.mark.slow
+def test_treadmill_lags_are_found(lags):
+    assert lags[0] == {"27": 3, "32": 4, "95": 9}  # as data/README.md says
+
+
+@pytest.mark.shared
+@pytest.mark.slow
+@pytest.mark.parametrize("clip", sorted(TREADMILL))
+def test_treadmill_with_no_clicks_at_all(lags, clip):
+    r, det = lags[1][clip]
+    e = _errors(r.sequence, det, lags[0][clip])
+    assert np.median(e) <= 8.0 and np.percentile(e, 90) <= 20.0, (np.median(e), np.percentile(e, 90))
+
+
+@pytest.mark.shared
+@pytest.mark.slow
+@pytest.mark.parametrize("clip", sorted(TREADMILL))
+def test_treadmill_from_the_first_frames_joints_no_keys(lags, clip, tmp_path):
+    det, lag = _detections(clip), lags[0][clip]
+    video = shared_path("video", "treadmill") / TREADMILL[clip]
+    fused = track_footage(video, _init(tmp_path, det, 0, lag)).sequence
+    e = _errors(fused, det, lag, skip={0})
+    assert np.median(e) <= 8.0 and np.percentile(e, 90) <= 20.0, (np.median(e), np.percentile(e, 90))
+    lk = track_footage(video, _init(tmp_path, det, 0, lag), settings=TrackSettings(model="none")).sequence
+    assert np.median(_errors(lk, det, lag, skip={0})) > 2 * np.median(e)  # the flow alone loses the legs
+
+
+@pytest.mark.shared
+@pytest.mark.slow
+@pytest.mark.parametrize("clip", sorted(TREADMILL))
+def test_treadmill_with_one_key_in_the_middle(lags, clip, tmp_path):
+    det, lag = _detections(clip), lags[0][clip]
+    mid = next(i for i in range(45 - lag, det.n_frames) if not det.missing[i].any())
+    video = shared_path("video", "treadmill") / TREADMILL[clip]
+    seq = track_footage(video, _init(tmp_path, det, 0, lag),
+                        keys=[(None, _init(tmp_path, det, mid, lag))]).sequence
+    e = _errors(seq, det, lag, skip={0, mid})
+    # the goal is 6 px; clip 95 (a person collapsing) reaches 6.4 (README)
+    assert np.median(e) <= (6.5 if clip == "95" else 6.0), np.median(e)
+
+
+# --- the command line ----------------------------------------------------------------------------
+
+def test_bad_model_and_box_are_one_line(tmp_path, cli):
+    from test_track import _write_sequence
+    img = np.full((120, 160, 3), 90, np.uint8)
+    _write_sequence(tmp_path / "plates", [img] * 3)
+    out = tmp_path / "src.usda"
+    code, _, err = cli("track", tmp_path / "plates" / "plate.####.png", "-o", out, "--init-box", "500,10,40,40")
+    assert code == 3 and "--init-box 500,10,40,40 lies outside the 160x120 image" in err
+    assert len(err.strip().splitlines()) == 1 and not out.exists()
+    code, _, err = cli("track", tmp_path / "plates" / "plate.####.png", "-o", out)
+    assert code == 3 and "the person detector finds nobody on the first frame" in err
+    assert not out.exists()
+    with pytest.raises(SystemExit) as exc:
+        cli("track", tmp_path / "plates" / "plate.####.png", "-o", out, "--model", "blazepose-tiny")
+    assert exc.value.code == 2 and not out.exists()
+    code, _, err = cli("track", tmp_path / "plates" / "plate.####.png", "-o", out, "--model", "none")
+    assert code == 3 and "--init FILE" in err
