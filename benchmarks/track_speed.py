@@ -1,10 +1,17 @@
-"""Tracking speed against plain decoding of the same 1080p H.264 video, in one run.
+"""Tracking speed as a user meets it: ``usdsprite track`` from the shell against plain decoding.
 
-Decodes ``../shared/data/video/two_people/demo_skeleton.mp4`` (1920x1080 H.264)
-with OpenCV and nothing else, then runs ``usdsprite.track.track_footage`` on it
-(decode, grey, pyramidal Lucas-Kanade forward and back for 15 joints placed on
-strong corners inside a person-sized box at the centre of the first frame). Each is repeated; medians and the ratio of
-rates are printed. Goal: tracking at >= 50 % of the decode rate.
+Builds a 1080p H.264 clip of 576 frames from ``../shared/data/video/two_people/demo_skeleton.mp4``
+(72 frames played forward and back, four times; encoded once with Debian's ``ffmpeg``,
+libx264), then times, each as a fresh process so start-up is included:
+
+- ``decode``: Python with OpenCV merely decoding every frame (the peer);
+- ``track (flow)``: ``usdsprite track VIDEO --init INIT -o OUT --model none`` (15 joints
+  placed on strong corners inside a person-sized box at the centre of the first frame);
+- ``track (model)``: ``usdsprite track VIDEO -o OUT`` with the default landmark model
+  (BlazePose full) and no ``--init``: the person detector finds the person.
+
+Medians of ``--repeat`` runs and the load average before and after are printed; goals:
+the flow at >= 0.5 of the decode rate, the model at >= 25 frames/s.
 
     .venv/bin/python benchmarks/track_speed.py [--repeat 5]
 """
@@ -13,7 +20,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import shutil
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -22,16 +32,31 @@ from pathlib import Path
 import cv2
 
 ROOT = Path(__file__).resolve().parent.parent
-VIDEO = ROOT.parent / "shared" / "data" / "video" / "two_people" / "demo_skeleton.mp4"
+SOURCE = ROOT.parent / "shared" / "data" / "video" / "two_people" / "demo_skeleton.mp4"
+CLI = Path(sys.executable).with_name("usdsprite")
+DECODE = ("import sys, cv2\n"
+          "cap = cv2.VideoCapture(sys.argv[1])\n"
+          "while cap.read()[0]:\n"
+          "    pass\n")
 
 
-def decode_only(path: Path) -> int:
+def long_clip(folder: Path) -> Path:
+    """576 frames of 1920x1080 H.264: the clip forward and back, four times."""
+    if shutil.which("ffmpeg") is None:
+        sys.exit("needs Debian's ffmpeg (apt-get install ffmpeg) to encode the 576-frame clip")
+    out = folder / "long.mp4"
+    graph = ("[0:v]split[a][b];[b]reverse[r];[a][r]concat=n=2:v=1:a=0[p];"
+             "[p]loop=loop=3:size=144:start=0[v]")
+    subprocess.run(["ffmpeg", "-v", "error", "-y", "-i", str(SOURCE), "-filter_complex", graph,
+                    "-map", "[v]", "-c:v", "libx264", "-preset", "veryfast", "-crf", "18",
+                    "-pix_fmt", "yuv420p", str(out)], check=True)
+    return out
+
+
+def frame_count(path: Path) -> int:
     cap = cv2.VideoCapture(str(path))
     n = 0
-    while True:
-        ok, _ = cap.read()
-        if not ok:
-            break
+    while cap.read()[0]:
         n += 1
     cap.release()
     return n
@@ -54,30 +79,48 @@ def init_file(path: Path, folder: Path) -> Path:
     return out
 
 
+def timed(cmd: list[str]) -> float:
+    t = time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return time.perf_counter() - t
+
+
+def load() -> str:
+    return " ".join(f"{v:.2f}" for v in os.getloadavg())
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeat", type=int, default=5)
     args = p.parse_args()
-    if not VIDEO.exists():
-        sys.exit(f"needs the shared video at {VIDEO}")
-    from usdsprite.track import track_footage
+    if not SOURCE.exists():
+        sys.exit(f"needs the shared video at {SOURCE}")
+    print(f"load average before: {load()}")
     with tempfile.TemporaryDirectory() as tmp:
-        init = init_file(VIDEO, Path(tmp))
-        n = decode_only(VIDEO)
-        track_footage(VIDEO, init)  # warm up
-        dec, trk = [], []
+        tmp = Path(tmp)
+        video = long_clip(tmp)
+        n = frame_count(video)
+        init = init_file(video, tmp)
+        runs = {
+            "decode": [sys.executable, "-c", DECODE, str(video)],
+            "track (flow)": [str(CLI), "-q", "track", str(video), "--init", str(init),
+                             "-o", str(tmp / "flow.usda"), "--model", "none"],
+            "track (model)": [str(CLI), "-q", "track", str(video), "-o", str(tmp / "model.usda")],
+        }
+        for cmd in runs.values():  # warm: numba caches, file cache
+            timed(cmd)
+        rates = {name: [] for name in runs}
         for _ in range(args.repeat):
-            t = time.perf_counter()
-            decode_only(VIDEO)
-            dec.append(n / (time.perf_counter() - t))
-            t = time.perf_counter()
-            track_footage(VIDEO, init)
-            trk.append(n / (time.perf_counter() - t))
-    d, k = statistics.median(dec), statistics.median(trk)
-    print(f"video: {VIDEO.name}, {n} frames 1920x1080 H.264, 15 joints")
-    print(f"decode only   median {d:6.1f} frames/s  (runs {', '.join(f'{x:.1f}' for x in dec)})")
-    print(f"track         median {k:6.1f} frames/s  (runs {', '.join(f'{x:.1f}' for x in trk)})")
-    print(f"track / decode = {k / d:.2f}")
+            for name, cmd in runs.items():
+                rates[name].append(n / timed(cmd))
+    print(f"video: {n} frames 1920x1080 H.264 (from {SOURCE.name}), each run a fresh process")
+    med = {}
+    for name, r in rates.items():
+        med[name] = statistics.median(r)
+        print(f"{name:14} median {med[name]:6.1f} frames/s  (runs {', '.join(f'{x:.1f}' for x in r)})")
+    print(f"track (flow) / decode = {med['track (flow)'] / med['decode']:.2f}  (goal >= 0.5)")
+    print(f"track (model) = {med['track (model)']:.1f} frames/s  (goal >= 25)")
+    print(f"load average after: {load()}")
 
 
 if __name__ == "__main__":

@@ -97,3 +97,56 @@ def test_server_refuses_tracking_without_a_start(server):
     info.value.close()
     with urllib.request.urlopen(url + "/api/frame/1003.jpg") as r:
         assert r.headers["Content-Type"] == "image/jpeg"
+
+
+@pytest.mark.shared
+def test_the_model_proposes_the_joints_and_the_user_corrects_one(tmp_path):
+    """On a real frame (treadmill clip 27) the page shows the landmark model's joints; the
+    user fixes one of them and saves: init.json holds the proposal with that one changed."""
+    from playwright.sync_api import sync_playwright
+
+    from conftest import shared_path
+    from usdsprite.annotate.server import Annotator, serve
+    from usdsprite.importers import import_openpose
+    root = shared_path("video", "treadmill")
+    cap = cv2.VideoCapture(str(root / "27_Tennage_Hooligan.mp4"))
+    plates = tmp_path / "plates"
+    plates.mkdir()
+    for i in range(6):
+        ok, img = cap.read()
+        cv2.imwrite(str(plates / f"plate.{i:04d}.png"), img)
+    cap.release()
+    det = import_openpose(root / "openpose_json_27")  # JSON 0 shows decoded frame 3
+    app = Annotator(plates / "plate.####.png", tmp_path / "notes")
+    srv = serve(app, 0)
+    threading.Thread(target=srv.serve_forever, daemon=True).start()
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=[
+                "--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-background-networking"])
+            page = browser.new_page(viewport={"width": 1200, "height": 900})
+            page.goto(f"http://127.0.0.1:{srv.server_address[1]}/")
+            page.wait_for_selector("body[data-ready='1']")
+            page.fill("#scrub", "3")
+            page.dispatch_event("#scrub", "input")
+            page.click("#propose")
+            page.wait_for_function("document.getElementById('status').textContent.startsWith('proposed')")
+            proposed = np.array(page.evaluate("window.annotator.clicks[3]"))
+            assert page.locator(".joint.done").count() == 15
+            page.click(".joint[data-joint='l_wrist']")
+            box = page.locator("#view").bounding_box()
+            page.mouse.click(box["x"] + 300 * box["width"] / 720, box["y"] + 400 * box["height"] / 720)
+            page.click("#useFrame")
+            page.click("#save")
+            page.wait_for_function("document.getElementById('status').textContent.startsWith('saved')")
+            browser.close()
+    finally:
+        srv.shutdown()
+        srv.server_close()
+    assert np.median(np.linalg.norm(proposed - det.positions[0], axis=1)) < 12  # near OpenPose's
+    init = json.loads((tmp_path / "notes" / "init.json").read_text())
+    got = np.array([init["joints"][n] for n in HUMAN15.names])
+    lw = HUMAN15.index("l_wrist")
+    np.testing.assert_allclose(got[lw], [300, 400], atol=1.0)
+    others = [j for j in range(15) if j != lw]
+    np.testing.assert_allclose(got[others], proposed[others], atol=0.01)

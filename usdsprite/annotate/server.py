@@ -50,6 +50,20 @@ class Annotator:
                                      doc.get("occluded", []))
         return [str(f) for f in files]
 
+    def propose(self, frame: int) -> dict:
+        """The landmark model's joints on ``frame`` (the person detector finds the person), for
+        the user to correct instead of clicking all 15."""
+        from usdsprite.track.landmarks import LandmarkModel, choose_detection, detect_people
+        if frame not in self.jpegs:
+            raise UsdSpriteError(f"no frame {frame} in the footage")
+        img = cv2.imdecode(np.frombuffer(self.jpegs[frame], np.uint8), cv2.IMREAD_COLOR)
+        person = choose_detection(detect_people(img))
+        model = LandmarkModel("full")
+        found = model(img, person.crop)
+        found = model(img, found.crop)
+        return {"frame": frame, "joints": np.round(found.joints, 2).tolist(),
+                "confidence": np.round(found.confidence, 3).tolist()}
+
     def track(self) -> dict:
         from usdsprite.track import track_footage
         found = load_annotations(self.folder) if self.folder.is_dir() else {"init": None}
@@ -105,6 +119,8 @@ def make_handler(app: Annotator):
                     return self._json({"saved": app.save(doc)})
                 if self.path == "/api/track":
                     return self._json(app.track())
+                if self.path == "/api/propose":
+                    return self._json(app.propose(int(doc["frame"])))
             except UsdSpriteError as exc:
                 return self._json({"error": str(exc)}, HTTPStatus.BAD_REQUEST)
             except (ValueError, KeyError, TypeError) as exc:

@@ -115,6 +115,16 @@ async function post(url, body) {
   if (!r.ok) throw new Error(doc.error || r.statusText);
   return doc;
 }
+$("propose").onclick = async () => {
+  try {
+    status("finding the person...");
+    const doc = await post("/api/propose", { frame: frame() });
+    state.clicks[frame()] = doc.joints;  // the user corrects what is off, joint by joint
+    state.selected = 0;
+    draw(); listJoints();
+    status(`proposed the joints on frame ${frame()}: click a joint in the list, then its place, to correct it`);
+  } catch (e) { status(`error: ${e.message}`); }
+};
 $("save").onclick = async () => {
   try {
     const doc = await post("/api/annotations", { init: state.init, keys: state.keys, occluded: state.occluded });
