@@ -64,13 +64,6 @@ def _joint_weights(topology: Topology, joint_weights=()) -> np.ndarray:
     return w
 
 
-def pair_weights(topology: Topology, joint_weights=()) -> np.ndarray:
-    """``float64 (P,)``: each pair weighs the smallest weight of its three joints."""
-    pairs = limb_pairs(topology)
-    w = _joint_weights(topology, joint_weights)
-    return w[pairs].min(axis=1) if len(pairs) else np.zeros(0)
-
-
 def limb_angles(positions: np.ndarray, topology: Topology) -> np.ndarray:
     """``float64 (F, L)``: the on-screen angle of every limb, parent to child (NaN where missing)."""
     limbs = topology.limbs

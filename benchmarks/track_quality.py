@@ -1,0 +1,99 @@
+"""Tracking accuracy on the three real treadmill clips against their OpenPose detections.
+
+For each clip (``../shared/data/video/treadmill``): the detector's frame offset is found
+(the lag at which a tracking started with no clicks agrees best), then the median and 90th
+percentile of the joint distance to OpenPose are printed for
+
+- ``flow alone``: Lucas-Kanade from the first detection's joints (``--model none``);
+- ``model alone``: BlazePose full on its own crops (landmarks 33/34), from the same joints;
+- ``fused``: ``usdsprite track`` defaults from the same joints, no key;
+- ``fused + 1 key``: with the detection of the middle frame as a correction;
+- ``no clicks``: no ``--init`` at all (the person detector starts it).
+
+Clips 27 and 32 were used to choose the fusion's settings; clip 95 (a person collapsing) was
+not looked at while choosing them.
+
+    .venv/bin/python benchmarks/track_quality.py
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+DATA = ROOT.parent / "shared" / "data" / "video" / "treadmill"
+CLIPS = {"27": "27_Tennage_Hooligan.mp4", "32": "32_SCUBA_Diver.mp4", "95": "95_Collapsing.mp4"}
+
+
+def errors(pos, det, lag, skip=()):
+    e = np.concatenate([np.linalg.norm(pos[i + lag] - det.positions[i], axis=1)
+                        for i in range(det.n_frames) if i + lag < len(pos) and i not in skip])
+    return e[np.isfinite(e)]
+
+
+def joints_file(path: Path, frame: int, pos) -> Path:
+    from usdsprite.core.skeleton import HUMAN15
+    path.write_text(json.dumps({"frame": frame, "joints": {
+        n: [float(x), float(y)] for n, (x, y) in zip(HUMAN15.names, pos)}}))
+    return path
+
+
+def model_alone(video: Path, start: int, joints) -> np.ndarray:
+    from usdsprite.track.landmarks import LandmarkModel, crop_from_joints
+    model = LandmarkModel("full", 2)
+    cap = cv2.VideoCapture(str(video))
+    images = []
+    while True:
+        ok, img = cap.read()
+        if not ok:
+            break
+        images.append(img)
+    out = np.full((len(images), 15, 2), np.nan)
+    out[start] = joints
+    for order in (range(start + 1, len(images)), range(start - 1, -1, -1)):
+        crop = crop_from_joints(joints)
+        for i in order:
+            r = model(images[i], crop)
+            out[i], crop = r.joints, r.crop
+    return out
+
+
+def main() -> None:
+    if not DATA.exists():
+        sys.exit(f"needs the shared treadmill clips at {DATA}")
+    from usdsprite.importers import import_openpose
+    from usdsprite.track import TrackSettings, track_footage
+    print(f"{'clip':5} {'lag':>3}  " + "  ".join(f"{m:>16}" for m in
+          ("flow alone", "model alone", "fused", "fused + 1 key", "no clicks")))
+    print(f"{'':10}" + "  ".join(f"{'median / p90':>16}" for _ in range(5)))
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        for clip, name in CLIPS.items():
+            video = DATA / name
+            det = import_openpose(DATA / f"openpose_json_{clip}", fps=23.976, image_size=(720, 720))
+            auto = track_footage(video, None).sequence.positions
+            lag = min(range(16), key=lambda k: np.median(errors(auto, det, k)))
+            init = joints_file(tmp / "init.json", lag, det.positions[0])
+            mid = next(i for i in range(45 - lag, det.n_frames) if not det.missing[i].any())
+            key = joints_file(tmp / "key.json", mid + lag, det.positions[mid])
+            runs = [
+                errors(track_footage(video, init, settings=TrackSettings(model="none"))
+                       .sequence.positions, det, lag, {0}),
+                errors(model_alone(video, lag, det.positions[0]), det, lag, {0}),
+                errors(track_footage(video, init).sequence.positions, det, lag, {0}),
+                errors(track_footage(video, init, keys=[(None, key)]).sequence.positions, det, lag,
+                       {0, mid}),
+                errors(auto, det, lag),
+            ]
+            print(f"{clip:5} {lag:3d}  " + "  ".join(
+                f"{np.median(e):7.1f} / {np.percentile(e, 90):5.1f}" for e in runs), flush=True)
+
+
+if __name__ == "__main__":
+    main()
