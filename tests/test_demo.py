@@ -6,9 +6,8 @@ from usdsprite.formats.remap import read_remap_stage
 from usdsprite.formats.usdcheck import check_file
 
 
-def test_demo_runs(cli, tmp_path):
-    out = tmp_path / "demo"
-    code, stdout, err = cli("demo", "-o", out)
+def test_demo_runs(demo_output):
+    out, code, stdout, err = demo_output
     assert code == 0, err
     for name in ("source.usda", "target.usda", "target_from_keypoints.usda", "remap.usda"):
         assert (out / name).exists() and str(out / name) in stdout

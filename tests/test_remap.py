@@ -1,4 +1,4 @@
-"""The remap as USD (schema, value clips) and JSON; the match command."""
+"""The remap as USD (schema, the retimed animation at whole frames) and JSON; the match command."""
 
 import json
 
@@ -49,21 +49,48 @@ def test_match_writes_a_valid_remap_stage(cli, stages):
     assert json.loads(root.GetCustomDataByKey("usdsprite:settings")) == remap.settings
 
 
-def test_retimed_skeleton_plays_the_chosen_frames_at_whole_and_half_frames(cli, stages):
+def test_retimed_skeleton_plays_the_chosen_frames_at_whole_frames(cli, stages):
     assert _match(cli, stages)[0] == 0
     remap = read_remap_stage(stages / "remap.usda")
     retimed = Usd.Stage.Open(str(stages / "remap.usda"))
     src = Usd.Stage.Open(str(stages / "src.usda"))
     q = UsdSkel.Cache().GetSkelQuery(UsdSkel.Skeleton(retimed.GetPrimAtPath("/Sprite/Skel")))
     sq = UsdSkel.Cache().GetSkelQuery(UsdSkel.Skeleton(src.GetPrimAtPath("/Sprite/Skel")))
-    conf = retimed.GetPrimAtPath("/Sprite/Skel/Anim").GetAttribute("sprite:confidence")
-    sconf = src.GetPrimAtPath("/Sprite/Skel/Anim").GetAttribute("sprite:confidence")
-    for t, s in zip(remap.target_frames.tolist(), remap.source_frames.tolist()):
+    anim = retimed.GetPrimAtPath("/Sprite/Skel/Anim")
+    conf, sconf = (p.GetAttribute("sprite:confidence") for p in (anim, src.GetPrimAtPath("/Sprite/Skel/Anim")))
+    tr = anim.GetAttribute("translations")
+    # samples at whole frames only (no sub-frame keys for a DCC to round onto frames)
+    assert tr.GetTimeSamples() == [float(t) for t in remap.target_frames]
+    pairs = list(zip(remap.target_frames.tolist(), remap.source_frames.tolist()))
+    for t, s in pairs:
         want = np.array(sq.ComputeJointSkelTransforms(Usd.TimeCode(float(s))))
-        for dt in (0.0, 0.5):
-            got = np.array(q.ComputeJointSkelTransforms(Usd.TimeCode(t + dt)))
-            np.testing.assert_array_equal(got, want, err_msg=f"target {t + dt}, source {s}")
+        got = np.array(q.ComputeJointSkelTransforms(Usd.TimeCode(float(t))))
+        np.testing.assert_array_equal(got, want, err_msg=f"target {t}, source {s}")
         assert list(conf.Get(t)) == list(sconf.Get(s))
+    # between frames: halfway between the two picks
+    (t0, _), (t1, _) = pairs[10], pairs[11]
+    mid = (np.array(tr.Get(t0)) + np.array(tr.Get(t1))) / 2
+    np.testing.assert_allclose(np.array(tr.Get(t0 + 0.5)), mid, atol=1e-5)
+
+
+def test_usdsprite_reads_its_remap_as_a_skeleton_stage(cli, stages):
+    """inspect, check and match --source take a remap stage (a retimed skeleton)."""
+    assert _match(cli, stages)[0] == 0
+    code, out, err = cli("inspect", stages / "remap.usda")
+    assert code == 0, err
+    assert "1001-" in out
+    code, _, err = cli("check", stages / "remap.usda")
+    assert code == 0, err
+    retimed, _ = read_skeleton_stage(stages / "remap.usda")
+    remap = read_remap_stage(stages / "remap.usda")
+    source, _ = read_skeleton_stage(stages / "src.usda")
+    index = {int(f): i for i, f in enumerate(source.frames)}
+    np.testing.assert_array_equal(retimed.frames, remap.target_frames)
+    np.testing.assert_array_equal(retimed.positions,
+                                  source.positions[[index[int(s)] for s in remap.source_frames]])
+    code, _, err = cli("match", "--source", stages / "remap.usda", "--target", stages / "tgt.usda",
+                       "-o", stages / "again.usda")
+    assert code == 0, err
 
 
 def test_json_remap(cli, stages):

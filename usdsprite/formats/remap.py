@@ -1,13 +1,21 @@
-"""The frame remap as USD (schema + value clips) and as JSON.
+"""The frame remap as USD (schema + the retimed animation baked at whole frames) and as JSON.
 
-``REMAP.usda``: the default prim ``</Sprite>`` is a SkelRoot that references
-the source skeleton stage, applies ``SpriteRemapAPI`` (source frame per target
-frame, cost per frame, movement segments, settings) and retimes the source
-animation with value clips, so any USD client plays the source skeleton in
-the target's timing. Clip times interpolate linearly, so every step is a held
-pair ``(t, r[t]), (t + 1, r[t])``: exact at whole and half frames; at a jump
-the later of two entries at one time wins (FIELD-NOTES). Clip times are in
-the source's own time codes; they are not rescaled between frame rates.
+``REMAP.usda``: the default prim ``</Sprite>`` is a SkelRoot that references the source
+skeleton stage (its skeleton, footage and schema data), applies ``SpriteRemapAPI`` (source
+frame per target frame, cost per frame, movement segments, settings), and overrides the
+source animation ``</Sprite/Skel/Anim>`` with time samples at every whole target frame: at
+frame ``t``, every animated attribute (translations, ``sprite:confidence``, ...) holds the
+source's value at ``r[t]``, copied as it is.
+
+Why samples and not value clips: clips retime without copying, but a held remap needs pairs
+``(t, r), (t + 1, r)``, and USD then reports samples just before every frame
+(``1001.9999999955592``). usd-core resolves whole frames right through them, but Blender
+(5.0) rounds those samples onto frames and plays 74 of the demo's 221 frames a frame late,
+and usdsprite's own readers refuse the sub-frame times. Samples at whole frames are what
+every client plays alike. Between whole frames USD interpolates linearly between two
+neighbouring picks (what a renderer's motion blur samples); the remap itself is defined on
+whole frames. The source is referenced, not copied, so the stage stays small and says what
+it came from; the copied samples are a few kB a frame.
 """
 
 from __future__ import annotations
@@ -55,15 +63,6 @@ def _asset(path: Path, start: Path) -> str:
     return rel if rel.startswith("..") else f"./{rel}"
 
 
-def clip_times(target_frames, source_frames) -> list[tuple[float, float]]:
-    """Held pairs ``(t, r), (t + 1, r)`` for every target frame."""
-    out = []
-    for t, r in zip(np.asarray(target_frames).tolist(), np.asarray(source_frames).tolist()):
-        out.append((float(t), float(r)))
-        out.append((float(t) + 1.0, float(r)))
-    return out
-
-
 def write_remap_stage(result, source_path, target_path, out_path, command: str = "") -> Path:
     """Write ``result`` (a :class:`~usdsprite.match.RemapResult`) as ``out_path``, atomically."""
     out_path = Path(out_path)
@@ -103,16 +102,35 @@ def _author_remap(stage, result, source_path, target_path, here, command):
     root.SetCustomDataByKey("usdsprite:stats", json.dumps(
         {k: v for k, v in result.stats.items() if k != "passes"}, sort_keys=True))
 
-    anim = stage.OverridePrim(f"/{fmt.ROOT_NAME}/{fmt.SKEL_NAME}/{fmt.ANIM_NAME}")
-    clips = Usd.ClipsAPI(anim)
-    clips.SetClipAssetPaths(Sdf.AssetPathArray([Sdf.AssetPath(src_asset)]))
-    clips.SetClipPrimPath(f"/{fmt.ROOT_NAME}/{fmt.SKEL_NAME}/{fmt.ANIM_NAME}")
-    clips.SetClipActive(Vt.Vec2dArray([Gf.Vec2d(float(result.target_frames[0]), 0.0)]))
-    clips.SetClipTimes(Vt.Vec2dArray([Gf.Vec2d(t, r) for t, r in clip_times(
-        result.target_frames, result.source_frames)]))
+    anim_path = f"/{fmt.ROOT_NAME}/{fmt.SKEL_NAME}/{fmt.ANIM_NAME}"
+    _bake_animation(stage, anim_path, source_path, result.target_frames, result.source_frames)
     stage.SetDefaultPrim(root)
     fmt.set_stage_metadata(stage, result.fps, float(result.target_frames[0]),
                            float(result.target_frames[-1]), {"command": command})
+
+
+def _bake_animation(stage, anim_path: str, source_path, target_frames, source_frames) -> None:
+    """Time samples at every target frame ``t``: the source animation's values at ``r[t]``."""
+    src_layer = Sdf.Layer.FindOrOpen(str(Path(source_path).resolve()))
+    src = src_layer.GetPrimAtPath(anim_path) if src_layer else None
+    if src is None:
+        raise InputError(f"the source has no animation at <{anim_path}>", path=source_path)
+    anim = stage.OverridePrim(anim_path)
+    targets = np.asarray(target_frames).tolist()
+    picks = np.asarray(source_frames).tolist()
+    for name, spec in sorted(src.attributes.items()):
+        times = src_layer.ListTimeSamplesForPath(spec.path)
+        if not times:
+            continue  # constant: the reference brings it as it is
+        known = set(times)
+        missing = sorted({r for r in picks if float(r) not in known})
+        if missing:
+            raise InputError(f"{name} has no sample at source frame {missing[0]}",
+                             path=source_path, where=f"<{anim_path}>")
+        attr = anim.CreateAttribute(name, spec.typeName, custom=spec.custom,
+                                    variability=spec.variability)
+        for t, r in zip(targets, picks):
+            attr.Set(src_layer.QueryTimeSample(spec.path, float(r)), Usd.TimeCode(float(t)))
 
 
 def write_remap_json(result, out_path) -> Path:
