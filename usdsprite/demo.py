@@ -5,7 +5,7 @@
 2. track: the joints are tracked through it into a source skeleton stage (footage recorded);
 3. import: another subject's hop (CMU 131_03), seen from the front at 24 fps, from frame
    1001, is the target; it is also round-tripped through OpenPose keypoints;
-4. match: a remap stage (value clips retime the source skeleton) and its JSON;
+4. match: a remap stage (the source skeleton retimed, baked at whole frames) and its JSON;
 5. render: the EXR sequence, header-stamped, frames 1001 on;
 6. report: the HTML page (plot, costs, contact sheet), its PNG and a preview movie.
 
