@@ -123,6 +123,31 @@ def cmd_export_keypoints(args) -> None:
     _say(args, f"wrote {len(files)} OpenPose files to {args.output}")
 
 
+def _remap_and_footage(path):
+    from usdsprite.formats.remap import read_remap_stage
+    from usdsprite.formats.usdskel import read_skeleton_stage
+    remap = read_remap_stage(path)
+    _, footage = read_skeleton_stage(remap.source)
+    if footage is None:
+        raise errors.InputError("the source stage records no footage (SpriteFootageAPI): track "
+                                "the source from footage first", path=remap.source)
+    return remap, footage
+
+
+def cmd_export_otio(args) -> None:
+    from usdsprite.formats.timeline import write_timeline
+    remap, footage = _remap_and_footage(args.remap)
+    write_timeline(remap, footage, args.output, args.format)
+    _say(args, f"wrote {args.output} ({len(remap.target_frames)} frames, {args.format})")
+
+
+def cmd_export_nuke(args) -> None:
+    from usdsprite.formats.nuke import write_nuke
+    remap, footage = _remap_and_footage(args.remap)
+    write_nuke(remap, footage, args.output, args.format, args.first_frame)
+    _say(args, f"wrote {args.output} ({len(remap.target_frames)} keys, {args.format})")
+
+
 def cmd_inspect(args) -> None:
     from usdsprite.formats.usdcheck import format_inspection, inspect_file
     info = inspect_file(args.file)
@@ -380,6 +405,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", choices=("openpose",), default="openpose")
     p.add_argument("--prefix", help="file name prefix (default: the stage's name)")
     p.set_defaults(func=cmd_export_keypoints)
+    p = esub.add_parser("otio", help="the retime as an OpenTimelineIO timeline (or a CMX 3600 EDL)")
+    p.add_argument("remap", help="remap stage written by `usdsprite match`")
+    p.add_argument("-o", "--output", required=True, help="timeline to write (.otio, .edl)")
+    p.add_argument("--format", choices=("otio", "edl"), default="otio", help="default otio")
+    p.set_defaults(func=cmd_export_otio)
+    p = esub.add_parser("nuke", help="the retime as a Nuke Read + TimeWarp (or a .chan curve)")
+    p.add_argument("remap", help="remap stage written by `usdsprite match`")
+    p.add_argument("-o", "--output", required=True, help="script to write (.nk, .chan)")
+    p.add_argument("--format", choices=("nk", "chan"), default="nk", help="default nk")
+    p.add_argument("--first-frame", type=int, help="renumber the target frames to start here "
+                                                  "(default: the remap's own, 1001 for the demo)")
+    p.set_defaults(func=cmd_export_nuke)
 
     p = sub.add_parser("track", help="track the joints through footage into a source skeleton stage")
     p.add_argument("footage", help="video (mp4, mov, avi, mkv) or image sequence (frame.####.exr, "
