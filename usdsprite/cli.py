@@ -282,7 +282,8 @@ def cmd_track(args) -> None:
         progress = lambda done: bar.update(task, completed=done)  # noqa: E731
     try:
         result = track_footage(args.footage, args.init, keys, occluded, settings,
-                               args.first_frame, args.fps, args.init_frame, progress, args.init_box)
+                               args.first_frame, args.fps, args.init_frame, progress, args.init_box,
+                               args.colorspace)
     finally:
         if progress is not None:
             bar.stop()
@@ -331,7 +332,8 @@ def cmd_render(args) -> None:
     from usdsprite.render import RenderSettings, render
     settings = RenderSettings(start=args.start, compression=args.compression, half=not args.float,
                               transition=args.transition, transition_frames=args.transition_frames,
-                              multipart=args.multipart)
+                              multipart=args.multipart, input_colorspace=args.input_colorspace,
+                              output_colorspace=args.output_colorspace)
     render(args.remap, args.output, settings, args.frames, say=lambda t: _say(args, t))
 
 
@@ -428,6 +430,9 @@ def build_parser() -> argparse.ArgumentParser:
                    choices=("none", "blazepose-lite", "blazepose-full", "blazepose-heavy"),
                    help="learned landmark model fused with the flow and the keys; none: Lucas-Kanade "
                         "and the keys alone (default blazepose-full)")
+    p.add_argument("--colorspace", metavar="NAME",
+                   help="what the footage's pixels are (an OCIO name: sRGB, linear, ACEScg, ...); "
+                        "default: what the files declare, sRGB for a video")
     p.add_argument("--init-box", type=_box, metavar="X,Y,W,H",
                    help="without --init: the person to track, when the first frame has several")
     p.add_argument("--annotations", metavar="DIR", help="what `usdsprite annotate` saved: init, "
@@ -474,6 +479,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--transition", choices=("cut", "crossfade", "flow"), default="cut",
                    help="at jumps: cut, crossfade, or flow (optical-flow blend of both sides)")
     p.add_argument("--transition-frames", type=int, default=4, help="length of the blend, frames")
+    p.add_argument("--input-colorspace", metavar="NAME",
+                   help="what the footage's pixels are, overriding the source stage and the files")
+    p.add_argument("--output-colorspace", metavar="NAME", default="lin_rec709_scene",
+                   help="what the EXRs' pixels are (an OCIO name; default lin_rec709_scene, e.g. ACEScg)")
     p.add_argument("--multipart", action="store_true",
                    help="with a matte: a beauty part and a matte part instead of premultiplied RGBA")
     p.set_defaults(func=cmd_render)

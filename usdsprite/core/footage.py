@@ -23,6 +23,9 @@ class Footage:
         Frames per second.
     matte_path : str
         Image-sequence pattern of the person's alpha matte, or ``""``.
+    color_space : str
+        What the footage's pixels are (an OCIO colour space name, e.g. ``srgb_rec709_scene``),
+        or ``""`` when the files are to say.
     """
 
     path: str
@@ -30,6 +33,7 @@ class Footage:
     resolution: tuple[int, int]
     fps: float
     matte_path: str = ""
+    color_space: str = ""
 
     def __post_init__(self):
         first, last = (int(v) for v in self.frame_range)

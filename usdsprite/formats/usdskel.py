@@ -53,6 +53,7 @@ FOOTAGE_ATTRS = {
     "resolution": "sprite:footage:resolution",
     "fps": "sprite:footage:fps",
     "matte_path": "sprite:footage:mattePath",
+    "color_space": "sprite:footage:colorSpace",
 }
 
 #: Image height in scene units; the pixel scale k is this over the height in pixels.
@@ -182,6 +183,8 @@ def author_footage(prim: Usd.Prim, footage: Footage) -> None:
     prim.CreateAttribute(FOOTAGE_ATTRS["fps"], Sdf.ValueTypeNames.Double, variability=uni).Set(footage.fps)
     if footage.matte_path:
         prim.CreateAttribute(FOOTAGE_ATTRS["matte_path"], Sdf.ValueTypeNames.String, variability=uni).Set(footage.matte_path)
+    if footage.color_space:
+        prim.CreateAttribute(FOOTAGE_ATTRS["color_space"], Sdf.ValueTypeNames.String, variability=uni).Set(footage.color_space)
 
 
 def _local_to_skel_space(local: np.ndarray, parents: np.ndarray) -> np.ndarray:
@@ -296,7 +299,7 @@ def read_footage(prim: Usd.Prim) -> Footage | None:
     matte_path = str(layer_dir / matte) if matte else ""
     try:
         return Footage(resolved, tuple(get("frame_range")), tuple(get("resolution")),
-                       get("fps"), matte_path)
+                       get("fps"), matte_path, get("color_space") or "")
     except (TypeError, InputError) as exc:
         raise InputError(f"incomplete footage data: {exc}", where=where) from exc
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -22,6 +23,7 @@ import usdsprite
 from usdsprite.errors import InputError, OutputError
 from usdsprite.formats.files import check_writable_dir
 from usdsprite.formats.footage import frame_path
+from usdsprite.formats import colour
 from usdsprite.render import exr
 
 TRANSITIONS = ("cut", "crossfade", "flow")
@@ -40,8 +42,16 @@ class RenderSettings:
     transition_frames: int = field(default=4, metadata={"doc": "length of a crossfade or flow blend, frames"})
     multipart: bool = field(default=False, metadata={
         "doc": "with a matte: a beauty part (RGB) and a matte part (A) instead of premultiplied RGBA"})
+    input_colorspace: str | None = field(default=None, metadata={
+        "doc": "colour space of the footage (an OCIO name); None: what the source stage records, "
+               "else what each file declares (video: sRGB-encoded Rec.709)"})
+    output_colorspace: str = field(default=colour.DEFAULT_OUTPUT, metadata={
+        "doc": "colour space of the EXRs' pixels (an OCIO name: lin_rec709_scene, ACEScg, ...)"})
 
     def __post_init__(self):
+        colour.resolve(self.output_colorspace)
+        if self.input_colorspace is not None:
+            colour.resolve(self.input_colorspace)
         if self.compression is not None and self.compression not in exr.COMPRESSIONS:
             raise InputError(f"unknown EXR compression {self.compression!r}; one of "
                              + ", ".join(exr.COMPRESSIONS))
@@ -61,7 +71,20 @@ class FramePlan:
     key: str
 
 
-def plan(remap, footage_frames, settings: RenderSettings) -> list[FramePlan]:
+def effective_settings(settings: RenderSettings, foot, space: str | None) -> dict:
+    """The settings as they act on this footage (what the EXRs record and the resume key
+    covers): the compression really used and the colour spaces resolved, so a rerun that
+    leaves a default unsaid resumes like one that spells it out."""
+    out = asdict(settings)
+    if out["compression"] is None:
+        first = foot.files[foot.frames[0]] if foot.kind == "sequence" else ""
+        out["compression"] = "source's" if first.lower().endswith(".exr") else "zip"
+    out["output_colorspace"] = colour.resolve(settings.output_colorspace)
+    out["input_colorspace"] = colour.resolve(space) if space else "as each file declares"
+    return out
+
+
+def plan(remap, footage_frames, settings: RenderSettings, effective: dict | None = None) -> list[FramePlan]:
     """What every output frame is made of, with its completion key."""
     src = remap.source_frames
     have = set(int(f) for f in footage_frames)
@@ -72,7 +95,7 @@ def plan(remap, footage_frames, settings: RenderSettings) -> list[FramePlan]:
                          f"{int(remap.target_frames[k])} shows source frame {int(src[k])}, the "
                          f"footage has {min(have)}-{max(have)}", path=remap.path)
     segs = [(int(a), int(b)) for a, b in remap.segments]
-    base = hashlib.sha256(json.dumps({"remap": remap.settings, "render": asdict(settings),
+    base = hashlib.sha256(json.dumps({"remap": remap.settings, "render": effective or asdict(settings),
                                       "version": usdsprite.__version__}, sort_keys=True).encode())
     max_skip = int(remap.settings.get("max_skip", 3))  # what the matcher called playing on
     jumps = [k for k in range(1, len(src)) if not 0 <= src[k] - src[k - 1] <= max_skip]
@@ -95,28 +118,40 @@ def plan(remap, footage_frames, settings: RenderSettings) -> list[FramePlan]:
     return out
 
 
-def _srgb_to_linear(v: np.ndarray) -> np.ndarray:
-    return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4).astype(np.float32)
-
-
 class _Sources:
-    """Source pixels by frame number: EXR and other sequences through OpenImageIO, videos
-    through OpenCV (8-bit display values made linear for the EXR)."""
+    """Source pixels by frame number, as float32 in their own colour space: sequences through
+    OpenImageIO, videos through OpenCV."""
 
-    def __init__(self, footage_file):
+    def __init__(self, footage_file, colour_space: str | None):
         self.foot = footage_file
+        self.colour_space = colour_space  # None: what each file declares
         self.cap = None
 
     def path(self, frame: int) -> str | None:
         return self.foot.files.get(frame) if self.foot.kind == "sequence" else None
 
+    def space(self, frame: int) -> str:
+        """The colour space source ``frame`` is in."""
+        if self.colour_space is not None:
+            return colour.resolve(self.colour_space)
+        if self.foot.kind != "sequence":
+            return colour.resolve(colour.VIDEO)
+        path = self.foot.files[frame]
+        inp = oiio.ImageInput.open(path)
+        if inp is None:
+            raise InputError(f"cannot open source frame {frame}: {exr._error()}", path=path)
+        try:
+            return colour.of_image(inp.spec(), path)
+        finally:
+            inp.close()
+
     def pixels(self, frame: int, half: bool = False):
+        """(pixels (H, W, C), spec, colour space)."""
         if self.foot.kind == "sequence":
             pixels, spec = exr.read_pixels(self.foot.files[frame], frame, half)
-            if spec.format.basetype in (oiio.UINT8, oiio.UINT16):
-                # 8/16-bit images are display-referred (sRGB): EXRs are linear
-                pixels = _srgb_to_linear(pixels.astype(np.float32))
-            return pixels, spec
+            space = (colour.resolve(self.colour_space) if self.colour_space is not None
+                     else colour.of_image(spec, self.foot.files[frame]))
+            return pixels, spec, space
         import cv2
 
         if self.cap is None:
@@ -125,9 +160,9 @@ class _Sources:
         ok, img = self.cap.read()
         if not ok:
             raise InputError(f"cannot decode source frame {frame}", path=self.foot.path)
-        rgb = _srgb_to_linear(img[..., ::-1].astype(np.float32) / 255)
+        rgb = img[..., ::-1].astype(np.float32) / 255
         w, h = self.foot.size
-        return rgb, oiio.ImageSpec(w, h, 3, oiio.HALF)
+        return rgb, oiio.ImageSpec(w, h, 3, oiio.HALF), self.space(frame)
 
 
 def _alpha(pattern: str, frame: int, shape) -> np.ndarray:
@@ -160,16 +195,20 @@ def _render_frame(p: FramePlan, target: Path, attrs: dict, src: "_Sources", matt
     """Write one output frame; True when it was copied without re-encoding."""
     source_path = src.path(p.sources[0][0])
     is_exr = source_path is not None and source_path.lower().endswith(".exr")
+    out_space = settings.output_colorspace
     plain = len(p.sources) == 1 and not matte
-    if plain and is_exr and exr.copy_frame(source_path, p.sources[0][0], target, attrs,
-                                           settings.compression):
+    if (plain and is_exr and colour.same(src.space(p.sources[0][0]), out_space)
+            and exr.copy_frame(source_path, p.sources[0][0], target, attrs, settings.compression)):
         return True
-    pixels, spec = src.pixels(p.sources[0][0], half=plain and settings.half)
+    pixels, spec, space = src.pixels(p.sources[0][0], half=plain and settings.half)
+    if not colour.same(space, out_space):
+        pixels = colour.convert(pixels, space, out_space)
     source_compression = spec.get_string_attribute("compression").split(":")[0] if is_exr else ""
     if matte:
         pixels, spec = _with_alpha(pixels, spec, _alpha(matte, p.sources[0][0], pixels.shape))
     if len(p.sources) == 2:
-        other, _ = src.pixels(p.sources[1][0])
+        other, _, other_space = src.pixels(p.sources[1][0])
+        other = colour.convert(other, other_space, out_space)
         if matte:
             other, _ = _with_alpha(other, spec, _alpha(matte, p.sources[1][0], other.shape))
         if settings.transition == "flow":
@@ -192,7 +231,7 @@ def _render_frame(p: FramePlan, target: Path, attrs: dict, src: "_Sources", matt
     return False
 
 
-def _run_in_order(todo, one, foot) -> int:
+def _run_in_order(todo, one, foot, space: str | None) -> int:
     """Render ``todo`` on every core (OpenImageIO and OpenCV release the interpreter lock).
 
     Frames are handed out in order and the first failure cancels those not started; every
@@ -203,7 +242,7 @@ def _run_in_order(todo, one, foot) -> int:
     from concurrent.futures import ThreadPoolExecutor
 
     workers = max(1, min(os.cpu_count() or 1, len(todo)))
-    src = _Sources(foot)  # stateless for sequences; a video's reader is used by one thread
+    src = _Sources(foot, space)  # stateless for sequences; a video's reader is used by one thread
     if workers == 1 or foot.kind != "sequence":
         return sum(one(item, src) for item in todo)
     copied = 0
@@ -231,7 +270,9 @@ def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettin
     if footage is None:
         raise InputError("the source stage records no footage (SpriteFootageAPI)", path=remap.source)
     foot = open_footage(footage.path, footage.frame_range[0], footage.fps)
-    steps = plan(remap, foot.frames, settings)
+    space = settings.input_colorspace or footage.color_space or None
+    effective = effective_settings(settings, foot, space)
+    steps = plan(remap, foot.frames, settings, effective)
     if frames is not None:
         a, b = frames
         steps = [p for p in steps if a <= p.out_frame <= b]
@@ -254,17 +295,25 @@ def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettin
         else:
             todo.append((p, target))
 
+    out_dir = first.resolve().parent
+    source_rel = os.path.relpath(Path(footage.path).resolve(), out_dir)
+    recorded = json.dumps(effective, sort_keys=True)
+    chroma = colour.chromaticities(settings.output_colorspace)
+
     def one(item, src):
         p, target = item
-        attrs = {"usdsprite:sourceFootage": footage.path, "usdsprite:sourceFrame": p.sources[0][0],
+        attrs = {"usdsprite:sourceFootage": source_rel, "usdsprite:sourceFrame": p.sources[0][0],
                  "usdsprite:targetFrame": p.target_frame, "usdsprite:cost": p.cost,
                  "usdsprite:segment": p.segment, "usdsprite:version": usdsprite.__version__,
                  "usdsprite:settings": json.dumps(remap.settings, sort_keys=True),
-                 "usdsprite:render": json.dumps(asdict(settings), sort_keys=True),
-                 "usdsprite:renderKey": p.key}
+                 "usdsprite:render": recorded, "usdsprite:renderKey": p.key,
+                 "oiio:ColorSpace": colour.interop_id(settings.output_colorspace),
+                 "framesPerSecond": exr.Rational(*colour.fps_rational(remap.fps))}
+        if chroma is not None:
+            attrs["chromaticities"] = exr.Floats(chroma)
         return _render_frame(p, target, attrs, src, matte, settings)
 
-    copied = _run_in_order(todo, one, foot)
+    copied = _run_in_order(todo, one, foot, space)
     written = len(todo)
     if say:
         say(f"wrote {written} frames ({copied} copied without re-encoding), {skipped} already "

@@ -47,9 +47,27 @@ def read_pixels(path: str, frame: int, half: bool = False) -> tuple[np.ndarray, 
     return np.asarray(pixels), oiio.ImageSpec(buf.spec())
 
 
+class Rational(tuple):
+    """A header attribute of EXR type rational (``framesPerSecond``)."""
+
+    def __new__(cls, num, den):
+        return super().__new__(cls, (int(num), int(den)))
+
+
+class Floats(tuple):
+    """A header attribute of fixed float count (``chromaticities``: 8)."""
+
+    def __new__(cls, values):
+        return super().__new__(cls, (float(v) for v in values))
+
+
 def _attributes(spec: oiio.ImageSpec, attrs: dict) -> None:
     for key, value in attrs.items():
-        if isinstance(value, bool):
+        if isinstance(value, Rational):
+            spec.attribute(key, oiio.TypeDesc("rational"), np.array(value, dtype=np.int32))
+        elif isinstance(value, Floats):
+            spec.attribute(key, oiio.TypeDesc(f"float[{len(value)}]"), np.array(value, dtype=np.float32))
+        elif isinstance(value, bool):
             value = int(value)
         if isinstance(value, (int, np.integer)):
             spec.attribute(key, int(value))
@@ -133,6 +151,10 @@ def write_parts(parts: list[tuple[str | None, np.ndarray, oiio.ImageSpec]], targ
                 attrs: dict, compression: str, half: bool) -> None:
     """Write an EXR of one or more parts (``[(part name or None, pixels, spec), ...]``),
     atomically, then check it (:func:`_finish`)."""
+    if len(parts) > 1:
+        # OpenImageIO's multi-part files with chromaticities do not read back (OpenEXR refuses
+        # them): there the colour interop id alone says what the pixels are
+        attrs = {k: v for k, v in attrs.items() if k != "chromaticities"}
     specs = []
     for name, pixels, spec in parts:
         spec = oiio.ImageSpec(spec)

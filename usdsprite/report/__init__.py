@@ -28,10 +28,13 @@ BG = (30, 30, 30)
 FG = (220, 220, 220)
 
 
-def _to_8bit(linear: np.ndarray) -> np.ndarray:
-    rgb = np.clip(np.nan_to_num(linear[..., :3].astype(np.float32)), 0, 1)
-    srgb = np.where(rgb <= 0.0031308, rgb * 12.92, 1.055 * np.power(rgb, 1 / 2.4) - 0.055)
-    return cv2.cvtColor((srgb * 255 + 0.5).astype(np.uint8), cv2.COLOR_RGB2BGR)
+def _to_8bit(pixels: np.ndarray, space: str) -> np.ndarray:
+    """BGR uint8 for the page: ``pixels`` in colour space ``space`` shown as sRGB (OCIO)."""
+    from usdsprite.formats import colour
+    if pixels.shape[2] < 3:
+        pixels = np.repeat(pixels[..., :1], 3, axis=2)
+    srgb = colour.convert(np.nan_to_num(pixels[..., :3].astype(np.float32)), space, "srgb_rec709_scene")
+    return cv2.cvtColor((np.clip(srgb, 0, 1) * 255 + 0.5).astype(np.uint8), cv2.COLOR_RGB2BGR)
 
 
 def _draw_skeleton(img, pos, limbs, scale=1.0, offset=(0, 0), colour=(80, 220, 80)):
@@ -100,7 +103,8 @@ class _Report:
         self.target, _ = read_skeleton_stage(self.remap.target)
         self.sources = None
         if footage is not None:
-            self.sources = _Sources(open_footage(footage.path, footage.frame_range[0], footage.fps))
+            self.sources = _Sources(open_footage(footage.path, footage.frame_range[0], footage.fps),
+                                    footage.color_space or None)
         self.index = {int(f): i for i, f in enumerate(self.source.frames)}
         self.tindex = {int(f): i for i, f in enumerate(self.target.frames)}
 
@@ -108,8 +112,8 @@ class _Report:
         if self.sources is None:
             w, h = self.source.image_size
             return np.zeros((h, w, 3), np.uint8)
-        pixels, _ = self.sources.pixels(s)
-        return _to_8bit(pixels)
+        pixels, _, space = self.sources.pixels(s)
+        return _to_8bit(pixels, space)
 
     def pair(self, t: int, s: int, height: int = 180) -> np.ndarray:
         """Target skeleton (left) beside the chosen source frame with its skeleton (right)."""

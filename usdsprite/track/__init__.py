@@ -139,6 +139,25 @@ def write_mattes(footage_path, seq: SkeletonSequence, folder, first_frame: int =
     return str(folder / "matte.####.png")
 
 
+def footage_colour_space(foot: FootageFile, given: str | None = None) -> str:
+    """The colour space to record for ``foot``: ``given`` (checked), or what its first file
+    declares (OpenImageIO reads it), or for a video sRGB-encoded Rec.709."""
+    from usdsprite.formats import colour
+    if given:
+        return colour.interop_id(given)
+    if foot.kind != "sequence":
+        return colour.interop_id(colour.VIDEO)
+    import OpenImageIO as oiio
+    path = foot.files[foot.frames[0]]
+    inp = oiio.ImageInput.open(path)
+    if inp is None:
+        raise InputError(f"cannot open frame {foot.frames[0]}: {oiio.geterror()}", path=path)
+    try:
+        return colour.interop_id(colour.of_image(inp.spec(), path))
+    finally:
+        inp.close()
+
+
 def _check_box(box, size):
     x, y, w, h = box
     if not (w > 0 and h > 0):
@@ -150,13 +169,15 @@ def _check_box(box, size):
 
 def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSettings = TrackSettings(),
                   first_frame: int = 0, fps: float | None = None, init_frame: int | None = None,
-                  progress=None, init_box=None) -> TrackResult:
+                  progress=None, init_box=None, color_space: str | None = None) -> TrackResult:
     """Track the 15 joints through footage.
 
     ``init`` and each of ``keys`` are (frame or None, path); a None frame takes the one
     the file names. With ``init`` None the person detector finds the person on the
     first frame (``init_box`` (x, y, w, h) chooses among several) and the landmark model
-    gives the joints. ``occluded`` holds ``JOINT:FIRST-LAST`` strings.
+    gives the joints. ``occluded`` holds ``JOINT:FIRST-LAST`` strings. ``color_space``
+    (an OCIO name) is recorded with the footage; by default what its first file declares
+    (a video: sRGB-encoded Rec.709).
     """
     foot: FootageFile = open_footage(footage_path, first_frame, fps)
     index = {f: i for i, f in enumerate(foot.frames)}
@@ -237,7 +258,8 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
     pos[..., 1] = np.clip(pos[..., 1], -h, 2 * h)
     seq = SkeletonSequence(HUMAN15, foot.frames, pos, conf.astype(np.float32), vis, foot.fps,
                            foot.size, f"track:{Path(str(footage_path)).name}")
-    record = Footage(str(footage_path), foot.frame_range, foot.size, foot.fps)
+    record = Footage(str(footage_path), foot.frame_range, foot.size, foot.fps,
+                     color_space=footage_colour_space(foot, color_space))
     flags = [(int(foot.frames[i]), HUMAN15.names[j]) for i, j in np.argwhere(flagged)]
     return TrackResult(seq, record, flags, stats)
 
