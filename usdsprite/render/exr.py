@@ -65,9 +65,11 @@ def _attributes(spec: oiio.ImageSpec, attrs: dict) -> None:
     for key, value in attrs.items():
         if isinstance(value, Rational):
             spec.attribute(key, oiio.TypeDesc("rational"), np.array(value, dtype=np.int32))
-        elif isinstance(value, Floats):
+            continue
+        if isinstance(value, Floats):
             spec.attribute(key, oiio.TypeDesc(f"float[{len(value)}]"), np.array(value, dtype=np.float32))
-        elif isinstance(value, bool):
+            continue
+        if isinstance(value, bool):
             value = int(value)
         if isinstance(value, (int, np.integer)):
             spec.attribute(key, int(value))
@@ -158,6 +160,8 @@ def write_parts(parts: list[tuple[str | None, np.ndarray, oiio.ImageSpec]], targ
     specs = []
     for name, pixels, spec in parts:
         spec = oiio.ImageSpec(spec)
+        for stale in ("colorInteropID", "chromaticities", "oiio:ColorSpace"):
+            spec.erase_attribute(stale)  # the source's say what the source was, not this frame
         spec.set_format(oiio.HALF if half else oiio.FLOAT)
         spec.attribute("compression", compression)
         if name:
