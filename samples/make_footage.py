@@ -1,7 +1,8 @@
 """Make the demo's source footage from the CMU motion capture in samples/mocap.
 
-A textured figure performing 01_01 (jumps, a turn, walking), seen three-quarter,
-1280x720, as a PNG sequence, plus the figure's joints on the first frame
+A textured figure performing 01_01 (jumps, a turn, walking), seen three-quarter by a camera
+that follows it across the floor, 1280x720, in colour (a cool background, a warm figure), as
+a PNG sequence, plus the figure's joints on the first frame
 (``init.json``) for ``usdsprite track``. Reproducible: the same files every run.
 
     .venv/bin/python samples/make_footage.py OUTDIR
@@ -13,6 +14,8 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 HERE = Path(__file__).resolve().parent
 
 
@@ -20,11 +23,17 @@ def make(out: Path, frames: int = 240, first: int = 1) -> tuple[str, Path]:
     from usdsprite.core.skeleton import HUMAN15
     from usdsprite.formats.bvh import read_bvh
     from usdsprite.match.evaluation import joints15
-    from usdsprite.synthetic import render, write_png_sequence
+    from usdsprite.synthetic import colourise, render, write_png_sequence
 
     pts = joints15(read_bvh(HERE / "mocap" / "01_01.bvh").resampled(30))[1:frames + 1]
-    images, truth, _, _ = render(pts, size=(1280, 720), azimuth=35.0, seed=7)
-    pattern = write_png_sequence(images, out / "footage", first)
+    # a camera that follows the performer across the floor: the figure fills the frame
+    travel = pts.mean(axis=1, keepdims=True)
+    kernel = np.ones(31) / 31
+    for axis in (0, 2):
+        smooth = np.convolve(np.pad(travel[:, 0, axis], 15, mode="edge"), kernel, mode="valid")
+        pts[..., axis] -= smooth[:, None]
+    images, truth, _, masks = render(pts, size=(1280, 720), azimuth=35.0, seed=7)
+    pattern = write_png_sequence(colourise(images, masks), out / "footage", first)
     init = out / "init.json"
     init.write_text(json.dumps({"frame": first, "joints": {
         n: [round(float(x), 3), round(float(y), 3)] for n, (x, y) in zip(HUMAN15.names, truth[0])}}))

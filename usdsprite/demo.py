@@ -27,7 +27,7 @@ from usdsprite.importers import import_bvh, import_openpose
 from usdsprite.match import match
 from usdsprite.render import RenderSettings, render
 from usdsprite.report import build_report
-from usdsprite.track import track_footage
+from usdsprite.track import track_footage, write_mattes
 
 SAMPLES = Path(__file__).resolve().parent.parent / "samples"
 
@@ -56,8 +56,11 @@ def run_demo(out: Path, say=print) -> dict[str, Path]:
     footage = tracked.footage
     rel = Path(pattern).relative_to(out)
     from dataclasses import replace
+    mattes = write_mattes(pattern, tracked.sequence, out / "matte")
     source_path = out / "source.usda"
-    write_skeleton_stage(tracked.sequence, source_path, footage=replace(footage, path=str(rel)),
+    write_skeleton_stage(tracked.sequence, source_path,
+                         footage=replace(footage, path=str(rel),
+                                         matte_path=str(Path(mattes).relative_to(out))),
                          provenance=provenance)
     target = import_bvh(mocap / "131_03.bvh", OrbitCamera(image_size=(1280, 720)), fps=24,
                         first_frame=1001)

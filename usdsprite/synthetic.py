@@ -96,12 +96,27 @@ def render(points3d: np.ndarray, size=(1920, 1080), azimuth=35.0, seed=0):
     return frames, px, covered, masks
 
 
+def colourise(frames: np.ndarray, masks: np.ndarray) -> np.ndarray:
+    """``uint8 (F, H, W, 3)`` BGR: the grey frames with a cool background and a warm figure
+    (the grey level, which the tracker follows, kept as the pixels' luma)."""
+    levels = np.arange(256, dtype=np.float32)
+    lut = lambda k: np.clip(levels * k, 0, 255).astype(np.uint8)  # noqa: E731
+    bg = [lut(1.15), lut(1.0), lut(0.75)]   # B, G, R: teal
+    fig = [lut(0.55), lut(0.85), lut(1.35)]  # orange
+    out = np.empty(frames.shape + (3,), np.uint8)
+    for f in range(len(frames)):
+        g = frames[f]
+        for c in range(3):
+            out[f, ..., c] = np.where(masks[f], fig[c][g], bg[c][g])
+    return out
+
+
 def write_png_sequence(frames: np.ndarray, folder, first: int = 1, name: str = "plate") -> str:
-    """Write grey frames as ``folder/name.####.png`` from ``first``; return the pattern."""
+    """Write frames (grey, or BGR) as ``folder/name.####.png`` from ``first``; return the pattern."""
     from pathlib import Path
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     for i, img in enumerate(frames):
-        cv2.imwrite(str(folder / f"{name}.{first + i:04d}.png"), img)
+        cv2.imwrite(str(folder / f"{name}.{first + i:04d}.png"), img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
     return str(folder / f"{name}.####.png")

@@ -122,10 +122,13 @@ def write_mattes(footage_path, seq: SkeletonSequence, folder, first_frame: int =
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OutputError(f"cannot create the matte folder: {exc.strerror}", path=folder) from None
+    from concurrent.futures import ThreadPoolExecutor
+
     foot = open_footage(footage_path, first_frame, fps)
     height = np.nanmax(seq.positions[..., 1]) - np.nanmin(seq.positions[..., 1])
     width = max(6.0, 0.08 * float(height))
-    for i, (frame, img) in enumerate(color_frames(foot)):
+
+    def one(i, frame, img):
         alpha = matte(img, seq.positions[i], seq.topology, width)
         target = folder / f"matte.{frame:04d}.png"
         tmp = str(temporary_beside(target))
@@ -136,6 +139,16 @@ def write_mattes(footage_path, seq: SkeletonSequence, folder, first_frame: int =
         finally:
             if os.path.exists(tmp):
                 os.unlink(tmp)
+
+    # GrabCut lets go of the interpreter: one frame per core, a few decoded ahead
+    with ThreadPoolExecutor(max(1, os.cpu_count() or 1)) as pool:
+        pending = []
+        for i, (frame, img) in enumerate(color_frames(foot)):
+            pending.append(pool.submit(one, i, frame, img))
+            if len(pending) >= 8:
+                pending.pop(0).result()
+        for f in pending:
+            f.result()
     return str(folder / "matte.####.png")
 
 
