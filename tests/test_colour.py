@@ -145,3 +145,32 @@ def test_a_rerun_of_the_demos_render_resumes(demo_output, cli):
     code, stdout, err = cli("render", out / "remap.usda", "-o", out / "exr" / "sprite.####.exr")
     assert code == 0, err
     assert "wrote 0 frames" in stdout and "221 already complete" in stdout
+
+
+def test_ocio_environment_variable_is_honoured():
+    code = ("from usdsprite.formats import colour; c = colour.config(); "
+            "print(c.configname(), colour.resolve('ACEScg'))")
+    import os
+    env = {**os.environ, "OCIO": "ocio://studio-config-latest"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.split()[0] == "ocio://studio-config-latest" and "ACEScg" in out.stdout
+    env.pop("OCIO")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.split()[0] == "ocio://default"  # OpenImageIO's built-in config
+
+
+def test_manifest_colour_keys_are_checked(tmp_path):
+    from usdsprite.batch.manifest import load_manifest
+    from usdsprite.errors import CheckFailed
+    (tmp_path / "init.json").write_text("{}")
+    (tmp_path / "walk.bvh").write_text("")
+    (tmp_path / "shots.toml").write_text(
+        '[[shot]]\nname = "sh010"\n'
+        'source = { footage = "p.####.exr", init = "init.json", colorspace = "bogus" }\n'
+        'target = { bvh = "walk.bvh" }\noutput = "out/sh010"\n'
+        'render = { output_colorspace = "ACEScgg" }\n')
+    with pytest.raises(CheckFailed) as info:
+        load_manifest(tmp_path / "shots.toml")
+    text = "\n".join(info.value.problems)
+    assert "source.colorspace: unknown colour space 'bogus'" in text
+    assert "unknown colour space 'ACEScgg'" in text

@@ -22,7 +22,8 @@ from pathlib import Path
 
 from usdsprite.errors import CheckFailed, InputError, UsdSpriteError
 
-SOURCE_KEYS = {"stage", "footage", "init", "keys", "occluded", "first_frame", "fps", "matte", "model"}
+SOURCE_KEYS = {"stage", "footage", "init", "keys", "occluded", "first_frame", "fps", "matte", "model",
+               "colorspace"}
 TARGET_KINDS = {"bvh", "keypoints", "usdskel", "stage"}
 TARGET_KEYS = TARGET_KINDS | {"fps", "view", "azimuth", "elevation", "projection", "image_size",
                               "joint_map", "format", "first_frame", "camera", "person", "video"}
@@ -100,6 +101,12 @@ def load_manifest(path) -> list[Shot]:
             problems.append(f"{label}: source needs exactly one of 'stage' or 'footage' (+ 'init')")
         if "footage" in src and "init" not in src:
             problems.append(f"{label}: source: 'footage' needs 'init'")
+        if "colorspace" in src:
+            from usdsprite.formats import colour
+            try:
+                colour.resolve(str(src["colorspace"]))
+            except UsdSpriteError as exc:
+                problems.append(f"{label}: source.colorspace: {exc}")
         if "model" in src:
             from usdsprite.track import TrackSettings
             try:

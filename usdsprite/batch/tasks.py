@@ -68,7 +68,8 @@ def source_task(shot: Shot) -> str:
     from usdsprite.track import TrackSettings
     settings = TrackSettings(model=src.get("model", TrackSettings().model))
     result = track_footage(src["footage"], src["init"], keys, src.get("occluded", ()), settings,
-                           first_frame=src.get("first_frame", 0), fps=src.get("fps"))
+                           first_frame=src.get("first_frame", 0), fps=src.get("fps"),
+                           color_space=src.get("colorspace"))
     footage = dataclasses.replace(result.footage, path=os.path.relpath(src["footage"], out.parent))
     if src.get("matte"):
         pattern = write_mattes(src["footage"], result.sequence, shot.output / "matte",
