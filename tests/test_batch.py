@@ -142,3 +142,26 @@ output = "mixed/sh030"
     code, out, _ = cli("batch", manifest)
     assert code == errors.EXIT_BATCH
     assert {p: p.stat().st_mtime_ns for p in files} == stamps  # nothing redone
+
+
+def test_outputs_must_be_distinct_folders_inside_the_manifests_folder(tmp_path, cli):
+    """Two shots writing into one folder (``out/same`` and ``out/./same/``) would lose one
+    result; ``..`` and folders outside the manifest's need saying so."""
+    (tmp_path / "s.usda").write_text("#usda 1.0\n")
+    (tmp_path / "w.bvh").write_text("")
+    shot = 'source = { stage = "s.usda" }\ntarget = { bvh = "w.bvh" }\n'
+    path = tmp_path / "shots.toml"
+    path.write_text(f'[[shot]]\nname = "a"\n{shot}output = "out/same"\n'
+                    f'[[shot]]\nname = "b"\n{shot}output = "out/./same/"\n'
+                    f'[[shot]]\nname = "c"\n{shot}output = "out/../../elsewhere"\n'
+                    f'[[shot]]\nname = "d"\n{shot}output = "{tmp_path.parent / "outside"}"\n')
+    code, _, err = cli("batch", path)
+    assert code == errors.EXIT_CHECK
+    assert "shot 'b': output 'out/./same/' is the same folder as shot 'a''s" in err
+    assert "shot 'c': output 'out/../../elsewhere' climbs out with '..'" in err
+    assert "shot 'd': output" in err and "lies outside the manifest's folder" in err
+    assert not (tmp_path / "out").exists()
+    path.write_text('[defaults]\nallow_outside = true\n'
+                    f'[[shot]]\nname = "d"\n{shot}output = "{tmp_path.parent / "outside"}"\n')
+    from usdsprite.batch.manifest import load_manifest
+    assert load_manifest(path)[0].output == tmp_path.parent / "outside"

@@ -150,3 +150,16 @@ def test_different_topologies_are_refused(cli, stages, tmp_path):
     code, _, err = cli("match", "--source", other, "--target", stages / "tgt.usda", "-o", tmp_path / "r.usda")
     assert code == errors.EXIT_MATCH and "skeletons differ" in err
     assert not (tmp_path / "r.usda").exists()
+
+
+def test_match_checks_every_output_first_and_writes_both_or_neither(cli, stages):
+    assert _match(cli, stages)[0] == 0
+    before = (stages / "remap.usda").read_bytes()
+    code, _, err = cli("match", "--source", stages / "src.usda", "--target", stages / "tgt.usda",
+                       "-o", stages / "remap.usda", "--json", stages / "nofolder" / "remap.json",
+                       "--freeze-penalty", "0.7")
+    assert code == 4 and "nofolder" in err and len(err.strip().splitlines()) == 1
+    assert (stages / "remap.usda").read_bytes() == before  # the good file is kept
+    code, _, err = cli("match", "--source", stages / "src.usda", "--target", stages / "tgt.usda",
+                       "-o", stages / "nodir" / "remap.usda")
+    assert code == 4 and "does not exist" in err

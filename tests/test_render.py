@@ -320,3 +320,36 @@ def test_openexr_two_frame_and_multipart_sources(tmp_path, cli):
             got = oiio.ImageBuf(str(out / f"s.{1001 + k:04d}.exr"))
             assert oiio.ImageBufAlgo.compare(want, got, 1e-3, 1e-3).nfail == 0
             assert OpenEXR.File(str(out / f"s.{1001 + k:04d}.exr")).header()["usdsprite:sourceFrame"] == s
+
+
+def test_resume_sees_changed_plates_and_cut_short_frames(shot, cli):
+    """A frame is skipped only when it is whole and was made from the same plates."""
+    d, pattern = shot
+    out = d / "rs" / "s.####.exr"
+    assert cli("render", d / "remap.usda", "-o", out)[0] == 0
+    code, text, _ = cli("render", d / "remap.usda", "-o", out)
+    assert "wrote 0 frames" in text
+    # the plates change (inverted): every frame is rendered again, from the new pixels
+    remap = read_remap_stage(d / "remap.usda")
+    import os
+    for f in set(remap.source_frames.tolist()):
+        p = d / "plates" / f"plate.{f:04d}.exr"
+        buf = oiio.ImageBuf(str(p))
+        inv = 1.0 - buf.get_pixels(oiio.FLOAT)
+        spec = oiio.ImageSpec(buf.spec())
+        st = os.stat(p)
+        o = oiio.ImageOutput.create(str(p))
+        assert o.open(str(p), spec) and o.write_image(inv) and o.close()
+        os.utime(p, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
+    code, text, _ = cli("render", d / "remap.usda", "-o", out)
+    assert code == 0 and f"wrote {len(remap.target_frames)} frames" in text
+    first = remap.source_frames[0]
+    np.testing.assert_allclose(_pixels(d / "rs" / "s.1001.exr"),
+                               _pixels(d / "plates" / f"plate.{first:04d}.exr"), atol=1e-3)
+    # a frame cut short keeps a readable header with the right key, but is not whole
+    frame = d / "rs" / "s.1002.exr"
+    data = frame.read_bytes()
+    frame.write_bytes(data[: len(data) // 2])
+    code, text, _ = cli("render", d / "remap.usda", "-o", out)
+    assert code == 0 and "wrote 1 frames" in text
+    assert frame.read_bytes() == data

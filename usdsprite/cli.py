@@ -209,11 +209,24 @@ def _settings_from(args):
     return MatchSettings(**{k: tuple(v) if isinstance(v, list) else v for k, v in changes.items()})
 
 
+def _check_outputs(*paths) -> None:
+    """Every output can be written: its folder exists and takes files, it is not a folder."""
+    from usdsprite.formats.files import check_writable_dir
+    for path in paths:
+        if not path:
+            continue
+        path = Path(path)
+        if path.is_dir():
+            raise errors.OutputError("output path is a folder, not a file", path=path)
+        check_writable_dir(path.parent if str(path.parent) else Path("."), path)
+
+
 def cmd_match(args) -> None:
     from usdsprite.formats.remap import write_remap_json, write_remap_stage
     from usdsprite.formats.usdskel import read_skeleton_stage
     from usdsprite.match import match
     settings = _settings_from(args)
+    _check_outputs(args.output, args.json)  # before a long match, not after
     source, _ = read_skeleton_stage(args.source)
     target, _ = read_skeleton_stage(args.target)
     try:
@@ -221,9 +234,13 @@ def cmd_match(args) -> None:
     except errors.MatchError as exc:
         exc.path = exc.path or f"{args.source} -> {args.target}"
         raise
-    write_remap_stage(result, args.source, args.target, args.output, command=args.command_line)
-    if args.json:
-        write_remap_json(result, args.json)
+    if args.json:  # both or neither: the JSON is renamed into place only once the stage is
+        from usdsprite.formats.files import atomic_output
+        with atomic_output(args.json) as tmp:
+            write_remap_json(result, tmp)
+            write_remap_stage(result, args.source, args.target, args.output, command=args.command_line)
+    else:
+        write_remap_stage(result, args.source, args.target, args.output, command=args.command_line)
     st = result.stats
     if st["fallback_frames"]:
         from usdsprite.core.skeleton import format_ranges, ranges_of

@@ -71,7 +71,10 @@ def load_manifest(path) -> list[Shot]:
     if not isinstance(defaults, dict):
         problems.append("[defaults] must be a table")
         defaults = {}
-    problems += [f"[defaults]: unknown key {k!r}" for k in sorted(set(defaults) - {"match", "render"})]
+    problems += [f"[defaults]: unknown key {k!r}" for k in sorted(set(defaults) - {"match", "render",
+                                                                                "allow_outside"})]
+    allow_outside = defaults.get("allow_outside", False) is True
+    outputs: dict = {}
     shots_doc = doc.get("shot", [])
     if not isinstance(shots_doc, list) or not shots_doc:
         problems.append("no [[shot]] tables")
@@ -147,6 +150,17 @@ def load_manifest(path) -> list[Shot]:
         if not isinstance(output, str) or not output:
             problems.append(f"{label}: 'output' must name a folder")
             continue
+        if ".." in Path(output).parts:
+            problems.append(f"{label}: output {output!r} climbs out with '..'; name the folder plainly")
+            continue
+        where = (base / output).resolve()
+        if not allow_outside and not where.is_relative_to(base):
+            problems.append(f"{label}: output {output!r} lies outside the manifest's folder {str(base)!r} "
+                            "(set [defaults] allow_outside = true to allow it)")
+        if where in outputs:
+            problems.append(f"{label}: output {output!r} is the same folder as shot "
+                            f"{outputs[where]!r}'s; each shot needs its own")
+        outputs.setdefault(where, name)
         shots.append(Shot(name, src, tgt, base / output, match, render, bool(raw.get("report", True))))
     if problems:
         raise CheckFailed(problems, path=path)

@@ -84,8 +84,32 @@ def effective_settings(settings: RenderSettings, foot, space: str | None) -> dic
     return out
 
 
-def plan(remap, footage_frames, settings: RenderSettings, effective: dict | None = None) -> list[FramePlan]:
-    """What every output frame is made of, with its completion key."""
+def _file_identity(path) -> tuple:
+    """What changes when a file's content does: its real path, size and modification time."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return (str(path), None)
+    return (os.path.realpath(path), st.st_size, st.st_mtime_ns)
+
+
+def source_identity(foot, matte: str = ""):
+    """``frame -> tuple`` naming the files a source frame's pixels come from (the frame's
+    file or the video, and its matte), for the resume key."""
+    def identity(frame: int) -> tuple:
+        pixels = foot.files[frame] if foot.kind == "sequence" else foot.path
+        out = _file_identity(pixels)
+        if matte:
+            out += _file_identity(frame_path(matte, frame))
+        return out
+    return identity
+
+
+def plan(remap, footage_frames, settings: RenderSettings, effective: dict | None = None,
+         identity=None) -> list[FramePlan]:
+    """What every output frame is made of, with its completion key: a hash of the remap's
+    and the render's settings, the version, the frame's sources and weights, and (with
+    ``identity``) what the source files are, so changed plates are rendered again."""
     src = remap.source_frames
     have = set(int(f) for f in footage_frames)
     outside = [k for k, s in enumerate(src.tolist()) if s not in have]
@@ -113,6 +137,8 @@ def plan(remap, footage_frames, settings: RenderSettings, effective: dict | None
         seg = next((f"{a}-{b}" for a, b in segs if a <= s <= b), "")
         h = base.copy()
         h.update(repr((k, sources)).encode())
+        if identity is not None:
+            h.update(repr([identity(f) for f, _ in sources]).encode())
         out.append(FramePlan(settings.start + k, int(t), sources, float(remap.cost[k]), seg,
                              h.hexdigest()[:32]))
     return out
@@ -272,7 +298,7 @@ def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettin
     foot = open_footage(footage.path, footage.frame_range[0], footage.fps)
     space = settings.input_colorspace or footage.color_space or None
     effective = effective_settings(settings, foot, space)
-    steps = plan(remap, foot.frames, settings, effective)
+    steps = plan(remap, foot.frames, settings, effective, source_identity(foot, footage.matte_path or ""))
     if frames is not None:
         a, b = frames
         steps = [p for p in steps if a <= p.out_frame <= b]
@@ -290,7 +316,8 @@ def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettin
     skipped = 0
     for p in steps:
         target = frame_path(out_pattern, p.out_frame)
-        if target.exists() and exr.header_value(target, "usdsprite:renderKey") == p.key:
+        if (target.exists() and exr.header_value(target, "usdsprite:renderKey") == p.key
+                and exr.is_whole(target)):
             skipped += 1
         else:
             todo.append((p, target))

@@ -138,6 +138,32 @@ def write_frame(pixels: np.ndarray, spec: oiio.ImageSpec, target: Path, attrs: d
     write_parts([(None, pixels, spec)], target, attrs, compression, half)
 
 
+def is_whole(path: Path) -> bool:
+    """True when every part of the EXR reads to its last chunk (a frame cut short by a
+    crash, a full disk or a copy has a header that reads and pixels that do not)."""
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        oiio.geterror()
+        return False
+    try:
+        sub = 0
+        while inp.seek_subimage(sub, 0):
+            spec = inp.spec()
+            if spec.tile_width:
+                x = spec.x + (spec.width - 1) // spec.tile_width * spec.tile_width
+                y = spec.y + (spec.height - 1) // spec.tile_height * spec.tile_height
+                data = inp.read_tile(x, y, spec.z, oiio.FLOAT)
+            else:
+                data = inp.read_scanline(spec.y + spec.height - 1, spec.z, oiio.FLOAT)
+            if data is None or inp.has_error:
+                inp.geterror()
+                return False
+            sub += 1
+        return sub > 0
+    finally:
+        inp.close()
+
+
 def header_value(path: Path, key: str):
     """An attribute of an existing EXR, or None (unreadable file included)."""
     inp = oiio.ImageInput.open(str(path))
