@@ -165,3 +165,37 @@ def test_outputs_must_be_distinct_folders_inside_the_manifests_folder(tmp_path, 
                     f'[[shot]]\nname = "d"\n{shot}output = "{tmp_path.parent / "outside"}"\n')
     from usdsprite.batch.manifest import load_manifest
     assert load_manifest(path)[0].output == tmp_path.parent / "outside"
+
+
+@pytest.mark.slow
+def test_two_batches_on_one_scheduler_with_the_same_shot_names(tmp_path):
+    """Two `usdsprite batch --scheduler` runs at once, both with a shot sh010: each one's is its
+    own, outputs in its own folder, made from its own target."""
+    port = _free_port()
+    env = dict(os.environ, DASK_DISTRIBUTED__WORKER__DAEMON="False")
+    sched = subprocess.Popen([str(BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                              "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    workers = [subprocess.Popen([str(BIN / "dask"), "worker", f"tcp://127.0.0.1:{port}", "--nthreads", "1",
+                                 "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+               for _ in range(2)]
+    try:
+        first = _manifest(tmp_path, "one")
+        second = tmp_path / "two.toml"
+        second.write_text(first.read_text().replace("one/", "two/").replace("131_03.bvh", "131_01.bvh"))
+        runs = [subprocess.Popen([str(BIN / "usdsprite"), "batch", str(m), "--scheduler",
+                                  f"tcp://127.0.0.1:{port}"], stdout=subprocess.PIPE,
+                                 stderr=subprocess.PIPE, text=True) for m in (first, second)]
+        outs = [r.communicate(timeout=400) for r in runs]
+        assert [r.returncode for r in runs] == [0, 0], outs
+    finally:
+        for p in workers + [sched]:
+            p.terminate()
+        for p in workers + [sched]:
+            p.wait(timeout=30)
+    from usdsprite.formats.remap import read_remap_stage
+    from usdsprite.formats.usdskel import read_skeleton_stage
+    for name, bvh in (("one", "131_03.bvh"), ("two", "131_01.bvh")):
+        remap = read_remap_stage(tmp_path / name / "sh010" / "remap.usda")
+        assert remap.target.resolve() == (tmp_path / name / "sh010" / "target.usda").resolve()
+        assert read_skeleton_stage(remap.target)[0].origin == f"bvh:{bvh}"
+        assert len(list((tmp_path / name / "sh010" / "exr").glob("*.exr"))) == len(remap.target_frames)

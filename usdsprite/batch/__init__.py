@@ -9,7 +9,11 @@ task lost with a worker is simply run again elsewhere.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import time
+import uuid
+from pathlib import Path
 from dataclasses import dataclass, field
 
 from usdsprite.batch import tasks
@@ -54,10 +58,14 @@ def run_batch(manifest, scheduler: str | None = None, say=print) -> list[ShotRes
             outstanding[shot.name] += 1
             pending.add(fut)
 
+        # task keys unique to this run and these inputs: two batches on one shared scheduler
+        # with a shot of the same name must never be handed each other's results
+        run = uuid.uuid4().hex[:8]
+        ident = {s.name: f"{s.name}-{_digest(s)}-{run}" for s in shots}
         for shot in shots:
-            src = client.submit(tasks.source_task, shot, key=f"{shot.name}-source", pure=False)
-            tgt = client.submit(tasks.target_task, shot, key=f"{shot.name}-target", pure=False)
-            track(client.submit(tasks.match_task, shot, src, tgt, key=f"{shot.name}-match",
+            src = client.submit(tasks.source_task, shot, key=f"{ident[shot.name]}-source", pure=False)
+            tgt = client.submit(tasks.target_task, shot, key=f"{ident[shot.name]}-target", pure=False)
+            track(client.submit(tasks.match_task, shot, src, tgt, key=f"{ident[shot.name]}-match",
                                 pure=False), shot, "match")
         done = 0
         for fut in pending:
@@ -75,24 +83,48 @@ def run_batch(manifest, scheduler: str | None = None, say=print) -> list[ShotRes
                 if step == "match":
                     res.outputs.append(value)
                     parts = [client.submit(tasks.render_task, shot, value, a, b,
-                                           key=f"{shot.name}-render-{a}-{b}", pure=False)
+                                           key=f"{ident[shot.name]}-render-{a}-{b}", pure=False)
                              for a, b in tasks.chunks(shot, value)]
                     for part in parts:
                         track(part, shot, "render chunk")
                     res.outputs.append(str(shot.output / "exr" / "sprite.####.exr"))
                     if shot.report:
                         track(client.submit(tasks.report_task, shot, value, *parts,
-                                            key=f"{shot.name}-report", pure=False), shot, "report")
+                                            key=f"{ident[shot.name]}-report", pure=False), shot, "report")
                 elif step == "report":
                     res.outputs.append(value)
             if outstanding[shot.name] == 0 and res.status != "failed":
-                res.status = "done"
+                misplaced = _misplaced(shot, res.outputs)
+                if misplaced:
+                    res.status, res.error = "failed", f"outputs not where the manifest says: {misplaced}"
+                else:
+                    res.status = "done"
             res.seconds = time.perf_counter() - res.started
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
     return list(results.values())
+
+
+def _digest(shot) -> str:
+    """A short hash of everything a shot is made of."""
+    doc = json.dumps({"name": shot.name, "source": shot.source, "target": shot.target,
+                      "output": str(shot.output), "match": shot.match, "render": shot.render},
+                     sort_keys=True, default=str)
+    return hashlib.sha256(doc.encode()).hexdigest()[:12]
+
+
+def _misplaced(shot, outputs) -> str:
+    """The first output that is not inside the shot's own folder, or that is missing."""
+    home = Path(shot.output).resolve()
+    for out in outputs:
+        path = Path(out)
+        if not path.resolve().is_relative_to(home):
+            return str(path)
+        if "#" not in path.name and not path.exists():
+            return str(path)
+    return ""
 
 
 def _one_line(exc) -> str:
