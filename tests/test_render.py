@@ -353,3 +353,27 @@ def test_resume_sees_changed_plates_and_cut_short_frames(shot, cli):
     code, text, _ = cli("render", d / "remap.usda", "-o", out)
     assert code == 0 and "wrote 1 frames" in text
     assert frame.read_bytes() == data
+
+
+def test_reproducible_bytes_and_leftover_temporaries(shot, cli, monkeypatch):
+    d, _ = shot
+    import hashlib
+    import time
+
+    def digests(folder):
+        return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.glob("*.exr"))}
+    args = ("render", d / "remap.usda", "--compression", "zip", "--reproducible")
+    assert cli(*args, "-o", d / "r1" / "s.####.exr")[0] == 0
+    time.sleep(1.1)
+    assert cli(*args, "-o", d / "r2" / "s.####.exr")[0] == 0
+    assert digests(d / "r1") == digests(d / "r2")
+    assert OpenEXR.File(str(d / "r1" / "s.1001.exr")).header()["capDate"] == "1970:01:01 00:00:00"
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "1765843200")
+    assert cli("render", d / "remap.usda", "-o", d / "r3" / "s.####.exr", "--compression", "zip")[0] == 0
+    assert OpenEXR.File(str(d / "r3" / "s.1001.exr")).header()["capDate"] == "2025:12:16 00:00:00"
+    # a temporary left by a killed run goes with the next run over that frame
+    leftover = d / "r1" / ".s.1003.exr.k9x2ab.exr"
+    leftover.write_bytes(b"half a frame")
+    (d / "r1" / "s.1003.exr").unlink()
+    code, text, _ = cli(*args, "-o", d / "r1" / "s.####.exr")
+    assert code == 0 and "wrote 1 frames" in text and not leftover.exists()

@@ -349,7 +349,8 @@ def cmd_render(args) -> None:
     from usdsprite.render import RenderSettings, render
     settings = RenderSettings(start=args.start, compression=args.compression, half=not args.float,
                               transition=args.transition, transition_frames=args.transition_frames,
-                              multipart=args.multipart, input_colorspace=args.input_colorspace,
+                              multipart=args.multipart, reproducible=args.reproducible,
+                              input_colorspace=args.input_colorspace,
                               output_colorspace=args.output_colorspace)
     render(args.remap, args.output, settings, args.frames, say=lambda t: _say(args, t))
 
@@ -498,6 +499,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--transition-frames", type=int, default=4, help="length of the blend, frames")
     p.add_argument("--input-colorspace", metavar="NAME",
                    help="what the footage's pixels are, overriding the source stage and the files")
+    p.add_argument("--reproducible", action="store_true",
+                   help="the same bytes every run (DateTime from $SOURCE_DATE_EPOCH, else 1970-01-01), "
+                        "so a farm can checksum the frames")
     p.add_argument("--output-colorspace", metavar="NAME", default="lin_rec709_scene",
                    help="what the EXRs' pixels are (an OCIO name; default lin_rec709_scene, e.g. ACEScg)")
     p.add_argument("--multipart", action="store_true",

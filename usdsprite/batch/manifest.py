@@ -28,7 +28,7 @@ TARGET_KINDS = {"bvh", "keypoints", "usdskel", "stage"}
 TARGET_KEYS = TARGET_KINDS | {"fps", "view", "azimuth", "elevation", "projection", "image_size",
                               "joint_map", "format", "first_frame", "camera", "person", "video"}
 RENDER_KEYS = {"compression", "start", "chunk", "half", "transition", "transition_frames", "multipart",
-               "input_colorspace", "output_colorspace"}
+               "input_colorspace", "output_colorspace", "reproducible"}
 SHOT_KEYS = {"name", "source", "target", "output", "match", "render", "report"}
 
 

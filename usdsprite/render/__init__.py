@@ -14,6 +14,7 @@ import hashlib
 import json
 import os
 from dataclasses import asdict, dataclass, field
+from glob import escape as glob_escape
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +43,9 @@ class RenderSettings:
     transition_frames: int = field(default=4, metadata={"doc": "length of a crossfade or flow blend, frames"})
     multipart: bool = field(default=False, metadata={
         "doc": "with a matte: a beauty part (RGB) and a matte part (A) instead of premultiplied RGBA"})
+    reproducible: bool = field(default=False, metadata={
+        "doc": "the same bytes every run: the files' DateTime is $SOURCE_DATE_EPOCH (or 1970-01-01) "
+               "instead of now (SOURCE_DATE_EPOCH alone does it too)"})
     input_colorspace: str | None = field(default=None, metadata={
         "doc": "colour space of the footage (an OCIO name); None: what the source stage records, "
                "else what each file declares (video: sRGB-encoded Rec.709)"})
@@ -69,6 +73,19 @@ class FramePlan:
     cost: float
     segment: str
     key: str
+
+
+def _date_stamp(reproducible: bool) -> str:
+    """The DateTime to write (EXR ``capDate``), or "" for now: ``$SOURCE_DATE_EPOCH`` when set."""
+    import time
+    epoch = os.environ.get("SOURCE_DATE_EPOCH")
+    if epoch is None and not reproducible:
+        return ""
+    try:
+        seconds = int(epoch) if epoch is not None else 0
+    except ValueError:
+        raise InputError(f"SOURCE_DATE_EPOCH must be whole seconds, got {epoch!r}") from None
+    return time.strftime("%Y:%m:%d %H:%M:%S", time.gmtime(seconds))
 
 
 def effective_settings(settings: RenderSettings, foot, space: str | None) -> dict:
@@ -327,6 +344,11 @@ def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettin
     recorded = json.dumps(effective, sort_keys=True)
     chroma = colour.chromaticities(settings.output_colorspace)
 
+    stamp = _date_stamp(settings.reproducible)
+    for _, target in todo:  # what a killed run left: temporaries of the frames to write now
+        for leftover in target.parent.glob(f".{glob_escape(target.name)}.*.exr"):
+            leftover.unlink(missing_ok=True)
+
     def one(item, src):
         p, target = item
         attrs = {"usdsprite:sourceFootage": source_rel, "usdsprite:sourceFrame": p.sources[0][0],
@@ -338,6 +360,8 @@ def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettin
                  "framesPerSecond": exr.Rational(*colour.fps_rational(remap.fps))}
         if chroma is not None:
             attrs["chromaticities"] = exr.Floats(chroma)
+        if stamp:
+            attrs["DateTime"] = stamp
         return _render_frame(p, target, attrs, src, matte, settings)
 
     copied = _run_in_order(todo, one, foot, space)
