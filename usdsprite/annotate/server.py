@@ -13,7 +13,7 @@ import numpy as np
 
 from usdsprite.annotate import load_annotations, save_annotations
 from usdsprite.core.skeleton import HUMAN15
-from usdsprite.errors import UsdSpriteError
+from usdsprite.errors import InputError, UsdSpriteError
 from usdsprite.formats.footage import color_frames, open_footage
 
 STATIC = Path(__file__).resolve().parent / "static"
@@ -132,4 +132,10 @@ def make_handler(app: Annotator):
 
 def serve(app: Annotator, port: int = 0) -> ThreadingHTTPServer:
     """A server on 127.0.0.1 (``port`` 0: any free one); call ``serve_forever`` on it."""
-    return ThreadingHTTPServer(("127.0.0.1", port), make_handler(app))
+    if not 0 <= int(port) <= 65535:
+        raise InputError(f"--port {port} is not a port number (0-65535)")
+    try:
+        return ThreadingHTTPServer(("127.0.0.1", port), make_handler(app))
+    except OSError as exc:
+        raise InputError(f"cannot listen on 127.0.0.1:{port}: {exc.strerror or exc} "
+                         "(another program has it? give another --port, or 0 for any free one)") from None

@@ -157,6 +157,10 @@ def read_bvh(path) -> Motion3D:
         raise InputError(f"the file declares {frames} frames", path=path)
     if not (np.isfinite(frame_time) and frame_time > 0):
         raise InputError(f"frame time {frame_time} is not positive", path=path)
+    if not 1e-4 <= frame_time <= 10.0:  # 10,000 to 0.1 frames a second: anything else is a typo
+        raise InputError(f"frame time {frame_time:g} s ({1 / frame_time:g} frames a second) is not "
+                         "a motion-capture rate; expected 0.0001-10 s", path=path,
+                         where=f"line {header_lines + body_start}")
 
     n_ch = sum(len(j["channels"]) for j in joints)
     first_line = header_lines + body_start + 1

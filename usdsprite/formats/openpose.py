@@ -9,6 +9,7 @@ confidence triples (BODY_25 or COCO-18 layout).
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 from pathlib import Path
@@ -23,11 +24,19 @@ from usdsprite.formats.files import check_writable_dir, temporary_beside
 LAYOUTS = {len(BODY_25): BODY_25, len(OPENPOSE_COCO_18): OPENPOSE_COCO_18}
 
 
+#: Largest frame number accepted in a file name (frame numbers are 32-bit in USD time codes).
+MAX_FRAME = 2**31 - 1
+
+
 def frame_number(path: Path) -> int:
     numbers = re.findall(r"\d+", path.stem)
     if not numbers:
         raise InputError("no frame number in the file name", path=path)
-    return int(numbers[-1])
+    n = int(numbers[-1])
+    if n > MAX_FRAME:
+        raise InputError(f"frame number {numbers[-1]} in the file name is larger than {MAX_FRAME}",
+                         path=path)
+    return n
 
 
 def read_json(path: Path):
@@ -95,7 +104,8 @@ def read_folder(folder) -> tuple[list[int], list[np.ndarray], list[list[int | No
             poses.append(kp)
             pid = entry.get("person_id", [-1])
             pid = pid[0] if isinstance(pid, list) and pid else pid
-            pids.append(int(pid) if isinstance(pid, (int, float)) and pid >= 0 else None)
+            ok = isinstance(pid, (int, float)) and not isinstance(pid, bool) and math.isfinite(pid)
+            pids.append(int(pid) if ok and 0 <= pid <= MAX_FRAME else None)
         frames.append(frame)
         people.append(np.array(poses).reshape(len(poses), -1, 3) if poses else np.zeros((0, 0, 3)))
         ids.append(pids)
