@@ -377,3 +377,32 @@ def test_reproducible_bytes_and_leftover_temporaries(shot, cli, monkeypatch):
     (d / "r1" / "s.1003.exr").unlink()
     code, text, _ = cli(*args, "-o", d / "r1" / "s.####.exr")
     assert code == 0 and "wrote 1 frames" in text and not leftover.exists()
+
+
+def test_mixed_sequences_png_outputs_and_multipart_without_matte_are_refused(tmp_path, cli):
+    """An 8-bit sequence is one format: another size or channel count in it is refused (EXR
+    sequences may vary their windows, see above)."""
+    plates = tmp_path / "plates"
+    plates.mkdir()
+    for f in range(1, 41):
+        cv2.imwrite(str(plates / f"plate.{f:04d}.png"), np.full((48, 64, 3), 4 * f, np.uint8))
+    source = _poses(40, 0)
+    write_skeleton_stage(source, tmp_path / "src.usda",
+                         footage=Footage("plates/plate.####.png", (1, 40), (64, 48), 24.0))
+    target = source.take(np.r_[5:15, 30:38]).renumbered(1)
+    write_skeleton_stage(target, tmp_path / "tgt.usda")
+    result = match(source, target, MatchSettings(refine=False))
+    write_remap_stage(result, tmp_path / "src.usda", tmp_path / "tgt.usda", tmp_path / "remap.usda")
+    d = tmp_path
+    bad = plates / f"plate.{result.source_frames[3]:04d}.png"
+    cv2.imwrite(str(bad), np.zeros((24, 32, 3), np.uint8))
+    code, _, err = cli("render", d / "remap.usda", "-o", d / "m" / "s.####.exr")
+    assert code == errors.EXIT_INPUT and "is 32x24, the footage 64x48" in err
+    assert len(err.strip().splitlines()) == 1
+    cv2.imwrite(str(bad), np.zeros((48, 64), np.uint8))  # grey among RGB
+    code, _, err = cli("render", d / "remap.usda", "-o", d / "m2" / "s.####.exr")
+    assert code == errors.EXIT_INPUT and "has 1 channels, the first frame 3" in err
+    code, _, err = cli("render", d / "remap.usda", "-o", d / "p" / "s.####.png")
+    assert code == errors.EXIT_OUTPUT and "must end in .exr" in err and not (d / "p").exists()
+    code, _, err = cli("render", d / "remap.usda", "-o", d / "mp" / "s.####.exr", "--multipart")
+    assert code == errors.EXIT_INPUT and "--multipart needs a matte" in err and not (d / "mp").exists()

@@ -188,6 +188,27 @@ class _Sources:
         finally:
             inp.close()
 
+    def check_conform(self, frame: int, spec) -> None:
+        """Refuse a frame whose size or channels differ from the sequence's (a 640x360 frame in
+        a 1280x720 sequence, an RGB frame among grey ones): a sequence is one format. (EXR
+        frames are not held to it: their data and display windows and parts may vary, and
+        are kept per frame.)"""
+        w, h = self.foot.size
+        if (spec.full_width or spec.width, spec.full_height or spec.height) != (w, h):
+            raise InputError(f"source frame {frame} is {spec.full_width}x{spec.full_height}, the "
+                             f"footage {w}x{h}: a sequence must be one size", path=self.path(frame))
+        if self.foot.kind == "sequence":
+            if not hasattr(self, "_channels"):
+                first = self.foot.files[self.foot.frames[0]]
+                inp = oiio.ImageInput.open(first)
+                self._channels = inp.spec().nchannels if inp is not None else spec.nchannels
+                if inp is not None:
+                    inp.close()
+            if spec.nchannels != self._channels:
+                raise InputError(f"source frame {frame} has {spec.nchannels} channels, the first "
+                                 f"frame {self._channels}: a sequence must be one format",
+                                 path=self.path(frame))
+
     def pixels(self, frame: int, half: bool = False):
         """(pixels (H, W, C), spec, colour space)."""
         if self.foot.kind == "sequence":
@@ -240,6 +261,13 @@ def _render_frame(p: FramePlan, target: Path, attrs: dict, src: "_Sources", matt
     is_exr = source_path is not None and source_path.lower().endswith(".exr")
     out_space = settings.output_colorspace
     plain = len(p.sources) == 1 and not matte
+    if source_path is not None and not is_exr:  # EXR frames may vary their windows and parts
+        inp = oiio.ImageInput.open(source_path)
+        if inp is None:
+            raise InputError(f"cannot open source frame {p.sources[0][0]}: {exr._error()}",
+                             path=source_path)
+        src.check_conform(p.sources[0][0], inp.spec())
+        inp.close()
     if (plain and is_exr and colour.same(src.space(p.sources[0][0]), out_space)
             and exr.copy_frame(source_path, p.sources[0][0], target, attrs, settings.compression)):
         return True
@@ -308,10 +336,17 @@ def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettin
     from usdsprite.formats.remap import read_remap_stage
     from usdsprite.formats.usdskel import read_skeleton_stage
 
+    if not str(out_pattern).lower().endswith(".exr"):
+        raise OutputError("render writes OpenEXR: the output pattern must end in .exr "
+                          "(e.g. out/sprite.####.exr)", path=out_pattern)
     remap = read_remap_stage(remap_path)
     _, footage = read_skeleton_stage(remap.source)
     if footage is None:
         raise InputError("the source stage records no footage (SpriteFootageAPI)", path=remap.source)
+    if settings.multipart and not footage.matte_path:
+        raise InputError("--multipart needs a matte (a beauty part and a matte part), and the source "
+                         "stage records none: track with --matte DIR, or leave --multipart out",
+                         path=remap.source)
     foot = open_footage(footage.path, footage.frame_range[0], footage.fps)
     space = settings.input_colorspace or footage.color_space or None
     effective = effective_settings(settings, foot, space)
