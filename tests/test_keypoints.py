@@ -11,7 +11,7 @@ from usdsprite.core.skeleton import HUMAN_JOINTS
 from usdsprite.errors import InputError
 from usdsprite.formats.openpose import frame_number, read_folder, write_folder
 from usdsprite.formats.usdskel import read_skeleton_stage, write_skeleton_stage
-from usdsprite.importers import import_bvh, import_coco, import_openpose
+from usdsprite.importers import import_coco, import_openpose
 from pathlib import Path
 
 

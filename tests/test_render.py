@@ -39,16 +39,22 @@ def _plates(folder, n, compression="piz"):
     return folder / "plate.####.exr"
 
 
+def _remap_over(folder, footage_pattern):
+    """Source, target and remap stages in ``folder`` over 40 frames of ``footage_pattern``."""
+    source = _poses(40, 0)
+    write_skeleton_stage(source, folder / "src.usda",
+                         footage=Footage(footage_pattern, (1, 40), (64, 48), 24.0))
+    target = source.take(np.r_[5:15, 30:38]).renumbered(1)
+    write_skeleton_stage(target, folder / "tgt.usda")
+    result = match(source, target, MatchSettings(refine=False))
+    write_remap_stage(result, folder / "src.usda", folder / "tgt.usda", folder / "remap.usda")
+    return result
+
+
 @pytest.fixture
 def shot(tmp_path):
     pattern = _plates(tmp_path / "plates", 40)
-    source = _poses(40, 0)
-    write_skeleton_stage(source, tmp_path / "src.usda",
-                         footage=Footage("plates/plate.####.exr", (1, 40), (64, 48), 24.0))
-    target = source.take(np.r_[5:15, 30:38]).renumbered(1)
-    write_skeleton_stage(target, tmp_path / "tgt.usda")
-    result = match(source, target, MatchSettings(refine=False))
-    write_remap_stage(result, tmp_path / "src.usda", tmp_path / "tgt.usda", tmp_path / "remap.usda")
+    _remap_over(tmp_path, "plates/plate.####.exr")
     return tmp_path, pattern
 
 
@@ -386,13 +392,7 @@ def test_mixed_sequences_png_outputs_and_multipart_without_matte_are_refused(tmp
     plates.mkdir()
     for f in range(1, 41):
         cv2.imwrite(str(plates / f"plate.{f:04d}.png"), np.full((48, 64, 3), 4 * f, np.uint8))
-    source = _poses(40, 0)
-    write_skeleton_stage(source, tmp_path / "src.usda",
-                         footage=Footage("plates/plate.####.png", (1, 40), (64, 48), 24.0))
-    target = source.take(np.r_[5:15, 30:38]).renumbered(1)
-    write_skeleton_stage(target, tmp_path / "tgt.usda")
-    result = match(source, target, MatchSettings(refine=False))
-    write_remap_stage(result, tmp_path / "src.usda", tmp_path / "tgt.usda", tmp_path / "remap.usda")
+    result = _remap_over(tmp_path, "plates/plate.####.png")
     d = tmp_path
     bad = plates / f"plate.{result.source_frames[3]:04d}.png"
     cv2.imwrite(str(bad), np.zeros((24, 32, 3), np.uint8))

@@ -11,7 +11,6 @@ from conftest import SAMPLES, shared_path
 from usdsprite import errors
 from usdsprite.core.skeleton import HUMAN15
 from usdsprite.errors import InputError
-from usdsprite.formats.footage import open_footage
 from usdsprite.formats.usdskel import read_skeleton_stage
 from usdsprite.synthetic import render
 from usdsprite.track import parse_occlusion, track_footage

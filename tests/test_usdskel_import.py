@@ -1,10 +1,9 @@
 """3D UsdSkel animations from DCCs projected to 2D: cameras in the file, named views, real assets."""
 
-import json
 
 import numpy as np
 import pytest
-from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel
+from pxr import Gf, Usd, UsdGeom, UsdSkel
 
 from conftest import SAMPLES, shared_path
 from usdsprite.core.projection import OrbitCamera

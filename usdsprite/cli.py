@@ -124,14 +124,9 @@ def cmd_export_keypoints(args) -> None:
 
 
 def _remap_and_footage(path):
-    from usdsprite.formats.remap import read_remap_stage
-    from usdsprite.formats.usdskel import read_skeleton_stage
+    from usdsprite.formats.remap import read_remap_stage, source_footage
     remap = read_remap_stage(path)
-    _, footage = read_skeleton_stage(remap.source)
-    if footage is None:
-        raise errors.InputError("the source stage records no footage (SpriteFootageAPI): track "
-                                "the source from footage first", path=remap.source)
-    return remap, footage
+    return remap, source_footage(remap)
 
 
 def cmd_export_otio(args) -> None:

@@ -176,3 +176,12 @@ def read_remap_stage(path) -> RemapFile:
                      target_frames, source_frames, cost,
                      np.array(get("segments"), dtype=np.int64).reshape(-1, 2), settings,
                      stage.GetTimeCodesPerSecond())
+
+
+def source_footage(remap: RemapFile):
+    """The footage the remap's source skeleton was tracked from (``SpriteFootageAPI``)."""
+    footage = fmt.read_skeleton_stage(remap.source)[1]
+    if footage is None:
+        raise InputError("the source stage records no footage (SpriteFootageAPI): track the source "
+                         "from footage first", path=remap.source)
+    return footage

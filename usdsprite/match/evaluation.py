@@ -32,7 +32,7 @@ from usdsprite.core.rigs import JointMap, detect_joint_map, mapped_positions
 from usdsprite.core.skeleton import HUMAN15, SkeletonSequence
 from usdsprite.match.features import limb_angles
 from usdsprite.match.settings import MatchSettings
-from usdsprite.match.stats import HOLD, JUMP, classify_moves, remap_stats
+from usdsprite.match.stats import JUMP, classify_moves, remap_stats
 
 FPS = 30.0
 CLIP_GAP = 100  # frame numbers left free between source clips

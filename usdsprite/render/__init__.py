@@ -169,6 +169,7 @@ class _Sources:
         self.foot = footage_file
         self.colour_space = colour_space  # None: what each file declares
         self.cap = None
+        self._channels = None  # of the first frame of an 8-bit sequence, once read
 
     def path(self, frame: int) -> str | None:
         return self.foot.files.get(frame) if self.foot.kind == "sequence" else None
@@ -198,9 +199,8 @@ class _Sources:
             raise InputError(f"source frame {frame} is {spec.full_width}x{spec.full_height}, the "
                              f"footage {w}x{h}: a sequence must be one size", path=self.path(frame))
         if self.foot.kind == "sequence":
-            if not hasattr(self, "_channels"):
-                first = self.foot.files[self.foot.frames[0]]
-                inp = oiio.ImageInput.open(first)
+            if self._channels is None:
+                inp = oiio.ImageInput.open(self.foot.files[self.foot.frames[0]])
                 self._channels = inp.spec().nchannels if inp is not None else spec.nchannels
                 if inp is not None:
                     inp.close()
@@ -333,16 +333,13 @@ def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettin
            frames: tuple[int, int] | None = None, say=None) -> dict:
     """Render the remap's EXR sequence (or the output frames in ``frames``, inclusive)."""
     from usdsprite.formats.footage import open_footage
-    from usdsprite.formats.remap import read_remap_stage
-    from usdsprite.formats.usdskel import read_skeleton_stage
+    from usdsprite.formats.remap import read_remap_stage, source_footage
 
     if not str(out_pattern).lower().endswith(".exr"):
         raise OutputError("render writes OpenEXR: the output pattern must end in .exr "
                           "(e.g. out/sprite.####.exr)", path=out_pattern)
     remap = read_remap_stage(remap_path)
-    _, footage = read_skeleton_stage(remap.source)
-    if footage is None:
-        raise InputError("the source stage records no footage (SpriteFootageAPI)", path=remap.source)
+    footage = source_footage(remap)
     if settings.multipart and not footage.matte_path:
         raise InputError("--multipart needs a matte (a beauty part and a matte part), and the source "
                          "stage records none: track with --matte DIR, or leave --multipart out",

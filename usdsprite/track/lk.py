@@ -219,7 +219,7 @@ def fill_occlusion(positions: np.ndarray, joint: int, first: int, last: int, sup
     after = [i for i in range(last + 1, n) if not blocked[i, joint]][:support]
     t = np.array(sorted(before + after), dtype=np.float64)
     if len(t) == 0:
-        raise InputError(f"the whole footage is marked occluded for this joint; nothing to "
+        raise InputError("the whole footage is marked occluded for this joint; nothing to "
                          "interpolate from")
     inside = np.arange(first, last + 1, dtype=np.float64)
     if len(t) == 1:
