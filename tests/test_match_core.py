@@ -8,6 +8,7 @@ import pytest
 from usdsprite.core.skeleton import HUMAN15, SkeletonSequence, Topology
 from usdsprite.errors import MatchError
 from usdsprite.match import MatchSettings, match
+from usdsprite.match import dp
 from usdsprite.match.dp import path_cost, reference_path, viterbi
 from usdsprite.match.features import cost_matrix, cost_reference, limb_pairs, pose_features
 from usdsprite.match.graph import build_graph
@@ -170,7 +171,7 @@ def _fast(costs, graph, s):
     return viterbi([(0, costs.astype(np.float32))], len(costs), graph, s)
 
 
-# jump_candidates=0 with max_skip=3, max_freeze=2 runs the fused kernel; others the general one
+# the default moves (no graph jumps, max_skip 3, max_freeze 2), graph jumps, other limits
 KERNELS = [dict(jump_candidates=0, max_freeze=2), dict(jump_candidates=3, max_freeze=2),
            dict(jump_candidates=0, max_freeze=3, max_skip=2)]
 
@@ -198,6 +199,21 @@ def test_fast_and_reference_dp_agree_on_larger_inputs(seed, kernel):
     path, total = _fast(costs, graph, s)
     ref_path, ref_total = reference_path(costs, graph, s)
     assert list(path) == ref_path and total == pytest.approx(ref_total, rel=1e-5)
+
+
+@pytest.mark.parametrize("prices", [dict(hold_penalty=0.1, jump_penalty=0.2),
+                                    dict(hold_penalty=3.0, jump_penalty=0.01)])  # cuts to the best
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_rows_split_for_threads_give_the_same_optimum(kernel, prices, monkeypatch):
+    """Long rows are split in chunks for the threads (the row's two best states then looked
+    up across chunks): with 5-state chunks a 60-frame source runs that way, exactly."""
+    s, _, _, graph, costs = _setup(60, 30, 7, **prices, **kernel)
+    costs = costs.astype(np.float32).astype(np.float64)
+    ref_path, ref_total = reference_path(costs, graph, s)
+    for chunk in (5, 7, 2048):
+        monkeypatch.setattr(dp, "CHUNK", chunk)
+        path, total = _fast(costs, graph, s)
+        assert list(path) == ref_path and total == pytest.approx(ref_total, rel=1e-5), chunk
 
 
 def test_freeze_penalty_grows_with_the_run():
@@ -302,3 +318,32 @@ def test_settings_round_trip():
     assert MatchSettings.from_dict(s.as_dict()) == s
     with pytest.raises(MatchError, match="unknown match settings: nope"):
         MatchSettings.from_dict({"nope": 1})
+
+
+
+@pytest.mark.parametrize("chunks", [1, 2, 5, 7])
+def test_the_two_best_states_are_found_across_chunks(chunks):
+    """The row's best state and second best (the departures of cuts), found from each chunk's
+    lowest value, equal a plain sort: both in one chunk, in two, ties, +inf, a lone state."""
+    rng = np.random.default_rng(chunks)
+    cases = [rng.random(40).astype(np.float32) for _ in range(30)]
+    for x in cases[:10]:
+        x[rng.integers(40)] = x[rng.integers(40)] = -1.0  # a tie for the best
+    tie2 = rng.random(40).astype(np.float32)
+    tie2[[3, 4]] = -1.0
+    cases += [tie2, np.full(40, np.inf, np.float32)]
+    lone = np.full(40, np.inf, np.float32)
+    lone[17] = 0.5
+    cases.append(lone)
+    for x in cases:
+        a, span = 3, 35
+        vn = np.full(50, -5.0, np.float32)  # outside the row: never chosen
+        vn[a:a + span] = x[:span]
+        low = np.array([x[ch * span // chunks:(ch + 1) * span // chunks].min()
+                        for ch in range(chunks)], np.float32)
+        got = np.full(2, -7, np.int64)
+        dp._two_best(vn, a, span, chunks, low, got)
+        order = np.argsort(x[:span], kind="stable")
+        want = [int(i) + a if np.isfinite(x[i]) else -1 for i in order[:2]]
+        assert list(got) == want, (chunks, x[:span])
+

@@ -6,6 +6,12 @@ goes through ``PXR_PLUGINPATH_NAME``, which USD reads when its plugin registry
 first starts; if ``pxr`` is already running (inside a DCC, or a script that
 imported it first) the plugin is registered directly as well. Inside Maya or
 Houdini, put ``usdsprite/schemas`` on ``PXR_PLUGINPATH_NAME`` before start-up.
+
+It also shortens how long OpenBLAS's idle threads spin (``OPENBLAS_THREAD_TIMEOUT``,
+unless set): the matcher alternates BLAS products with numba's threaded search, and
+threads left spinning after a product took the cores from the search (the 54,000 x
+9,000 match: search 2.0 s with the default spin, 1.0 s without). It acts only when
+numpy has not been imported yet, as in the command line.
 """
 
 from __future__ import annotations
@@ -15,6 +21,8 @@ import sys
 from pathlib import Path
 
 __version__ = "0.1.0"
+
+os.environ.setdefault("OPENBLAS_THREAD_TIMEOUT", "10")  # 2**10 cycles of spinning, not 2**28
 
 SCHEMA_DIR = Path(__file__).resolve().parent / "schemas"
 

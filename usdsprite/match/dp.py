@@ -46,9 +46,76 @@ INF = np.inf
 
 
 F32_INF = np.float32(np.inf)
+CHUNK = 2048  # states per chunk of a row: each pass over a chunk stays in the core's cache
 
 
-@njit(inline="always")
+# The row kernel is made of small passes, each over zero-based slices of a few arrays: in
+# that form LLVM vectorises them (a loop indexing ``a[s - k]`` carries numba's negative-index
+# check, and a loop over a dozen arrays exceeds LLVM's alias checks; both stay scalar, about
+# 8 ns per state against well under 1 ns for the passes below).
+_KERNEL = dict(cache=True, fastmath={"nsz", "contract"}, error_model="numpy")
+
+
+@njit(**_KERNEL)
+def _pass_cut(arrive, move, cp, cut_penalty, cut_weight, code):
+    for i in range(len(arrive)):
+        arrive[i] = cut_penalty + cut_weight * cp[i]
+        move[i] = code
+
+
+@njit(**_KERNEL)
+def _pass_advance(arrive, move, vo, ho, pen, base, km1):
+    """Advances by k: ``vo``/``ho`` are the previous row shifted by k."""
+    for i in range(len(arrive)):
+        v = (vo[i] - base) + pen[i]
+        take = v < arrive[i]
+        arrive[i] = v if take else arrive[i]
+        move[i] = (ho[i] + km1) if take else move[i]
+
+
+@njit(**_KERNEL)
+def _pass_arrive(V0, vn, hn, cr):
+    for i in range(len(V0)):
+        v = V0[i] + cr[i]
+        V0[i] = v
+        vn[i] = v
+        hn[i] = 0
+
+
+@njit(**_KERNEL)
+def _pass_hold(Vh, vn, hn, Vprev, cr, base, f, h32):
+    for i in range(len(Vh)):
+        v = (Vprev[i] - base) + f + cr[i]
+        Vh[i] = v
+        take = v < vn[i]
+        vn[i] = v if take else vn[i]
+        hn[i] = h32 if take else hn[i]
+
+
+@njit(**_KERNEL)
+def _lowest(x, skip):
+    """The lowest value of ``x`` other than at index ``skip`` (16 lanes, so that it vectorises)."""
+    acc = np.full(16, F32_INF, dtype=np.float32)
+    n = len(x)
+    n16 = n - n % 16
+    for i in range(0, n16, 16):
+        for j in range(16):
+            v = x[i + j]
+            acc[j] = v if v < acc[j] else acc[j]
+    m = F32_INF
+    for i in range(n16, n):
+        m = min(m, x[i])
+    for j in range(16):
+        m = min(m, acc[j])
+    if 0 <= skip < n and x[skip] == m:  # the lowest is at skip: look again without it
+        m = F32_INF
+        for i in range(n):
+            if i != skip:
+                m = min(m, x[i])
+    return m
+
+
+@njit(cache=True)
 def _find(v, c0, c1, value, skip):
     """The first index in c0..c1-1 other than ``skip`` where ``v`` equals a finite ``value``."""
     if not value < F32_INF:
@@ -59,84 +126,54 @@ def _find(v, c0, c1, value, skip):
     return -1
 
 
-@njit(cache=True, fastmath={"nsz", "contract"})
-def _fused_row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut_penalty, cut_weight, adv_pen,
-               Vo, Vn, vn, hn, freeze_cost, codes, code_base):
-    """One chunk of a row for max_skip = 3, max_freeze = 2 and no graph jumps: the same
-    recurrence as the general passes in :func:`_dp_rows`, fused and branch-free so that
-    it vectorises (the candidates are compared in the same order, so ties break alike).
-    States 0-2 need ``c0 >= 3`` (the caller sends chunks with them to the general passes).
-    Returns the chunk's two lowest values."""
-    p0, p1, p2 = adv_pen[0], adv_pen[1], adv_pen[2]
-    f1, f2 = freeze_cost[1], freeze_cost[2]
-    m1 = F32_INF  # the two lowest values of the chunk, tracked branch-free
-    m2 = F32_INF
-    # a cut leaves from the best state of the row before (the second best when that is s);
-    # its code keeps that state's h, as an advance's does
-    h1 = np.int32(ho[b1]) if b1 >= 0 else np.int32(0)
-    h2 = np.int32(ho[b2]) if b2 >= 0 else np.int32(0)
-    for s in range(c0, c1):
-        best = (alt if s == b1 else np.float32(0.0)) + cut_penalty + cut_weight * cp[s]
-        code = np.int32(CUT_CODE) + (h2 if s == b1 else h1)
-        v = (vo[s - 1] - base) + p0[s]
-        take = np.int32(v < best)
-        best = min(best, v)
-        code += take * (np.int32(ho[s - 1]) - code)
-        v = (vo[s - 2] - base) + p1[s]
-        take = np.int32(v < best)
-        best = min(best, v)
-        code += take * (np.int32(ho[s - 2]) + 1 - code)
-        v = (vo[s - 3] - base) + p2[s]
-        take = np.int32(v < best)
-        best = min(best, v)
-        code += take * (np.int32(ho[s - 3]) + 2 - code)
-        codes[code_base + s] = np.uint8(code)
-        c = cr[s]
-        v0 = best + c
-        v1 = (Vo[0, s] - base) + f1 + c
-        v2 = (Vo[1, s] - base) + f2 + c
-        Vn[0, s] = v0
-        Vn[1, s] = v1
-        Vn[2, s] = v2
-        m = v0
-        h = np.int32(0)
-        take = np.int32(v1 < m)
-        m = min(m, v1)
-        h += take * (32 - h)
-        take = np.int32(v2 < m)
-        m = min(m, v2)
-        h += take * (64 - h)
-        vn[s] = m
-        hn[s] = np.uint8(h)
-        m2 = min(m2, max(m1, m))
-        m1 = min(m1, m)
-    return m1, m2
+@njit(cache=True)
+def _two_best(vn, a, span, chunks, low, best2):
+    """Into ``best2``: the state of the lowest value of ``vn[a:a + span]`` (the first, on a
+    tie) and the lowest other one, given each chunk's lowest value in ``low``: that chunk
+    searched again without the best, or another chunk's lowest."""
+    k1 = 0
+    for ch in range(1, chunks):
+        if low[ch] < low[k1]:
+            k1 = ch
+    a1, e1 = a + k1 * span // chunks, a + (k1 + 1) * span // chunks
+    s1 = _find(vn, a1, e1, low[k1], -1)
+    k2, v2 = k1, _lowest(vn[a1:e1], s1 - a1)
+    for ch in range(chunks):
+        if ch != k1 and low[ch] < v2:
+            k2, v2 = ch, low[ch]
+    best2[0] = s1
+    best2[1] = _find(vn, a + k2 * span // chunks, a + (k2 + 1) * span // chunks, v2, s1)
 
 
 @njit(cache=True)
-def _general_row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut_penalty, cut_weight, adv_pen,
-                 in_ptr, in_src, in_cost, seg_id, seg_len, large_jump, nxt, Vo, Vn, vn, hn,
-                 freeze_cost, codes, code_base, arrive, move, plain):
-    """States c0..c1-1 of a row, any settings: the recurrence pass by pass."""
+def _row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut_penalty, cut_weight, adv_pen,
+         in_ptr, in_src, in_cost, seg_id, seg_len, large_jump, nxt, Vo, Vn, vn, hn,
+         freeze_cost, codes, code_base, plain):
+    """States c0..c1-1 of a row: arrivals at h = 0 (a cut, the advances, then the graph's
+    jumps, compared in that order, strictly, so ties keep the earlier move), then the holds.
+    The best arrival and its move are built in place: in ``Vn[0]`` and in the row's codes."""
     n_h = Vn.shape[0]
-    # arrivals at h = 0: a cut, the advances, then the graph's jumps
-    h1 = np.int32(ho[b1]) if b1 >= 0 else np.int32(0)
-    h2 = np.int32(ho[b2]) if b2 >= 0 else np.int32(0)
-    for s in range(c0, c1):
-        arrive[s] = (alt if s == b1 else np.float32(0.0)) + cut_penalty + cut_weight * cp[s]
-        move[s] = CUT_CODE + (h2 if s == b1 else h1)  # keeps the departure's h (see _fused_row)
+    arrive = Vn[0]
+    move = codes[code_base + c0:code_base + c1]  # move[s - c0]: the code of state s
+    h1 = ho[b1] if b1 >= 0 else np.uint8(0)
+    h2 = ho[b2] if b2 >= 0 else np.uint8(0)
+    # a cut leaves from the best state of the row before (the second best when that is s);
+    # its code keeps that state's h, as an advance's does
+    _pass_cut(arrive[c0:c1], move, cp[c0:c1], cut_penalty, cut_weight,
+              np.uint8(CUT_CODE) + h1)
+    if c0 <= b1 < c1:
+        arrive[b1] = (alt + cut_penalty) + cut_weight * cp[b1]
+        move[b1 - c0] = np.uint8(CUT_CODE) + h2
     if large_jump > 0:
         for s in range(c0, c1):
             sp = b1 if s != b1 else b2
             if sp >= 0 and seg_id[sp] == seg_id[s] and seg_id[s] >= 0:
                 arrive[s] += large_jump * abs(s - nxt[sp]) / seg_len[s]
     for k in range(1, adv_pen.shape[0] + 1):
-        pen = adv_pen[k - 1]
-        for s in range(max(c0, k), c1):
-            v = (vo[s - k] - base) + pen[s]
-            take = np.int32(v < arrive[s])
-            arrive[s] = min(arrive[s], v)
-            move[s] += take * (np.int32(ho[s - k]) + (k - 1) - move[s])
+        a = max(c0, k)
+        if a < c1:
+            _pass_advance(arrive[a:c1], move[a - c0:], vo[a - k:c1 - k], ho[a - k:c1 - k],
+                          adv_pen[k - 1, a:c1], base, np.uint8(k - 1))
     if not plain:
         n_adv = adv_pen.shape[0]
         for s in range(c0, c1):
@@ -148,45 +185,33 @@ def _general_row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut_penalty, cut_wei
                     v += large_jump * abs(s - nxt[sp]) / seg_len[s]
                 if v < arrive[s]:
                     arrive[s] = v
-                    move[s] = np.int32(ho[sp]) + n_adv + e - e0
-    # the new row: h = 0 from the arrivals, h > 0 from the holds
-    for s in range(c0, c1):
-        v0 = arrive[s] + cr[s]
-        Vn[0, s] = v0
-        vn[s] = v0
-        hn[s] = 0
-        codes[code_base + s] = np.uint8(move[s])
+                    move[s - c0] = np.uint8(ho[sp] + n_adv + e - e0)
+    _pass_arrive(Vn[0, c0:c1], vn[c0:c1], hn[c0:c1], cr[c0:c1])
     for h in range(1, n_h):
-        f = freeze_cost[h]
-        for s in range(c0, c1):
-            vh = (Vo[h - 1, s] - base) + f + cr[s]
-            Vn[h, s] = vh
-            take = np.uint8(vh < vn[s])
-            vn[s] = min(vn[s], vh)
-            hn[s] += take * (np.uint8(32 * h) - hn[s])
+        _pass_hold(Vn[h, c0:c1], vn[c0:c1], hn[c0:c1], Vo[h - 1, c0:c1], cr[c0:c1], base,
+                   freeze_cost[h], np.uint8(32 * h))
 
 
 @njit(parallel=True, cache=True)
 def _dp_rows(costs, prev_row, t0, lo, hi, offsets, adv_pen, in_ptr, in_src, in_cost,
              freeze_cost, cut_penalty, cut_weight, seg_id, seg_len, large_jump, nxt,
-             V, vmin, hmin, best2, par, codes, arrive, move, cut_src, shift, n_chunks):
+             V, vmin, hmin, best2, par, codes, cut_src, shift, n_chunks, chunk):
     """Rows t0 .. t0 + len(costs) - 1. ``V[par]`` holds row t0 - 1; returns the new parity.
 
     Values are float32 and kept small: each row is stored minus the best value of the
     row before (``shift[t]`` records it; the true value is the running sum). ``best2``
     holds the best and second-best state of the row before (the departures of cuts).
-    ``arrive`` and ``move`` are scratch for the best arrival at each state and its code.
     Backpointer codes are ``32 * h' + move``, and the ``h`` of each state is kept
     pre-multiplied by 32 in ``hmin``. Each buffer of ``V`` / ``vmin`` is +inf outside the
     range of the row last written into it, so only the states lo[t]..hi[t] of each row
-    are visited. The passes over a chunk are branch-free where they can be, so that they
-    vectorise; each chunk reports its two lowest values and the row's two best states
-    are then looked up in at most two chunks.
+    are visited. A row is split in chunks of about ``chunk`` states for the threads (one
+    chunk when the row is short, where starting threads would cost more than the row);
+    each reports its lowest
+    value, and the row's two best states are then looked up in at most two chunks.
     """
     n_h = V.shape[1]
     plain = large_jump == 0 and in_ptr[len(in_ptr) - 1] == 0
-    fused = plain and adv_pen.shape[0] == 3 and n_h == 3  # the default settings
-    low = np.empty((n_chunks, 2), dtype=np.float32)
+    low = np.empty(n_chunks, dtype=np.float32)
     for r in range(costs.shape[0]):
         t = t0 + r
         old, new = par, 1 - par
@@ -208,43 +233,24 @@ def _dp_rows(costs, prev_row, t0, lo, hi, offsets, adv_pen, in_ptr, in_src, in_c
                         Vn[h, s] = F32_INF
         a, b = lo[t], hi[t]
         span = b - a + 1
+        chunks = min(n_chunks, span // chunk) if span >= 2 * chunk else 1
         code_base = offsets[t] - a
-        for ch in prange(n_chunks):
-            c0 = a + ch * span // n_chunks
-            c1 = a + (ch + 1) * span // n_chunks
-            cr = costs[r]
-            cp = prev_row if r == 0 else costs[r - 1]
-            split = min(max(c0, 3), c1) if fused else c1  # states 0-2: no fused advances
-            m1 = m2 = F32_INF
-            if c0 < split:
-                _general_row(c0, split, cr, cp, vo, ho, base, alt, b1, b2, cut,
-                             cut_weight, adv_pen, in_ptr, in_src, in_cost, seg_id, seg_len,
-                             large_jump, nxt, Vo, Vn, vn, hn, freeze_cost, codes, code_base,
-                             arrive, move, plain)
-                for s in range(c0, split):
-                    m2 = min(m2, max(m1, vn[s]))
-                    m1 = min(m1, vn[s])
-            if split < c1:
-                f1, f2 = _fused_row(split, c1, cr, cp, vo, ho, base, alt, b1, b2, cut,
-                                    cut_weight, adv_pen, Vo, Vn, vn, hn, freeze_cost, codes,
-                                    code_base)
-                m2 = min(min(m2, f2), max(m1, f1))
-                m1 = min(m1, f1)
-            low[ch, 0] = m1
-            low[ch, 1] = m2
-        # the two best states of this row: the lowest values, then where they are
-        k1 = 0
-        for ch in range(1, n_chunks):
-            if low[ch, 0] < low[k1, 0]:
-                k1 = ch
-        k2, v2 = k1, low[k1, 1]
-        for ch in range(n_chunks):
-            if ch != k1 and low[ch, 0] < v2:
-                k2, v2 = ch, low[ch, 0]
-        best2[0] = _find(vn, a + k1 * span // n_chunks, a + (k1 + 1) * span // n_chunks,
-                         low[k1, 0], -1)
-        best2[1] = _find(vn, a + k2 * span // n_chunks, a + (k2 + 1) * span // n_chunks,
-                         v2, best2[0])
+        cr = costs[r]
+        cp = prev_row if r == 0 else costs[r - 1]
+        if chunks == 1:
+            _row(a, b + 1, cr, cp, vo, ho, base, alt, b1, b2, cut, cut_weight, adv_pen,
+                 in_ptr, in_src, in_cost, seg_id, seg_len, large_jump, nxt, Vo, Vn, vn, hn,
+                 freeze_cost, codes, code_base, plain)
+            low[0] = _lowest(vn[a:b + 1], -1)
+        else:
+            for ch in prange(chunks):
+                c0 = a + ch * span // chunks
+                c1 = a + (ch + 1) * span // chunks
+                _row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut, cut_weight, adv_pen,
+                     in_ptr, in_src, in_cost, seg_id, seg_len, large_jump, nxt, Vo, Vn, vn,
+                     hn, freeze_cost, codes, code_base, plain)
+                low[ch] = _lowest(vn[c0:c1], -1)
+        _two_best(vn, a, span, chunks, low, best2)
         par = new
     return par
 
@@ -345,16 +351,16 @@ def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSetting
     V = np.full((2, n_h, n_src), np.inf, dtype=np.float32)
     vmin = np.full((2, n_src), np.inf, dtype=np.float32)
     hmin = np.zeros((2, n_src), dtype=np.uint8)  # 32 * h, as in the codes
-    arrive = np.empty(n_src, dtype=np.float32)
-    move = np.empty(n_src, dtype=np.int32)
     offsets = np.concatenate([[0], np.cumsum(hi - lo + 1)]).astype(np.int64)
     codes = np.empty(int(offsets[-1]), dtype=np.uint8)  # every visited state writes its code
     cut_src = np.full((n_target, 2), -1, dtype=np.int64)
     shift = np.zeros(n_target, dtype=np.float64)
     freeze = freeze_costs(settings).astype(np.float32)
     skip = graph.skip_costs(settings).astype(np.float32)
-    adv_pen = np.where(graph.advance_ok.T, skip[:, None], np.float32(np.inf)).astype(np.float32)
-    chunks = 4 * numba.get_num_threads()
+    # C order: each k's row is contiguous, so the kernels' passes over it vectorise
+    adv_pen = np.ascontiguousarray(
+        np.where(graph.advance_ok.T, skip[:, None], np.float32(np.inf)), dtype=np.float32)
+    chunks = max(2 * numba.get_num_threads(), min(64, n_src // CHUNK))
     best2 = np.full(2, -1, dtype=np.int64)
     par = 0
     prev_row = None
@@ -376,8 +382,8 @@ def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSetting
                            graph.in_cost, freeze, np.float32(settings.jump_penalty),
                            np.float32(settings.jump_distance_weight), moves.seg_id,
                            moves.seg_len.astype(np.float32), np.float32(moves.large_jump),
-                           graph.nxt, V, vmin, hmin, best2, par, codes, arrive, move, cut_src,
-                           shift, chunks)
+                           graph.nxt, V, vmin, hmin, best2, par, codes, cut_src,
+                           shift, chunks, CHUNK)
         prev_row = block[-1].copy()  # not a view: the block's memory can go
     path, last = _backtrack(codes, offsets, lo, hi, V[par], graph.in_ptr, graph.in_src,
                             graph.advance_ok.shape[1], cut_src)

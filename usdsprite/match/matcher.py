@@ -29,7 +29,13 @@ from usdsprite.match.graph import SourceGraph, build_graph
 from usdsprite.match.settings import MatchSettings
 from usdsprite.match.stats import remap_stats
 
-BLOCK_ROWS = 1024
+BLOCK_BYTES = 128 << 20  # cost rows made at a time: large enough for BLAS, small for memory
+
+
+def block_rows(n_source: int) -> int:
+    """How many target rows of pose costs make one block."""
+    return int(np.clip(BLOCK_BYTES // (4 * max(n_source, 1)), 16, 1024))
+
 BLAS_THREADS = os.cpu_count() or 1
 
 
@@ -120,27 +126,37 @@ class _Costs:
             [self.left, np.full((len(self.left), 1), self.constant)], axis=1), dtype=np.float32)
         self.right_one = np.ascontiguousarray(np.concatenate(
             [self.right, np.ones((len(self.right), 1), np.float32)], axis=1))
+        self.right_one_t = np.ascontiguousarray(self.right_one.T)  # the layout BLAS is fastest with
 
-    def block(self, t0: int, t1: int) -> np.ndarray:
-        """``float32 (t1 - t0, S)`` pose costs (may dip a rounding error below 0)."""
+    def block(self, t0: int, t1: int, out: np.ndarray | None = None) -> np.ndarray:
+        """``float32 (t1 - t0, S)`` pose costs (may dip a rounding error below 0), into
+        ``out`` when given (its first ``t1 - t0`` rows)."""
+        out = np.empty((t1 - t0, len(self.right_one)), np.float32) if out is None else out[:t1 - t0]
         with threadpool_limits(BLAS_THREADS):  # only for the product itself (see match)
-            out = self.left_one[t0:t1] @ self.right_one.T
-        out[self.flat[t0:t1]] = 0.0  # no usable joints: let the time model decide
+            np.matmul(self.left_one[t0:t1], self.right_one_t, out=out)
+        flat = self.flat[t0:t1]
+        if flat.any():
+            out[flat] = 0.0  # no usable joints: let the time model decide
         return out
 
     def rows(self, n: int):
-        for t0 in range(0, n, BLOCK_ROWS):
-            yield t0, self.block(t0, min(n, t0 + BLOCK_ROWS))
+        """Blocks of rows, in one buffer reused from block to block (each block is consumed
+        before the next is made): no fresh pages to fault in for every block."""
+        rows = block_rows(len(self.right_one))
+        buf = np.empty((min(n, rows), len(self.right_one)), np.float32)
+        for t0 in range(0, n, rows):
+            yield t0, self.block(t0, min(n, t0 + rows), buf)
 
     def range_rows(self, lo: np.ndarray, hi: np.ndarray):
         """Like :meth:`rows`, but each row holds only the costs a bounded pass reads: its
         own range and the next row's (for the cut's distance term); the rest is garbage."""
         n = len(lo)
-        buf = np.empty((min(n, BLOCK_ROWS), self.right.shape[0]), dtype=np.float32)
+        rows = block_rows(self.right.shape[0])
+        buf = np.empty((min(n, rows), self.right.shape[0]), dtype=np.float32)
         a = np.minimum(lo, np.append(lo[1:], lo[-1]))
         b = np.maximum(hi, np.append(hi[1:], hi[-1]))
-        for t0 in range(0, n, BLOCK_ROWS):
-            t1 = min(n, t0 + BLOCK_ROWS)
+        for t0 in range(0, n, rows):
+            t1 = min(n, t0 + rows)
             _range_costs(self.left, self.right, self.constant, 1.0, a, b, self.flat, t0, t1, buf)
             yield t0, buf[:t1 - t0]
 
