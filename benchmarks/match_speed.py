@@ -1,15 +1,27 @@
-"""Matcher speed against dtaidistance's C DTW, on a 30-minute source and a 5-minute target.
+"""Matcher speed as a user meets it: ``usdsprite match`` from the shell, against dtaidistance's C DTW.
 
-Both sequences are built from the shared motion capture (``../shared/data/mocap``),
-every clip repeated with variation (another body, speed and noise each time). In
-the same run it times ``dtaidistance.dtw_ndim.distance_fast`` on the same two
-sequences of features: the matcher's pose features as plain vectors, and (``dtw28``, a
-peer that does not change with the matcher) the cos and sin of the 14 limbs' on-screen
-directions. Each timing
-runs in a fresh process, warm (numba compiled once before), and reports the peak
-resident memory of that process. Prints medians and the ratio.
+Sources and targets are built from the shared motion capture (``../shared/data/mocap``),
+every clip repeated with variation (another body, speed and noise each time), and written
+as skeleton stages (``.usda``, as ``usdsprite import`` writes them). The headline is the
+command line as a fresh process, timed from the shell's side::
 
-    .venv/bin/python benchmarks/match_speed.py [--repeat 3] [--small-only]
+    usdsprite match --source source.usda --target target.usda -o remap.usda --json remap.json
+
+start-up, reading both stages, matching and writing both remaps included, with the peak
+resident memory of that process. Beside it: ``match()`` alone in a warm process (and how
+long its refinement pass took against the global pass), and, as peers, dtaidistance's
+``dtw_ndim.distance_fast`` on the same two sequences read from the same stages, once on
+the cos and sin of the 14 limbs' on-screen directions (``dtw28``, a peer that does not
+change with the matcher) and once on the matcher's own features (``dtw``), each timed warm
+in a fresh process. Cases: small (4,200 x 600), large (54,000 x 9,000: a 30-minute source,
+a 5-minute target), huge (216,000 x 9,000: a 2-hour source) and a 240-frame source against
+5,000 / 20,000 / 100,000 target frames (the search should grow linearly in target x source).
+
+The machine's load average is printed before and after. A run waits (``--wait`` seconds)
+for the 1-minute load to fall to ``--max-load`` (0.5) and, if it does not, is marked
+LOADED: its figures are not comparable with a quiet machine's. Medians of ``--repeat`` (5).
+
+    .venv/bin/python benchmarks/match_speed.py [--repeat 5] [--cases small,large,huge,scaling]
 """
 
 from __future__ import annotations
@@ -22,6 +34,7 @@ import resource
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -29,7 +42,11 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 MOCAP = ROOT.parent / "shared" / "data" / "mocap"
-SIZES = {"large": (54000, 9000), "small": (4200, 600)}
+CLI = [str(Path(sys.executable).parent / "usdsprite")]
+SIZES = {"small": (4200, 600), "large": (54000, 9000), "huge": (216000, 9000),
+         "t5k": (240, 5000), "t20k": (240, 20000), "t100k": (240, 100000)}
+CASES = {"small": ["small"], "large": ["large"], "huge": ["huge"], "scaling": ["t5k", "t20k", "t100k"]}
+PEERS = {"large": ("dtw28", "dtw"), "small": ("dtw28", "dtw")}  # DTW on the others: not a goal
 
 
 def cpu_model() -> str:
@@ -40,6 +57,10 @@ def cpu_model() -> str:
     except OSError:
         pass
     return platform.machine()
+
+
+def load() -> str:
+    return " ".join(f"{v:.2f}" for v in os.getloadavg())
 
 
 def clips():
@@ -72,18 +93,59 @@ def build(n_frames: int, seed: int):
     return ev.sequence(px, np.arange(n_frames), (1920, 1080))
 
 
-def run_one(which: str, size: str, seed: int = 0) -> dict:
-    """In this process: build, warm up, time one method; report time and peak memory."""
-    from usdsprite.match import MatchSettings, match
-    from usdsprite.match.features import baseline_vectors, pose_features
+def write_stages(size: str, folder: Path) -> tuple[Path, Path]:
+    """The case's two skeleton stages (made once per size, in ``folder``)."""
+    from usdsprite.formats.usdskel import write_skeleton_stage
     n_src, n_tgt = SIZES[size]
-    source, target = build(n_src, seed), build(n_tgt, seed + 1)
+    src, tgt = folder / f"{size}-source.usda", folder / f"{size}-target.usda"
+    seed = 0 if n_src > 1000 else 7  # the short source: one take of the clips
+    for path, n, s in ((src, n_src, seed), (tgt, n_tgt, seed + 1)):
+        if not path.exists():
+            write_skeleton_stage(build(n, s), path)
+    return src, tgt
+
+
+def run_cli(size: str, src: Path, tgt: Path, folder: Path) -> dict:
+    # a child's own peak: RUSAGE_CHILDREN is the largest child so far, so time each in a
+    # throwaway parent that runs just that child
+    code = ("import json, resource, subprocess, sys, time; t = time.perf_counter(); "
+            "p = subprocess.run(sys.argv[1:], capture_output=True, text=True); "
+            "e = time.perf_counter() - t; "
+            "print(json.dumps({'rc': p.returncode, 'err': p.stderr[-2000:], 'seconds': e, "
+            "'peak_gib': resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1048576}))")
+    cmd = [sys.executable, "-c", code, *CLI, "match", "--source", str(src), "--target", str(tgt),
+           "-o", str(folder / f"{size}-remap.usda"), "--json", str(folder / f"{size}-remap.json"),
+           "--max-reuse", "1000"]
+    out = json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout)
+    if out["rc"] != 0:
+        sys.exit(f"usdsprite match failed on {size}: {out['err'].strip()}")
+    return {"seconds": out["seconds"], "peak_gib": out["peak_gib"]}
+
+
+def run_one(which: str, src: str, tgt: str) -> dict:
+    """In this process: read the stages, warm up, time one method; time and peak memory."""
+    from usdsprite.formats.usdskel import read_skeleton_stage
+    from usdsprite.match import MatchSettings, dp, match
+    from usdsprite.match.features import baseline_vectors, pose_features
+    source, _ = read_skeleton_stage(src)
+    target, _ = read_skeleton_stage(tgt)
+    settings = MatchSettings(max_reuse=1000)
     if which == "matcher":
-        match(source.take(np.arange(300)), target.take(np.arange(50)))  # compile numba kernels
+        match(source.take(np.arange(300)), target.take(np.arange(50)), settings)  # compile
+        passes = []
+        plain = dp.viterbi
+
+        def timed(*a, **k):
+            t0 = time.perf_counter()
+            out = plain(*a, **k)
+            passes.append(time.perf_counter() - t0)
+            return out
+        sys.modules["usdsprite.match.matcher"].viterbi = timed  # the name match() calls
         t = time.perf_counter()
-        result = match(source, target)
+        result = match(source, target, settings)
         elapsed = time.perf_counter() - t
-        extra = {"jumps": result.stats["jumps"]}
+        extra = {"jumps": result.stats["jumps"], "global_s": passes[0],
+                 "refine_s": passes[1] if len(passes) > 1 else 0.0}
     else:
         from dtaidistance import dtw_ndim
         if which == "dtw28":  # a fixed peer: cos and sin of the 14 limbs' on-screen directions
@@ -97,43 +159,85 @@ def run_one(which: str, size: str, seed: int = 0) -> dict:
         dtw_ndim.distance_fast(a, b)
         elapsed = time.perf_counter() - t
         extra = {"dims": int(a.shape[1])}
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 / 1024  # GiB (ru_maxrss in KiB)
-    return {"method": which, "size": size, "seconds": elapsed, "peak_gib": peak, **extra}
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 / 1024  # GiB (KiB)
+    return {"seconds": elapsed, "peak_gib": peak, **extra}
+
+
+def in_child(which: str, src: Path, tgt: Path) -> dict:
+    out = subprocess.run([sys.executable, __file__, "--one", which, str(src), str(tgt)],
+                         capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def wait_for_quiet(max_load: float, wait: float) -> bool:
+    deadline = time.monotonic() + wait
+    while os.getloadavg()[0] > max_load and time.monotonic() < deadline:
+        time.sleep(10)
+    return os.getloadavg()[0] <= max_load
+
+
+def line(name: str, method: str, runs: list[dict]) -> str:
+    secs = [r["seconds"] for r in runs]
+    return (f"{name:6} {method:9} median {statistics.median(secs):7.3f} s  (runs "
+            f"{', '.join(f'{s:.2f}' for s in secs)})  peak {max(r['peak_gib'] for r in runs):.2f} GiB")
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--repeat", type=int, default=3)
-    p.add_argument("--small-only", action="store_true")
-    p.add_argument("--one", nargs=2, metavar=("METHOD", "SIZE"), help=argparse.SUPPRESS)
+    p.add_argument("--repeat", type=int, default=5)
+    p.add_argument("--cases", default="small,large,huge,scaling",
+                   help="comma-separated: small, large, huge, scaling (default: all)")
+    p.add_argument("--max-load", type=float, default=0.5,
+                   help="1-minute load average a quiet machine has (default 0.5)")
+    p.add_argument("--wait", type=float, default=300,
+                   help="seconds to wait for the load to fall to --max-load (default 300)")
+    p.add_argument("--one", nargs=3, metavar=("METHOD", "SOURCE", "TARGET"), help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.one:
         print(json.dumps(run_one(*args.one)))
         return
     if not MOCAP.exists():
         sys.exit(f"needs the shared motion capture at {MOCAP}")
-    sizes = ["small"] if args.small_only else ["small", "large"]
-    print(f"machine: {cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
-          f"load average before: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
-    results = {}
-    for size in sizes:
-        for method in ("matcher", "dtw", "dtw28"):
-            runs = []
-            for _ in range(args.repeat):
-                out = subprocess.run([sys.executable, __file__, "--one", method, size],
-                                     capture_output=True, text=True, check=True)
-                runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
-            results[(size, method)] = runs
-            secs = [r["seconds"] for r in runs]
-            print(f"{size:5} {method:7} median {statistics.median(secs):7.3f} s  "
-                  f"(runs {', '.join(f'{s:.3f}' for s in secs)})  peak {max(r['peak_gib'] for r in runs):.2f} GiB")
-        m = statistics.median(r["seconds"] for r in results[(size, "matcher")])
-        d = statistics.median(r["seconds"] for r in results[(size, "dtw")])
-        d28 = statistics.median(r["seconds"] for r in results[(size, "dtw28")])
-        n_src, n_tgt = SIZES[size]
-        print(f"{size:5} {n_src} x {n_tgt}: matcher / DTW = {m / d:.2f} "
-              f"(DTW on {results[(size, 'dtw')][0]['dims']} features); matcher / DTW28 = {m / d28:.2f}")
-    print(f"load average after: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
+    sizes = [s for c in args.cases.split(",") for s in CASES[c.strip()]]
+    with tempfile.TemporaryDirectory(prefix="match-speed-") as tmp:
+        folder = Path(tmp)
+        stages = {size: write_stages(size, folder) for size in sizes}
+        quiet = wait_for_quiet(args.max_load, args.wait)
+        print(f"machine: {cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
+              f"load average before: {load()}"
+              + ("" if quiet else f"  LOADED: above {args.max_load} before the run, figures not "
+                 "comparable with a quiet machine's"))
+        run_cli("small", *stages.get("small", next(iter(stages.values()))), folder)  # numba's cache
+        medians = {}
+        for size in sizes:
+            src, tgt = stages[size]
+            name = f"{size}"
+            cli = [run_cli(size, src, tgt, folder) for _ in range(args.repeat)]
+            print(line(name, "CLI", cli), flush=True)
+            medians[(size, "cli")] = statistics.median(r["seconds"] for r in cli)
+            if size in ("large", "small"):
+                inproc = [in_child("matcher", src, tgt) for _ in range(args.repeat)]
+                print(line(name, "match()", inproc) + f"  (global pass {statistics.median(r['global_s'] for r in inproc):.2f} s, "
+                      f"refinement {statistics.median(r['refine_s'] for r in inproc):.2f} s)", flush=True)
+                medians[(size, "inproc")] = statistics.median(r["seconds"] for r in inproc)
+            for peer in PEERS.get(size, ()):
+                runs = [in_child(peer, src, tgt) for _ in range(args.repeat)]
+                print(line(name, peer, runs) + f"  ({runs[0]['dims']} features)", flush=True)
+                medians[(size, peer)] = statistics.median(r["seconds"] for r in runs)
+            n_src, n_tgt = SIZES[size]
+            if (size, "dtw28") in medians:
+                c, d28, d = medians[(size, "cli")], medians[(size, "dtw28")], medians[(size, "dtw")]
+                i = medians[(size, "inproc")]
+                print(f"{name:6} {n_src} x {n_tgt}: CLI / DTW28 = {c / d28:.2f}, CLI / DTW = {c / d:.2f}; "
+                      f"match() / DTW28 = {i / d28:.2f}, match() / DTW = {i / d:.2f}", flush=True)
+        if ("huge", "cli") in medians and ("large", "cli") in medians:
+            print(f"huge / large (CLI, 4x the source) = {medians[('huge', 'cli')] / medians[('large', 'cli')]:.2f}")
+        if ("t5k", "cli") in medians:
+            base = medians[("t5k", "cli")]
+            print("240-frame source, CLI time per 5,000 target frames: " + ", ".join(
+                f"{SIZES[s][1]:,}: {medians[(s, 'cli')] / (SIZES[s][1] / 5000):.2f} s"
+                for s in ("t5k", "t20k", "t100k")) + f" (5,000: {base:.2f} s in all)")
+    print(f"load average after: {load()}")
 
 
 if __name__ == "__main__":

@@ -116,21 +116,26 @@ def _bake_animation(stage, anim_path: str, source_path, target_frames, source_fr
     if src is None:
         raise InputError(f"the source has no animation at <{anim_path}>", path=source_path)
     anim = stage.OverridePrim(anim_path)
-    targets = np.asarray(target_frames).tolist()
-    picks = np.asarray(source_frames).tolist()
+    layer = stage.GetRootLayer()
+    targets = [float(t) for t in np.asarray(target_frames).tolist()]
+    picks = [float(r) for r in np.asarray(source_frames).tolist()]
     for name, spec in sorted(src.attributes.items()):
         times = src_layer.ListTimeSamplesForPath(spec.path)
         if not times:
             continue  # constant: the reference brings it as it is
         known = set(times)
-        missing = sorted({r for r in picks if float(r) not in known})
+        missing = sorted({r for r in picks if r not in known})
         if missing:
-            raise InputError(f"{name} has no sample at source frame {missing[0]}",
+            raise InputError(f"{name} has no sample at source frame {int(missing[0])}",
                              path=source_path, where=f"<{anim_path}>")
         attr = anim.CreateAttribute(name, spec.typeName, custom=spec.custom,
                                     variability=spec.variability)
-        for t, r in zip(targets, picks):
-            attr.Set(src_layer.QueryTimeSample(spec.path, float(r)), Usd.TimeCode(float(t)))
+        # straight into the layer, in one change block, each source sample read once: the
+        # stage-level Set per sample cost 2 s for a 100,000-frame target
+        values = {r: src_layer.QueryTimeSample(spec.path, r) for r in set(picks)}
+        with Sdf.ChangeBlock():
+            for t, r in zip(targets, picks):
+                layer.SetTimeSample(attr.GetPath(), t, values[r])
 
 
 def write_remap_json(result, out_path) -> Path:

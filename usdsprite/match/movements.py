@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from usdsprite.match.graph import SourceGraph
-from usdsprite.match.stats import ADVANCE, HOLD, classify_moves
+from usdsprite.match.stats import ADVANCE, classify_moves
 
 
 def sequential_cost(graph: SourceGraph) -> np.ndarray:
@@ -138,9 +138,10 @@ def smoothed(path: np.ndarray, frames: np.ndarray, runs, window: int, max_skip: 
     if window <= 1:
         return out
     half = window // 2
+    every = classify_moves(path, frames, max_skip)  # moves[i]: path[i] -> path[i + 1]
     for a, b, _ in runs:
-        moves = classify_moves(path[a:b + 1], frames, max_skip)
-        cuts = [a] + [a + i + 1 for i, m in enumerate(moves) if m not in (HOLD, ADVANCE)] + [b + 1]
+        jumps = np.flatnonzero(every[a:b] > ADVANCE)
+        cuts = [a, *(a + jumps + 1).tolist(), b + 1]
         for p0, p1 in zip(cuts[:-1], cuts[1:]):
             piece = path[p0:p1].astype(np.float64)
             if len(piece) < 3:

@@ -27,10 +27,9 @@ def remap_stats(index: np.ndarray, frames: np.ndarray, max_skip: int, stutter_wi
       forth between nearby frames).
     """
     moves = classify_moves(index, frames, max_skip)
-    longest = run = 0
-    for m in moves:
-        run = run + 1 if m == HOLD else 0
-        longest = max(longest, run)
+    # the longest run of holds: between consecutive non-holds (and the ends)
+    edges = np.flatnonzero(np.concatenate([[True], moves != HOLD, [True]]))
+    longest = int(np.diff(edges).max()) - 1 if len(moves) else 0
     back = -np.diff(frames[np.asarray(index)])
     stutters = int(((moves == JUMP) & (back > 0) & (back <= stutter_window)).sum())
     return {"jumps": int((moves == JUMP).sum()), "longest_freeze": int(longest),
