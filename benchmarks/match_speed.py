@@ -38,6 +38,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import usdsprite  # noqa: F401  (before numpy: its OpenBLAS settings, as in the command line)
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent

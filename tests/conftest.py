@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -57,3 +58,32 @@ def blender_python() -> Path:
         pytest.skip(f"needs Blender's bpy in a virtual environment of its own: {path} is not there "
                     "(python3 -m venv .venv-blender && .venv-blender/bin/pip install bpy==5.0.1)")
     return path
+
+
+@pytest.fixture
+def annotate_footage(tmp_path):
+    """For the annotator: a short textured clip (a pattern sliding right) as a PNG sequence, 1001-1010."""
+    import cv2
+    rng = np.random.default_rng(0)
+    tex = cv2.GaussianBlur(rng.uniform(0, 255, (360, 700)).astype(np.float32), (7, 7), 2)
+    folder = tmp_path / "plates"
+    folder.mkdir()
+    for i in range(10):
+        img = np.clip(tex[:, 40 - 2 * i:40 - 2 * i + 640], 0, 255).astype(np.uint8)
+        cv2.imwrite(str(folder / f"plate.{1001 + i:04d}.png"), cv2.cvtColor(img, cv2.COLOR_GRAY2BGR))
+    return folder / "plate.####.png"
+
+
+@pytest.fixture
+def annotate_server(annotate_footage, tmp_path):
+    """The annotator serving that clip in a thread: (address, notes folder, token)."""
+    import threading
+
+    from usdsprite.annotate.server import Annotator, serve
+    app = Annotator(annotate_footage, tmp_path / "notes")
+    srv = serve(app, 0)
+    thread = threading.Thread(target=srv.serve_forever, daemon=True)
+    thread.start()
+    yield f"http://127.0.0.1:{srv.server_address[1]}", tmp_path / "notes", app.token
+    srv.shutdown()
+    srv.server_close()

@@ -15,41 +15,16 @@ CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="needs Debian's chromium package")
 
 
-@pytest.fixture
-def footage(tmp_path):
-    """A short textured clip (a pattern sliding right) as a PNG sequence, 1001-1010."""
-    rng = np.random.default_rng(0)
-    tex = cv2.GaussianBlur(rng.uniform(0, 255, (360, 700)).astype(np.float32), (7, 7), 2)
-    folder = tmp_path / "plates"
-    folder.mkdir()
-    for i in range(10):
-        img = np.clip(tex[:, 40 - 2 * i:40 - 2 * i + 640], 0, 255).astype(np.uint8)
-        cv2.imwrite(str(folder / f"plate.{1001 + i:04d}.png"), cv2.cvtColor(img, cv2.COLOR_GRAY2BGR))
-    return folder / "plate.####.png"
-
-
-@pytest.fixture
-def server(footage, tmp_path):
-    from usdsprite.annotate.server import Annotator, serve
-    app = Annotator(footage, tmp_path / "notes")
-    srv = serve(app, 0)
-    thread = threading.Thread(target=srv.serve_forever, daemon=True)
-    thread.start()
-    yield f"http://127.0.0.1:{srv.server_address[1]}", tmp_path / "notes"
-    srv.shutdown()
-    srv.server_close()
-
-
-def test_click_joints_mark_occlusion_save_and_track(server, tmp_path, cli, footage):
+def test_click_joints_mark_occlusion_save_and_track(annotate_server, tmp_path, cli, annotate_footage):
     from playwright.sync_api import sync_playwright
-    url, notes = server
+    url, notes, token = annotate_server
     clicks = [(100 + 25 * i, 60 + 15 * i) for i in range(15)]  # image pixels
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=[
             "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
             "--disable-background-networking", "--disable-component-update", "--disable-sync"])
         page = browser.new_page(viewport={"width": 1200, "height": 800})
-        page.goto(url)
+        page.goto(f"{url}/?token={token}")
         page.wait_for_selector("body[data-ready='1']")
         assert page.evaluate("document.getElementById('frameNo').textContent") == "1001"
         box = page.locator("#view").bounding_box()
@@ -81,21 +56,22 @@ def test_click_joints_mark_occlusion_save_and_track(server, tmp_path, cli, foota
     np.testing.assert_allclose(pos[5, others] - pos[0, others], [[10, 0]] * 14, atol=0.5)
     assert len(png) > 1000
     # what the page saved is what `track --annotations` reads
-    code, _, err = cli("track", footage, "--annotations", notes, "-o", tmp_path / "src.usda")
+    code, _, err = cli("track", annotate_footage, "--annotations", notes, "-o", tmp_path / "src.usda")
     assert code == 0, err
 
 
-def test_server_refuses_tracking_without_a_start(server):
+def test_server_refuses_tracking_without_a_start(annotate_server):
     import urllib.error
     import urllib.request
-    url, _ = server
-    req = urllib.request.Request(url + "/api/track", data=b"{}", method="POST")
+    url, _, token = annotate_server
+    req = urllib.request.Request(url + "/api/track", data=b"{}", method="POST", headers={
+        "Content-Type": "application/json", "X-Usdsprite-Token": token})
     with pytest.raises(urllib.error.HTTPError) as info:
         urllib.request.urlopen(req)
     assert info.value.code == 400
     assert "save the joints of one frame first" in info.value.read().decode()
     info.value.close()
-    with urllib.request.urlopen(url + "/api/frame/1003.jpg") as r:
+    with urllib.request.urlopen(f"{url}/api/frame/1003.jpg?token={token}") as r:
         assert r.headers["Content-Type"] == "image/jpeg"
 
 
@@ -125,7 +101,7 @@ def test_the_model_proposes_the_joints_and_the_user_corrects_one(tmp_path):
             browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=[
                 "--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-background-networking"])
             page = browser.new_page(viewport={"width": 1200, "height": 900})
-            page.goto(f"http://127.0.0.1:{srv.server_address[1]}/")
+            page.goto(f"http://127.0.0.1:{srv.server_address[1]}/?token={app.token}")
             page.wait_for_selector("body[data-ready='1']")
             page.fill("#scrub", "3")
             page.dispatch_event("#scrub", "input")

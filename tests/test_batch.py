@@ -199,3 +199,72 @@ def test_two_batches_on_one_scheduler_with_the_same_shot_names(tmp_path):
         assert remap.target.resolve() == (tmp_path / name / "sh010" / "target.usda").resolve()
         assert read_skeleton_stage(remap.target)[0].origin == f"bvh:{bvh}"
         assert len(list((tmp_path / name / "sh010" / "exr").glob("*.exr"))) == len(remap.target_frames)
+
+
+def test_the_local_cluster_runs_no_one_elses_code():
+    """The batch's own cluster speaks TLS with credentials made for it: a client from another
+    process, over plain TCP or TLS without those credentials, cannot submit work."""
+    from distributed import Client
+
+    from usdsprite.batch import _client
+    client, cluster = _client(None)
+    try:
+        address = cluster.scheduler_address
+        assert address.startswith("tls://127.0.0.1:"), address
+        assert client.scheduler_info()["services"] == {}  # no dashboard
+        assert client.submit(sum, [1, 2]).result(timeout=30) == 3  # its own client works
+        for other in (address.replace("tls://", "tcp://"), address):
+            with pytest.raises((OSError, TimeoutError, ValueError, TypeError)):
+                Client(other, timeout="3s").submit(os.getcwd).result(timeout=5)
+    finally:
+        client.close()
+        cluster.close()
+
+
+def test_two_local_batches_at_once_print_no_port_warnings(tmp_path):
+    manifests = [_manifest(tmp_path / name, "out") for name in ("a", "b")]
+    runs = [subprocess.Popen([str(BIN / "usdsprite"), "batch", str(m)], stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True) for m in manifests]
+    outs = [r.communicate(timeout=600) for r in runs]
+    for run, (out, err) in zip(runs, outs):
+        assert run.returncode == 0, out + err
+        assert "Port" not in err and "port" not in err and "Warning" not in err, err
+
+
+def test_a_tls_scheduler_with_the_farms_credentials(tmp_path):
+    """`batch --scheduler tls://... --tls-ca-file --tls-cert --tls-key` against a real TLS
+    scheduler and worker (credentials made here, as a farm's admin would give them)."""
+    from distributed.security import Security
+    sec = Security.temporary()
+    pem = {}
+    for key, text in (("ca", sec.tls_ca_file), ("cert", sec.tls_client_cert), ("key", sec.tls_client_key)):
+        pem[key] = tmp_path / f"{key}.pem"
+        pem[key].write_text(text)
+    port = _free_port()
+    tls = ["--tls-ca-file", str(pem["ca"]), "--tls-cert", str(pem["cert"]), "--tls-key", str(pem["key"])]
+    sched = subprocess.Popen([str(BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                              "--protocol", "tls", "--no-dashboard", *tls],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    address = f"tls://127.0.0.1:{port}"
+    worker = subprocess.Popen([str(BIN / "dask"), "worker", address, "--nworkers", "1",
+                               "--nthreads", "1", "--no-dashboard", *tls],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        manifest = _manifest(tmp_path, "farm")
+        run = subprocess.run([str(BIN / "usdsprite"), "batch", str(manifest), "--scheduler", address,
+                              *tls], capture_output=True, text=True, timeout=600)
+        assert run.returncode == 0, run.stdout + run.stderr
+        assert (tmp_path / "farm" / "sh010" / "remap.usda").exists()
+        # without the credentials: one line, exit non-zero
+        run = subprocess.run([str(BIN / "usdsprite"), "batch", str(manifest), "--scheduler", address],
+                             capture_output=True, text=True, timeout=120)
+        assert run.returncode != 0 and "Traceback" not in run.stderr
+        # credentials without a scheduler: a command-line mistake
+        run = subprocess.run([str(BIN / "usdsprite"), "batch", str(manifest), *tls],
+                             capture_output=True, text=True, timeout=60)
+        assert run.returncode == errors.EXIT_USAGE and "--scheduler" in run.stderr
+    finally:
+        worker.terminate()
+        sched.terminate()
+        worker.wait(30)
+        sched.wait(30)

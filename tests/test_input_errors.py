@@ -57,3 +57,84 @@ def test_annotate_port_taken_or_invalid(tmp_path, cli):
     assert len(err.strip().splitlines()) == 1
     code, _, err = cli("annotate", plates / "p.####.png", "--port", 70000, "-o", tmp_path / "notes")
     assert code == errors.EXIT_INPUT and "not a port number" in err
+
+
+def _deep_bvh(path, depth):
+    lines = ["HIERARCHY", "ROOT Hips", "{", "OFFSET 0 0 0",
+             "CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation"]
+    for i in range(depth):
+        lines += [f"JOINT j{i}", "{", "OFFSET 0 1 0", "CHANNELS 3 Zrotation Xrotation Yrotation"]
+    lines += ["End Site", "{", "OFFSET 0 1 0", "}"] + ["}"] * (depth + 1)
+    lines += ["MOTION", "Frames: 2", "Frame Time: 0.0333"] + [" ".join(["0"] * (6 + 3 * depth))] * 2
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_a_3000_deep_bvh_chain_is_read_not_a_crash(tmp_path, cli):
+    from usdsprite.formats.bvh import read_bvh
+    _deep_bvh(tmp_path / "deep.bvh", 3000)
+    motion = read_bvh(tmp_path / "deep.bvh")
+    assert len(motion.names) == 3002 and motion.positions[0, 3000, 1] == pytest.approx(3000)
+    code, _, err = cli("import", "bvh", tmp_path / "deep.bvh", "-o", tmp_path / "x.usda")
+    assert code == errors.EXIT_INPUT and "unknown rig" in err and "Recursion" not in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_100k_deep_json_is_an_input_error(tmp_path, cli):
+    folder = tmp_path / "op"
+    folder.mkdir()
+    (folder / "clip_000000000000_keypoints.json").write_text("[" * 100_000 + "]" * 100_000)
+    code, _, err = cli("import", "keypoints", folder, "--format", "openpose", "-o", tmp_path / "a.usda")
+    assert code == errors.EXIT_INPUT and "nests too deeply" in err, err
+    jmap = tmp_path / "map.json"
+    jmap.write_text('{"a":' * 100_000 + "1" + "}" * 100_000)
+    code, _, err = cli("import", "bvh", SAMPLES / "mocap" / "131_03.bvh", "--joint-map", jmap,
+                       "-o", tmp_path / "b.usda")
+    assert code == errors.EXIT_INPUT and "not valid JSON" in err, err
+
+
+def test_frame_numbers_past_what_usd_and_exr_hold(tmp_path, cli):
+    code, _, err = cli("import", "bvh", SAMPLES / "mocap" / "131_03.bvh", "--first-frame",
+                       "1000000000000", "-o", tmp_path / "x.usda")
+    assert code == errors.EXIT_INPUT and "out of range" in err and "2,147,483,647" in err, err
+    assert not (tmp_path / "x.usda").exists()
+    # a stage with such time codes (written by another tool) is refused where it is read
+    assert cli("import", "bvh", SAMPLES / "mocap" / "131_03.bvh", "-o", tmp_path / "t.usda")[0] == 0
+    text = (tmp_path / "t.usda").read_text()
+    (tmp_path / "far.usda").write_text(re.sub(r"(?m)^(\s*)(\d+): ", lambda m: f"{m.group(1)}{int(m.group(2)) + 10**12}: ", text))
+    code, _, err = cli("match", "--source", tmp_path / "t.usda", "--target", tmp_path / "far.usda",
+                       "-o", tmp_path / "r.usda")
+    assert code == errors.EXIT_INPUT and "out of range" in err, err
+    assert len(err.strip().splitlines()) == 1
+
+
+def _full_disk():
+    """In the child: writes past 64 kB fail (EFBIG), as on a full disk."""
+    import resource
+    import signal
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (64_000, 64_000))
+
+
+@pytest.mark.parametrize("what", ["import", "match", "match --json"])
+def test_a_full_disk_during_import_or_match_is_exit_4_and_keeps_the_old_file(tmp_path, cli, what):
+    import subprocess
+    import sys
+    from pathlib import Path
+    exe = str(Path(sys.executable).parent / "usdsprite")
+    hop = SAMPLES / "mocap" / "131_03.bvh"
+    assert cli("import", "bvh", hop, "-o", tmp_path / "src.usda")[0] == 0
+    assert cli("import", "bvh", SAMPLES / "mocap" / "131_01.bvh", "-o", tmp_path / "tgt.usda", "--fps", "24")[0] == 0
+    out = tmp_path / "out.usda"
+    out.write_text("#usda 1.0\n(doc = \"the user's good file\")\n")
+    if what == "import":
+        argv = ["import", "bvh", str(SAMPLES / "mocap" / "01_01.bvh"), "-o", str(out)]
+    else:
+        argv = ["match", "--source", str(tmp_path / "src.usda"), "--target", str(tmp_path / "tgt.usda"),
+                "-o", str(out)] + (["--json", str(tmp_path / "out.json")] if "json" in what else [])
+    run = subprocess.run([exe, *argv], preexec_fn=_full_disk, capture_output=True, text=True, timeout=300)
+    assert run.returncode == errors.EXIT_OUTPUT, run.stderr
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1 and "File too large" in lines[0] and "Ar" not in lines[0], run.stderr
+    assert f"{tmp_path}/out." in lines[0]  # the user's file named, not a temporary
+    assert "the user's good file" in out.read_text()
+    assert not list(tmp_path.glob(".out.*"))

@@ -163,3 +163,49 @@ def test_match_checks_every_output_first_and_writes_both_or_neither(cli, stages)
     code, _, err = cli("match", "--source", stages / "src.usda", "--target", stages / "tgt.usda",
                        "-o", stages / "nodir" / "remap.usda")
     assert code == 4 and "does not exist" in err
+
+
+def _edited(stages, tmp_path, edit):
+    """A copy of the match's remap beside the sources, with ``edit(root)`` applied."""
+    import shutil
+    from pxr import Sdf, Vt
+    from usdsprite.formats.remap import ATTRS
+    out = stages / f"edited_{tmp_path.name}.usda"
+    shutil.copy(stages / "remap.usda", out)
+    stage = Usd.Stage.Open(str(out))
+    edit(stage.GetDefaultPrim(), ATTRS, Vt, Sdf)
+    stage.GetRootLayer().Save()
+    return out
+
+
+def _set(name, values, kind="IntArray"):
+    def edit(root, attrs, vt, sdf):
+        root.GetAttribute(attrs[name]).Set(getattr(vt, kind)(values))
+    return edit
+
+
+def test_check_reports_a_hand_edited_remap(cli, stages, tmp_path):
+    code, _, err = _match(cli, stages)
+    assert code == 0, err
+    remap = read_remap_stage(stages / "remap.usda")
+    n = len(remap.source_frames)
+    picks = remap.source_frames.tolist()
+    cost = remap.cost.tolist()
+    cases = {
+        "out of the footage": (_set("source_frames", [-4] + picks[1:-1] + [99999]),
+                               "2 frames are not in the source"),
+        "different lengths": (_set("source_frames", picks[:-3]), "remap arrays disagree"),
+        "NaN costs": (_set("cost", [float("nan")] + cost[1:], "FloatArray"), "costs are NaN"),
+        "a source outside the project": (
+            lambda root, attrs, vt, sdf: root.GetAttribute(attrs["source"]).Set(
+                sdf.AssetPath(str(stages / "src.usda"))), "points outside the project"),
+        "picks that disagree with the animation": (
+            _set("source_frames", picks[::-1]), "disagrees with sprite:remap:sourceFrames"),
+    }
+    for what, (edit, message) in cases.items():
+        path = _edited(stages, tmp_path / what.replace(" ", "_"), edit)
+        problems = check_file(path)
+        assert any(message in p for p in problems), (what, problems)
+        code, out, err = cli("check", path)
+        assert code == errors.EXIT_CHECK and message in out + err, (what, out, err)
+    assert n > 3 and check_file(stages / "remap.usda") == []

@@ -406,3 +406,81 @@ def test_mixed_sequences_png_outputs_and_multipart_without_matte_are_refused(tmp
     assert code == errors.EXIT_OUTPUT and "must end in .exr" in err and not (d / "p").exists()
     code, _, err = cli("render", d / "remap.usda", "-o", d / "mp" / "s.####.exr", "--multipart")
     assert code == errors.EXIT_INPUT and "--multipart needs a matte" in err and not (d / "mp").exists()
+
+
+def test_a_planted_link_is_not_written_through(shot, cli):
+    """A frame name in the output folder that links elsewhere (another show's file) is refused
+    before anything is written; links inside the folder's tree, or --follow-links, go."""
+    d, _ = shot
+    out = d / "shared"
+    out.mkdir()
+    victim = d / "precious.txt"
+    victim.write_text("another show's file")
+    (out / "s.1003.exr").symlink_to(victim)
+    code, _, err = cli("render", d / "remap.usda", "-o", out / "s.####.exr", "--compression", "zip")
+    assert code == errors.EXIT_OUTPUT and "symbolic link" in err and "--follow-links" in err, err
+    assert len(err.strip().splitlines()) == 1
+    assert victim.read_text() == "another show's file" and not list(out.glob("s.1001.exr"))
+    # a link that stays inside the output's tree is written through
+    (out / "s.1003.exr").unlink()
+    (out / "real").mkdir()
+    (out / "s.1003.exr").symlink_to(out / "real" / "f3.exr")
+    assert cli("render", d / "remap.usda", "-o", out / "s.####.exr", "--compression", "zip")[0] == 0
+    assert (out / "s.1003.exr").is_symlink() and _exr(out / "real" / "f3.exr")
+    # and --follow-links writes through any
+    (out / "s.1004.exr").unlink()
+    elsewhere = d / "elsewhere.exr"
+    (out / "s.1004.exr").symlink_to(elsewhere)
+    assert cli("render", d / "remap.usda", "-o", out / "s.####.exr", "--compression", "zip",
+               "--follow-links")[0] == 0
+    assert elsewhere.stat().st_size > 1000
+
+
+HOLD_LOCK = """
+import sys
+from pathlib import Path
+from usdsprite.formats.files import sequence_lock
+from usdsprite.formats.footage import open_footage
+from usdsprite.formats.remap import read_remap_stage, source_footage
+from usdsprite.render import RenderSettings, effective_settings, sequence_record
+remap_path, folder = sys.argv[1:3]
+footage = source_footage(read_remap_stage(remap_path))
+foot = open_footage(footage.path, footage.frame_range[0], footage.fps)
+effective = effective_settings(RenderSettings(compression="piz"), foot, footage.color_space or None)
+with sequence_lock(Path(folder), "s.####.exr", sequence_record(remap_path, footage.path, effective)):
+    print("held", flush=True)
+    sys.stdin.read()
+"""
+
+
+def test_a_second_writer_with_other_settings_is_refused(shot, cli):
+    """While one render writes a sequence (here: a process holding its lock with piz), a render
+    with other settings fails with one line naming the difference, a render with the same
+    settings shares the sequence, and once the first is gone anyone may write."""
+    import subprocess
+    import sys
+    d, _ = shot
+    out = d / "seq"
+    assert cli("render", d / "remap.usda", "-o", out / "s.####.exr", "--compression", "piz",
+               "--frames", "1001-1003")[0] == 0
+    assert not list(out.glob(".*"))  # the last writer out removes the lock
+    holder = subprocess.Popen([sys.executable, "-c", HOLD_LOCK, str(d / "remap.usda"), str(out.resolve())],
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        before = sorted(p.name for p in out.glob("s.*.exr"))
+        code, _, err = cli("render", d / "remap.usda", "-o", out / "s.####.exr", "--compression", "zip")
+        assert code == errors.EXIT_OUTPUT, err
+        assert "another render is writing s.####.exr" in err and "piz" in err and "zip" in err, err
+        assert len(err.strip().splitlines()) == 1
+        assert sorted(p.name for p in out.glob("s.*.exr")) == before
+        # the same settings: another chunk of the same render, side by side
+        code, text, err = cli("render", d / "remap.usda", "-o", out / "s.####.exr", "--compression",
+                              "piz", "--frames", "1004-1006")
+        assert code == 0 and "wrote 3 frames" in text, err
+    finally:
+        holder.stdin.close()
+        holder.wait(30)
+        holder.stdout.close()
+    code, _, err = cli("render", d / "remap.usda", "-o", out / "s.####.exr", "--compression", "zip")
+    assert code == 0, err

@@ -232,7 +232,11 @@ def cmd_match(args) -> None:
     if args.json:  # both or neither: the JSON is renamed into place only once the stage is
         from usdsprite.formats.files import atomic_output
         with atomic_output(args.json) as tmp:
-            write_remap_json(result, tmp)
+            try:
+                write_remap_json(result, tmp)
+            except errors.OutputError as exc:
+                exc.path = str(args.json)  # the user's name, not the temporary's
+                raise
             write_remap_stage(result, args.source, args.target, args.output, command=args.command_line)
     else:
         write_remap_stage(result, args.source, args.target, args.output, command=args.command_line)
@@ -331,7 +335,8 @@ def cmd_annotate(args) -> None:
     app = Annotator(args.footage, args.output, args.first_frame, args.fps)
     server = serve(app, args.port)
     host, port = server.server_address[:2]
-    print(f"annotating {args.footage} ({len(app.footage.frames)} frames): open http://{host}:{port}/ "
+    print(f"annotating {args.footage} ({len(app.footage.frames)} frames): open "
+          f"http://{host}:{port}/?token={app.token} "
           f"- saves to {args.output}/, then: usdsprite track {args.footage} --annotations {args.output} "
           "-o SOURCE.usda (Ctrl-C stops)", flush=True)
     try:
@@ -345,6 +350,7 @@ def cmd_render(args) -> None:
     settings = RenderSettings(start=args.start, compression=args.compression, half=not args.float,
                               transition=args.transition, transition_frames=args.transition_frames,
                               multipart=args.multipart, reproducible=args.reproducible,
+                              follow_links=args.follow_links,
                               input_colorspace=args.input_colorspace,
                               output_colorspace=args.output_colorspace)
     render(args.remap, args.output, settings, args.frames, say=lambda t: _say(args, t))
@@ -359,7 +365,11 @@ def cmd_report(args) -> None:
 
 def cmd_batch(args) -> int:
     from usdsprite.batch import run_batch, table
-    results = run_batch(args.manifest, args.scheduler, say=lambda t: _say(args, t))
+    tls = {k: getattr(args, k) for k in ("tls_ca_file", "tls_cert", "tls_key") if getattr(args, k)}
+    if tls and not args.scheduler:
+        raise errors.UsageError("--tls-ca-file, --tls-cert and --tls-key are for --scheduler "
+                                "(the local cluster makes its own TLS credentials)")
+    results = run_batch(args.manifest, args.scheduler, say=lambda t: _say(args, t), tls=tls)
     print(table(results))
     return errors.EXIT_OK if all(r.status == "done" for r in results) else errors.EXIT_BATCH
 
@@ -497,6 +507,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reproducible", action="store_true",
                    help="the same bytes every run (DateTime from $SOURCE_DATE_EPOCH, else 1970-01-01), "
                         "so a farm can checksum the frames")
+    p.add_argument("--follow-links", action="store_true",
+                   help="write through output frames that are symbolic links out of the output "
+                        "folder (default: refused)")
     p.add_argument("--output-colorspace", metavar="NAME", default="lin_rec709_scene",
                    help="what the EXRs' pixels are (an OCIO name; default lin_rec709_scene, e.g. ACEScg)")
     p.add_argument("--multipart", action="store_true",
@@ -512,8 +525,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("batch", help="run the shots of a TOML manifest on a Dask cluster")
     p.add_argument("manifest")
-    p.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler (default: a "
-                                                        "local cluster of 2 worker processes)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, e.g. "
+                   "tls://farm:8786 (default: a local cluster of 2 worker processes, TLS with "
+                   "credentials made for the run)")
+    p.add_argument("--tls-ca-file", metavar="PEM", help="with a tls:// --scheduler: the CA the "
+                   "scheduler's certificate is signed by")
+    p.add_argument("--tls-cert", metavar="PEM", help="with a tls:// --scheduler: this client's "
+                   "certificate")
+    p.add_argument("--tls-key", metavar="PEM", help="with a tls:// --scheduler: this client's key")
     p.set_defaults(func=cmd_batch)
 
     p = sub.add_parser("inspect", help="joints, frames, fps, footage and visibility of a stage")

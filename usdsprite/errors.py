@@ -49,6 +49,12 @@ class TopologyError(InputError):
     """A joint hierarchy is not a tree, or two skeletons do not share one."""
 
 
+class UsageError(UsdSpriteError):
+    """The command line itself is wrong (options that do not go together, a bad value)."""
+
+    exit_code = EXIT_USAGE
+
+
 class OutputError(UsdSpriteError):
     """An output location cannot be written."""
 

@@ -32,21 +32,48 @@ class ShotResult:
     outputs: list[str] = field(default_factory=list)
 
 
-def _client(scheduler: str | None):
+def _security(tls: dict | None):
+    """Dask security for a farm's scheduler: TLS files as the scheduler's admin gave them."""
+    from distributed.security import Security
+    if not tls:
+        return None
+    for key, path in tls.items():
+        if path and not Path(path).is_file():
+            from usdsprite.errors import InputError
+            raise InputError(f"--{key.replace('_', '-')}: no such file", path=path)
+    return Security(tls_ca_file=tls.get("tls_ca_file"), tls_client_cert=tls.get("tls_cert"),
+                    tls_client_key=tls.get("tls_key"), require_encryption=True)
+
+
+def _client(scheduler: str | None, tls: dict | None = None):
+    """A client of ``scheduler`` or of a local cluster of its own.
+
+    The local cluster speaks TLS with credentials made for this run only
+    (``security=True``), so another local process cannot hand it work (a plain
+    ``Client("tcp://127.0.0.1:PORT").submit(...)`` would otherwise run code as this
+    user); it serves no dashboard and listens on ports the system picks.
+    """
+    import logging
+
     from distributed import Client, LocalCluster
     if scheduler:
-        return Client(scheduler, timeout="20s"), None
+        return Client(scheduler, timeout="20s", security=_security(tls)), None
+    # the cluster's own start-up chatter (ports, TLS notes) is not the user's business
+    logging.getLogger("distributed").setLevel(logging.ERROR)
     cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address=None)
+                           dashboard_address=None, scheduler_port=0, security=True,
+                           silence_logs=logging.ERROR)
     return Client(cluster), cluster
 
 
-def run_batch(manifest, scheduler: str | None = None, say=print) -> list[ShotResult]:
-    """Run every shot of ``manifest``; return their results (status ``done`` or ``failed``)."""
+def run_batch(manifest, scheduler: str | None = None, say=print,
+              tls: dict | None = None) -> list[ShotResult]:
+    """Run every shot of ``manifest``; return their results (status ``done`` or ``failed``).
+    ``tls``: ``tls_ca_file``, ``tls_cert``, ``tls_key`` paths for a TLS scheduler."""
     from distributed import as_completed
 
     shots = load_manifest(manifest)
-    client, cluster = _client(scheduler)
+    client, cluster = _client(scheduler, tls)
     results = {s.name: ShotResult(s.name) for s in shots}
     outstanding = {s.name: 0 for s in shots}
     try:

@@ -106,8 +106,8 @@ def load_joint_map(path) -> JointMap:
         data = json.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise InputError(f"cannot read joint map: {exc.strerror}", path=path) from exc
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"joint map is not valid JSON: {exc}", path=path) from exc
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
+        raise InputError(f"joint map is not valid JSON: {str(exc)[:100]}", path=path) from None
     return joint_map_from_dict(data, str(path))
 
 

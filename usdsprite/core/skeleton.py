@@ -32,6 +32,7 @@ _HUMAN_PARENTS = (-1, 0, 1, 2, 3, 1, 5, 6, 1, 8, 9, 10, 8, 12, 13)
 #: Largest coordinate magnitude accepted, in pixels. Positions are stored
 #: quantised to 1/256 px; float32 holds those, and differences of two, exactly
 #: up to 2**16.
+MAX_FRAME = 2**31 - 1
 MAX_COORDINATE = 32768.0
 
 
@@ -177,6 +178,10 @@ class SkeletonSequence:
             raise InputError("frame numbers must be finite")
         if frames.size and np.any(frames != np.round(frames)):
             raise InputError("frame numbers must be whole numbers")
+        if frames.size and np.any(np.abs(frames.astype(np.float64)) > MAX_FRAME):
+            f = frames[np.argmax(np.abs(frames.astype(np.float64)))]
+            raise InputError(f"frame number {f:.0f} is out of range: frame numbers must lie within "
+                             f"+-{MAX_FRAME:,} (what USD's integer arrays and EXR headers hold)")
         frames = _as_array("frames", frames, np.int64, frames.shape)
         n_f, n_j = len(frames), self.topology.n_joints
         if n_f == 0:

@@ -61,11 +61,14 @@ class _Tokens:
 
 
 def _parse_joint(tok: _Tokens, name: str, parent: int, joints: list) -> None:
-    index = len(joints)
-    joint = {"name": name, "parent": parent, "offset": None, "channels": []}
-    joints.append(joint)
-    tok.expect("{")
-    while True:
+    """The joint ``name`` and everything under it, into ``joints`` (parents first).
+
+    With a stack of open joints rather than recursion: a chain thousands of joints deep is
+    read like any other (recursion ran out of Python's stack at about a thousand)."""
+    stack = [_open_joint(tok, name, parent, joints)]
+    while stack:
+        index = stack[-1]
+        joint = joints[index]
         word, line = tok.next("OFFSET, CHANNELS, JOINT, End Site or '}'")
         key = word.upper()
         if key == "OFFSET":
@@ -81,21 +84,27 @@ def _parse_joint(tok: _Tokens, name: str, parent: int, joints: list) -> None:
                 joint["channels"].append((ch[1:].lower(), _AXES[ch[0].upper()]))
         elif key == "JOINT":
             child, _ = tok.next("joint name")
-            _parse_joint(tok, child, index, joints)
+            stack.append(_open_joint(tok, child, index, joints))
         elif key == "END":
             tok.expect("Site")
-            end = {"name": f"{name}.end", "parent": index, "offset": None, "channels": []}
+            end = {"name": f"{joint['name']}.end", "parent": index, "offset": None, "channels": []}
             tok.expect("{")
             tok.expect("OFFSET")
             end["offset"] = [tok.number("OFFSET") for _ in range(3)]
             tok.expect("}")
             joints.append(end)
         elif key == "}":
-            break
+            if joint["offset"] is None:
+                raise tok.error(f"joint {joint['name']!r} has no OFFSET")
+            stack.pop()
         else:
-            raise tok.error(f"unexpected {word!r} in joint {name!r}", line)
-    if joint["offset"] is None:
-        raise tok.error(f"joint {name!r} has no OFFSET")
+            raise tok.error(f"unexpected {word!r} in joint {joint['name']!r}", line)
+
+
+def _open_joint(tok: _Tokens, name: str, parent: int, joints: list) -> int:
+    joints.append({"name": name, "parent": parent, "offset": None, "channels": []})
+    tok.expect("{")
+    return len(joints) - 1
 
 
 def _rotation(axis: int, degrees: np.ndarray) -> np.ndarray:

@@ -8,6 +8,7 @@ the ones users type: Nuke's ``frame.####.exr`` (one digit per ``#``), printf's
 
 from __future__ import annotations
 
+import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -71,6 +72,7 @@ def open_footage(path, first_frame: int = 0, fps: float | None = None) -> Footag
     if p.suffix.lower() not in VIDEO_SUFFIXES:
         raise InputError(f"not a video ({', '.join(VIDEO_SUFFIXES)}) nor an image-sequence pattern "
                          "such as frame.####.exr, frame.%04d.png or frame.$F4.jpg", path=path)
+    _refuse_variable_rate(path)
     import cv2
 
     cap = cv2.VideoCapture(path)
@@ -87,6 +89,81 @@ def open_footage(path, first_frame: int = 0, fps: float | None = None) -> Footag
         cap.release()
     return FootageFile(path, list(range(first_frame, first_frame + count)), (w, h), rate, "video",
                        first_frame=first_frame)
+
+
+def _boxes(f, start: int, end: int):
+    """ISO base media (MP4, MOV) boxes between two offsets: (type, payload start, payload end)."""
+    import struct
+    pos = start
+    while pos + 8 <= end:
+        f.seek(pos)
+        size, kind = struct.unpack(">I4s", f.read(8))
+        head = 8
+        if size == 1:
+            size = struct.unpack(">Q", f.read(8))[0]
+            head = 16
+        elif size == 0:
+            size = end - pos
+        if size < head or pos + size > end:
+            return
+        yield kind.decode("latin-1"), pos + head, pos + size
+        pos += size
+
+
+def video_sample_durations(path) -> tuple[list[tuple[int, int]], int] | None:
+    """The video track's ``stts`` table of an MP4 / MOV file: ``[(count, duration), ...]`` in
+    ``timescale`` units, and that timescale; None for other containers or when not found."""
+    import struct
+    try:
+        with open(path, "rb") as f:
+            end = os.fstat(f.fileno()).st_size
+            moov = next((b for b in _boxes(f, 0, end) if b[0] == "moov"), None)
+            for kind, a, b in _boxes(f, moov[1], moov[2]) if moov else ():
+                if kind != "trak":
+                    continue
+                mdia = next((x for x in _boxes(f, a, b) if x[0] == "mdia"), None)
+                if not mdia:
+                    continue
+                parts = {k: (x, y) for k, x, y in _boxes(f, mdia[1], mdia[2])}
+                if "hdlr" not in parts or "mdhd" not in parts or "minf" not in parts:
+                    continue
+                f.seek(parts["hdlr"][0] + 8)
+                if f.read(4) != b"vide":
+                    continue
+                f.seek(parts["mdhd"][0])
+                version = f.read(1)[0]
+                f.seek(parts["mdhd"][0] + (20 if version == 1 else 12))
+                timescale = struct.unpack(">I", f.read(4))[0]
+                minf = {k: (x, y) for k, x, y in _boxes(f, *parts["minf"])}
+                stbl = {k: (x, y) for k, x, y in _boxes(f, *minf["stbl"])} if "stbl" in minf else {}
+                if "stts" not in stbl:
+                    continue
+                f.seek(stbl["stts"][0] + 4)
+                n = struct.unpack(">I", f.read(4))[0]
+                if n > (stbl["stts"][1] - stbl["stts"][0] - 8) // 8:
+                    return None
+                data = f.read(8 * n)
+                return [struct.unpack(">II", data[8 * i:8 * i + 8]) for i in range(n)], timescale
+    except (OSError, struct.error, IndexError, TypeError):
+        return None
+    return None
+
+
+def _refuse_variable_rate(path: str) -> None:
+    """Variable-frame-rate video is refused: tracking numbers frames as they are decoded and
+    rendering seeks by frame number, and with frames of different durations the two need
+    not agree (a patched MP4 showed frames 6 later than their headers said)."""
+    table = video_sample_durations(path)
+    if not table:
+        return
+    entries, timescale = table
+    body = entries[:-1] if len(entries) > 1 and entries[-1][0] == 1 else entries  # a last odd frame
+    durations = sorted({d for c, d in body if c > 0})
+    if len(durations) > 1 and timescale > 0:
+        ms = [1000.0 * d / timescale for d in (durations[0], durations[-1])]
+        raise InputError(f"variable frame rate video: frames last {ms[0]:.1f} to {ms[1]:.1f} ms; "
+                         "convert it to a constant rate first (ffmpeg -i IN -fps_mode cfr -r RATE "
+                         "OUT.mp4) or to an image sequence", path=path)
 
 
 def _open_sequence(pattern: str, fps: float | None) -> FootageFile:

@@ -49,6 +49,8 @@ def read_json(path: Path):
     except json.JSONDecodeError as exc:
         raise InputError(f"not valid JSON: {exc.msg}", path=path,
                          where=f"line {exc.lineno} column {exc.colno}") from None
+    except RecursionError:
+        raise InputError("the JSON nests too deeply to be keypoints", path=path) from None
 
 
 def _finite_keypoints(values, path: Path, what: str) -> np.ndarray:

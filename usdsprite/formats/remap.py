@@ -73,8 +73,7 @@ def write_remap_stage(result, source_path, target_path, out_path, command: str =
         tmp.unlink()
         stage = Usd.Stage.CreateNew(str(tmp))
         _author_remap(stage, result, source_path, target_path, out_path.parent, command)
-        if not stage.GetRootLayer().Save():
-            raise OutputError("USD could not write the layer", path=out_path)
+        fmt.save_layer(stage.GetRootLayer().Save, out_path)
     return out_path
 
 

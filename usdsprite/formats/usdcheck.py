@@ -141,10 +141,80 @@ def sprite_problems(stage: Usd.Stage) -> list[str]:
     return problems
 
 
+def remap_problems(stage: Usd.Stage, path) -> list[str]:
+    """A remap stage's own data, as a hand edit can leave it: the arrays, the source it names,
+    and the retimed animation against the remap attribute (what render and a DCC each read)."""
+    from usdsprite.formats.remap import ATTRS
+    root = stage.GetDefaultPrim()
+    where = f"<{root.GetPath()}>"
+    values = {}
+    for key in ("target_frames", "source_frames", "cost"):
+        attr = root.GetAttribute(ATTRS[key])
+        value = attr.Get() if attr else None
+        if value is None:
+            return [f"{where}.{ATTRS[key]} is missing"]
+        values[key] = np.array(value, dtype=np.float64)
+    tf, sf, cost = values["target_frames"], values["source_frames"], values["cost"]
+    problems = []
+    if not len(tf) == len(sf) == len(cost):
+        return [f"{where}: remap arrays disagree: {len(tf)} target frames, {len(sf)} source "
+                f"frames, {len(cost)} costs"]
+    if not len(tf):
+        return [f"{where}: the remap is empty"]
+    if (np.diff(tf) <= 0).any():
+        problems.append(f"{where}.{ATTRS['target_frames']} is not increasing")
+    bad = np.flatnonzero(~np.isfinite(cost) | (cost < 0))
+    if len(bad):
+        problems.append(f"{where}.{ATTRS['cost']}: {len(bad)} costs are NaN, infinite or negative "
+                        f"(first at target frame {int(tf[bad[0]])})")
+    src_attr = root.GetAttribute(ATTRS["source"])
+    asset = src_attr.Get() if src_attr else None
+    if not asset or not asset.path:
+        return problems + [f"{where}.{ATTRS['source']} is missing"]
+    here = Path(path).resolve().parent
+    source = Path(asset.resolvedPath) if asset.resolvedPath else (here / asset.path)
+    project = here.parent
+    if Path(asset.path).is_absolute() or not source.resolve().is_relative_to(project):
+        problems.append(f"{where}.{ATTRS['source']} {asset.path!r} points outside the project "
+                        f"({project}): a moved or shared folder will not find it")
+    if not source.exists():
+        return problems + [f"{where}.{ATTRS['source']}: {asset.path} does not exist"]
+    try:
+        seq, _ = fmt.read_skeleton_stage(source)
+    except UsdSpriteError as exc:
+        return problems + [f"{where}.{ATTRS['source']}: {exc}"]
+    known = set(seq.frames.tolist())
+    outside = [int(f) for f in sf if f != int(f) or int(f) not in known]
+    if outside:
+        problems.append(f"{where}.{ATTRS['source_frames']}: {len(outside)} frames are not in the "
+                        f"source ({int(seq.frames[0])}-{int(seq.frames[-1])}), e.g. "
+                        f"{', '.join(str(f) for f in sorted(set(outside))[:3])}")
+        return problems
+    # the retimed animation (what a DCC plays) must show the frames the attribute names
+    try:
+        remapped, _ = fmt.read_skeleton_stage(path)
+    except UsdSpriteError as exc:
+        return problems + [f"the retimed animation does not read: {exc}"]
+    at = {int(f): i for i, f in enumerate(remapped.frames)}
+    index = {int(f): i for i, f in enumerate(seq.frames)}
+    wrong = [int(t) for t, r in zip(tf, sf) if int(t) not in at or not np.allclose(
+        np.nan_to_num(remapped.positions[at[int(t)]]), np.nan_to_num(seq.positions[index[int(r)]]),
+        atol=1e-3)]
+    if wrong:
+        problems.append(f"the retimed animation disagrees with {ATTRS['source_frames']} at "
+                        f"{len(wrong)} target frames (first {wrong[0]}): render follows the "
+                        "attribute, a DCC the animation; match again")
+    return problems
+
+
 def check_file(path) -> list[str]:
-    """All problems in a file: USD's validators, then usdsprite's checks."""
+    """All problems in a file: USD's validators, then usdsprite's checks (and a remap's)."""
     stage = fmt.open_stage(path)
-    return usd_validation_problems(stage) + sprite_problems(stage)
+    problems = usd_validation_problems(stage) + sprite_problems(stage)
+    root = stage.GetDefaultPrim()
+    if root and root.HasAPI(fmt.REMAP_API):
+        problems += remap_problems(stage, path)
+    return problems
 
 
 def inspect_file(path) -> dict:

@@ -22,11 +22,12 @@ turns that back into NaN.
 from __future__ import annotations
 
 import math
+import re
 import warnings
 from pathlib import Path
 
 import numpy as np
-from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
+from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt
 
 import usdsprite
 from usdsprite.core.footage import Footage
@@ -222,9 +223,23 @@ def write_skeleton_stage(seq: SkeletonSequence, path, *, footage: Footage | None
     stage.SetDefaultPrim(prim)
     set_stage_metadata(stage, seq.fps, float(seq.frames[0]), float(seq.frames[-1]), provenance)
     with atomic_output(path) as tmp:
-        if not stage.GetRootLayer().Export(str(tmp)):
-                raise OutputError("USD could not write the layer", path=path)
+        save_layer(lambda: stage.GetRootLayer().Export(str(tmp)), path)
     return path
+
+
+def save_layer(write, path) -> None:
+    """Run USD's ``Save``/``Export`` (``write``); its failure (a full disk, a file-size limit)
+    becomes one :class:`OutputError` naming ``path``, not USD's own multi-line text."""
+    try:
+        ok = write()
+    except Tf.ErrorException as exc:
+        text = str(exc)
+        cause = re.search(r"writing file: ([^'\n]*)", text)  # the system's reason, e.g. disk full
+        found = re.findall(r"'([^']*)'", text)
+        reason = cause.group(1) if cause else found[-1] if found else text.splitlines()[0]
+        raise OutputError(f"USD could not write the file: {reason[:200]}", path=path) from None
+    if not ok:
+        raise OutputError("USD could not write the file", path=path)
 
 
 def open_stage(path) -> Usd.Stage:

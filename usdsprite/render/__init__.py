@@ -22,7 +22,7 @@ import OpenImageIO as oiio
 
 import usdsprite
 from usdsprite.errors import InputError, OutputError
-from usdsprite.formats.files import check_writable_dir
+from usdsprite.formats.files import check_writable_dir, sequence_lock
 from usdsprite.formats.footage import frame_path
 from usdsprite.formats import colour
 from usdsprite.render import exr
@@ -46,6 +46,9 @@ class RenderSettings:
     reproducible: bool = field(default=False, metadata={
         "doc": "the same bytes every run: the files' DateTime is $SOURCE_DATE_EPOCH (or 1970-01-01) "
                "instead of now (SOURCE_DATE_EPOCH alone does it too)"})
+    follow_links: bool = field(default=False, metadata={
+        "doc": "write through output frames that are symbolic links to places outside the "
+               "output folder (else refused)"})
     input_colorspace: str | None = field(default=None, metadata={
         "doc": "colour space of the footage (an OCIO name); None: what the source stage records, "
                "else what each file declares (video: sRGB-encoded Rec.709)"})
@@ -93,6 +96,7 @@ def effective_settings(settings: RenderSettings, foot, space: str | None) -> dic
     covers): the compression really used and the colour spaces resolved, so a rerun that
     leaves a default unsaid resumes like one that spells it out."""
     out = asdict(settings)
+    del out["follow_links"]  # where frames may go, not what they hold
     if out["compression"] is None:
         first = foot.files[foot.frames[0]] if foot.kind == "sequence" else ""
         out["compression"] = "source's" if first.lower().endswith(".exr") else "zip"
@@ -329,6 +333,26 @@ def _run_in_order(todo, one, foot, space: str | None) -> int:
     return copied
 
 
+def sequence_record(remap_path, footage_path, effective: dict) -> dict:
+    """What identifies a writer of an output sequence: the remap, the footage and the settings
+    as they act (two writers that differ in any of these must not share a sequence)."""
+    return {"remap": str(Path(remap_path).resolve()), "render": effective,
+            "source": str(Path(footage_path).resolve())}
+
+
+def _check_links(todo, out_dir: Path, follow: bool) -> None:
+    """A frame that is a symbolic link is written through only when the link stays inside the
+    output folder's tree (or with ``follow_links``): a link planted in a shared folder must
+    not turn a render into an overwrite of anything the user can write."""
+    for _, target in todo:
+        if target.is_symlink() and not follow:
+            real = Path(os.path.realpath(target))
+            if not real.is_relative_to(out_dir):
+                raise OutputError(f"{target.name} is a symbolic link to {real}, outside the output "
+                                  "folder: not written through (remove the link, or give "
+                                  "--follow-links)", path=target)
+
+
 def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettings(),
            frames: tuple[int, int] | None = None, say=None) -> dict:
     """Render the remap's EXR sequence (or the output frames in ``frames``, inclusive)."""
@@ -372,6 +396,7 @@ def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettin
             todo.append((p, target))
 
     out_dir = first.resolve().parent
+    _check_links(todo, out_dir, settings.follow_links)
     source_rel = os.path.relpath(Path(footage.path).resolve(), out_dir)
     recorded = json.dumps(effective, sort_keys=True)
     chroma = colour.chromaticities(settings.output_colorspace)
@@ -396,7 +421,9 @@ def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettin
             attrs["DateTime"] = stamp
         return _render_frame(p, target, attrs, src, matte, settings)
 
-    copied = _run_in_order(todo, one, foot, space)
+    with sequence_lock(out_dir, Path(out_pattern).name,
+                       sequence_record(remap_path, footage.path, effective)):
+        copied = _run_in_order(todo, one, foot, space)
     written = len(todo)
     if say:
         say(f"wrote {written} frames ({copied} copied without re-encoding), {skipped} already "

@@ -59,25 +59,31 @@ def read_joints(path, topology=HUMAN15) -> tuple[int | None, np.ndarray]:
         if lost:
             raise InputError(f"joints not detected: {', '.join(lost)}; give them by hand", path=path)
         return frame_number(path), pos
+    return joints_from_doc(doc, topology, path)
+
+
+def joints_from_doc(doc, topology=HUMAN15, path=None) -> tuple[int | None, np.ndarray]:
+    """The frame and ``(J, 2)`` positions of a joints document ``{"frame": N, "joints":
+    {name: [x, y]}}``: every joint of ``topology``, two finite numbers each."""
     if not isinstance(doc, dict) or not isinstance(doc.get("joints"), dict):
         raise InputError('expected {"frame": N, "joints": {"head": [x, y], ...}}', path=path)
     joints = doc["joints"]
     unknown = sorted(set(joints) - set(topology.names))
     if unknown:
-        raise InputError(f"unknown joint {unknown[0]!r}; joints are {', '.join(topology.names)}",
-                         path=path)
+        raise InputError(f"unknown joint {str(unknown[0])[:40]!r}; joints are "
+                         f"{', '.join(topology.names)}", path=path)
     missing = [n for n in topology.names if n not in joints]
     if missing:
         raise InputError(f"joints missing: {', '.join(missing)}", path=path)
     try:
         pos = np.array([[float(v) for v in joints[n]] for n in topology.names])
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise InputError("every joint must be [x, y] in pixels", path=path) from None
     if pos.shape != (topology.n_joints, 2) or not np.isfinite(pos).all():
         raise InputError("every joint must be two finite numbers [x, y]", path=path)
     frame = doc.get("frame")
-    if frame is not None and not isinstance(frame, int):
-        raise InputError(f"'frame' must be a whole number, got {frame!r}", path=path)
+    if frame is not None and (not isinstance(frame, int) or isinstance(frame, bool)):
+        raise InputError(f"'frame' must be a whole number, got {str(frame)[:40]!r}", path=path)
     return frame, pos
 
 

@@ -3,6 +3,8 @@
 const state = { info: null, index: 0, clicks: {}, init: null, keys: [], occluded: [], tracked: null,
                 selected: 0, image: new Image() };
 window.annotator = state;  // for tests and the console
+// the token made when annotate started: it came in this page's address, every request sends it
+const TOKEN = new URLSearchParams(window.location.search).get("token") || "";
 const $ = (id) => document.getElementById(id);
 const canvas = $("view"), ctx = canvas.getContext("2d");
 
@@ -40,7 +42,7 @@ function show(index) {
   $("scrub").value = state.index;
   $("frameNo").textContent = frame();
   state.image.onload = draw;
-  state.image.src = `/api/frame/${frame()}.jpg`;
+  state.image.src = `/api/frame/${frame()}.jpg?token=${encodeURIComponent(TOKEN)}`;
   listJoints();
 }
 
@@ -109,7 +111,8 @@ $("addOcc").onclick = () => {
   state.occluded.push(j ? `${j}:${a}-${b}` : `${a}-${b}`); summary();
 };
 async function post(url, body) {
-  const r = await fetch(url, { method: "POST", headers: { "Content-Type": "application/json" },
+  const r = await fetch(url, { method: "POST", headers: { "Content-Type": "application/json",
+                                                          "X-Usdsprite-Token": TOKEN },
                               body: JSON.stringify(body) });
   const doc = await r.json();
   if (!r.ok) throw new Error(doc.error || r.statusText);
@@ -142,8 +145,9 @@ $("track").onclick = async () => {
 };
 
 (async () => {
-  state.info = await (await fetch("/api/info")).json();
-  const saved = await (await fetch("/api/annotations")).json();
+  const get = (url) => fetch(url, { headers: { "X-Usdsprite-Token": TOKEN } });
+  state.info = await (await get("/api/info")).json();
+  const saved = await (await get("/api/annotations")).json();
   state.init = saved.init; state.keys = saved.keys; state.occluded = saved.occluded;
   canvas.width = state.info.size[0]; canvas.height = state.info.size[1];
   $("scrub").max = state.info.frames.length - 1;
