@@ -211,7 +211,14 @@ def test_the_local_cluster_runs_no_one_elses_code():
     try:
         address = cluster.scheduler_address
         assert address.startswith("tls://127.0.0.1:"), address
-        assert client.scheduler_info()["services"] == {}  # no dashboard
+        http = client.scheduler_info()["services"].get("dashboard")  # Dask's HTTP server, always
+        assert http != 8787  # a free port: a second batch does not collide
+        import urllib.error
+        import urllib.request
+        with urllib.request.urlopen(f"http://127.0.0.1:{http}/health", timeout=5) as r:
+            assert r.read() == b"ok"
+        with pytest.raises(urllib.error.HTTPError):  # no dashboard, no pages of workers
+            urllib.request.urlopen(f"http://127.0.0.1:{http}/status", timeout=5)
         assert client.submit(sum, [1, 2]).result(timeout=30) == 3  # its own client works
         for other in (address.replace("tls://", "tcp://"), address):
             with pytest.raises((OSError, TimeoutError, ValueError, TypeError)):

@@ -138,3 +138,59 @@ def test_a_full_disk_during_import_or_match_is_exit_4_and_keeps_the_old_file(tmp
     assert f"{tmp_path}/out." in lines[0]  # the user's file named, not a temporary
     assert "the user's good file" in out.read_text()
     assert not list(tmp_path.glob(".out.*"))
+
+
+def test_memory_is_checked_before_it_is_spent(tmp_path, cli):
+    """A BVH or a match whose arrays would not fit is refused in one line naming the figure,
+    before the arrays are made (here against --max-memory; by default what is available)."""
+    import resource
+    text = (SAMPLES / "mocap" / "131_03.bvh").read_text()
+    head, _, rest = text.partition("MOTION")
+    lines = rest.strip().splitlines()
+    body = lines[2:]
+    big = tmp_path / "long.bvh"  # 200,000 frames
+    n = 200_000
+    big.write_text(head + "MOTION\nFrames: %d\n%s\n" % (n, lines[1])
+                   + "\n".join(body[i % len(body)] for i in range(n)) + "\n")
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    code, _, err = cli("import", "bvh", big, "-o", tmp_path / "x.usda", "--max-memory", "200M")
+    assert code == errors.EXIT_INPUT and "reading 200,000 BVH frames" in err and "GiB" in err, err
+    assert len(err.strip().splitlines()) == 1 and not (tmp_path / "x.usda").exists()
+    grown = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1024  # MiB
+    assert grown < 400, grown  # the text itself, not the arrays
+    code, _, err = cli("import", "bvh", big, "-o", tmp_path / "x.usda", "--max-memory", "lots")
+    assert code == errors.EXIT_USAGE and "--max-memory" in err
+    # the match: 100,000 x 100,000 would be 9.3 GiB of backpointers
+    from usdsprite.core import memory
+    from usdsprite.match.matcher import memory_estimate
+    assert memory_estimate(100_000, 100_000) > 9 * memory.GIB
+    hop = tmp_path / "hop.usda"
+    assert cli("import", "bvh", SAMPLES / "mocap" / "131_03.bvh", "-o", hop)[0] == 0
+    code, _, err = cli("match", "--source", hop, "--target", hop, "-o", tmp_path / "r.usda",
+                       "--max-memory", "100M")
+    assert code == errors.EXIT_INPUT and "matching" in err and "more than the 0.1 GiB --max-memory" in err, err
+    assert not (tmp_path / "r.usda").exists()
+
+
+def test_a_long_bvh_reads_the_same_through_the_streaming_path(tmp_path):
+    """The frames are read in one pass and the kinematics in blocks: the positions are the
+    ones the whole-file computation gives, and a bad line is still named."""
+    from usdsprite.formats import bvh
+    motion = bvh.read_bvh(SAMPLES / "mocap" / "131_03.bvh")
+    text = (SAMPLES / "mocap" / "131_03.bvh").read_text()
+    joints = []
+    tok = bvh._Tokens(text[:text.index("MOTION")], SAMPLES / "mocap" / "131_03.bvh")
+    tok.expect("HIERARCHY"), tok.next("ROOT")
+    root, _ = tok.next("root name")
+    bvh._parse_joint(tok, root, -1, joints)
+    body = text[text.index("MOTION"):].strip().splitlines()[3:]
+    data = np.array([[float(v) for v in ln.split()] for ln in body if ln.strip()])
+    np.testing.assert_array_equal(bvh._forward_kinematics(joints, data, block=7), bvh._fk_block(joints, data))
+    np.testing.assert_allclose(motion.positions, bvh._fk_block(joints, data), atol=1e-9)
+    lines = text.splitlines()
+    k = next(i for i, ln in enumerate(lines) if ln.startswith("Frame Time")) + 5
+    lines[k] = lines[k] + " 1.0"  # one value too many on a frame line
+    bad = tmp_path / "bad.bvh"
+    bad.write_text("\n".join(lines) + "\n")
+    with pytest.raises(errors.InputError, match=f"line {k + 1}"):
+        bvh.read_bvh(bad)

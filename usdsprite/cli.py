@@ -88,7 +88,8 @@ def _say(args, text: str) -> None:
 def cmd_import_bvh(args) -> None:
     from usdsprite.importers import import_bvh
     seq = import_bvh(args.file, _orbit_camera(args), fps=args.fps, joint_map=_joint_map(args),
-                     first_frame=args.first_frame, frame_range=args.range)
+                     first_frame=args.first_frame, frame_range=args.range,
+                     max_memory=args.max_memory)
     _write(seq, args)
 
 
@@ -225,7 +226,7 @@ def cmd_match(args) -> None:
     source, _ = read_skeleton_stage(args.source)
     target, _ = read_skeleton_stage(args.target)
     try:
-        result = match(source, target, settings)
+        result = match(source, target, settings, max_memory=args.max_memory)
     except errors.MatchError as exc:
         exc.path = exc.path or f"{args.source} -> {args.target}"
         raise
@@ -399,6 +400,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--first-frame", type=int, default=0, help="number of the first output frame")
     p.add_argument("--range", type=_range, metavar="FIRST-LAST",
                    help="BVH frames to use (0-based, inclusive, before resampling)")
+    p.add_argument("--max-memory", metavar="SIZE", help="refuse a file that would need more than "
+                   "this (8G, 512M; default: what the system has available)")
     p.set_defaults(func=cmd_import_bvh)
 
     p = isub.add_parser("keypoints", help="2D detector keypoints (OpenPose folder or COCO JSON)")
@@ -489,6 +492,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--target", required=True, help="target skeleton stage")
     p.add_argument("-o", "--output", required=True, help="remap stage to write (.usda/.usdc)")
     p.add_argument("--json", help="also write the remap as JSON here")
+    p.add_argument("--max-memory", metavar="SIZE", help="refuse a match that would need more "
+                   "than this (8G, 512M; default: what the system has available)")
     _settings_options(p)
     p.set_defaults(func=cmd_match)
 

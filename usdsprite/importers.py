@@ -39,7 +39,8 @@ def _sequence_from_motion(motion: Motion3D, jmap: JointMap | None, frames, proje
 
 def import_bvh(path, camera: OrbitCamera = OrbitCamera(), *, fps: float | None = None,
                joint_map: JointMap | None = None, first_frame: int = 0,
-               frame_range: tuple[int, int] | None = None) -> SkeletonSequence:
+               frame_range: tuple[int, int] | None = None,
+               max_memory: str | None = None) -> SkeletonSequence:
     """A BVH file seen through an orbit camera, as 2D skeletons.
 
     ``frame_range`` picks BVH frames (0-based, inclusive) before resampling
@@ -47,7 +48,7 @@ def import_bvh(path, camera: OrbitCamera = OrbitCamera(), *, fps: float | None =
     """
     from usdsprite.formats.bvh import read_bvh
 
-    motion = read_bvh(path)
+    motion = read_bvh(path, max_memory)
     if frame_range is not None:
         a, b = frame_range
         if not 0 <= a <= b < motion.n_frames:

@@ -51,7 +51,7 @@ def _client(scheduler: str | None, tls: dict | None = None):
     The local cluster speaks TLS with credentials made for this run only
     (``security=True``), so another local process cannot hand it work (a plain
     ``Client("tcp://127.0.0.1:PORT").submit(...)`` would otherwise run code as this
-    user); it serves no dashboard and listens on ports the system picks.
+    user); it serves no dashboard and listens on 127.0.0.1 ports the system picks.
     """
     import logging
 
@@ -60,9 +60,15 @@ def _client(scheduler: str | None, tls: dict | None = None):
         return Client(scheduler, timeout="20s", security=_security(tls)), None
     # the cluster's own start-up chatter (ports, TLS notes) is not the user's business
     logging.getLogger("distributed").setLevel(logging.ERROR)
-    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address=None, scheduler_port=0, security=True,
-                           silence_logs=logging.ERROR)
+    # Dask always runs an HTTP server beside the scheduler (dashboard_address=None means its
+    # default port 8787, where a second batch then warns): here on a free local port, with
+    # no dashboard and only the health route
+    import dask
+    with dask.config.set({"distributed.scheduler.http.routes": ["distributed.http.health"]}):
+        cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                               host="127.0.0.1", dashboard_address="127.0.0.1:0",
+                               scheduler_kwargs={"dashboard": False}, scheduler_port=0,
+                               security=True, silence_logs=logging.ERROR)
     return Client(cluster), cluster
 
 

@@ -17,10 +17,12 @@ OFFSET component; End Sites become extra joints named ``<parent>.end``.
 from __future__ import annotations
 
 import re
+import warnings
 from pathlib import Path
 
 import numpy as np
 
+from usdsprite.core import memory
 from usdsprite.core.motion3d import Motion3D, snap_rate
 from usdsprite.errors import InputError
 
@@ -120,8 +122,15 @@ def _rotation(axis: int, degrees: np.ndarray) -> np.ndarray:
     return m
 
 
-def read_bvh(path) -> Motion3D:
-    """Read a BVH file into world-space joint positions (Y up, the BVH convention)."""
+def memory_estimate(frames: int, channels: int, joints: int) -> int:
+    """Bytes reading a BVH allocates: the channels, the positions, and their copies on the
+    way to 2D skeletons (resampling, projection), float64."""
+    return 8 * frames * (channels + 3 * 3 * joints)
+
+
+def read_bvh(path, max_memory: str | None = None) -> Motion3D:
+    """Read a BVH file into world-space joint positions (Y up, the BVH convention); refuse
+    one whose frames would need more memory than ``max_memory`` (default: what is available)."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8", errors="replace")
@@ -130,7 +139,7 @@ def read_bvh(path) -> Motion3D:
     found = re.search(r"^[ \t]*MOTION[ \t]*\r?$", text, re.MULTILINE)
     if not found:
         raise InputError("no MOTION section (not a BVH file, or truncated)", path=path)
-    head, motion = text[:found.start()], text[found.end():]
+    head = text[:found.start()]
     tok = _Tokens(head, path)
     tok.expect("HIERARCHY")
     word, line = tok.next("ROOT")
@@ -143,7 +152,8 @@ def read_bvh(path) -> Motion3D:
         raise tok.error("only one ROOT hierarchy is supported")
 
     header_lines = head.count("\n") + 1  # the MOTION line
-    lines = motion.split("\n")[1:]
+    # the lines after MOTION up to 'Frame Time:' (the frames after them are not split up)
+    lines = text[found.end():found.end() + 4096].split("\n")[1:7]
     frames = frame_time = None
     body_start = None
     for k, ln in enumerate(lines[:6]):
@@ -173,25 +183,35 @@ def read_bvh(path) -> Motion3D:
 
     n_ch = sum(len(j["channels"]) for j in joints)
     first_line = header_lines + body_start + 1
-    body = [ln for ln in lines[body_start:] if ln.strip()]
-    if len(body) < frames:
-        raise InputError(f"{frames} frames declared, {len(body)} found (truncated?)", path=path,
-                         where=f"line {first_line + len(body)}")
-    try:
-        values = np.array(" ".join(body[:frames]).split(), dtype=np.float64)
-    except ValueError:
+    memory.require(memory_estimate(frames, n_ch, len(joints)) + len(text),
+                   f"reading {frames:,} BVH frames of {len(joints)} joints",
+                   "import part of it (--range FIRST-LAST), or give more memory (--max-memory)",
+                   max_memory, path=path)
+    # the numbers straight from the text, one C pass, no list of lines or of words
+    offset = found.end() + 1 + sum(len(ln) + 1 for ln in lines[:body_start])  # the first frame
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # older numpy: "not read to its end"
+        try:
+            values = np.fromstring(text[offset:], dtype=np.float64, sep=" ")
+        except ValueError:  # not numeric somewhere: the line-by-line pass below says where
+            values = np.empty(0)
+    if values.size != frames * n_ch:  # short, not numeric, or lines of other lengths: say where
+        body = [ln for ln in text[offset:].split("\n") if ln.strip()]
+        if len(body) < frames:
+            raise InputError(f"{frames} frames declared, {len(body)} found (truncated?)", path=path,
+                             where=f"line {first_line + len(body)}")
         for k, ln in enumerate(body[:frames]):
             try:
-                np.array(ln.split(), dtype=np.float64)
+                row = np.array(ln.split(), dtype=np.float64)
             except ValueError:
                 raise InputError("motion data is not numeric", path=path,
                                  where=f"line {first_line + k}") from None
-        raise
-    if values.size != frames * n_ch:
-        for k, ln in enumerate(body[:frames]):
-            if len(ln.split()) != n_ch:
-                raise InputError(f"{len(ln.split())} values on a frame line, the hierarchy has "
+            if len(row) != n_ch:
+                raise InputError(f"{len(row)} values on a frame line, the hierarchy has "
                                  f"{n_ch} channels", path=path, where=f"line {first_line + k}")
+        if values.size < frames * n_ch:
+            raise InputError("motion data does not read as numbers", path=path)
+        values = values[:frames * n_ch]  # every declared frame is right; more lines follow
     data = values.reshape(frames, n_ch)
     bad = ~np.isfinite(data)
     if bad.any():
@@ -202,7 +222,17 @@ def read_bvh(path) -> Motion3D:
                     _forward_kinematics(joints, data), snap_rate(1.0 / frame_time), "Y")
 
 
-def _forward_kinematics(joints: list[dict], data: np.ndarray) -> np.ndarray:
+def _forward_kinematics(joints: list[dict], data: np.ndarray, block: int = 20000) -> np.ndarray:
+    """World positions, a block of frames at a time (the rotations of every joint for all
+    frames at once would be 72 bytes per joint-frame)."""
+    n_f = data.shape[0]
+    pos = np.zeros((n_f, len(joints), 3))
+    for a in range(0, n_f, block):
+        pos[a:a + block] = _fk_block(joints, data[a:a + block])
+    return pos
+
+
+def _fk_block(joints: list[dict], data: np.ndarray) -> np.ndarray:
     n_f = data.shape[0]
     pos = np.zeros((n_f, len(joints), 3))
     rot = np.zeros((len(joints), n_f, 3, 3))

@@ -20,6 +20,7 @@ from numba import njit, prange
 from threadpoolctl import threadpool_limits
 
 import usdsprite
+from usdsprite.core import memory
 from usdsprite.core.skeleton import SkeletonSequence
 from usdsprite.errors import MatchError
 from usdsprite.match import movements
@@ -197,8 +198,14 @@ def _run_table(path, ids, segments, frames_src, frames_tgt):
     return seg, tr
 
 
+def memory_estimate(n_target: int, n_source: int) -> int:
+    """Bytes a match allocates: one byte of backpointer per target x source frame, two
+    blocks of pose costs, and the features and sequences (about 2 kB a frame)."""
+    return n_target * n_source + 2 * BLOCK_BYTES + 2000 * (n_target + n_source)
+
+
 def match(source: SkeletonSequence, target: SkeletonSequence,
-          settings: MatchSettings = MatchSettings()) -> RemapResult:
+          settings: MatchSettings = MatchSettings(), max_memory: str | None = None) -> RemapResult:
     """Pick a source frame for every target frame (articulated video sprites).
 
     Parameters
@@ -206,12 +213,19 @@ def match(source: SkeletonSequence, target: SkeletonSequence,
     source, target : SkeletonSequence
         On the same topology; positions in pixels of their own images.
     settings : MatchSettings
+    max_memory : str, optional
+        A budget such as ``"8G"`` (default: what the system has available); a match that
+        would need more is refused before anything is allocated.
 
     Returns
     -------
     RemapResult
     """
     _check_inputs(source, target)
+    memory.require(memory_estimate(target.n_frames, source.n_frames),
+                   f"matching {target.n_frames:,} target frames against {source.n_frames:,} source "
+                   "frames", "match the target in parts, or give more memory (--max-memory)",
+                   max_memory)
     # The pose costs come from BLAS and the search from numba's threads: BLAS threads left
     # spinning after a product would take the cores from the search, so BLAS gets its
     # threads only while it multiplies.
