@@ -176,9 +176,51 @@ def test_traceback_on_request(cli, tmp_path):
 
 
 def test_usage_errors_exit_2(cli, tmp_path):
-    with pytest.raises(SystemExit) as info:
-        cli("import", "bvh", BVH, "-o", tmp_path / "o.usda", "--image-size", "wide")
-    assert info.value.code == errors.EXIT_USAGE
+    code, _, err = cli("import", "bvh", BVH, "-o", tmp_path / "o.usda", "--image-size", "wide")
+    assert code == errors.EXIT_USAGE and "--image-size" in err
+
+
+@pytest.mark.parametrize("argv, hint", [
+    (["import", "bvh", "X.bvh", "-o", "o.usda", "--frist-frame", "3"], "did you mean --first-frame?"),
+    (["rendr", "remap.usda"], "did you mean render?"),
+    (["render", "r.usda", "-o", "s.####.exr", "--compresion", "zip"], "did you mean --compression?"),
+])
+def test_a_misspelt_option_or_command_gets_the_closest(cli, argv, hint):
+    code, _, err = cli(*argv)
+    assert code == errors.EXIT_USAGE and hint in err, err
+
+
+@pytest.mark.parametrize("command", [
+    ["import", "bvh"], ["import", "keypoints"], ["import", "usdskel"], ["export", "keypoints"],
+    ["export", "otio"], ["export", "nuke"], ["track"], ["annotate"], ["match"], ["render"],
+    ["report"], ["batch"], ["inspect"], ["check"], ["demo"]])
+def test_every_command_help_shows_defaults_and_ends_with_an_example(cli, command):
+    from usdsprite.cli import EXAMPLES
+    code, out, _ = cli(*command, "--help")
+    assert code == 0
+    flat = " ".join(out.split())
+    assert out.rstrip().endswith(EXAMPLES[" ".join(command)]), out[-300:]
+    if command == ["render"]:
+        assert "first output frame (1001)" in flat
+        assert "default lin_rec709_scene" in flat and "(default: 4)" in flat  # --transition-frames
+    if command == ["annotate"]:  # every option and the footage have help
+        assert "video, or image sequence" in flat and "number of a video's first frame" in flat
+        assert "(default: annotations)" in flat and "(default: 8765)" in flat
+
+
+def test_errors_name_the_next_step(cli, tmp_path):
+    hop = tmp_path / "hop.usda"
+    assert cli("import", "bvh", BVH, "-o", hop)[0] == 0
+    code, _, err = cli("match", "--source", BVH, "--target", hop, "-o", tmp_path / "r.usda")
+    assert code == errors.EXIT_INPUT and "this is a BVH file" in err and "usdsprite import bvh" in err
+    folder = tmp_path / "op"
+    folder.mkdir()
+    (folder / "a_000000000000_keypoints.json").write_text("{}")
+    code, _, err = cli("match", "--source", hop, "--target", folder, "-o", tmp_path / "r.usda")
+    assert code == errors.EXIT_INPUT and "usdsprite import keypoints" in err
+    code, _, err = cli("render", hop, "-o", tmp_path / "o" / "s.####.exr")
+    assert code == errors.EXIT_INPUT and "match it first" in err
+    assert len(err.strip().splitlines()) == 1
 
 
 @pytest.mark.shared

@@ -98,4 +98,5 @@ def test_movie_frames_are_numbered_from_one_in_nuke():
 def test_export_of_a_skeleton_stage_says_to_match_first(demo, cli, tmp_path):
     out, _ = demo
     code, _, err = cli("export", "otio", out / "target.usda", "-o", tmp_path / "x.otio")
-    assert code == 3 and "SpriteRemapAPI" in err and not (tmp_path / "x.otio").exists()
+    assert code == 3 and "this is a skeleton stage, not a remap: match it first" in err
+    assert not (tmp_path / "x.otio").exists()

@@ -194,8 +194,7 @@ def test_bad_model_and_box_are_one_line(tmp_path, cli):
     code, _, err = cli("track", tmp_path / "plates" / "plate.####.png", "-o", out)
     assert code == 3 and "the person detector finds nobody on the first frame" in err
     assert not out.exists()
-    with pytest.raises(SystemExit) as exc:
-        cli("track", tmp_path / "plates" / "plate.####.png", "-o", out, "--model", "blazepose-tiny")
-    assert exc.value.code == 2 and not out.exists()
+    code, _, err = cli("track", tmp_path / "plates" / "plate.####.png", "-o", out, "--model", "blazepose-tiny")
+    assert code == 2 and "did you mean blazepose-" in err and not out.exists()
     code, _, err = cli("track", tmp_path / "plates" / "plate.####.png", "-o", out, "--model", "none")
     assert code == 3 and "--init FILE" in err

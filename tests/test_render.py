@@ -118,14 +118,30 @@ def test_crossfade_blends_across_jumps(shot, cli):
     np.testing.assert_allclose(got, new / 3 + old * 2 / 3, atol=2e-3)
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--compression", "zstd9"], "unknown EXR compression 'zstd9'"),
-    (["--frames", "5000-5010"], "no output frame in 5000-5010"),
+@pytest.mark.parametrize("argv, message, exit_code", [
+    (["--compression", "zstd9"], "unknown EXR compression 'zstd9'", errors.EXIT_INPUT),
+    (["--frames", "5000-5010"], "--frames 5000-5010: no output frame there; the sequence is 1001-1018",
+     errors.EXIT_USAGE),
+    (["--frames", "1001-1010x0"], "the step is 0", errors.EXIT_USAGE),
+    (["--frames", "1001..1010"], "expected frames such as 1001-1100", errors.EXIT_USAGE),
 ])
-def test_bad_render_requests(shot, cli, argv, message):
+def test_bad_render_requests(shot, cli, argv, message, exit_code):
     d, _ = shot
     code, _, err = cli("render", d / "remap.usda", "-o", d / "o" / "s.####.exr", *argv)
-    assert code == errors.EXIT_INPUT and message in err and len(err.strip().splitlines()) == 1
+    assert code == exit_code and message in err and len(err.strip().splitlines()) == 1, err
+    assert not list(d.glob("o/*.exr"))
+
+
+@pytest.mark.parametrize("spec, frames", [
+    ("1001-1005x2", [1001, 1003, 1005]),
+    ("1001,1004,1006-1007", [1001, 1004, 1006, 1007]),
+    ("1016-1100", [1016, 1017, 1018]),  # a farm's last chunk runs past the end
+])
+def test_frames_as_farm_managers_give_them(shot, cli, spec, frames):
+    d, _ = shot
+    code, text, err = cli("render", d / "remap.usda", "-o", d / "f" / "s.####.exr", "--frames", spec)
+    assert code == 0, err
+    assert sorted(int(p.name.split(".")[1]) for p in (d / "f").glob("*.exr")) == frames
 
 
 def test_remap_outside_the_footage(shot, cli):

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import shlex
 import sys
 from pathlib import Path
@@ -34,6 +35,30 @@ def _range(text: str) -> tuple[int, int]:
         return int(a), int(b or a)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected FIRST-LAST such as 0-120, got {text!r}") from None
+
+
+_FRAME_ITEM = re.compile(r"(-?\d+)(?:-(-?\d+)(?:x(\d+))?)?")
+
+
+def frame_list(text: str) -> list[int]:
+    """Frames as farm managers and ``oiiotool --frames`` give them: ``1001-1100``,
+    ``1001-1100x2`` (every second), ``1001,1005,1010-1020``; sorted, each once."""
+    frames: set[int] = set()
+    for item in text.split(","):
+        m = _FRAME_ITEM.fullmatch(item.strip())
+        if not m:
+            raise argparse.ArgumentTypeError(
+                f"expected frames such as 1001-1100, 1001-1100x2 or 1001,1005,1010-1020, got {text!r}")
+        a = int(m.group(1))
+        b = int(m.group(2)) if m.group(2) is not None else a
+        step = int(m.group(3) or 1)
+        if b < a or step < 1:
+            raise argparse.ArgumentTypeError(f"{item.strip()!r}: the last frame comes before the "
+                                             "first, or the step is 0")
+        if (b - a) // step > 10_000_000:
+            raise argparse.ArgumentTypeError(f"{item.strip()!r}: more than 10 million frames")
+        frames.update(range(a, b + 1, step))
+    return sorted(frames)
 
 
 def _positive(text: str) -> float:
@@ -95,17 +120,31 @@ def cmd_import_bvh(args) -> None:
 
 def cmd_import_keypoints(args) -> None:
     from usdsprite.importers import import_coco, import_openpose
+    fps, size = args.fps, args.image_size
+    if args.footage:
+        from usdsprite.formats.footage import open_footage
+        foot = open_footage(args.footage)
+        size = size or foot.size
+        if fps is None and foot.kind == "video":  # an image sequence has no rate of its own
+            fps = foot.fps
+            _say(args, f"frame rate {fps:g} fps from {args.footage}")
+    assumed = fps is None
+    if assumed:
+        fps = 30.0
     if args.format == "openpose":
         if args.video:
-            raise errors.InputError("--video applies to --format coco only")
-        seq = import_openpose(args.path, fps=args.fps, image_size=args.image_size, person=args.person)
+            raise errors.UsageError("--video applies to --format coco only")
+        seq = import_openpose(args.path, fps=fps, image_size=size, person=args.person)
     else:
-        seq = import_coco(args.path, fps=args.fps, image_size=args.image_size, person=args.person,
+        seq = import_coco(args.path, fps=fps, image_size=size, person=args.person,
                           video=args.video)
     if args.first_frame is not None:
         seq = seq.renumbered(args.first_frame)
     _write(seq, args)
     _say(args, f"  {seq.empty_summary()}")
+    if assumed:
+        _say(args, "  assumed 30 fps (keypoint files carry no rate; most plates are 24 or 23.976): "
+                   "give --fps, or --footage VIDEO to take the video's")
 
 
 def cmd_import_usdskel(args) -> None:
@@ -223,8 +262,12 @@ def cmd_match(args) -> None:
     from usdsprite.match import match
     settings = _settings_from(args)
     _check_outputs(args.output, args.json)  # before a long match, not after
-    source, _ = read_skeleton_stage(args.source)
-    target, _ = read_skeleton_stage(args.target)
+    source, source_footage = read_skeleton_stage(args.source)
+    target, target_footage = read_skeleton_stage(args.target)
+    if source_footage is None and target_footage is not None:
+        print("usdsprite: warning: the source records no footage and the target does: are "
+              "--source and --target swapped? (render assembles the source's footage) "
+              f"[{args.source}]", file=sys.stderr)
     try:
         result = match(source, target, settings, max_memory=args.max_memory)
     except errors.MatchError as exc:
@@ -380,9 +423,93 @@ def cmd_demo(args) -> None:
     run_demo(Path(args.output), say=lambda text: _say(args, text))
 
 
+EXAMPLES = {
+    "import bvh": "usdsprite import bvh mocap/walk.bvh -o walk.usda --fps 24 --view three-quarter",
+    "import keypoints": "usdsprite import keypoints detections/sh020 --format openpose --footage "
+                        "plates/sh020.####.exr --fps 23.976 -o sh020_target.usda",
+    "import usdskel": "usdsprite import usdskel rig_anim.usdc -o target.usda --camera /World/cam",
+    "export keypoints": "usdsprite export keypoints source.usda -o openpose_json/",
+    "export otio": "usdsprite export otio remap.usda -o retime.otio",
+    "export nuke": "usdsprite export nuke remap.usda -o retime.nk --first-frame 1001",
+    "track": "usdsprite track plates/sh010.####.exr -o source.usda --matte mattes/",
+    "annotate": "usdsprite annotate plates/sh010.####.exr -o annotations",
+    "match": "usdsprite match --source source.usda --target target.usda -o remap.usda --json remap.json",
+    "render": "usdsprite render remap.usda -o out/sprite.####.exr --frames 1001-1050",
+    "report": "usdsprite report remap.usda -o report.html --movie preview.mp4",
+    "batch": "usdsprite batch shots.toml --scheduler tls://farm:8786 --tls-ca-file ca.pem "
+             "--tls-cert me.pem --tls-key me.key",
+    "inspect": "usdsprite inspect source.usda",
+    "check": "usdsprite check remap.usda",
+    "demo": "usdsprite demo -o out/demo",
+}
+
+
+EXIT_USAGE_CODE = errors.EXIT_USAGE
+
+
+class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Every option's default in its help (unless it says it already, or there is none)."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        default = action.default
+        if (action.option_strings and "default" not in text and f"({default})" not in text
+                and default not in (None, False, True)
+                and default is not argparse.SUPPRESS and not isinstance(default, (list, tuple))):
+            text += " (default: %(default)s)"
+        return text
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, with the closest option suggested for a misspelt one (as Python 3.14's
+    ``suggest_on_error`` does; this runs on 3.11)."""
+
+    def error(self, message):
+        import difflib
+        words = re.findall(r"(--?[\w-]+)", message.split(":", 1)[-1]) if "unrecognized" in message else []
+        choice = re.search(r"invalid choice: '([^']*)' \(choose from (.*)\)", message)
+        hint = ""
+        if words:
+            known = sorted(_all_options(self._root()))
+            near = difflib.get_close_matches(words[0], known, n=1, cutoff=0.6)
+            hint = f" (did you mean {near[0]}?)" if near else ""
+        elif choice:
+            options = re.findall(r"'?([\w-]+)'?", choice.group(2))
+            near = difflib.get_close_matches(choice.group(1), options, n=1, cutoff=0.5)
+            hint = f" (did you mean {near[0]}?)" if near else ""
+        # one line (the usage block would make it several): what is wrong, and where help is
+        self.exit(EXIT_USAGE_CODE, f"{self.prog}: error: {message}{hint} "
+                                   f"(see {self.prog} --help)\n")
+
+    def _root(self):
+        return getattr(self, "_usdsprite_root", self)
+
+
+def _all_options(parser) -> set[str]:
+    out = set(parser._option_string_actions)
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for child in action.choices.values():
+                out |= _all_options(child)
+    return out
+
+
+def _finish_parsers(parser, path=()) -> None:
+    """Give every command the formatter, its example and a link to the root (suggestions)."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, child in action.choices.items():
+                key = " ".join((*path, name))
+                child.formatter_class = _HelpFormatter
+                child._usdsprite_root = parser._root()
+                if key in EXAMPLES:
+                    child.epilog = f"example:\n  {EXAMPLES[key]}"
+                _finish_parsers(child, (*path, name))
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="usdsprite", description="Articulated video sprites for USD pipelines.")
+    parser = _Parser(prog="usdsprite", description="Articulated video sprites for USD pipelines.",
+                     formatter_class=_HelpFormatter)
     parser.add_argument("--version", action="version", version=f"usdsprite {usdsprite.__version__}")
     parser.add_argument("--traceback", action="store_true", help="show the full traceback on errors")
     parser.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
@@ -408,8 +535,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("path", help="folder of OpenPose *.json files, or a COCO keypoint JSON")
     p.add_argument("--format", choices=("openpose", "coco"), required=True)
     p.add_argument("-o", "--output", required=True)
-    p.add_argument("--fps", type=_positive, default=30.0, help="frame rate of the footage (default 30)")
-    p.add_argument("--image-size", type=_size, metavar="WxH", help="footage size (default: from the file, or the keypoints' extent)")
+    p.add_argument("--fps", type=_positive, help="frame rate of the footage (default: --footage's, "
+                   "else 30, said when assumed)")
+    p.add_argument("--footage", metavar="VIDEO|PATTERN", help="the footage the keypoints were "
+                   "detected on: its frame rate (and size) are used")
+    p.add_argument("--image-size", type=_size, metavar="WxH", help="footage size (default: --footage's, "
+                   "the file's, or the keypoints' extent)")
     p.add_argument("--person", type=int, help="track id, or index in the first frame, of the person to follow")
     p.add_argument("--video", help="COCO files with several videos: which one")
     p.add_argument("--first-frame", type=int, help="renumber frames to start here")
@@ -480,11 +611,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_track)
 
     p = sub.add_parser("annotate", help="a page on 127.0.0.1 to click joints and mark occlusions")
-    p.add_argument("footage")
-    p.add_argument("-o", "--output", default="annotations", help="folder to save in (default annotations)")
+    p.add_argument("footage", help="video, or image sequence such as plates/plate.####.exr")
+    p.add_argument("-o", "--output", default="annotations", help="folder to save in")
     p.add_argument("--port", type=int, default=8765, help="port on 127.0.0.1 (0: any free one)")
-    p.add_argument("--first-frame", type=int, default=0)
-    p.add_argument("--fps", type=_positive)
+    p.add_argument("--first-frame", type=int, default=0, help="number of a video's first frame")
+    p.add_argument("--fps", type=_positive, help="frame rate (default: the video's, 24 for a sequence)")
     p.set_defaults(func=cmd_annotate)
 
     p = sub.add_parser("match", help="pick a source frame for every target frame")
@@ -501,7 +632,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("remap", help="remap stage written by `usdsprite match`")
     p.add_argument("-o", "--output", required=True, help="frame pattern: out/sprite.####.exr, %%04d or $F4")
     p.add_argument("--start", type=int, default=1001, help="number of the first output frame (1001)")
-    p.add_argument("--frames", type=_range, metavar="FIRST-LAST", help="only these output frames (a farm chunk)")
+    p.add_argument("--frames", type=frame_list, metavar="FRAMES",
+                   help="only these output frames (a farm chunk): 1001-1100, 1001-1100x2 (every "
+                        "second) or 1001,1005,1010-1020")
     p.add_argument("--compression", help="EXR compression (default: keep an EXR source's, else zip)")
     p.add_argument("--float", action="store_true", help="32-bit float instead of half when re-encoding")
     p.add_argument("--transition", choices=("cut", "crossfade", "flow"), default="cut",
@@ -552,13 +685,17 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demo", help="run the whole pipeline on the samples shipped with usdsprite")
     p.add_argument("-o", "--output", default="out/demo", help="folder for the outputs (default out/demo)")
     p.set_defaults(func=cmd_demo)
+    _finish_parsers(parser)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse's own exit (2 for a mistake, 0 for --help): returned
+        return exc.code if isinstance(exc.code, int) else errors.EXIT_USAGE
     args.command_line = shlex.join(["usdsprite", *argv])
     try:
         code = args.func(args)

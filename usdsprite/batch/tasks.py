@@ -153,7 +153,7 @@ def render_task(shot: Shot, remap: str, first: int, last: int) -> str:
     """One chunk of the EXR sequence (render itself skips frames already complete)."""
     from usdsprite.render import render
     pattern = str(shot.output / "exr" / "sprite.####.exr")
-    render(remap, pattern, render_settings(shot), (first, last))
+    render(remap, pattern, render_settings(shot), range(first, last + 1))
     return pattern
 
 

@@ -128,3 +128,25 @@ def _differences(theirs: str, mine: dict) -> str:
     keys = sorted(k for k in set(other) | set(mine) if other.get(k) != mine.get(k))
     return "; ".join(f"{k}: {str(other.get(k))[:60]} there, {str(mine.get(k))[:60]} here"
                      for k in keys[:3]) or "the same record"
+
+
+class captured_stderr:
+    """File descriptor 2 into a temporary file for a moment (messages printed from C++, such
+    as USD's multi-line warnings); ``text`` holds them afterwards."""
+
+    def __enter__(self):
+        import sys
+        sys.stderr.flush()
+        self._saved = os.dup(2)
+        self._file = tempfile.TemporaryFile()
+        os.dup2(self._file.fileno(), 2)
+        self.text = ""
+        return self
+
+    def __exit__(self, *exc):
+        os.dup2(self._saved, 2)
+        os.close(self._saved)
+        self._file.seek(0)
+        self.text = self._file.read().decode("utf-8", "replace")
+        self._file.close()
+        return False

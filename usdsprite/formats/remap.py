@@ -152,6 +152,10 @@ def read_remap_stage(path) -> RemapFile:
     root = stage.GetDefaultPrim()
     where = f"<{root.GetPath()}>" if root else None
     if not root or not root.HasAPI(fmt.REMAP_API):
+        if root and root.HasAPI(fmt.SKELETON_API):
+            raise InputError(f"this is a skeleton stage, not a remap: match it first with "
+                             f"`usdsprite match --source SOURCE.usda --target {path.name} -o "
+                             f"remap.usda` (or as the source, with its target)", path=path, where=where)
         raise InputError("not a remap stage: the default prim lacks SpriteRemapAPI", path=path,
                          where=where)
 

@@ -217,6 +217,18 @@ def check_file(path) -> list[str]:
     return problems
 
 
+FLAGGED_CONFIDENCE = 0.1  # what `track` gives a joint-frame it flagged (lost, or flow unsure)
+
+
+def _joint_frames(seq, mask) -> dict:
+    """How many joint-frames ``mask`` holds, and per joint the frame ranges."""
+    from usdsprite.core.skeleton import format_ranges, ranges_of
+    mask = mask & ~seq.missing
+    by_joint = {name: format_ranges(ranges_of(seq.frames[mask[:, j]].tolist()))
+                for j, name in enumerate(seq.topology.names) if mask[:, j].any()}
+    return {"count": int(mask.sum()), "share": round(float(mask.mean()), 4), "by_joint": by_joint}
+
+
 def inspect_file(path) -> dict:
     """What a skeleton stage holds: joints, frames, rate, image, footage, visibility."""
     path = Path(path)
@@ -234,6 +246,9 @@ def inspect_file(path) -> dict:
         "visible_share": {n: round(float(v), 4) for n, v in zip(seq.topology.names, vis)},
         "visible_share_all": round(float(seq.visible.mean()), 4),
         "missing_share_all": round(float(seq.missing.mean()), 4),
+        "flagged": _joint_frames(seq, (seq.confidence <= FLAGGED_CONFIDENCE + 1e-6) & seq.visible),
+        "low_confidence": _joint_frames(seq, (seq.confidence < 0.5) & seq.visible
+                                        & (seq.confidence > FLAGGED_CONFIDENCE + 1e-6)),
         "empty_frames": {"count": int(seq.missing.all(axis=1).sum()),
                          "ranges": [list(r) for r in seq.empty_ranges()],
                          "summary": seq.empty_summary()},
@@ -258,6 +273,14 @@ def format_inspection(info: dict) -> str:
         f"({100 * info['missing_share_all']:.1f}% missing)",
         f"people      {info['empty_frames']['summary']}",
     ]
+    for key, label, what in (("flagged", "flagged", "the tracker flagged (lost, or its "
+                              "forward-backward check failed; confidence 0.1)"),
+                             ("low_confidence", "low conf.", "at confidence below 0.5")):
+        part = info[key]
+        if part["count"]:
+            lines.append(f"{label:<12}{part['count']} joint-frames ({100 * part['share']:.1f}%) {what}")
+            for name, ranges in list(part["by_joint"].items())[:15]:
+                lines.append(f"  {name:<14}{ranges[:100]}")
     ft = info["footage"]
     if ft:
         lines.append(f"footage     {ft['path']} frames {ft['frame_range'][0]}-{ft['frame_range'][1]}, "

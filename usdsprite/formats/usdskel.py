@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 import re
+import sys
 import warnings
 from pathlib import Path
 
@@ -248,15 +249,50 @@ def open_stage(path) -> Usd.Stage:
     path = Path(path)
     if not path.exists():
         raise InputError("file does not exist", path=path)
+    hint = _import_hint(path)
+    if hint:
+        raise InputError(hint, path=path)
     if path.is_dir():
         raise InputError("is a folder, not a USD file", path=path)
+    from usdsprite.formats.files import captured_stderr
     try:
-        stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
+        with captured_stderr() as said:  # USD's warnings come as several lines from C++
+            stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
     except Exception as exc:  # pxr raises Tf.ErrorException with a multi-line text
-        raise InputError(f"not a readable USD file: {_first_line(exc)}", path=path) from exc
+        raise InputError(f"not a readable USD file: {_first_line(exc)}", path=path) from None
     if stage is None:
         raise InputError("not a readable USD file", path=path)
+    missing = re.findall(r"Could not open asset @([^@]*)@", said.text)
+    if missing:
+        raise InputError(f"it references {missing[0]}, which is not there (moved or renamed? put "
+                         "it back beside this file, or make this file again)", path=path)
+    for line in said.text.splitlines():
+        if line.strip():  # anything else USD said: one line, not its block
+            print(f"usdsprite: warning: USD: {line.strip()[:200]} [{path}]", file=sys.stderr)
+            break
     return stage
+
+
+def _import_hint(path: Path) -> str | None:
+    """What to run first when a command that reads stages is given the file it came from."""
+    name = path.name
+    if path.is_dir():
+        if any(path.glob("*_keypoints.json")) or any(path.glob("*.json")):
+            return (f"this is a folder of keypoint files, not a USD stage: import it first with "
+                    f"`usdsprite import keypoints {name} -o {name}.usda`")
+        return None
+    try:
+        with open(path, "rb") as f:
+            head = f.read(64).lstrip()
+    except OSError:
+        return None
+    stem = path.with_suffix(".usda").name
+    if path.suffix.lower() == ".bvh" or head.upper().startswith(b"HIERARCHY"):
+        return f"this is a BVH file, not a USD stage: import it first with `usdsprite import bvh {name} -o {stem}`"
+    if path.suffix.lower() == ".json" or head.startswith((b"{", b"[")):
+        return (f"this is a JSON file, not a USD stage: keypoints are imported first with "
+                f"`usdsprite import keypoints {name} -o {stem}`")
+    return None
 
 
 def _first_line(exc: Exception) -> str:

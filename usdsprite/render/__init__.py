@@ -21,7 +21,7 @@ import numpy as np
 import OpenImageIO as oiio
 
 import usdsprite
-from usdsprite.errors import InputError, OutputError
+from usdsprite.errors import InputError, OutputError, UsageError
 from usdsprite.formats.files import check_writable_dir, sequence_lock
 from usdsprite.formats.footage import frame_path
 from usdsprite.formats import colour
@@ -354,8 +354,9 @@ def _check_links(todo, out_dir: Path, follow: bool) -> None:
 
 
 def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettings(),
-           frames: tuple[int, int] | None = None, say=None) -> dict:
-    """Render the remap's EXR sequence (or the output frames in ``frames``, inclusive)."""
+           frames=None, say=None) -> dict:
+    """Render the remap's EXR sequence, or only the output frame numbers in ``frames`` (any
+    collection of them, e.g. ``range(1001, 1051)`` for a farm chunk)."""
     from usdsprite.formats.footage import open_footage
     from usdsprite.formats.remap import read_remap_stage, source_footage
 
@@ -373,10 +374,12 @@ def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettin
     effective = effective_settings(settings, foot, space)
     steps = plan(remap, foot.frames, settings, effective, source_identity(foot, footage.matte_path or ""))
     if frames is not None:
-        a, b = frames
-        steps = [p for p in steps if a <= p.out_frame <= b]
+        wanted = set(frames)
+        steps = [p for p in steps if p.out_frame in wanted]
         if not steps:
-            raise InputError(f"no output frame in {a}-{b}: the sequence is "
+            from usdsprite.core.skeleton import format_ranges, ranges_of
+            raise UsageError(f"--frames {format_ranges(ranges_of(sorted(wanted)))[:60]}: no output "
+                             f"frame there; the sequence is "
                              f"{settings.start}-{settings.start + len(remap.target_frames) - 1}")
     first = frame_path(out_pattern, steps[0].out_frame)
     try:

@@ -31,6 +31,7 @@ import cv2
 import numpy as np
 
 from usdsprite.errors import InputError
+from usdsprite.formats.files import captured_stderr
 
 MODEL_DIR = Path(__file__).resolve().parent / "models"
 MODELS = ("lite", "full", "heavy")
@@ -71,31 +72,12 @@ def _interpreter(name: str, threads: int):
 
     path = _check_file(name)
     try:
-        with _quiet_stderr():  # LiteRT's own "INFO: Created TensorFlow Lite XNNPACK delegate"
+        with captured_stderr():  # LiteRT's own "INFO: Created TensorFlow Lite XNNPACK delegate"
             it = Interpreter(model_path=str(path), num_threads=threads)
             it.allocate_tensors()
     except (ValueError, RuntimeError) as exc:
         raise InputError(f"LiteRT cannot load the model: {str(exc).splitlines()[0]}", path=path) from None
     return it
-
-
-class _quiet_stderr:
-    """Send file descriptor 2 to /dev/null for a moment (messages printed from C++)."""
-
-    def __enter__(self):
-        import os
-        import sys
-        sys.stderr.flush()
-        self._saved = os.dup(2)
-        null = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(null, 2)
-        os.close(null)
-
-    def __exit__(self, *exc):
-        import os
-        os.dup2(self._saved, 2)
-        os.close(self._saved)
-        return False
 
 
 def model_file(model: str) -> str:
