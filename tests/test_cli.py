@@ -282,3 +282,45 @@ def test_non_tree_topology_in_a_stage(cli, tmp_path, joints, message):
         assert len(err.strip().splitlines()) == 1
     code, _, err = cli("check", bad)
     assert code == errors.EXIT_CHECK and message in err
+
+
+def test_inspect_lists_what_the_tracker_flagged(cli, tmp_path):
+    """`track` writes confidence 0.1 at the joint-frames it flagged; inspect counts them per
+    joint with their frames (it said "visible 100.0 %" before)."""
+    import numpy as np
+    from usdsprite.core.skeleton import HUMAN15, SkeletonSequence
+    from usdsprite.formats.usdskel import write_skeleton_stage
+    n = 40
+    pos = np.random.default_rng(0).uniform(50, 400, (n, 15, 2))
+    conf = np.ones((n, 15), np.float32)
+    wrist = HUMAN15.index("l_wrist")
+    conf[10:16, wrist] = 0.1
+    conf[30, HUMAN15.index("r_knee")] = 0.1
+    conf[20:22, HUMAN15.index("head")] = 0.4
+    seq = SkeletonSequence(HUMAN15, np.arange(1001, 1001 + n), pos, conf, np.ones((n, 15), bool),
+                           24, (640, 480), "track:plates")
+    write_skeleton_stage(seq, tmp_path / "s.usda")
+    code, out, err = cli("inspect", tmp_path / "s.usda")
+    assert code == 0, err
+    flat = " ".join(out.split())
+    assert "flagged 7 joint-frames" in flat and "l_wrist 1011-1016" in flat and "r_knee 1031" in flat
+    assert "low conf. 2 joint-frames" in flat and "head 1021-1022" in flat
+
+
+def test_a_moved_remap_is_one_line_naming_the_missing_source(cli, tmp_path):
+    import shutil
+    src, tgt = tmp_path / "src.usda", tmp_path / "tgt.usda"
+    assert cli("import", "bvh", BVH, "-o", src)[0] == 0
+    assert cli("import", "bvh", BVH, "-o", tgt, "--fps", "24")[0] == 0
+    assert cli("match", "--source", src, "--target", tgt, "-o", tmp_path / "remap.usda")[0] == 0
+    (tmp_path / "elsewhere").mkdir()
+    shutil.move(tmp_path / "remap.usda", tmp_path / "elsewhere" / "remap.usda")
+    for command in (["inspect"], ["render"], ["check"]):
+        argv = [*command, tmp_path / "elsewhere" / "remap.usda"]
+        if command == ["render"]:
+            argv += ["-o", tmp_path / "o" / "s.####.exr"]
+        code, _, err = cli(*argv)
+        assert code == errors.EXIT_INPUT, (command, err)
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and "src.usda, which is not there" in lines[0], (command, err)
+        assert "_ReportErrors" not in err
