@@ -52,15 +52,15 @@ def files(notes):
 def test_the_page_needs_the_launch_token_and_this_host(annotate_server):
     url, _, token = annotate_server
     assert request(url, "GET", f"/?token={token}")[0] == 200
-    assert request(url, "GET", "/")[0] == 403  # no token: the printed address has it
-    assert request(url, "GET", "/?token=guess")[0] == 403
+    assert request(url, "GET", "/")[0] == 400  # no token: the printed address has it
+    assert request(url, "GET", "/?token=guess")[0] == 400
     assert request(url, "GET", f"/api/info?token={token}")[0] == 200
-    assert request(url, "GET", "/api/info")[0] == 403
-    assert request(url, "GET", "/api/frame/1003.jpg")[0] == 403
+    assert request(url, "GET", "/api/info")[0] == 400
+    assert request(url, "GET", "/api/frame/1003.jpg")[0] == 400
     # DNS rebinding: the right address under another name, token and all
     status, body = request(url, "GET", f"/api/info?token={token}", headers={"Host": "evil.example:80"})
-    assert status == 403 and b"footage" not in body
-    assert request(url, "GET", f"/api/info?token={token}", headers={"Host": None})[0] == 403
+    assert status == 400 and b"footage" not in body
+    assert request(url, "GET", f"/api/info?token={token}", headers={"Host": None})[0] == 400
 
 
 def test_hostile_posts_change_nothing(saved, capfd):
@@ -69,14 +69,14 @@ def test_hostile_posts_change_nothing(saved, capfd):
     evil = json.dumps({"init": joints_doc(1001, 5), "keys": [], "occluded": []}).encode()
     attempts = [
         # a cross-origin form post: text/plain, no preflight, no token
-        ({"Content-Type": "text/plain", "Origin": "http://evil.example"}, 403),
+        ({"Content-Type": "text/plain", "Origin": "http://evil.example"}, 400),
         # with the token but from another page
         ({"Content-Type": "application/json", "Origin": "http://evil.example",
-          "X-Usdsprite-Token": token}, 403),
+          "X-Usdsprite-Token": token}, 400),
         # the token, this page, but not JSON
         ({"Content-Type": "text/plain", "X-Usdsprite-Token": token,
           "Origin": f"http://127.0.0.1:{url.rsplit(':', 1)[1]}"}, 400),
-        ({"Content-Type": "application/json", "X-Usdsprite-Token": "wrong"}, 403),
+        ({"Content-Type": "application/json", "X-Usdsprite-Token": "wrong"}, 400),
     ]
     capfd.readouterr()
     for headers, want in attempts:

@@ -275,3 +275,19 @@ def test_a_tls_scheduler_with_the_farms_credentials(tmp_path):
         sched.terminate()
         worker.wait(30)
         sched.wait(30)
+
+
+def test_a_failure_is_told_under_its_step_without_the_workers_traceback(tmp_path):
+    """A broken init fails the source step (not "match failed"), the match is reported as not
+    run, and the worker's own "Compute Failed ... Traceback" block stays off stderr."""
+    manifest = _manifest(tmp_path, "broken")
+    (tmp_path / "bad_init.json").write_text('{"frame": 1, "joints": {"tail": [1, 2]}}')
+    text = manifest.read_text().replace('init = "init.json"', 'init = "bad_init.json"')
+    manifest.write_text(text)
+    run = subprocess.run([str(BIN / "usdsprite"), "batch", str(manifest)], capture_output=True,
+                         text=True, timeout=600)
+    assert run.returncode == errors.EXIT_BATCH, run.stdout + run.stderr
+    assert re.search(r"sh010: source failed: .*unknown joint 'tail'", run.stdout), run.stdout
+    assert "sh010: match not run (source failed)" in run.stdout
+    assert re.search(r"sh010\s+failed\s+.*source: ", run.stdout), run.stdout
+    assert "Compute Failed" not in run.stderr and "Traceback" not in run.stderr, run.stderr

@@ -154,7 +154,7 @@ def test_memory_is_checked_before_it_is_spent(tmp_path, cli):
                    + "\n".join(body[i % len(body)] for i in range(n)) + "\n")
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     code, _, err = cli("import", "bvh", big, "-o", tmp_path / "x.usda", "--max-memory", "200M")
-    assert code == errors.EXIT_INPUT and "reading 200,000 BVH frames" in err and "GiB" in err, err
+    assert code == errors.EXIT_INPUT and "reading 200,000 BVH frames" in err and "200 MiB" in err, err
     assert len(err.strip().splitlines()) == 1 and not (tmp_path / "x.usda").exists()
     grown = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1024  # MiB
     assert grown < 400, grown  # the text itself, not the arrays
@@ -168,7 +168,7 @@ def test_memory_is_checked_before_it_is_spent(tmp_path, cli):
     assert cli("import", "bvh", SAMPLES / "mocap" / "131_03.bvh", "-o", hop)[0] == 0
     code, _, err = cli("match", "--source", hop, "--target", hop, "-o", tmp_path / "r.usda",
                        "--max-memory", "100M")
-    assert code == errors.EXIT_INPUT and "matching" in err and "more than the 0.1 GiB --max-memory" in err, err
+    assert code == errors.EXIT_INPUT and "matching" in err and "more than the 100 MiB --max-memory" in err, err
     assert not (tmp_path / "r.usda").exists()
 
 
@@ -194,3 +194,17 @@ def test_a_long_bvh_reads_the_same_through_the_streaming_path(tmp_path):
     bad.write_text("\n".join(lines) + "\n")
     with pytest.raises(errors.InputError, match=f"line {k + 1}"):
         bvh.read_bvh(bad)
+
+
+def test_a_stage_whose_sublayer_would_not_fit_is_refused_before_opening(tmp_path, cli, monkeypatch):
+    big = tmp_path / "big.usda"
+    big.write_text("#usda 1.0\n" + "".join(f'def Xform "x{i}" {{ double v = {i} }}\n'
+                                           for i in range(40_000)))
+    (tmp_path / "shot.usda").write_text('#usda 1.0\n(\n    subLayers = [@./big.usda@]\n)\n')
+    monkeypatch.setenv("USDSPRITE_MAX_MEMORY", "2M")
+    code, _, err = cli("inspect", tmp_path / "shot.usda")
+    assert code == errors.EXIT_INPUT and "with its sublayers and references" in err, err
+    assert "more than the 2 MiB --max-memory" in err and len(err.strip().splitlines()) == 1
+    monkeypatch.setenv("USDSPRITE_MAX_MEMORY", "1G")
+    code, _, err = cli("inspect", tmp_path / "shot.usda")
+    assert "with its sublayers" not in err  # it opens (and is no skeleton stage)

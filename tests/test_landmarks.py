@@ -197,4 +197,4 @@ def test_bad_model_and_box_are_one_line(tmp_path, cli):
     code, _, err = cli("track", tmp_path / "plates" / "plate.####.png", "-o", out, "--model", "blazepose-tiny")
     assert code == 2 and "did you mean blazepose-" in err and not out.exists()
     code, _, err = cli("track", tmp_path / "plates" / "plate.####.png", "-o", out, "--model", "none")
-    assert code == 3 and "--init FILE" in err
+    assert code == 2 and "--init FILE" in err

@@ -124,6 +124,7 @@ def test_crossfade_blends_across_jumps(shot, cli):
      errors.EXIT_USAGE),
     (["--frames", "1001-1010x0"], "the step is 0", errors.EXIT_USAGE),
     (["--frames", "1001..1010"], "expected frames such as 1001-1100", errors.EXIT_USAGE),
+    (["--threads", "0"], "--threads: expected a whole number of at least 1", errors.EXIT_USAGE),
 ])
 def test_bad_render_requests(shot, cli, argv, message, exit_code):
     d, _ = shot
@@ -139,7 +140,8 @@ def test_bad_render_requests(shot, cli, argv, message, exit_code):
 ])
 def test_frames_as_farm_managers_give_them(shot, cli, spec, frames):
     d, _ = shot
-    code, text, err = cli("render", d / "remap.usda", "-o", d / "f" / "s.####.exr", "--frames", spec)
+    code, text, err = cli("render", d / "remap.usda", "-o", d / "f" / "s.####.exr", "--frames", spec,
+                          "--threads", "1")
     assert code == 0, err
     assert sorted(int(p.name.split(".")[1]) for p in (d / "f").glob("*.exr")) == frames
 
@@ -310,7 +312,7 @@ def test_unwritable_output(shot, cli):
     code, _, err = cli("render", d / "remap.usda", "-o", d / "blocker" / "s.####.exr")
     assert code == errors.EXIT_OUTPUT and "cannot create the output folder" in err
     code, _, err = cli("render", d / "remap.usda", "-o", d / "nopattern.exr")
-    assert code == errors.EXIT_OUTPUT and "frame pattern" in err
+    assert code == errors.EXIT_USAGE and "frame pattern" in err
 
 
 @pytest.mark.shared
@@ -419,7 +421,7 @@ def test_mixed_sequences_png_outputs_and_multipart_without_matte_are_refused(tmp
     code, _, err = cli("render", d / "remap.usda", "-o", d / "m2" / "s.####.exr")
     assert code == errors.EXIT_INPUT and "has 1 channels, the first frame 3" in err
     code, _, err = cli("render", d / "remap.usda", "-o", d / "p" / "s.####.png")
-    assert code == errors.EXIT_OUTPUT and "must end in .exr" in err and not (d / "p").exists()
+    assert code == errors.EXIT_USAGE and "must end in .exr" in err and not (d / "p").exists()
     code, _, err = cli("render", d / "remap.usda", "-o", d / "mp" / "s.####.exr", "--multipart")
     assert code == errors.EXIT_INPUT and "--multipart needs a matte" in err and not (d / "mp").exists()
 

@@ -8,6 +8,7 @@ with ``--traceback``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import re
 import shlex
@@ -61,6 +62,16 @@ def frame_list(text: str) -> list[int]:
     return sorted(frames)
 
 
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number of at least 1, got {text!r}")
+    return value
+
+
 def _positive(text: str) -> float:
     try:
         v = float(text)
@@ -103,6 +114,22 @@ def _write(seq, args, footage=None) -> None:
     write_skeleton_stage(seq, args.output, footage=footage, provenance={"command": args.command_line})
     _say(args, f"wrote {args.output} ({seq.n_frames} frames, {seq.frames[0]}-{seq.frames[-1]}, "
                f"{seq.fps:g} fps)")
+
+
+@contextlib.contextmanager
+def _progress(args, label: str, total: int | None = None):
+    """A progress bar on a terminal (stderr), nothing otherwise: yields ``update(done)`` or None."""
+    if not sys.stderr.isatty() or args.quiet:
+        yield None
+        return
+    from rich.progress import Progress
+    bar = Progress(transient=True)
+    bar.start()
+    task = bar.add_task(label, total=total)
+    try:
+        yield lambda done: bar.update(task, completed=done)
+    finally:
+        bar.stop()
 
 
 def _say(args, text: str) -> None:
@@ -331,22 +358,12 @@ def cmd_track(args) -> None:
         keys += [(None, k) for k in found["keys"]]
         occluded += found["occluded"]
     if not args.init and settings.model == "none":
-        raise errors.InputError("give the joints of one frame (--init FILE or --annotations DIR), "
+        raise errors.UsageError("give the joints of one frame (--init FILE or --annotations DIR), "
                                 "or let the person detector find them: --model blazepose-full")
-    progress = None
-    if sys.stderr.isatty() and not args.quiet:
-        from rich.progress import Progress
-        bar = Progress(transient=True)
-        bar.start()
-        task = bar.add_task("tracking", total=None)
-        progress = lambda done: bar.update(task, completed=done)  # noqa: E731
-    try:
+    with _progress(args, "tracking") as progress:
         result = track_footage(args.footage, args.init, keys, occluded, settings,
                                args.first_frame, args.fps, args.init_frame, progress, args.init_box,
                                args.colorspace)
-    finally:
-        if progress is not None:
-            bar.stop()
     out_dir = Path(args.output).resolve().parent
     footage = dataclasses.replace(result.footage, path=os.path.relpath(Path(args.footage).resolve(), out_dir))
     if args.matte:
@@ -397,7 +414,9 @@ def cmd_render(args) -> None:
                               follow_links=args.follow_links,
                               input_colorspace=args.input_colorspace,
                               output_colorspace=args.output_colorspace)
-    render(args.remap, args.output, settings, args.frames, say=lambda t: _say(args, t))
+    with _progress(args, "rendering") as progress:
+        render(args.remap, args.output, settings, args.frames, say=lambda t: _say(args, t),
+               threads=args.threads, progress=progress)
 
 
 def cmd_report(args) -> None:
@@ -413,7 +432,8 @@ def cmd_batch(args) -> int:
     if tls and not args.scheduler:
         raise errors.UsageError("--tls-ca-file, --tls-cert and --tls-key are for --scheduler "
                                 "(the local cluster makes its own TLS credentials)")
-    results = run_batch(args.manifest, args.scheduler, say=lambda t: _say(args, t), tls=tls)
+    results = run_batch(args.manifest, args.scheduler, say=lambda t: _say(args, t), tls=tls,
+                        worker_logs=args.traceback)
     print(table(results))
     return errors.EXIT_OK if all(r.status == "done" for r in results) else errors.EXIT_BATCH
 
@@ -645,6 +665,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reproducible", action="store_true",
                    help="the same bytes every run (DateTime from $SOURCE_DATE_EPOCH, else 1970-01-01), "
                         "so a farm can checksum the frames")
+    p.add_argument("--threads", type=_count, metavar="N", help="frames written at once (default: "
+                   "one per core)")
     p.add_argument("--follow-links", action="store_true",
                    help="write through output frames that are symbolic links out of the output "
                         "folder (default: refused)")

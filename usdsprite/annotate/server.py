@@ -8,8 +8,7 @@ at launch (in the address ``annotate`` prints, and from there in the page's requ
 ``X-Usdsprite-Token`` header, or ``?token=`` for images), a POST must be
 ``application/json`` of at most 1 MB holding one JSON object, and what is saved is checked
 (every joint two finite numbers, frames in the footage, occlusions that parse) before a file
-is written. A refused request gets one log line and a 4xx answer: 403 for the door, 400 for
-a malformed request.
+is written. A refused request, at the door or malformed, gets one log line and a 400 answer.
 """
 
 from __future__ import annotations
@@ -185,16 +184,16 @@ def make_handler(app: Annotator):
             port = self.server.server_address[1]
             own = {f"127.0.0.1:{port}", f"localhost:{port}"}
             if self.headers.get("Host", "") not in own:
-                raise Refused(HTTPStatus.FORBIDDEN, f"Host {self.headers.get('Host', '')[:60]!r} "
+                raise Refused(HTTPStatus.BAD_REQUEST, f"Host {self.headers.get('Host', '')[:60]!r} "
                               "is not this server (open the address annotate printed)")
             origin = self.headers.get("Origin")
             if origin is not None and origin not in {f"http://{h}" for h in own}:
-                raise Refused(HTTPStatus.FORBIDDEN, f"request from another page ({origin[:60]})")
+                raise Refused(HTTPStatus.BAD_REQUEST, f"request from another page ({origin[:60]})")
             if need_token:
                 query = parse_qs(urlsplit(self.path).query)
                 given = self.headers.get("X-Usdsprite-Token") or (query.get("token") or [""])[0]
                 if not secrets.compare_digest(given.encode(), app.token.encode()):
-                    raise Refused(HTTPStatus.FORBIDDEN, "missing or wrong token (open the "
+                    raise Refused(HTTPStatus.BAD_REQUEST, "missing or wrong token (open the "
                                   "address annotate printed, with its ?token=)")
 
         def do_GET(self):  # noqa: N802

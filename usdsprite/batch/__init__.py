@@ -45,7 +45,7 @@ def _security(tls: dict | None):
                     tls_client_key=tls.get("tls_key"), require_encryption=True)
 
 
-def _client(scheduler: str | None, tls: dict | None = None):
+def _client(scheduler: str | None, tls: dict | None = None, worker_logs: bool = False):
     """A client of ``scheduler`` or of a local cluster of its own.
 
     The local cluster speaks TLS with credentials made for this run only
@@ -58,8 +58,10 @@ def _client(scheduler: str | None, tls: dict | None = None):
     from distributed import Client, LocalCluster
     if scheduler:
         return Client(scheduler, timeout="20s", security=_security(tls)), None
-    # the cluster's own start-up chatter (ports, TLS notes) is not the user's business
-    logging.getLogger("distributed").setLevel(logging.ERROR)
+    # the cluster's own chatter (ports, TLS notes, a worker's "Compute Failed ... Traceback"
+    # for a shot that fails, which the table reports in one line) only with --traceback
+    level = logging.WARNING if worker_logs else logging.CRITICAL
+    logging.getLogger("distributed").setLevel(level)
     # Dask always runs an HTTP server beside the scheduler (dashboard_address=None means its
     # default port 8787, where a second batch then warns): here on a free local port, with
     # no dashboard and only the health route
@@ -68,18 +70,19 @@ def _client(scheduler: str | None, tls: dict | None = None):
         cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                host="127.0.0.1", dashboard_address="127.0.0.1:0",
                                scheduler_kwargs={"dashboard": False}, scheduler_port=0,
-                               security=True, silence_logs=logging.ERROR)
+                               security=True, silence_logs=level)
     return Client(cluster), cluster
 
 
 def run_batch(manifest, scheduler: str | None = None, say=print,
-              tls: dict | None = None) -> list[ShotResult]:
+              tls: dict | None = None, worker_logs: bool = False) -> list[ShotResult]:
     """Run every shot of ``manifest``; return their results (status ``done`` or ``failed``).
-    ``tls``: ``tls_ca_file``, ``tls_cert``, ``tls_key`` paths for a TLS scheduler."""
+    ``tls``: ``tls_ca_file``, ``tls_cert``, ``tls_key`` paths for a TLS scheduler;
+    ``worker_logs``: let the local cluster's workers print their own logs (tracebacks)."""
     from distributed import as_completed
 
     shots = load_manifest(manifest)
-    client, cluster = _client(scheduler, tls)
+    client, cluster = _client(scheduler, tls, worker_logs)
     results = {s.name: ShotResult(s.name) for s in shots}
     outstanding = {s.name: 0 for s in shots}
     try:
@@ -98,6 +101,8 @@ def run_batch(manifest, scheduler: str | None = None, say=print,
         for shot in shots:
             src = client.submit(tasks.source_task, shot, key=f"{ident[shot.name]}-source", pure=False)
             tgt = client.submit(tasks.target_task, shot, key=f"{ident[shot.name]}-target", pure=False)
+            track(src, shot, "source")
+            track(tgt, shot, "target")
             track(client.submit(tasks.match_task, shot, src, tgt, key=f"{ident[shot.name]}-match",
                                 pure=False), shot, "match")
         done = 0
@@ -107,13 +112,19 @@ def run_batch(manifest, scheduler: str | None = None, say=print,
             outstanding[shot.name] -= 1
             done += 1
             if fut.status == "error":
-                if res.status != "failed":
+                if res.status == "failed":  # a step after the one that failed: it never ran
+                    say(f"[{done}/{len(futures)}] {shot.name}: {step} not run ({res.error.split(':')[0]} "
+                        "failed)")
+                else:
                     res.status, res.error = "failed", f"{step}: {_one_line(fut.exception())}"
-                say(f"[{done}/{len(futures)}] {shot.name}: {step} failed: {_one_line(fut.exception())}")
+                    say(f"[{done}/{len(futures)}] {shot.name}: {step} failed: "
+                        f"{_one_line(fut.exception())}")
             else:
                 value = fut.result()
                 say(f"[{done}/{len(futures)}] {shot.name}: {step} done")
-                if step == "match":
+                if step in ("source", "target"):
+                    pass
+                elif step == "match":
                     res.outputs.append(value)
                     parts = [client.submit(tasks.render_task, shot, value, a, b,
                                            key=f"{ident[shot.name]}-render-{a}-{b}", pure=False)

@@ -45,9 +45,14 @@ def limit(max_memory: str | None = None) -> tuple[int, str]:
     return available(), "available"
 
 
+def size_text(n: float) -> str:
+    """``"9.3 GiB"``, ``"200 MiB"``."""
+    return f"{n / GIB:.1f} GiB" if n >= GIB else f"{n / (1 << 20):.0f} MiB"
+
+
 def require(need: int, what: str, advice: str, max_memory: str | None = None, path=None) -> None:
     """Refuse with one line when ``need`` bytes exceed the budget."""
     budget, source = limit(max_memory)
     if need > budget:
-        raise InputError(f"{what} needs about {need / GIB:.1f} GiB, more than the "
-                         f"{budget / GIB:.1f} GiB {source}: {advice}", path=path)
+        raise InputError(f"{what} needs about {size_text(need)}, more than the "
+                         f"{size_text(budget)} {source}: {advice}", path=path)

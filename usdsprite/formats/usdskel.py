@@ -22,6 +22,7 @@ turns that back into NaN.
 from __future__ import annotations
 
 import math
+import os
 import re
 import sys
 import warnings
@@ -254,6 +255,7 @@ def open_stage(path) -> Usd.Stage:
         raise InputError(hint, path=path)
     if path.is_dir():
         raise InputError("is a folder, not a USD file", path=path)
+    _check_stage_memory(path)
     from usdsprite.formats.files import captured_stderr
     try:
         with captured_stderr() as said:  # USD's warnings come as several lines from C++
@@ -271,6 +273,33 @@ def open_stage(path) -> Usd.Stage:
             print(f"usdsprite: warning: USD: {line.strip()[:200]} [{path}]", file=sys.stderr)
             break
     return stage
+
+
+LAYER_EXPANSION = 2.5  # memory per byte of layer on disk (a 3 GB sublayer took 6.4 GB)
+
+
+def _check_stage_memory(path: Path) -> None:
+    """Refuse a stage whose layers (the root's own size, then what it sublayers and references,
+    read from the root layer alone) would not fit in memory once opened."""
+    from usdsprite.core import memory
+    size = path.stat().st_size
+    what = f"opening {path.name}"
+    advice = "give more memory (--max-memory or $USDSPRITE_MAX_MEMORY), or split the layers"
+    memory.require(int(size * LAYER_EXPANSION), what, advice, path=path)
+    try:
+        with warnings.catch_warnings():
+            layer = Sdf.Layer.FindOrOpen(str(path))
+    except Tf.ErrorException:
+        return  # not readable as a layer: opening it says why
+    if layer is None:
+        return
+    for dep in layer.GetCompositionAssetDependencies():
+        try:
+            size += os.path.getsize(layer.ComputeAbsolutePath(dep))
+        except OSError:
+            pass  # a missing layer is reported when the stage opens
+    memory.require(int(size * LAYER_EXPANSION), f"{what} with its sublayers and references "
+                   f"({size / 1e9:.1f} GB on disk)", advice, path=path)
 
 
 def _import_hint(path: Path) -> str | None:

@@ -306,7 +306,8 @@ def _render_frame(p: FramePlan, target: Path, attrs: dict, src: "_Sources", matt
     return False
 
 
-def _run_in_order(todo, one, foot, space: str | None) -> int:
+def _run_in_order(todo, one, foot, space: str | None, threads: int | None = None,
+                  progress=None) -> int:
     """Render ``todo`` on every core (OpenImageIO and OpenCV release the interpreter lock).
 
     Frames are handed out in order and the first failure cancels those not started; every
@@ -316,16 +317,22 @@ def _run_in_order(todo, one, foot, space: str | None) -> int:
     import os
     from concurrent.futures import ThreadPoolExecutor
 
-    workers = max(1, min(os.cpu_count() or 1, len(todo)))
+    workers = max(1, min(threads or os.cpu_count() or 1, len(todo)))
     src = _Sources(foot, space)  # stateless for sequences; a video's reader is used by one thread
-    if workers == 1 or foot.kind != "sequence":
-        return sum(one(item, src) for item in todo)
     copied = 0
+    if workers == 1 or foot.kind != "sequence":
+        for i, item in enumerate(todo):
+            copied += one(item, src)
+            if progress is not None:
+                progress(i + 1)
+        return copied
     with ThreadPoolExecutor(workers) as pool:
         futures = [pool.submit(one, item, src) for item in todo]
         try:
-            for f in futures:
+            for i, f in enumerate(futures):
                 copied += f.result()
+                if progress is not None:
+                    progress(i + 1)
         except BaseException:
             for f in futures:
                 f.cancel()
@@ -354,14 +361,18 @@ def _check_links(todo, out_dir: Path, follow: bool) -> None:
 
 
 def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettings(),
-           frames=None, say=None) -> dict:
+           frames=None, say=None, threads: int | None = None, progress=None) -> dict:
     """Render the remap's EXR sequence, or only the output frame numbers in ``frames`` (any
     collection of them, e.g. ``range(1001, 1051)`` for a farm chunk)."""
     from usdsprite.formats.footage import open_footage
     from usdsprite.formats.remap import read_remap_stage, source_footage
 
+    from usdsprite.formats.footage import is_sequence_pattern
+    if not is_sequence_pattern(str(out_pattern)):
+        raise UsageError("the output needs a frame pattern such as out/sprite.####.exr "
+                         "(#### or %04d or $F4)", path=out_pattern)
     if not str(out_pattern).lower().endswith(".exr"):
-        raise OutputError("render writes OpenEXR: the output pattern must end in .exr "
+        raise UsageError("render writes OpenEXR: the output pattern must end in .exr "
                           "(e.g. out/sprite.####.exr)", path=out_pattern)
     remap = read_remap_stage(remap_path)
     footage = source_footage(remap)
@@ -426,7 +437,7 @@ def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettin
 
     with sequence_lock(out_dir, Path(out_pattern).name,
                        sequence_record(remap_path, footage.path, effective)):
-        copied = _run_in_order(todo, one, foot, space)
+        copied = _run_in_order(todo, one, foot, space, threads, progress)
     written = len(todo)
     if say:
         say(f"wrote {written} frames ({copied} copied without re-encoding), {skipped} already "
