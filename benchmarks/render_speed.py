@@ -6,9 +6,10 @@ them (every frame shown once, in another order). Then, in one run:
 1. pure retime (compression unchanged: no pixel re-encoded) against copying the same
    frames with ``shutil.copyfile``; goal >= 0.5 of the copy's throughput;
 2. a conversion (zip to piz) against one ``oiiotool --frames`` run doing the same
-   conversion on the same frames; goal >= 1.5 times oiiotool's throughput, both cores.
+   conversion on the same frames; goal >= 2 times oiiotool's throughput, both cores
+   (it was 1.5; oiiotool itself keeps about 1.5 of the 2 cores busy, printed below).
 
-Medians of ``--repeat`` runs; prints frames/s and the ratios.
+Medians of ``--repeat`` runs; prints frames/s, the ratios and the load average.
 
     .venv/bin/python benchmarks/render_speed.py [--repeat 3] [--frames 48]
 """
@@ -16,6 +17,8 @@ Medians of ``--repeat`` runs; prints frames/s and the ratios.
 from __future__ import annotations
 
 import argparse
+import os
+import resource
 import shutil
 import statistics
 import subprocess
@@ -79,7 +82,8 @@ def main() -> None:
         d = Path(tmp)
         remap = make_shot(d, n)
         plates = d / "plates"
-        copy, retime, tool, convert = [], [], [], []
+        copy, retime, tool, convert, tool_cores = [], [], [], [], []
+        print(f"load average before: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
         for r in range(args.repeat):
             out = d / f"copy{r}"
             out.mkdir()
@@ -89,15 +93,20 @@ def main() -> None:
             cmd = [oiiotool, "--frames", f"1-{n}", str(plates / "plate.%04d.exr"), "--compression", "piz",
                    "-o", str(d / f"tool{r}" / "s.%04d.exr")]
             (d / f"tool{r}").mkdir()
-            tool.append(n / timed(lambda: subprocess.run(cmd, check=True, capture_output=True)))
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
+            wall = timed(lambda: subprocess.run(cmd, check=True, capture_output=True))
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            tool.append(n / wall)
+            tool_cores.append((after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime) / wall)
             convert.append(n / timed(lambda: render(remap, str(d / f"conv{r}" / "s.####.exr"),
                                                     RenderSettings(compression="piz"))))
     med = statistics.median
     print(f"{n} frames 1920x1080 RGBA half, zip sources, 2 cores; medians of {args.repeat}")
     print(f"plain file copy        {med(copy):7.1f} frames/s")
     print(f"render, pure retime    {med(retime):7.1f} frames/s   ratio to copy {med(retime) / med(copy):.2f} (goal >= 0.5)")
-    print(f"oiiotool --frames piz  {med(tool):7.1f} frames/s")
-    print(f"render, zip to piz     {med(convert):7.1f} frames/s   ratio to oiiotool {med(convert) / med(tool):.2f} (goal >= 1.5)")
+    print(f"oiiotool --frames piz  {med(tool):7.1f} frames/s   using {med(tool_cores):.2f} cores on average")
+    print(f"render, zip to piz     {med(convert):7.1f} frames/s   ratio to oiiotool {med(convert) / med(tool):.2f} (goal >= 2)")
+    print(f"load average after: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
 
 
 if __name__ == "__main__":
