@@ -175,6 +175,79 @@ def header_value(path: Path, key: str):
     return value
 
 
+_OPENEXR_COMPRESSION = {
+    "none": "NO_COMPRESSION", "rle": "RLE_COMPRESSION", "zip": "ZIP_COMPRESSION",
+    "zips": "ZIPS_COMPRESSION", "piz": "PIZ_COMPRESSION", "pxr24": "PXR24_COMPRESSION",
+    "b44": "B44_COMPRESSION", "b44a": "B44A_COMPRESSION", "dwaa": "DWAA_COMPRESSION",
+    "dwab": "DWAB_COMPRESSION"}
+# what OpenImageIO's spec holds about the file itself, not metadata to carry over
+_SPEC_OWN = ("oiio:", "openexr:", "compression", "PixelAspectRatio", "DateTime", "capDate", "name",
+             "screenWindow", "YResolution", "XResolution", "ResolutionUnit")
+
+
+def _plain_spec(spec: oiio.ImageSpec, attrs: dict) -> bool:
+    """A single scanline part whose metadata are plain numbers and strings: OpenEXR's own
+    writer takes it (about 30 % less CPU a frame than OpenImageIO's, measured on piz)."""
+    if spec.tile_width or spec.get_int_attribute("oiio:subimages", 1) > 1:
+        return False
+    return all(a.type.basetype in (oiio.INT, oiio.FLOAT, oiio.STRING) and a.type.arraylen == 0
+               and a.type.aggregate == 1 for a in spec.extra_attribs
+               if not a.name.startswith(_SPEC_OWN) and a.name not in attrs)
+
+
+def _write_openexr(tmp: Path, pixels: np.ndarray, spec: oiio.ImageSpec, attrs: dict,
+                   compression: str, half: bool, target: Path) -> None:
+    """One scanline part through the OpenEXR package, with the header OpenImageIO would write
+    (the windows, the source's plain metadata, ``attrs``, colorInteropID, capDate)."""
+    import fractions
+    import time
+
+    import OpenEXR
+    header = {}
+    for a in spec.extra_attribs:
+        if not a.name.startswith(_SPEC_OWN) and a.name not in attrs:
+            header[a.name] = a.value
+    header.update({
+        "compression": getattr(OpenEXR, _OPENEXR_COMPRESSION[compression]),
+        "type": OpenEXR.scanlineimage,
+        "lineOrder": OpenEXR.INCREASING_Y,
+        "dataWindow": (np.array([spec.x, spec.y], np.int32),
+                       np.array([spec.x + spec.width - 1, spec.y + spec.height - 1], np.int32)),
+        "displayWindow": (np.array([spec.full_x, spec.full_y], np.int32),
+                          np.array([spec.full_x + spec.full_width - 1,
+                                    spec.full_y + spec.full_height - 1], np.int32)),
+        "pixelAspectRatio": float(spec.get_float_attribute("PixelAspectRatio", 1.0)),
+        "screenWindowCenter": np.zeros(2, np.float32),
+        "screenWindowWidth": 1.0,
+        "capDate": time.strftime("%Y:%m:%d %H:%M:%S"),
+    })
+    for key, value in attrs.items():
+        if key == "oiio:ColorSpace":
+            header["colorInteropID"] = str(value)
+        elif key == "DateTime":
+            header["capDate"] = str(value)
+        elif isinstance(value, Rational):
+            header[key] = fractions.Fraction(*value)
+        elif isinstance(value, Floats):
+            header[key] = tuple(float(v) for v in value)
+        elif isinstance(value, (bool, np.bool_)):
+            header[key] = int(value)
+        elif isinstance(value, (int, np.integer)):
+            header[key] = int(value)
+        elif isinstance(value, (float, np.floating)):
+            header[key] = float(value)
+        else:
+            header[key] = str(value)
+    dtype = np.float16 if half else np.float32
+    names = list(spec.channelnames)
+    data = pixels.reshape(spec.height, spec.width, len(names))
+    channels = {name: np.ascontiguousarray(data[..., c], dtype=dtype) for c, name in enumerate(names)}
+    try:
+        OpenEXR.File(header, channels).write(str(tmp))
+    except Exception as exc:  # the package raises RuntimeError / TypeError with a message
+        raise OutputError(f"cannot write: {str(exc).splitlines()[0][:200]}", path=target) from None
+
+
 def write_parts(parts: list[tuple[str | None, np.ndarray, oiio.ImageSpec]], target: Path,
                 attrs: dict, compression: str, half: bool) -> None:
     """Write an EXR of one or more parts (``[(part name or None, pixels, spec), ...]``),
@@ -196,6 +269,10 @@ def write_parts(parts: list[tuple[str | None, np.ndarray, oiio.ImageSpec]], targ
         specs.append(spec)
     tmp = _temporary(target)
     try:
+        if len(parts) == 1 and _plain_spec(specs[0], attrs):
+            _write_openexr(tmp, parts[0][1], specs[0], attrs, compression, half, target)
+            _finish(tmp, target, compression)
+            return
         out = oiio.ImageOutput.create(str(tmp))
         if out is None or not out.open(str(tmp), tuple(specs) if len(specs) > 1 else specs[0]):
             raise OutputError(f"cannot write: {_error(out)}", path=target)
