@@ -106,3 +106,16 @@ def test_render_refuses_a_source_whose_footage_is_variable_rate(videos, cli, tmp
     assert code == errors.EXIT_INPUT and "variable frame rate" in err, err
     assert len(err.strip().splitlines()) == 1
     assert not list(tmp_path.glob("out/*.exr"))
+
+
+def test_decoding_checks_the_frame_times_in_any_container(videos, monkeypatch):
+    """Past the MP4/MOV sample-table check (here switched off, as for another container),
+    the frame times OpenCV decodes are checked against a constant rate as frames arrive."""
+    from usdsprite.formats import footage as fmt
+    cfr, vfr, _, _ = videos
+    monkeypatch.setattr(fmt, "_refuse_variable_rate", lambda path: None)
+    assert len(list(fmt.grey_frames(fmt.open_footage(cfr)))) == 24
+    assert len(list(fmt.color_frames(fmt.open_footage(cfr)))) == 24
+    for frames in (fmt.grey_frames, fmt.color_frames):
+        with pytest.raises(errors.InputError, match="variable frame rate video: frame 13 comes 125.0 ms after the one before, the first frames 41.7 ms apart"):
+            list(frames(fmt.open_footage(vfr)))

@@ -239,6 +239,36 @@ def _oiio_error(buf) -> str:
     return text.strip().splitlines()[0][:200] if text.strip() else "unknown OpenImageIO error"
 
 
+class _Clock:
+    """Checks, as a video decodes, that its frames come evenly spaced (what frame numbers
+    assume; the sample-table check at open covers MP4 and MOV, this any container): every
+    frame's interval against the first one's, within half of it."""
+
+    def __init__(self, cap, path: str):
+        self.cap, self.path = cap, path
+        self.last = self.step = None
+        self.off = False
+
+    def check(self, index: int, frame: int) -> None:
+        import cv2
+        if self.off:
+            return
+        ms = float(self.cap.get(cv2.CAP_PROP_POS_MSEC))
+        last, self.last = self.last, ms
+        if last is None:
+            return
+        gap = ms - last
+        if self.step is None:
+            self.step = gap
+            self.off = gap <= 0  # the backend gives no timestamps
+            return
+        if abs(gap - self.step) > self.step / 2:
+            raise InputError(f"variable frame rate video: frame {frame} comes {gap:.1f} ms after the "
+                             f"one before, the first frames {self.step:.1f} ms apart; convert it to "
+                             "a constant rate first (ffmpeg -i IN -fps_mode cfr -r RATE OUT.mp4) or "
+                             "to an image sequence", path=self.path)
+
+
 def color_frames(footage: FootageFile):
     """Yield ``(frame number, uint8 BGR image)`` for every frame, in order."""
     import cv2
@@ -253,11 +283,13 @@ def color_frames(footage: FootageFile):
             yield f, img
         return
     cap = cv2.VideoCapture(footage.path)
+    clock = _Clock(cap, footage.path)
     try:
-        for f in footage.frames:
+        for i, f in enumerate(footage.frames):
             ok, img = cap.read()
             if not ok:
                 raise InputError(f"the video ends at frame {f} (truncated?)", path=footage.path)
+            clock.check(i, f)
             yield f, img
     finally:
         cap.release()
@@ -291,6 +323,8 @@ def grey_frames(footage: FootageFile):
                     cap.release()
                     cap = cv2.VideoCapture(footage.path)
                     ok, img = cap.read()
+                clock = _Clock(cap, footage.path)
+            clock.check(i, f)
             if luma is None:
                 yield f, cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
             else:
