@@ -291,3 +291,18 @@ def test_a_failure_is_told_under_its_step_without_the_workers_traceback(tmp_path
     assert "sh010: match not run (source failed)" in run.stdout
     assert re.search(r"sh010\s+failed\s+.*source: ", run.stdout), run.stdout
     assert "Compute Failed" not in run.stderr and "Traceback" not in run.stderr, run.stderr
+
+
+def test_dasks_pages_only_when_asked():
+    import urllib.request
+
+    from usdsprite.batch import _client
+    client, cluster = _client(None, dashboard=True)
+    try:
+        http = client.scheduler_info()["services"]["dashboard"]
+        assert http != 8787
+        with urllib.request.urlopen(f"http://127.0.0.1:{http}/info/main/workers.html", timeout=10) as r:
+            assert r.status == 200  # Dask's pages, as asked
+    finally:
+        client.close()
+        cluster.close()

@@ -432,8 +432,11 @@ def cmd_batch(args) -> int:
     if tls and not args.scheduler:
         raise errors.UsageError("--tls-ca-file, --tls-cert and --tls-key are for --scheduler "
                                 "(the local cluster makes its own TLS credentials)")
+    if args.dashboard and args.scheduler:
+        raise errors.UsageError("--dashboard is for the local cluster (a scheduler of your own "
+                                "serves its dashboard where it was started)")
     results = run_batch(args.manifest, args.scheduler, say=lambda t: _say(args, t), tls=tls,
-                        worker_logs=args.traceback)
+                        worker_logs=args.traceback, dashboard=args.dashboard)
     print(table(results))
     return errors.EXIT_OK if all(r.status == "done" for r in results) else errors.EXIT_BATCH
 
@@ -693,6 +696,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tls-cert", metavar="PEM", help="with a tls:// --scheduler: this client's "
                    "certificate")
     p.add_argument("--tls-key", metavar="PEM", help="with a tls:// --scheduler: this client's key")
+    p.add_argument("--dashboard", action="store_true", help="serve Dask's pages (the dashboard, "
+                   "if bokeh is installed) for the local cluster on a free 127.0.0.1 port")
     p.set_defaults(func=cmd_batch)
 
     p = sub.add_parser("inspect", help="joints, frames, fps, footage and visibility of a stage")

@@ -45,7 +45,8 @@ def _security(tls: dict | None):
                     tls_client_key=tls.get("tls_key"), require_encryption=True)
 
 
-def _client(scheduler: str | None, tls: dict | None = None, worker_logs: bool = False):
+def _client(scheduler: str | None, tls: dict | None = None, worker_logs: bool = False,
+            dashboard: bool = False):
     """A client of ``scheduler`` or of a local cluster of its own.
 
     The local cluster speaks TLS with credentials made for this run only
@@ -65,24 +66,29 @@ def _client(scheduler: str | None, tls: dict | None = None, worker_logs: bool = 
     # Dask always runs an HTTP server beside the scheduler (dashboard_address=None means its
     # default port 8787, where a second batch then warns): here on a free local port, with
     # no dashboard and only the health route
+    # (``dashboard``: Dask's own pages and dashboard, on a free local port, when asked for)
     import dask
-    with dask.config.set({"distributed.scheduler.http.routes": ["distributed.http.health"]}):
+    routes = {} if dashboard else {"distributed.scheduler.http.routes": ["distributed.http.health"]}
+    with dask.config.set(routes):
         cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                host="127.0.0.1", dashboard_address="127.0.0.1:0",
-                               scheduler_kwargs={"dashboard": False}, scheduler_port=0,
+                               scheduler_kwargs={"dashboard": dashboard}, scheduler_port=0,
                                security=True, silence_logs=level)
     return Client(cluster), cluster
 
 
 def run_batch(manifest, scheduler: str | None = None, say=print,
-              tls: dict | None = None, worker_logs: bool = False) -> list[ShotResult]:
+              tls: dict | None = None, worker_logs: bool = False,
+              dashboard: bool = False) -> list[ShotResult]:
     """Run every shot of ``manifest``; return their results (status ``done`` or ``failed``).
     ``tls``: ``tls_ca_file``, ``tls_cert``, ``tls_key`` paths for a TLS scheduler;
     ``worker_logs``: let the local cluster's workers print their own logs (tracebacks)."""
     from distributed import as_completed
 
     shots = load_manifest(manifest)
-    client, cluster = _client(scheduler, tls, worker_logs)
+    client, cluster = _client(scheduler, tls, worker_logs, dashboard)
+    if dashboard and cluster is not None:
+        say(f"Dask's pages: {cluster.dashboard_link}")
     results = {s.name: ShotResult(s.name) for s in shots}
     outstanding = {s.name: 0 for s in shots}
     try:
