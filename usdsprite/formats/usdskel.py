@@ -255,13 +255,14 @@ def open_stage(path) -> Usd.Stage:
         raise InputError(hint, path=path)
     if path.is_dir():
         raise InputError("is a folder, not a USD file", path=path)
-    _check_stage_memory(path)
+    root_layer = _check_stage_memory(path)  # held, so that opening the stage reuses it
     from usdsprite.formats.files import captured_stderr
     try:
         with captured_stderr() as said:  # USD's warnings come as several lines from C++
             stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
     except Exception as exc:  # pxr raises Tf.ErrorException with a multi-line text
         raise InputError(f"not a readable USD file: {_first_line(exc)}", path=path) from None
+    del root_layer
     if stage is None:
         raise InputError("not a readable USD file", path=path)
     missing = re.findall(r"Could not open asset @([^@]*)@", said.text)
@@ -278,9 +279,10 @@ def open_stage(path) -> Usd.Stage:
 LAYER_EXPANSION = 2.5  # memory per byte of layer on disk (a 3 GB sublayer took 6.4 GB)
 
 
-def _check_stage_memory(path: Path) -> None:
+def _check_stage_memory(path: Path):
     """Refuse a stage whose layers (the root's own size, then what it sublayers and references,
-    read from the root layer alone) would not fit in memory once opened."""
+    read from the root layer alone) would not fit in memory once opened; returns the root
+    layer (or None), which the caller holds while it opens the stage so it is read once."""
     from usdsprite.core import memory
     size = path.stat().st_size
     what = f"opening {path.name}"
@@ -290,9 +292,9 @@ def _check_stage_memory(path: Path) -> None:
         with warnings.catch_warnings():
             layer = Sdf.Layer.FindOrOpen(str(path))
     except Tf.ErrorException:
-        return  # not readable as a layer: opening it says why
+        return None  # not readable as a layer: opening it says why
     if layer is None:
-        return
+        return None
     for dep in layer.GetCompositionAssetDependencies():
         try:
             size += os.path.getsize(layer.ComputeAbsolutePath(dep))
@@ -300,6 +302,7 @@ def _check_stage_memory(path: Path) -> None:
             pass  # a missing layer is reported when the stage opens
     memory.require(int(size * LAYER_EXPANSION), f"{what} with its sublayers and references "
                    f"({size / 1e9:.1f} GB on disk)", advice, path=path)
+    return layer
 
 
 def _import_hint(path: Path) -> str | None:
