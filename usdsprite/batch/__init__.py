@@ -65,8 +65,7 @@ def _client(scheduler: str | None, tls: dict | None = None, worker_logs: bool = 
     logging.getLogger("distributed").setLevel(level)
     # Dask always runs an HTTP server beside the scheduler (dashboard_address=None means its
     # default port 8787, where a second batch then warns): here on a free local port, with
-    # no dashboard and only the health route
-    # (``dashboard``: Dask's own pages and dashboard, on a free local port, when asked for)
+    # only the health route unless the dashboard is asked for
     import dask
     routes = {} if dashboard else {"distributed.scheduler.http.routes": ["distributed.http.health"]}
     with dask.config.set(routes):
@@ -128,9 +127,7 @@ def run_batch(manifest, scheduler: str | None = None, say=print,
             else:
                 value = fut.result()
                 say(f"[{done}/{len(futures)}] {shot.name}: {step} done")
-                if step in ("source", "target"):
-                    pass
-                elif step == "match":
+                if step == "match":
                     res.outputs.append(value)
                     parts = [client.submit(tasks.render_task, shot, value, a, b,
                                            key=f"{ident[shot.name]}-render-{a}-{b}", pure=False)

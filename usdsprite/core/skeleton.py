@@ -32,8 +32,11 @@ _HUMAN_PARENTS = (-1, 0, 1, 2, 3, 1, 5, 6, 1, 8, 9, 10, 8, 12, 13)
 #: Largest coordinate magnitude accepted, in pixels. Positions are stored
 #: quantised to 1/256 px; float32 holds those, and differences of two, exactly
 #: up to 2**16.
-MAX_FRAME = 2**31 - 1
 MAX_COORDINATE = 32768.0
+#: Largest frame number magnitude (what USD's integer arrays and EXR headers hold).
+MAX_FRAME = 2**31 - 1
+#: Confidence ``track`` gives a joint-frame it flagged (lost, or its flow check failed).
+FLAGGED_CONFIDENCE = 0.1
 
 
 @dataclass(frozen=True)

@@ -149,6 +149,10 @@ def video_sample_durations(path) -> tuple[list[tuple[int, int]], int] | None:
     return None
 
 
+_CONSTANT_RATE = ("convert it to a constant rate first (ffmpeg -i IN -fps_mode cfr -r RATE OUT.mp4) "
+                  "or to an image sequence")
+
+
 def _refuse_variable_rate(path: str) -> None:
     """Variable-frame-rate video is refused: tracking numbers frames as they are decoded and
     rendering seeks by frame number, and with frames of different durations the two need
@@ -162,8 +166,7 @@ def _refuse_variable_rate(path: str) -> None:
     if len(durations) > 1 and timescale > 0:
         ms = [1000.0 * d / timescale for d in (durations[0], durations[-1])]
         raise InputError(f"variable frame rate video: frames last {ms[0]:.1f} to {ms[1]:.1f} ms; "
-                         "convert it to a constant rate first (ffmpeg -i IN -fps_mode cfr -r RATE "
-                         "OUT.mp4) or to an image sequence", path=path)
+                         + _CONSTANT_RATE, path=path)
 
 
 def _open_sequence(pattern: str, fps: float | None) -> FootageFile:
@@ -249,7 +252,7 @@ class _Clock:
         self.last = self.step = None
         self.off = False
 
-    def check(self, index: int, frame: int) -> None:
+    def check(self, frame: int) -> None:
         import cv2
         if self.off:
             return
@@ -264,9 +267,8 @@ class _Clock:
             return
         if abs(gap - self.step) > self.step / 2:
             raise InputError(f"variable frame rate video: frame {frame} comes {gap:.1f} ms after the "
-                             f"one before, the first frames {self.step:.1f} ms apart; convert it to "
-                             "a constant rate first (ffmpeg -i IN -fps_mode cfr -r RATE OUT.mp4) or "
-                             "to an image sequence", path=self.path)
+                             f"one before, the first frames {self.step:.1f} ms apart; "
+                             + _CONSTANT_RATE, path=self.path)
 
 
 def color_frames(footage: FootageFile):
@@ -285,11 +287,11 @@ def color_frames(footage: FootageFile):
     cap = cv2.VideoCapture(footage.path)
     clock = _Clock(cap, footage.path)
     try:
-        for i, f in enumerate(footage.frames):
+        for f in footage.frames:
             ok, img = cap.read()
             if not ok:
                 raise InputError(f"the video ends at frame {f} (truncated?)", path=footage.path)
-            clock.check(i, f)
+            clock.check(f)
             yield f, img
     finally:
         cap.release()
@@ -324,7 +326,7 @@ def grey_frames(footage: FootageFile):
                     cap = cv2.VideoCapture(footage.path)
                     ok, img = cap.read()
                 clock = _Clock(cap, footage.path)
-            clock.check(i, f)
+            clock.check(f)
             if luma is None:
                 yield f, cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
             else:

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 from pxr import Usd, UsdSkel, UsdValidation
 
-from usdsprite.core.skeleton import Topology
+from usdsprite.core.skeleton import FLAGGED_CONFIDENCE, Topology
 from usdsprite.errors import UsdSpriteError
 from usdsprite.formats import usdskel as fmt
 
@@ -215,9 +215,6 @@ def check_file(path) -> list[str]:
     if root and root.HasAPI(fmt.REMAP_API):
         problems += remap_problems(stage, path)
     return problems
-
-
-FLAGGED_CONFIDENCE = 0.1  # what `track` gives a joint-frame it flagged (lost, or flow unsure)
 
 
 def _joint_frames(seq, mask) -> dict:

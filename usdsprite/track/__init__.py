@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from usdsprite.core.footage import Footage
-from usdsprite.core.skeleton import HUMAN15, SkeletonSequence
+from usdsprite.core.skeleton import FLAGGED_CONFIDENCE, HUMAN15, SkeletonSequence
 from usdsprite.errors import InputError
 from usdsprite.formats.footage import DecodedFrames, FootageFile, open_footage
 from usdsprite.track.lk import TrackSettings, fill_occlusion, track
@@ -258,7 +258,7 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
     n, n_j = tracks.positions.shape[:2]
     pos = tracks.positions.copy()
     conf = np.clip(1.0 - tracks.fb_error / (4 * settings.fb_threshold), 0.1, 1.0)
-    conf[tracks.flagged] = 0.1
+    conf[tracks.flagged] = FLAGGED_CONFIDENCE
     vis = np.ones((n, n_j), dtype=bool)
     blocked = np.zeros((n, n_j), dtype=bool)
     for joints, a, b in occl:
