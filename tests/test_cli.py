@@ -324,3 +324,20 @@ def test_a_moved_remap_is_one_line_naming_the_missing_source(cli, tmp_path):
         lines = err.strip().splitlines()
         assert len(lines) == 1 and "src.usda, which is not there" in lines[0], (command, err)
         assert "_ReportErrors" not in err
+
+
+def test_a_reader_that_leaves_early_is_no_error(tmp_path):
+    """`usdsprite inspect X | head`: the reader is gone before the command writes (here its end
+    of the pipe is closed at once, a second before usdsprite has even started): no error."""
+    import subprocess
+    import sys
+    from pathlib import Path
+    exe = Path(sys.executable).parent / "usdsprite"
+    stage = tmp_path / "s.usda"
+    assert subprocess.run([exe, "import", "bvh", BVH, "-o", stage], capture_output=True).returncode == 0
+    proc = subprocess.Popen([exe, "inspect", stage], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    proc.stdout.close()
+    err = proc.stderr.read()
+    proc.stderr.close()
+    assert proc.wait(120) == 0 and "Broken pipe" not in err, err

@@ -739,6 +739,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("usdsprite: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader of stdout left (`usdsprite inspect X | head`): no error
+        import os
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return errors.EXIT_OK
     except Exception as exc:  # a bug: say so in one line, keep the traceback for --traceback
         if args.traceback:
             raise
