@@ -19,5 +19,5 @@ def test_demo_runs(demo_output):
     assert len(exrs) == len(remap.target_frames)
     header = OpenEXR.File(str(exrs[0])).header()
     assert header["usdsprite:sourceFrame"] == int(remap.source_frames[0])
-    for name in ("report.html", "report.png", "preview.mp4"):
+    for name in ("report.html", "report.png", "preview.webm"):
         assert (out / name).stat().st_size > 1000 and str(out / name) in stdout

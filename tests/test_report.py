@@ -1,50 +1,275 @@
-"""The report: an offline HTML page checked in headless Chromium, a PNG and a preview movie."""
+"""The report: what a supervisor must see, checked in headless Chromium as it is shown; the
+review behind its warnings (shared with ``match``), on constructed costs; a comparison."""
 
+import base64
+import re
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import cv2
+import numpy as np
+import OpenImageIO as oiio
 import pytest
 
-from test_render import shot  # noqa: F401  (the fixture: plates, stages, a remap)
+from test_render import _poses, shot  # noqa: F401  (the fixture: plates, stages, a remap)
+from usdsprite.core.footage import Footage
+from usdsprite.core.skeleton import FLAGGED_CONFIDENCE, SkeletonSequence
+from usdsprite.formats.remap import read_remap_stage, write_remap_stage
+from usdsprite.formats.usdskel import write_skeleton_stage
+from usdsprite.match import MatchSettings, match
+from usdsprite.match.review import review_remap, stretches_above
+from usdsprite.report import _window, thumbnail
+from usdsprite.report.plots import JUMP, LINE, MARGINS, STRETCH, nice_ticks, plot_cost, plot_remap
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+needs_chromium = pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="needs Debian's chromium package")
 
 
-def test_report_files(shot, cli):  # noqa: F811
-    d, _ = shot
-    code, out, err = cli("report", d / "remap.usda", "-o", d / "report.html", "--png", d / "report.png",
-                         "--movie", d / "preview.mp4")
+def _images(html: str, container: str) -> list[np.ndarray]:
+    """The inline PNGs inside the element with id ``container``."""
+    start = html.index(f'id="{container}"')
+    end = html.find("<h2>", start)
+    part = html[start:end if end > 0 else None]
+    return [cv2.imdecode(np.frombuffer(base64.b64decode(m), np.uint8), cv2.IMREAD_COLOR)
+            for m in re.findall(r'src="data:image/png;base64,([^"]+)"', part)]
+
+
+# --- the review: stretches, threshold, warnings -------------------------------------------
+
+def test_stretches_above_the_threshold_merge_close_runs_worst_first():
+    cost = np.ones(60)
+    cost[10:15] = 5.0
+    cost[16:18] = 4.0   # one frame below between: the same stretch
+    cost[40:43] = 7.0
+    frames = np.arange(1001, 1061)
+    got = stretches_above(cost, frames, 3.0)
+    assert [(s.first, s.last, s.peak_cost) for s in got] == [(1041, 1043, 7.0), (1011, 1018, 5.0)]
+    assert got[1].length == 8 and got[1].peak == 10
+    # a near-perfect remap: the floor (every limb 20 degrees off) keeps small costs quiet
+    quiet = np.full(60, 0.01)
+    quiet[30] = 0.5
+    r = review_remap(frames, np.arange(60), quiet, _poses(60, 0), {})
+    assert r.threshold > 0.5 and r.stretches == [] and r.warnings == []
+
+
+def test_review_warns_of_few_frames_used_bridged_frames_peaks_and_flags():
+    source = _poses(90, 0)
+    conf = source.confidence.copy()
+    conf[[10, 11, 12, 13], :5] = FLAGGED_CONFIDENCE  # a third of the joints of the frames used
+    source = SkeletonSequence(source.topology, source.frames, source.positions, conf, source.visible,
+                              source.fps, source.image_size)
+    picks = np.repeat([10, 11, 12, 13], 25)
+    cost = np.ones(100)
+    cost[50:60] = 9.0
+    r = review_remap(np.arange(1001, 1101), picks, cost, source, {}, fallback_frames=[1020, 1021, 1022])
+    text = "\n".join(r.warnings)
+    assert "uses 4 of 90 source frames (4.4 %) for 100 target frames" in text
+    assert "3 target frames have too few usable joints" in text and "1020-1022" in text
+    assert "10 target frames cost more than 3.00 (median 1.00): 1051-1060" in text
+    assert "33.3 % of the joints in the source frames used were flagged" in text
+    assert len(r.warnings) == 4
+    fine = review_remap(np.arange(1001, 1091), np.arange(90), np.ones(90), _poses(90, 0), {})
+    assert fine.warnings == [] and fine.used_share == 1.0
+
+
+def test_match_prints_the_warnings(tmp_path, cli):
+    source = _poses(40, 0)
+    write_skeleton_stage(source, tmp_path / "src.usda",
+                         footage=Footage("plates/p.####.exr", (1, 40), (64, 48), 24.0))
+    rng = np.random.default_rng(5)
+    pos = source.positions[np.r_[0:20]].copy()
+    pos[8:14] = rng.uniform(0, 64, (6, 15, 2))  # poses the source never makes
+    pos[16:18] = np.nan                          # nobody there
+    target = SkeletonSequence(source.topology, np.arange(1001, 1021), pos, np.ones((20, 15)),
+                              np.isfinite(pos[..., 0]), 24, (64, 48))
+    write_skeleton_stage(target, tmp_path / "tgt.usda")
+    code, out, err = cli("match", "--source", tmp_path / "src.usda", "--target", tmp_path / "tgt.usda",
+                         "-o", tmp_path / "remap.usda")
     assert code == 0, err
-    text = (d / "report.html").read_text()
-    assert "http://" not in text and "https://" not in text  # nothing fetched: works offline
-    assert cv2.imread(str(d / "report.png")) is not None
-    cap = cv2.VideoCapture(str(d / "preview.mp4"))
-    n = 0
-    while cap.read()[0]:
-        n += 1
-    from usdsprite.formats.remap import read_remap_stage
-    assert n == len(read_remap_stage(d / "remap.usda").target_frames)
+    lines = [x for x in err.splitlines() if x.startswith("usdsprite: warning:")]
+    assert any("bridged by the time model, not matched: 1017-1018" in x for x in lines), err
+    assert any(re.search(r"\d+ target frames cost more than [\d.]+ \(median [\d.]+\): 10", x)
+               for x in lines), err
+    assert all(str(tmp_path / "remap.usda") in x for x in lines)
 
 
-@pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="needs Debian's chromium package")
-def test_report_page_in_chromium(shot, cli):  # noqa: F811
-    from playwright.sync_api import sync_playwright
+# --- plots --------------------------------------------------------------------------------
+
+def test_axes_span_the_whole_source_and_marks_lie_on_both_plots():
+    assert nice_ticks(1, 240, 8, integer=True).tolist() == [50, 100, 150, 200]
+    assert nice_ticks(0, 1.3, 8).tolist() == pytest.approx([0, 0.2, 0.4, 0.6, 0.8, 1.0, 1.2])
+    t = np.arange(1001, 1101)
+    picks = np.r_[np.arange(1, 41), np.arange(1, 61)]  # frames 1-60 of a 240-frame source
+    stretch, jump = [(1020, 1029, "W1")], [(1040, "J1")]
+    remap = plot_remap(t, picks, (1, 240), [(1, 60)], stretch, jump)
+    cost = plot_cost(t, np.r_[np.ones(19), np.full(10, 6.0), np.ones(71)], 3.0, stretch, jump)
+    ml, mr, mt, mb = MARGINS
+    for img in (remap, cost):
+        w = img.shape[1]
+        x = lambda f: int(ml + (f - 1001) / 100 * (w - ml - mr))  # noqa: E731
+        col = lambda f: img[mt + 20:img.shape[0] - mb - 2, x(f) + 1]  # noqa: E731
+        assert (col(1025) == STRETCH).all(axis=1).any() and not (col(1010) == STRETCH).all(axis=1).any()
+        assert (img[mt - 9:mt, x(1040.5) - 1:x(1040.5) + 2] == JUMP).all(axis=2).any()
+    # the y axis is the source's range (1-240), not the picks' (1-60): the line stays low
+    rows = np.flatnonzero((remap == LINE).all(axis=2).any(axis=1))
+    plot_h = remap.shape[0] - mt - mb
+    assert rows.min() > mt + 0.6 * plot_h
+
+
+# --- the page -----------------------------------------------------------------------------
+
+def test_report_files_relative_paths_tiles_and_movies(shot, cli, tmp_path):  # noqa: F811
     d, _ = shot
-    assert cli("report", d / "remap.usda", "-o", d / "report.html")[0] == 0
+    assert cli("render", d / "remap.usda", "-o", d / "exr" / "s.####.exr", "--start", "101")[0] == 0
+    page = d / "pages" / "report.html"
+    code, _, err = cli("report", d / "remap.usda", "-o", page, "--movie", d / "preview.webm")
+    assert code == 4 and "does not exist" in err and not (d / "preview.webm").exists()
+    page.parent.mkdir()
+    code, out, err = cli("report", d / "remap.usda", "-o", page, "--png", d / "report.png",
+                         "--movie", d / "preview.webm", "--exr", d / "exr" / "s.####.exr")
+    assert code == 0, err
+    text = page.read_text()
+    assert "http://" not in text and "https://" not in text  # nothing fetched: works offline
+    assert str(d) not in text and 'href="../remap.usda"' not in text  # paths relative to the page
+    assert 'href="../src.usda"' in text and 'src="../preview.webm"' in text
+    remap = read_remap_stage(d / "remap.usda")
+    # tiles before and after every jump, and at the peak of every worst stretch
+    from usdsprite.report import _Remap
+    rep = _Remap(d / "remap.usda")
+    assert len(rep.review.jumps) >= 1
+    assert text.count('class="tile jump"') == min(len(rep.review.jumps), 12)
+    assert len(_images(text, "jump-tiles")) == min(len(rep.review.jumps), 12)
+    for k, j in enumerate(rep.review.jumps[:12].tolist()):
+        assert (f"J{k + 1}: target {int(remap.target_frames[j])} -&gt; {int(remap.target_frames[j + 1])}, "
+                f"source {int(remap.source_frames[j])} -&gt; {int(remap.source_frames[j + 1])}") in text
+    # the rendered frames (numbered from 101 by --start), 8 of them
+    strip = _images(text, "exr-strip")
+    assert len(strip) == 8 and all(img.shape[0] == 150 for img in strip)
+    assert "frame 101<" in text
+    assert cv2.imread(str(d / "report.png")) is not None
+    for movie in (d / "preview.webm", d / "preview.mp4"):
+        if movie.suffix == ".mp4":
+            assert cli("report", d / "remap.usda", "-o", page, "--movie", movie)[0] == 0
+            assert f'href="../{movie.name}"' in page.read_text() and "<video" not in page.read_text()
+        cap = cv2.VideoCapture(str(movie))
+        n = 0
+        while cap.read()[0]:
+            n += 1
+        assert n == len(remap.target_frames)
+
+
+def test_tiles_are_cropped_to_the_figure():
+    x0, y0, w, h = _window((600, 200, 660, 500), (1280, 720))
+    assert h == pytest.approx(300 * 1.3) and w == pytest.approx(h * 0.75)
+    assert (x0 + w / 2, y0 + h / 2) == pytest.approx((630, 350))
+    wide = _window((100, 100, 500, 160), (1280, 720))  # a figure lying down: the width decides
+    assert wide[2] == pytest.approx(400 * 1.3)
+
+
+def test_exr_thumbnails_match_oiiotool_through_the_ocio_view(tmp_path):
+    """The strip's colour: the frame over mid grey through the config's default display and
+    view, as oiiotool's --over and --ociodisplay give it."""
+    rng = np.random.default_rng(3)
+    alpha = np.zeros((60, 80, 1), np.float32)
+    alpha[10:50, 20:60] = 1
+    alpha[10:50, 60:70] = 0.5
+    rgb = rng.uniform(0, 4, (60, 80, 3)).astype(np.float32) * alpha  # premultiplied, HDR
+    path = tmp_path / "f.exr"
+    out = oiio.ImageOutput.create(str(path))
+    spec = oiio.ImageSpec(80, 60, 4, oiio.FLOAT)
+    spec.attribute("oiio:ColorSpace", "lin_rec709_scene")
+    assert out.open(str(path), spec)
+    out.write_image(np.concatenate([rgb, alpha], axis=2))
+    out.close()
+    mine = thumbnail(oiio.ImageBuf(str(path)), "lin_rec709_scene", height=60)
+    cfg = oiio.ColorConfig()
+    display = cfg.getDefaultDisplayName()
+    view = cfg.getDefaultViewName()
+    oiiotool = Path(sys.executable).parent / "oiiotool"
+    ref = tmp_path / "ref.png"
+    subprocess.run([str(oiiotool), str(path), "--pattern", "constant:color=0.18,0.18,0.18,1", "80x60", "4",
+                    "--over", "--ch", "R,G,B", f"--ociodisplay:from=lin_rec709_scene", display, view,
+                    "-d", "uint8", "-o", str(ref)], check=True)
+    theirs = cv2.imread(str(ref))
+    assert np.abs(mine.astype(int) - theirs.astype(int)).max() <= 1
+    assert mine[30, 10].std() < 1 and mine[30, 40].std() > 0  # grey where empty, the frame where not
+
+
+@needs_chromium
+def test_report_page_shows_what_matters_in_chromium(demo_output, tmp_path):
+    """The demo's page as a supervisor's browser shows it: warnings first, then the counts,
+    plots, tiles, rendered frames and the movie, each visible on screen and not blank."""
+    from playwright.sync_api import sync_playwright
+    out, code, _, err = demo_output
+    assert code == 0, err
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=[
             "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-            "--disable-background-networking", "--disable-component-update", "--disable-sync"])
-        page = browser.new_page()
+            "--disable-background-networking", "--disable-component-update", "--disable-sync",
+            "--autoplay-policy=no-user-gesture-required"])
+        page = browser.new_page(viewport={"width": 1280, "height": 900})
         requests = []
         page.on("request", lambda r: requests.append(r.url))
-        page.goto((d / "report.html").as_uri())
-        for image in ("plot", "cost", "sheet"):
-            size = page.evaluate(f"[document.getElementById('{image}').naturalWidth, "
-                                 f"document.getElementById('{image}').complete]")
-            assert size[0] > 100 and size[1], image
+        page.goto((out / "report.html").as_uri())
+        page.wait_for_function("document.getElementById('movie').readyState >= 1", timeout=20000)
+        shot_path = tmp_path / "page.png"
+        page.screenshot(path=str(shot_path), full_page=True)
+        screen = cv2.imread(str(shot_path))
+        boxes = {}
+        for sel in ("#warnings", "#count-table", "#plot", "#cost", "#stretches", "#peak-tiles",
+                    "#jump-tiles", "#overview", "#exr-strip", "#movie", "#settings"):
+            loc = page.locator(sel)
+            assert loc.is_visible(), sel
+            box = loc.bounding_box()
+            assert box["width"] > 100 and box["height"] > 20, sel
+            assert box["x"] >= 0 and box["x"] + box["width"] <= 1280 + 1, sel  # not cut off
+            region = screen[int(box["y"]):int(box["y"] + box["height"]),
+                            int(box["x"]):int(box["x"] + box["width"])]
+            assert region.std() > 10, f"{sel} is blank on screen"
+            boxes[sel] = box
+        assert boxes["#warnings"]["y"] < boxes["#count-table"]["y"] < boxes["#plot"]["y"]
+        assert boxes["#warnings"]["y"] < 300  # in the first screen, not below the fold
+        assert "cost more than" in page.locator("#warnings").inner_text()
+        for img in page.locator("img").all():
+            assert img.evaluate("i => i.complete && i.naturalWidth > 0")
+        duration = page.evaluate("document.getElementById('movie').duration")
+        frames = len(read_remap_stage(out / "remap.usda").target_frames)
+        assert duration == pytest.approx(frames / 24, abs=0.2)
         assert page.locator("#jumps").inner_text().isdigit()
         assert page.locator("#settings tr").count() > 10
         browser.close()
     assert all(u.startswith(("file:", "data:")) for u in requests)
+
+
+# --- comparing two remaps -----------------------------------------------------------------
+
+def test_compare_two_remaps_of_one_target(shot, cli):  # noqa: F811
+    d, _ = shot
+    source = _poses(40, 0)
+    target = source.take(np.r_[5:15, 30:38]).renumbered(1)
+    b = match(source, target, MatchSettings(refine=False, jump_penalty=0.0, direction_weight=0.5))
+    write_remap_stage(b, d / "src.usda", d / "tgt.usda", d / "b.usda")
+    code, out, err = cli("report", d / "remap.usda", d / "b.usda", "-o", d / "cmp.html", "--png", d / "cmp.png")
+    assert code == 0, err
+    text = (d / "cmp.html").read_text()
+    ra, rb = read_remap_stage(d / "remap.usda"), read_remap_stage(d / "b.usda")
+    assert f'<span id="differ">{int((ra.source_frames != rb.source_frames).sum())}</span>' in text
+    differs = re.findall(r'<tr class="differs"><td>([a-z_]+)</td>', text)
+    assert sorted(differs) == sorted(k for k in ra.settings if ra.settings[k] != rb.settings.get(k))
+    assert {"jump_penalty", "direction_weight"} <= set(differs)
+    assert len(_images(text, "plot")) == 1 and cv2.imread(str(d / "cmp.png")) is not None
+    # another target: refused in one line naming the file
+    other = source.take(np.r_[0:12]).renumbered(1)
+    write_skeleton_stage(other, d / "tgt2.usda")
+    c = match(source, other, MatchSettings(refine=False))
+    write_remap_stage(c, d / "src.usda", d / "tgt2.usda", d / "c.usda")
+    code, _, err = cli("report", d / "remap.usda", d / "c.usda", "-o", d / "bad.html")
+    assert code == 3 and "different targets" in err and "c.usda" in err and len(err.strip().splitlines()) == 1
+    assert not (d / "bad.html").exists()
+    for extra in (["--movie", d / "m.webm"], ["--exr", d / "x.####.exr"]):
+        code, _, err = cli("report", d / "remap.usda", d / "b.usda", "-o", d / "bad.html", *extra)
+        assert code == 2 and "for the report of one remap" in err
+    code, _, err = cli("report", d / "remap.usda", d / "b.usda", d / "c.usda", "-o", d / "bad.html")
+    assert code == 2 and "one remap, or two" in err

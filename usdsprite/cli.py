@@ -311,14 +311,14 @@ def cmd_match(args) -> None:
             write_remap_stage(result, args.source, args.target, args.output, command=args.command_line)
     else:
         write_remap_stage(result, args.source, args.target, args.output, command=args.command_line)
+    from usdsprite.match.review import review_remap
     st = result.stats
-    if st["fallback_frames"]:
-        from usdsprite.core.skeleton import format_ranges, ranges_of
-        print(f"usdsprite: warning: {len(st['fallback_frames'])} target frames have too few usable "
-              f"joints and were bridged by the time model, not matched: "
-              f"{format_ranges(ranges_of(st['fallback_frames']))} [{args.target}]", file=sys.stderr)
+    review = review_remap(result.target_frames, result.source_index, result.cost, source,
+                          result.settings.as_dict(), st["fallback_frames"])
+    for warning in review.warnings:
+        print(f"usdsprite: warning: {warning} [{args.output}]", file=sys.stderr)
     _say(args, f"wrote {args.output}" + (f" and {args.json}" if args.json else "")
-         + f": {len(result.target_frames)} target frames from {len(set(result.source_frames.tolist()))} "
+         + f": {len(result.target_frames)} target frames from {review.used} "
          f"source frames, {st['jumps']} jumps, longest freeze {st['longest_freeze']}, "
          f"{st['stutters']} stutters" + (f", {len(st['fallback_frames'])} frames without usable joints"
                                          if st["fallback_frames"] else ""))
@@ -420,8 +420,15 @@ def cmd_render(args) -> None:
 
 
 def cmd_report(args) -> None:
-    from usdsprite.report import build_report
-    out = build_report(args.remap, args.output, png=args.png, movie=args.movie)
+    from usdsprite.report import build_comparison, build_report
+    if len(args.remap) > 2:
+        raise errors.UsageError("report takes one remap, or two to compare")
+    if len(args.remap) == 2:
+        if args.movie or args.exr:
+            raise errors.UsageError("--movie and --exr are for the report of one remap")
+        out = build_comparison(*args.remap, args.output, png=args.png)
+    else:
+        out = build_report(args.remap[0], args.output, png=args.png, movie=args.movie, exr=args.exr)
     for kind, path in out.items():
         _say(args, f"wrote {kind} {path}")
 
@@ -458,7 +465,7 @@ EXAMPLES = {
     "annotate": "usdsprite annotate plates/sh010.####.exr -o annotations",
     "match": "usdsprite match --source source.usda --target target.usda -o remap.usda --json remap.json",
     "render": "usdsprite render remap.usda -o out/sprite.####.exr --frames 1001-1050",
-    "report": "usdsprite report remap.usda -o report.html --movie preview.mp4",
+    "report": "usdsprite report remap.usda -o report.html --exr 'exr/sprite.####.exr' --movie preview.webm",
     "batch": "usdsprite batch shots.toml --scheduler tls://farm:8786 --tls-ca-file ca.pem "
              "--tls-cert me.pem --tls-key me.key",
     "inspect": "usdsprite inspect source.usda",
@@ -679,11 +686,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with a matte: a beauty part and a matte part instead of premultiplied RGBA")
     p.set_defaults(func=cmd_render)
 
-    p = sub.add_parser("report", help="an HTML page (and PNG, movie) showing what the matcher chose")
-    p.add_argument("remap")
+    p = sub.add_parser("report", help="an HTML page (and PNG, movie) showing what the matcher "
+                       "chose; two remaps of one target: a comparison")
+    p.add_argument("remap", nargs="+", metavar="REMAP", help="a remap stage (two: compared side by side)")
     p.add_argument("-o", "--output", required=True, help="HTML file to write")
     p.add_argument("--png", help="also the report as one PNG image")
-    p.add_argument("--movie", help="also a preview movie: target skeleton beside the assembled frames (.mp4)")
+    p.add_argument("--movie", help="also a preview movie, target skeleton beside the assembled "
+                   "frames: .webm plays in the page, .mp4 (MPEG-4 part 2) is linked")
+    p.add_argument("--exr", metavar="PATTERN", help="the rendered sequence (e.g. "
+                   "'exr/sprite.####.exr'): a strip of its frames through the OCIO view")
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("batch", help="run the shots of a TOML manifest on a Dask cluster")

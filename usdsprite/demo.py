@@ -7,7 +7,7 @@
    1001, is the target; it is also round-tripped through OpenPose keypoints;
 4. match: a remap stage (the source skeleton retimed, baked at whole frames) and its JSON;
 5. render: the EXR sequence, header-stamped, frames 1001 on;
-6. report: the HTML page (plot, costs, contact sheet), its PNG and a preview movie.
+6. report: the HTML page (warnings, plots, tiles at jumps and cost peaks, the rendered frames), its PNG and a preview movie.
 
 Every stage is checked with ``usdsprite check``'s validators.
 """
@@ -78,7 +78,8 @@ def run_demo(out: Path, say=print) -> dict[str, Path]:
         _checked(path)
     exrs = out / "exr" / "sprite.####.exr"
     done = render(remap, str(exrs), RenderSettings(start=1001, compression="zip"))
-    report = build_report(remap, out / "report.html", png=out / "report.png", movie=out / "preview.mp4")
+    report = build_report(remap, out / "report.html", png=out / "report.png", movie=out / "preview.webm",
+                          exr=str(exrs))
     st = result.stats
     say(f"footage           {pattern}  ({tracked.sequence.n_frames} frames, made from CMU 01_01)")
     say(f"source skeleton   {source_path}  (tracked, {len(tracked.flagged)} joint-frames flagged; checked)")

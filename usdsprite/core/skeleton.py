@@ -242,6 +242,11 @@ class SkeletonSequence:
         """``bool (F, J)``: joints with no position at all."""
         return np.isnan(self.positions[..., 0])
 
+    @property
+    def flagged(self) -> np.ndarray:
+        """``bool (F, J)``: joint-frames ``track`` flagged (lost, or failed its flow check)."""
+        return (self.confidence <= FLAGGED_CONFIDENCE + 1e-6) & self.visible
+
     def take(self, indices) -> "SkeletonSequence":
         """The frames at the given positions (not frame numbers), in that order."""
         idx = np.asarray(indices, dtype=np.int64)

@@ -56,6 +56,7 @@ class RemapFile:
     segments: np.ndarray
     settings: dict
     fps: float
+    stats: dict  #: what ``match`` counted (``fallback_frames``, ``jumps`` ...); {} if not recorded
 
 
 def _asset(path: Path, start: Path) -> str:
@@ -179,11 +180,15 @@ def read_remap_stage(path) -> RemapFile:
         settings = json.loads(get("settings"))
     except json.JSONDecodeError as exc:
         raise InputError(f"{ATTRS['settings']} is not JSON: {exc}", path=path, where=where) from None
+    try:
+        stats = json.loads(root.GetCustomDataByKey("usdsprite:stats") or "{}")
+    except (TypeError, json.JSONDecodeError):
+        stats = {}  # a hand-edited stage: the counts are derived again where needed
     return RemapFile(path, Path(src.resolvedPath or layer_dir / src.path),
                      Path(tgt.resolvedPath or layer_dir / tgt.path) if tgt and tgt.path else None,
                      target_frames, source_frames, cost,
                      np.array(get("segments"), dtype=np.int64).reshape(-1, 2), settings,
-                     stage.GetTimeCodesPerSecond())
+                     stage.GetTimeCodesPerSecond(), stats if isinstance(stats, dict) else {})
 
 
 def source_footage(remap: RemapFile):

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 from pxr import Usd, UsdSkel, UsdValidation
 
-from usdsprite.core.skeleton import FLAGGED_CONFIDENCE, Topology
+from usdsprite.core.skeleton import Topology
 from usdsprite.errors import UsdSpriteError
 from usdsprite.formats import usdskel as fmt
 
@@ -243,9 +243,8 @@ def inspect_file(path) -> dict:
         "visible_share": {n: round(float(v), 4) for n, v in zip(seq.topology.names, vis)},
         "visible_share_all": round(float(seq.visible.mean()), 4),
         "missing_share_all": round(float(seq.missing.mean()), 4),
-        "flagged": _joint_frames(seq, (seq.confidence <= FLAGGED_CONFIDENCE + 1e-6) & seq.visible),
-        "low_confidence": _joint_frames(seq, (seq.confidence < 0.5) & seq.visible
-                                        & (seq.confidence > FLAGGED_CONFIDENCE + 1e-6)),
+        "flagged": _joint_frames(seq, seq.flagged),
+        "low_confidence": _joint_frames(seq, (seq.confidence < 0.5) & seq.visible & ~seq.flagged),
         "empty_frames": {"count": int(seq.missing.all(axis=1).sum()),
                          "ranges": [list(r) for r in seq.empty_ranges()],
                          "summary": seq.empty_summary()},

@@ -1,12 +1,27 @@
-"""``usdsprite report``: what a supervisor looks at instead of reading numbers.
+"""``usdsprite report``: what a supervisor looks at to approve a remap, or to choose between two.
 
-One self-contained HTML page (every image inline, no CDN, works offline): the
-chosen source frame against the target frame with the source movements as bands
-(after the articulated video sprites paper's figures 2 and 3), the per-frame cost,
-a contact sheet pairing target skeletons with the chosen source frames with their
-skeletons drawn over them, the counts of jumps, freezes and stutters, and the
-settings. ``--png`` writes the same as one image; ``--movie`` a preview with the
-target skeleton beside the assembled frames.
+One self-contained HTML page (every image inline, no CDN, works offline; links relative to
+the page):
+
+- at the top, the warnings ``match`` printed (:mod:`usdsprite.match.review`: few source
+  frames used, frames bridged by the time model, stretches above the peak threshold, a high
+  share of tracker flags among the frames used), then the counts;
+- the chosen source frame per target frame over the whole source range, the source's
+  movements as numbered bands (after the articulated video sprites paper's figures 2 and
+  3), the tracker's flags as a red strip on the source axis; under it the pose cost with
+  the peak threshold; the worst stretches shaded and the jumps marked on both;
+- tiles cropped to the figure (from the source skeleton's box): at the peak of every worst
+  stretch, before and after every jump, and evenly over the shot. Each is the target
+  skeleton alone, then the chosen source frame with its skeleton (flagged joints circled
+  red) and the target skeleton laid over it (aligned by centre and size, not rotated: the
+  matcher compares directions on screen, so a difference in direction shows);
+- with ``exr=``, a strip of the rendered frames through the OCIO config's default display
+  and view; with ``movie=``, the preview (``.webm`` plays in the page, ``.mp4`` is linked);
+- the settings.
+
+``report A.usda B.usda`` compares two remaps of one target: both picks and both costs on
+the same plots, the counts and warnings side by side, the settings with the differences
+marked, and the frames where the two differ most.
 """
 
 from __future__ import annotations
@@ -14,6 +29,7 @@ from __future__ import annotations
 import base64
 import html
 import json
+import os
 from pathlib import Path
 
 import cv2
@@ -21,11 +37,20 @@ import numpy as np
 
 import usdsprite
 from usdsprite.errors import InputError, OutputError
-from usdsprite.formats.files import atomic_output
+from usdsprite.formats.files import atomic_output, captured_stderr, check_writable_dir
+from usdsprite.match.review import Review, review_remap
 from usdsprite.match.stats import remap_stats
+from usdsprite.report.plots import BG, FG, plot_cost, plot_remap, text
 
-BG = (30, 30, 30)
-FG = (220, 220, 220)
+TILE_HEIGHT = 260
+TILE_ASPECT = 0.75    # width / height of each half of a tile
+MOST_JUMPS = 12       # jumps shown as tiles (the rest listed)
+MOST_STRETCHES = 8
+OVERVIEW = 8
+EXR_THUMBNAILS = 8
+EXR_HEIGHT = 150
+SOURCE_COLOUR = (80, 220, 80)
+TARGET_COLOUR = (255, 90, 230)  # BGR magenta: apart from skin, foliage and the green source
 
 
 def _to_8bit(pixels: np.ndarray, space: str) -> np.ndarray:
@@ -37,170 +62,504 @@ def _to_8bit(pixels: np.ndarray, space: str) -> np.ndarray:
     return cv2.cvtColor((np.clip(srgb, 0, 1) * 255 + 0.5).astype(np.uint8), cv2.COLOR_RGB2BGR)
 
 
-def _draw_skeleton(img, pos, limbs, scale=1.0, offset=(0, 0), colour=(80, 220, 80)):
+def _png(img: np.ndarray) -> bytes:
+    return cv2.imencode(".png", img)[1].tobytes()
+
+
+def _uri(img: np.ndarray) -> str:
+    return "data:image/png;base64," + base64.b64encode(_png(img)).decode()
+
+
+def _box(pos: np.ndarray):
+    ok = np.isfinite(pos).all(axis=1)
+    if not ok.any():
+        return None
+    lo, hi = pos[ok].min(axis=0), pos[ok].max(axis=0)
+    return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+
+
+def _window(box, image_size):
+    """``(x0, y0, w, h)``: a crop of aspect TILE_ASPECT around ``box`` with a margin."""
+    if box is None:
+        w, h = image_size
+        return 0.0, 0.0, float(w), float(h)
+    x0, y0, x1, y1 = box
+    h = max(y1 - y0, (x1 - x0) / TILE_ASPECT, 32.0) * 1.3
+    w = h * TILE_ASPECT
+    return (x0 + x1) / 2 - w / 2, (y0 + y1) / 2 - h / 2, w, h
+
+
+def _crop(img: np.ndarray, window, size) -> tuple[np.ndarray, float, tuple[float, float]]:
+    """The window of ``img`` resized to ``size``; and the scale and offset taking image
+    coordinates into the crop's."""
+    x0, y0, w, h = window
+    xi, yi, wi, hi = int(np.floor(x0)), int(np.floor(y0)), int(np.ceil(w)), int(np.ceil(h))
+    H, W = img.shape[:2]
+    pad = max(0, -xi, -yi, xi + wi - W, yi + hi - H)
+    if pad:
+        img = cv2.copyMakeBorder(img, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=BG)
+    part = img[yi + pad:yi + pad + hi, xi + pad:xi + pad + wi]
+    scale = size[1] / hi
+    out = cv2.resize(part, size, interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR)
+    return out, scale, (-xi * scale, -yi * scale)
+
+
+def _draw_skeleton(img, pos, limbs, scale=1.0, offset=(0, 0), colour=SOURCE_COLOUR, width=2):
     for a, b in limbs:
         if np.isfinite(pos[[a, b]]).all():
             pa = tuple(np.rint(pos[a] * scale + offset).astype(int))
             pb = tuple(np.rint(pos[b] * scale + offset).astype(int))
-            cv2.line(img, pa, pb, colour, max(1, int(2 * scale + 0.5)), cv2.LINE_AA)
+            cv2.line(img, pa, pb, colour, width, cv2.LINE_AA)
     return img
 
 
-def plot_remap(target_frames, source_frames, segments, size=(900, 360)) -> np.ndarray:
-    """Chosen source frame (y) per target frame (x), the source movements as bands."""
-    w, h = size
-    img = np.full((h, w, 3), BG, np.uint8)
-    ml, mr, mt, mb = 60, 10, 10, 30
-    t0, t1 = int(target_frames[0]), int(target_frames[-1])
-    s0 = int(min(source_frames.min(), segments.min() if len(segments) else source_frames.min()))
-    s1 = int(max(source_frames.max(), segments.max() if len(segments) else source_frames.max()))
-    X = lambda t: ml + (t - t0) / max(t1 - t0, 1) * (w - ml - mr)  # noqa: E731
-    Y = lambda s: h - mb - (s - s0) / max(s1 - s0, 1) * (h - mt - mb)  # noqa: E731
-    for k, (a, b) in enumerate(segments):
-        shade = (55, 55, 70) if k % 2 else (45, 60, 50)
-        cv2.rectangle(img, (ml, int(Y(b))), (w - mr, int(Y(a))), shade, -1)
-    pts = np.stack([[X(t), Y(s)] for t, s in zip(target_frames, source_frames)]).astype(np.int32)
-    cv2.polylines(img, [pts], False, (80, 200, 255), 2, cv2.LINE_AA)
-    cv2.rectangle(img, (ml, mt), (w - mr, h - mb), FG, 1)
-    for label, (x, y) in ((f"{t0}", (ml, h - 10)), (f"{t1}", (w - mr - 40, h - 10)),
-                          (f"{s0}", (5, h - mb)), (f"{s1}", (5, mt + 12))):
-        cv2.putText(img, label, (x, y), cv2.FONT_HERSHEY_SIMPLEX, 0.45, FG, 1, cv2.LINE_AA)
-    cv2.putText(img, "target frame", (w // 2 - 40, h - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.45, FG, 1)
-    cv2.putText(img, "source", (5, h // 2), cv2.FONT_HERSHEY_SIMPLEX, 0.45, FG, 1)
-    return img
+def _aligned(moving: np.ndarray, fixed: np.ndarray) -> np.ndarray:
+    """``moving`` shifted and scaled onto ``fixed`` (over the joints both have), not rotated."""
+    ok = np.isfinite(moving).all(axis=1) & np.isfinite(fixed).all(axis=1)
+    if ok.sum() < 2:
+        return np.full_like(moving, np.nan)
+    cm, cf = moving[ok].mean(axis=0), fixed[ok].mean(axis=0)
+    sm = np.sqrt(((moving[ok] - cm) ** 2).sum())
+    sf = np.sqrt(((fixed[ok] - cf) ** 2).sum())
+    return (moving - cm) * (sf / max(sm, 1e-9)) + cf
 
 
-def plot_cost(target_frames, cost, size=(900, 200)) -> np.ndarray:
-    w, h = size
-    img = np.full((h, w, 3), BG, np.uint8)
-    ml, mr, mt, mb = 60, 10, 10, 25
-    c = np.nan_to_num(np.asarray(cost, dtype=np.float64))
-    top = max(float(np.percentile(c, 99)) if len(c) else 1.0, 1e-6)
-    pts = np.stack([[ml + i / max(len(c) - 1, 1) * (w - ml - mr),
-                     h - mb - min(v / top, 1) * (h - mt - mb)] for i, v in enumerate(c)]).astype(np.int32)
-    cv2.polylines(img, [pts], False, (120, 180, 255), 1, cv2.LINE_AA)
-    cv2.rectangle(img, (ml, mt), (w - mr, h - mb), FG, 1)
-    cv2.putText(img, f"cost (top {top:.3g})", (ml + 5, mt + 15), cv2.FONT_HERSHEY_SIMPLEX, 0.45, FG, 1)
-    return img
+class _Remap:
+    """One remap with what its report shows: both skeletons, the footage, the review."""
 
-
-def _png(img: np.ndarray) -> bytes:
-    ok, data = cv2.imencode(".png", img)
-    return data.tobytes()
-
-
-class _Report:
     def __init__(self, remap_path):
         from usdsprite.formats.footage import open_footage
         from usdsprite.formats.remap import read_remap_stage
         from usdsprite.formats.usdskel import read_skeleton_stage
         from usdsprite.render import _Sources
 
-        self.remap = read_remap_stage(remap_path)
-        self.source, footage = read_skeleton_stage(self.remap.source)
-        if self.remap.target is None:
+        self.remap = r = read_remap_stage(remap_path)
+        self.source, footage = read_skeleton_stage(r.source)
+        if r.target is None:
             raise InputError("the remap names no target stage", path=remap_path)
-        self.target, _ = read_skeleton_stage(self.remap.target)
+        self.target, _ = read_skeleton_stage(r.target)
         self.sources = None
         if footage is not None:
             self.sources = _Sources(open_footage(footage.path, footage.frame_range[0], footage.fps),
                                     footage.color_space or None)
         self.index = {int(f): i for i, f in enumerate(self.source.frames)}
         self.tindex = {int(f): i for i, f in enumerate(self.target.frames)}
+        missing = [int(s) for s in r.source_frames if int(s) not in self.index]
+        if missing:
+            raise InputError(f"the remap picks source frame {missing[0]}, which the source "
+                             "skeleton does not have", path=remap_path)
+        self.picks = np.array([self.index[int(s)] for s in r.source_frames], dtype=np.int64)
+        self.review: Review = review_remap(r.target_frames, self.picks, r.cost, self.source,
+                                           r.settings, r.stats.get("fallback_frames", ()))
+        self.stats = remap_stats(self.picks, self.source.frames, int(r.settings.get("max_skip", 3)),
+                                 int(r.settings.get("stutter_window", 10)))
 
     def frame_image(self, s: int) -> np.ndarray:
         if self.sources is None:
             w, h = self.source.image_size
-            return np.zeros((h, w, 3), np.uint8)
+            return np.full((h, w, 3), 0, np.uint8)
         pixels, _, space = self.sources.pixels(s)
         return _to_8bit(pixels, space)
 
-    def pair(self, t: int, s: int, height: int = 180) -> np.ndarray:
-        """Target skeleton (left) beside the chosen source frame with its skeleton (right)."""
-        src = self.frame_image(s)
-        scale = height / src.shape[0]
-        right = cv2.resize(src, (max(1, int(src.shape[1] * scale)), height))
-        _draw_skeleton(right, self.source.positions[self.index[s]], self.source.topology.limbs, scale)
-        tw, th = self.target.image_size
-        tscale = height / th
-        left = np.full((height, max(1, int(tw * tscale)), 3), BG, np.uint8)
-        _draw_skeleton(left, self.target.positions[self.tindex[t]], self.target.topology.limbs,
-                       tscale, colour=(255, 180, 80))
+    def tile(self, i: int, note: str = "", height: int = TILE_HEIGHT) -> np.ndarray:
+        """Target frame at position ``i``: the target skeleton alone, then the chosen source
+        frame cropped to the figure with its skeleton and the target's laid over it."""
+        r = self.remap
+        t, s = int(r.target_frames[i]), int(r.source_frames[i])
+        spos = self.source.positions[self.index[s]]
+        tpos = self.target.positions[self.tindex[t]]
+        size = (int(round(height * TILE_ASPECT)), height)
+        right, k, off = _crop(self.frame_image(s), _window(_box(spos), self.source.image_size), size)
+        limbs = self.source.topology.limbs
+        _draw_skeleton(right, spos, limbs, k, off, SOURCE_COLOUR, 2)
+        flagged = self.review.flagged_mask[self.index[s]] & np.isfinite(spos).all(axis=1)
+        for j in np.flatnonzero(flagged):
+            cv2.circle(right, tuple(np.rint(spos[j] * k + off).astype(int)), 6, (60, 60, 235), 1,
+                       cv2.LINE_AA)
+        if self.target.topology == self.source.topology:
+            _draw_skeleton(right, _aligned(tpos, spos), limbs, k, off, TARGET_COLOUR, 2)
+        left = np.full((height, size[0], 3), BG, np.uint8)
+        _, tk, toff = _crop(left, _window(_box(tpos), self.target.image_size), size)
+        _draw_skeleton(left, tpos, self.target.topology.limbs, tk, toff, TARGET_COLOUR, 2)
         out = np.concatenate([left, right], axis=1)
-        cv2.putText(out, f"target {t} / source {s}", (5, 15), cv2.FONT_HERSHEY_SIMPLEX, 0.45, FG, 1)
+        cv2.line(out, (size[0], 0), (size[0], height), (90, 90, 90), 1)
+        text(out, f"target {t}", (4, 14), 0.42)
+        text(out, f"source {s}", (size[0] + 4, 14), 0.42)
+        text(out, f"cost {float(r.cost[i]):.2f}" + (f"  {note}" if note else ""), (4, height - 6), 0.42)
         return out
 
-    def contact_sheet(self, n: int = 12, columns: int = 3) -> np.ndarray:
-        k = np.unique(np.linspace(0, len(self.remap.target_frames) - 1, n).round().astype(int))
-        tiles = [self.pair(int(self.remap.target_frames[i]), int(self.remap.source_frames[i])) for i in k]
-        w = max(t.shape[1] for t in tiles)
-        tiles = [np.pad(t, ((0, 0), (0, w - t.shape[1]), (0, 0))) for t in tiles]
-        while len(tiles) % columns:
-            tiles.append(np.zeros_like(tiles[0]))
-        rows = [np.concatenate(tiles[r:r + columns], axis=1) for r in range(0, len(tiles), columns)]
-        return np.concatenate(rows, axis=0)
+
+def _exr_strip(pattern: str, frames) -> list[tuple[int, np.ndarray | None]]:
+    """Rendered frames through the OCIO config's default display and view (composited over
+    mid grey), each ``TILE_HEIGHT`` high; ``None`` for a frame that is not on disk."""
+    import OpenImageIO as oiio
+
+    from usdsprite.formats import colour
+    from usdsprite.formats.footage import frame_path
+    out = []
+    for f in frames:
+        path = frame_path(pattern, int(f))
+        if not path.exists():
+            out.append((int(f), None))
+            continue
+        buf = oiio.ImageBuf(str(path))
+        if buf.has_error:
+            raise InputError(f"cannot read rendered frame {f}: {buf.geterror()}", path=path)
+        out.append((int(f), thumbnail(buf, colour.of_image(buf.spec(), str(path)), EXR_HEIGHT)))
+    return out
 
 
-def build_report(remap_path, out_html, png=None, movie=None, thumbnails: int = 12) -> dict:
+def _frames_on_disk(pattern: str):
+    import re
+
+    from usdsprite.formats.footage import pattern_glob
+    folder, glob = Path(pattern).parent, pattern_glob(pattern)
+    head, _, tail = glob.partition("*")
+    number = re.compile(re.escape(head) + r"(-?\d+)" + re.escape(tail) + "$")
+    for p in folder.glob(glob):
+        m = number.match(p.name)
+        if m:
+            yield int(m.group(1))
+
+
+def thumbnail(buf, space: str, height: int = TILE_HEIGHT) -> np.ndarray:
+    """``buf`` (premultiplied RGBA or RGB, colour space ``space``) as BGR uint8 for the page:
+    over mid grey, through the OCIO config's default display and view."""
+    import OpenImageIO as oiio
+
+    from usdsprite.formats import colour
+    spec = buf.spec()
+    px = buf.get_pixels(oiio.FLOAT).reshape(spec.height, spec.width, spec.nchannels)
+    rgb = np.repeat(px[..., :1], 3, axis=2) if spec.nchannels < 3 else px[..., :3].copy()
+    if spec.alpha_channel >= 0:
+        rgb += (1 - px[..., spec.alpha_channel:spec.alpha_channel + 1]) * 0.18
+    # made small first, in linear light, then shown: the view transform costs per pixel
+    width = max(1, int(round(spec.width * height / spec.height)))
+    rgb = cv2.resize(np.nan_to_num(rgb).astype(np.float32), (width, height), interpolation=cv2.INTER_AREA)
+    small = oiio.ImageBuf(oiio.ImageSpec(width, height, 3, oiio.FLOAT))
+    small.set_pixels(oiio.ROI(), np.ascontiguousarray(rgb))
+    shown = oiio.ImageBufAlgo.ociodisplay(small, "", "", fromspace=colour.resolve(space))
+    if shown.has_error:
+        raise InputError(f"OCIO cannot show {space!r}: {shown.geterror()}")
+    rgb8 = (np.clip(shown.get_pixels(oiio.FLOAT)[..., :3], 0, 1) * 255 + 0.5).astype(np.uint8)
+    return cv2.cvtColor(rgb8, cv2.COLOR_RGB2BGR)
+
+
+def _rel(path, page: Path) -> str:
+    return os.path.relpath(Path(path).resolve(), page.resolve().parent)
+
+
+def _e(value) -> str:
+    return html.escape(str(value))
+
+
+STYLE = """body{font:14px system-ui,sans-serif;background:#1e1e1e;color:#ddd;margin:20px;max-width:1400px}
+img.plot{max-width:100%;display:block;margin:8px 0} table{border-collapse:collapse;margin:6px 0}
+td,th{border:1px solid #444;padding:2px 8px;text-align:left} .n{font-size:22px;font-weight:bold}
+#warnings{border:2px solid #c84;background:#3a2a1a;padding:6px 14px;margin:10px 0}
+#warnings li{margin:4px 0} .ok{border:1px solid #4a4;background:#1a2a1a;padding:6px 14px}
+.tiles{display:flex;flex-wrap:wrap;gap:10px} figure{margin:0} figcaption{font-size:12px;color:#bbb}
+.pair{display:flex;gap:2px} tr.differs td{background:#3a3a10} video{width:900px;max-width:100%}
+.legend span{margin-right:14px} a{color:#8cf}"""
+
+
+def _warnings_html(review: Review, who: str = "") -> str:
+    if not review.warnings:
+        return f'<p class="ok" id="warnings-ok">{_e(who)}nothing suspect found</p>'
+    items = "".join(f"<li>{_e(w)}</li>" for w in review.warnings)
+    return f'<div id="warnings"><strong>{_e(who)}check before approving:</strong><ul>{items}</ul></div>'
+
+
+def _marks(rep: _Remap):
+    rv = rep.review
+    stretches = [(x.first, x.last, f"W{k + 1}") for k, x in enumerate(rv.stretches)]
+    tf = rep.remap.target_frames
+    jumps = [(int(tf[j]), f"J{k + 1}") for k, j in enumerate(rv.jumps)]
+    return stretches, jumps
+
+
+def _figure(img: np.ndarray, caption: str, cls: str = "tile") -> str:
+    return (f'<figure class="{cls}"><img src="{_uri(img)}" alt="{_e(caption)}">'
+            f"<figcaption>{_e(caption)}</figcaption></figure>")
+
+
+def _stretch_section(rep: _Remap) -> tuple[str, list[np.ndarray]]:
+    rv, cost = rep.review, rep.remap.cost
+    if not rv.stretches:
+        return (f"<p>No frame costs more than the peak threshold {rv.threshold:.2f} "
+                f"(median {rv.median_cost:.2f}).</p>"), []
+    rows = "".join(f"<tr><td>W{k + 1}</td><td>{x.first}-{x.last}</td><td>{x.length}</td>"
+                   f"<td>{x.peak_cost:.2f} at {int(rep.remap.target_frames[x.peak])}</td>"
+                   f"<td>{x.mean_cost:.2f}</td></tr>" for k, x in enumerate(rv.stretches))
+    tiles, figs = [], []
+    for k, x in enumerate(rv.stretches[:MOST_STRETCHES]):
+        img = rep.tile(x.peak, f"W{k + 1} peak")
+        tiles.append(img)
+        figs.append(_figure(img, f"W{k + 1}: target {x.first}-{x.last}, peak {float(cost[x.peak]):.2f} "
+                                 f"at {int(rep.remap.target_frames[x.peak])}"))
+    more = (f"<p>{len(rv.stretches) - MOST_STRETCHES} more stretches in the table.</p>"
+            if len(rv.stretches) > MOST_STRETCHES else "")
+    return (f"<p>Frames costing more than {rv.threshold:.2f} (3&times; the median {rv.median_cost:.2f}, "
+            f"at least the cost of every limb 20&deg; off), worst first.</p>"
+            f'<table id="stretches"><tr><th></th><th>target frames</th><th>frames</th><th>peak</th>'
+            f'<th>mean cost</th></tr>{rows}</table><div class="tiles" id="peak-tiles">{"".join(figs)}'
+            f"</div>{more}"), tiles
+
+
+def _jump_section(rep: _Remap) -> tuple[str, list[np.ndarray]]:
+    rv, r = rep.review, rep.remap
+    if not len(rv.jumps):
+        return "<p>No jumps: every move holds or plays on within a clip.</p>", []
+    figs, tiles = [], []
+    for k, j in enumerate(rv.jumps[:MOST_JUMPS].tolist()):
+        before, after = rep.tile(j, "before"), rep.tile(j + 1, "after")
+        pair = np.concatenate([before, np.full((before.shape[0], 6, 3), 90, np.uint8), after], axis=1)
+        tiles.append(pair)
+        figs.append(_figure(pair, f"J{k + 1}: target {int(r.target_frames[j])} -> "
+                                  f"{int(r.target_frames[j + 1])}, source {int(r.source_frames[j])} -> "
+                                  f"{int(r.source_frames[j + 1])}", "tile jump"))
+    more = (f"<p>{len(rv.jumps) - MOST_JUMPS} more jumps not shown.</p>"
+            if len(rv.jumps) > MOST_JUMPS else "")
+    return f'<div class="tiles" id="jump-tiles">{"".join(figs)}</div>{more}', tiles
+
+
+def _overview(rep: _Remap) -> tuple[str, list[np.ndarray]]:
+    n = len(rep.remap.target_frames)
+    picks = np.unique(np.linspace(0, n - 1, OVERVIEW).round().astype(int))
+    tiles = [rep.tile(int(i)) for i in picks]
+    figs = [_figure(img, f"target {int(rep.remap.target_frames[i])}") for img, i in zip(tiles, picks)]
+    return f'<div class="tiles" id="overview">{"".join(figs)}</div>', tiles
+
+
+def _exr_section(rep: _Remap, exr: str | None, page: Path) -> tuple[str, list[np.ndarray]]:
+    if not exr:
+        return ("<p>Not given: <code>usdsprite report REMAP -o PAGE --exr 'sprite.####.exr'</code> "
+                "shows the rendered frames here.</p>"), []
+    from usdsprite.formats.footage import frame_path
+    from usdsprite.render.exr import header_value
+    tf = rep.remap.target_frames
+    on_disk = sorted(_frames_on_disk(exr))
+    if not on_disk:
+        raise InputError("no rendered frame found: render first, or give the pattern render wrote",
+                         path=exr)
+    # render numbers its frames from --start: the header of one says where the sequence starts
+    first = frame_path(exr, on_disk[0])
+    shown = header_value(first, "usdsprite:targetFrame")
+    position = np.flatnonzero(tf == shown) if shown is not None else []
+    if not len(position):
+        raise InputError(f"this frame shows target frame {shown}, which the remap does not have: "
+                         "is it the render of another remap?", path=first)
+    start = on_disk[0] - int(position[0])
+    wanted = np.unique(np.linspace(0, len(tf) - 1, EXR_THUMBNAILS).round().astype(int))
+    strip = _exr_strip(exr, [start + int(i) for i in wanted])
+    present = [(f, img) for f, img in strip if img is not None]
+    missing = [f for f, img in strip if img is None]
+    figs = "".join(_figure(img, f"frame {f}", "exr") for f, img in present)
+    note = (f"<p>Not on disk: frames {', '.join(map(str, missing))}.</p>" if missing else "")
+    return (f"<p>{_e(_rel(exr, page))}, through the OCIO config's default display and view, "
+            f'over mid grey.</p><div class="tiles" id="exr-strip">{figs}</div>{note}'), [img for _, img in present]
+
+
+def _movie_section(movie: Path | None, page: Path) -> str:
+    if movie is None:
+        return "<p>Not made: <code>--movie preview.webm</code> adds it.</p>"
+    rel = _e(_rel(movie, page))
+    if movie.suffix.lower() == ".webm":
+        return (f'<video id="movie" controls loop src="{rel}"></video>'
+                f'<p><a id="movie-link" href="{rel}">{rel}</a></p>')
+    return (f'<p><a id="movie-link" href="{rel}">{rel}</a> (MPEG-4 part 2: plays in VLC, ffplay, '
+            "RV, not in browsers; <code>--movie preview.webm</code> plays in this page)</p>")
+
+
+def _counts(rep: _Remap) -> dict:
+    st, rv, cost = rep.stats, rep.review, rep.remap.cost
+    return {"jumps": st["jumps"], "longest freeze": st["longest_freeze"], "stutters": st["stutters"],
+            "source frames used": f"{rv.used} of {rep.source.n_frames}",
+            "frames above threshold": sum(x.length for x in rv.stretches),
+            "bridged frames": sum(b - a + 1 for a, b in rv.fallback),
+            "median cost": f"{rv.median_cost:.3f}", "mean cost": f"{float(np.mean(cost)):.3f}",
+            "flagged joints in frames used": f"{100 * rv.flag_rate:.1f} %"}
+
+
+def _page(title: str, body: str) -> str:
+    return (f'<!doctype html>\n<html lang="en"><head><meta charset="utf-8"><title>{_e(title)}</title>'
+            f"<style>{STYLE}</style></head>\n<body>\n{body}\n</body></html>\n")
+
+
+def _stack(images: list[np.ndarray], columns: int = 1) -> np.ndarray:
+    """Images in rows of ``columns``, left-aligned, for the PNG."""
+    rows = [images[i:i + columns] for i in range(0, len(images), columns)]
+    rows = [np.concatenate([np.pad(x, ((0, max(y.shape[0] for y in row) - x.shape[0]), (0, 8), (0, 0)))
+                            for x in row], axis=1) for row in rows]
+    w = max(r.shape[1] for r in rows)
+    return np.concatenate([np.pad(r, ((0, 8), (0, w - r.shape[1]), (0, 0))) for r in rows], axis=0)
+
+
+def build_report(remap_path, out_html, png=None, movie=None, exr=None) -> dict:
     """Write the HTML report (and optionally a PNG of it and a preview movie)."""
-    rep = _Report(remap_path)
-    r = rep.remap
-    settings = r.settings
-    stats = remap_stats(np.array([rep.index[int(s)] for s in r.source_frames]), rep.source.frames,
-                        int(settings.get("max_skip", 3)), int(settings.get("stutter_window", 10)))
-    plot = plot_remap(r.target_frames, r.source_frames, r.segments)
-    cost = plot_cost(r.target_frames, r.cost)
-    sheet = rep.contact_sheet(thumbnails)
-    uri = lambda img: "data:image/png;base64," + base64.b64encode(_png(img)).decode()  # noqa: E731
-    rows = "".join(f"<tr><td>{html.escape(str(k))}</td><td>{html.escape(json.dumps(v))}</td></tr>"
-                   for k, v in sorted(settings.items()))
-    page = f"""<!doctype html>
-<html lang="en"><head><meta charset="utf-8"><title>usdsprite report: {html.escape(r.path.name)}</title>
-<style>body{{font:14px system-ui,sans-serif;background:#1e1e1e;color:#ddd;margin:20px}}
-img{{max-width:100%;display:block;margin:8px 0}} table{{border-collapse:collapse}}
-td{{border:1px solid #444;padding:2px 8px}} .n{{font-size:22px;font-weight:bold}}</style></head>
-<body>
-<h1>{html.escape(r.path.name)}</h1>
-<p>source {html.escape(str(r.source))} &rarr; target {html.escape(str(r.target))};
-{len(r.target_frames)} target frames ({int(r.target_frames[0])}-{int(r.target_frames[-1])}),
-{len(set(r.source_frames.tolist()))} source frames used; usdsprite {usdsprite.__version__}</p>
-<div id="counts"><span class="n" id="jumps">{stats['jumps']}</span> jumps &nbsp;
-<span class="n" id="freeze">{stats['longest_freeze']}</span> longest freeze &nbsp;
-<span class="n" id="stutters">{stats['stutters']}</span> stutters</div>
-<h2>Chosen source frame per target frame</h2>
-<p>Bands: the source's movements. A straight rising line plays on; a step is a jump.</p>
-<img id="plot" alt="source frame per target frame" src="{uri(plot)}">
-<h2>Cost per frame</h2><img id="cost" alt="cost per frame" src="{uri(cost)}">
-<h2>Contact sheet</h2><p>Target skeleton, then the chosen source frame with its skeleton.</p>
-<img id="sheet" alt="contact sheet" src="{uri(sheet)}">
-<h2>Settings</h2><table id="settings">{rows}</table>
-</body></html>
-"""
     out_html = Path(out_html)
-    with atomic_output(out_html) as tmp:
-        tmp.write_text(page, encoding="utf-8")
+    _check_outputs(out_html, png, movie)
+    rep = _Remap(remap_path)
+    r, rv = rep.remap, rep.review
+    stretches, jumps = _marks(rep)
+    ends = (int(rep.source.frames[0]), int(rep.source.frames[-1]))
+    plot = plot_remap(r.target_frames, r.source_frames, ends, r.segments, stretches, jumps,
+                      rv.flagged_mask.sum(axis=1), rep.source.frames)
+    cost = plot_cost(r.target_frames, r.cost, rv.threshold, stretches, jumps)
+    stretch_html, stretch_tiles = _stretch_section(rep)
+    jump_html, jump_tiles = _jump_section(rep)
+    overview_html, overview_tiles = _overview(rep)
+    exr_html, exr_tiles = _exr_section(rep, exr, out_html)
     written = {"html": out_html}
-    if png:
-        w = max(plot.shape[1], sheet.shape[1])
-        pad = lambda im: np.pad(im, ((0, 0), (0, w - im.shape[1]), (0, 0)))  # noqa: E731
-        with atomic_output(Path(png)) as tmp:
-            if not cv2.imwrite(str(tmp), np.concatenate([pad(plot), pad(cost), pad(sheet)], axis=0)):
-                raise OutputError("cannot write the PNG", path=png)
-        written["png"] = Path(png)
     if movie:
         written["movie"] = _movie(rep, Path(movie))
+    counts = "".join(f'<tr><td>{_e(k)}</td><td class="n-{k.split()[0]}">{_e(v)}</td></tr>'
+                     for k, v in _counts(rep).items())
+    settings = "".join(f"<tr><td>{_e(k)}</td><td>{_e(json.dumps(v))}</td></tr>"
+                       for k, v in sorted(r.settings.items()))
+    body = f"""<h1>{_e(r.path.name)}</h1>
+<p id="about">source <a href="{_e(_rel(r.source, out_html))}">{_e(_rel(r.source, out_html))}</a> &rarr;
+target <a href="{_e(_rel(r.target, out_html))}">{_e(_rel(r.target, out_html))}</a>;
+{len(r.target_frames)} target frames ({int(r.target_frames[0])}-{int(r.target_frames[-1])}) at {r.fps:g} fps;
+usdsprite {_e(usdsprite.__version__)}</p>
+{_warnings_html(rv)}
+<div id="counts"><span class="n" id="jumps">{rep.stats['jumps']}</span> jumps &nbsp;
+<span class="n" id="freeze">{rep.stats['longest_freeze']}</span> longest freeze &nbsp;
+<span class="n" id="stutters">{rep.stats['stutters']}</span> stutters &nbsp;
+<span class="n" id="used">{rv.used}</span> of {rep.source.n_frames} source frames used</div>
+<table id="count-table">{counts}</table>
+<h2>Chosen source frame per target frame</h2>
+<p class="legend"><span>yellow: the chosen source frame</span><span>bands M1, M2&hellip;: the source's
+movements used</span><span>red spans W1&hellip;: worst stretches</span><span>triangles J1&hellip;:
+jumps</span><span>red strip on the source axis: frames with joints the tracker flagged</span></p>
+<img class="plot" id="plot" alt="source frame per target frame" src="{_uri(plot)}">
+<h2>Pose cost per target frame</h2>
+<img class="plot" id="cost" alt="cost per frame" src="{_uri(cost)}">
+<h2>Worst stretches</h2>{stretch_html}
+<h2>Jumps</h2><p>Each: the frame before the jump, then the frame after. In every tile the target
+skeleton (magenta) alone, then the chosen source frame with its tracked skeleton (green; joints the
+tracker flagged circled red) and the target's laid over it, aligned by centre and size.</p>{jump_html}
+<h2>Over the shot</h2>{overview_html}
+<h2>Rendered frames</h2>{exr_html}
+<h2>Preview movie</h2>{_movie_section(written.get("movie"), out_html)}
+<h2>Settings</h2><table id="settings">{settings}</table>"""
+    with atomic_output(out_html) as tmp:
+        tmp.write_text(_page(f"usdsprite report: {r.path.name}", body), encoding="utf-8")
+    if png:
+        _write_png(Path(png), [plot, cost, _stack(stretch_tiles + jump_tiles + overview_tiles
+                                                  + exr_tiles, 3)])
+        written["png"] = Path(png)
     return written
 
 
-def _movie(rep: _Report, path: Path, height: int = 360) -> Path:
-    """The target skeleton beside the assembled frames, at the target's rate (MPEG-4 part 2)."""
-    first = rep.pair(int(rep.remap.target_frames[0]), int(rep.remap.source_frames[0]), height)
+def _check_outputs(*paths) -> None:
+    """Every output's folder writable before any work (a missing folder costs no movie)."""
+    for path in paths:
+        if path:
+            path = Path(path)
+            check_writable_dir(path.parent if str(path.parent) else Path("."), path)
+    if len(paths) > 2 and paths[2] and Path(paths[2]).suffix.lower() not in (".webm", ".mp4"):
+        raise OutputError("the preview movie must end in .webm or .mp4", path=paths[2])
+
+
+def _write_png(path: Path, parts: list[np.ndarray]) -> None:
+    w = max(p.shape[1] for p in parts)
+    img = np.concatenate([np.pad(p, ((0, 8), (0, w - p.shape[1]), (0, 0))) for p in parts], axis=0)
+    with atomic_output(path) as tmp:
+        if not cv2.imwrite(str(tmp), img):
+            raise OutputError("cannot write the PNG", path=path)
+
+
+def build_comparison(a_path, b_path, out_html, png=None) -> dict:
+    """Write a page comparing two remaps of the same target."""
+    out_html = Path(out_html)
+    _check_outputs(out_html, png)
+    a, b = _Remap(a_path), _Remap(b_path)
+    ra, rb = a.remap, b.remap
+    if ra.target.resolve() != rb.target.resolve() or not np.array_equal(ra.target_frames, rb.target_frames):
+        raise InputError(f"the two remaps are of different targets ({ra.target} and {rb.target}): "
+                         "compare remaps of one target", path=b_path)
+    # two sources are a fair comparison too: the plot spans both ranges
+    lo = min(int(a.source.frames[0]), int(b.source.frames[0]))
+    hi = max(int(a.source.frames[-1]), int(b.source.frames[-1]))
+    sa, ja = _marks(a)
+    plot = plot_remap(ra.target_frames, ra.source_frames, (lo, hi), ra.segments, sa, ja,
+                      picks_b=rb.source_frames)
+    cost = plot_cost(ra.target_frames, ra.cost, a.review.threshold, sa, ja, cost_b=rb.cost)
+    ca, cb = _counts(a), _counts(b)
+    counts = "".join(f"<tr><td>{_e(k)}</td><td>{_e(ca[k])}</td><td>{_e(cb[k])}</td></tr>" for k in ca)
+    keys = sorted(set(ra.settings) | set(rb.settings))
+    rows = []
+    for k in keys:
+        va, vb = ra.settings.get(k), rb.settings.get(k)
+        cls = ' class="differs"' if va != vb else ""
+        rows.append(f"<tr{cls}><td>{_e(k)}</td><td>{_e(json.dumps(va))}</td><td>{_e(json.dumps(vb))}</td></tr>")
+    # where the two differ most: the frames with the largest cost difference where the picks differ
+    diff = np.abs(ra.cost.astype(np.float64) - rb.cost) * (ra.source_frames != rb.source_frames)
+    order = [int(i) for i in np.argsort(-diff, kind="stable")[:4] if diff[i] > 0]
+    figs, tiles = [], []
+    for i in order:
+        pair = np.concatenate([a.tile(i, "A"), np.full((TILE_HEIGHT, 6, 3), 90, np.uint8), b.tile(i, "B")], axis=1)
+        tiles.append(pair)
+        figs.append(_figure(pair, f"target {int(ra.target_frames[i])}: A shows source "
+                                  f"{int(ra.source_frames[i])} (cost {float(ra.cost[i]):.2f}), B source "
+                                  f"{int(rb.source_frames[i])} (cost {float(rb.cost[i]):.2f})", "tile pair"))
+    differ = int((ra.source_frames != rb.source_frames).sum())
+    name_a, name_b = _rel(ra.path, out_html), _rel(rb.path, out_html)
+    body = f"""<h1>{_e(ra.path.name)} vs {_e(rb.path.name)}</h1>
+<p id="about">A: <a href="{_e(name_a)}">{_e(name_a)}</a>, B: <a href="{_e(name_b)}">{_e(name_b)}</a>;
+target {_e(_rel(ra.target, out_html))}, {len(ra.target_frames)} frames; the two pick different source
+frames for <span id="differ">{differ}</span> of them; usdsprite {_e(usdsprite.__version__)}</p>
+{_warnings_html(a.review, "A: ")}{_warnings_html(b.review, "B: ")}
+<table id="count-table"><tr><th></th><th>A</th><th>B</th></tr>{counts}</table>
+<h2>Chosen source frame per target frame</h2>
+<p class="legend"><span>yellow, thick: A</span><span>blue, thin: B</span><span>bands, W and J marks: A's</span></p>
+<img class="plot" id="plot" alt="source frame per target frame, A and B" src="{_uri(plot)}">
+<h2>Pose cost per target frame</h2>
+<img class="plot" id="cost" alt="cost per frame, A and B" src="{_uri(cost)}">
+<h2>Where they differ most</h2><div class="tiles" id="differ-tiles">{"".join(figs) or "<p>Nowhere.</p>"}</div>
+<h2>Settings</h2><table id="settings"><tr><th></th><th>A</th><th>B</th></tr>{"".join(rows)}</table>"""
+    with atomic_output(out_html) as tmp:
+        tmp.write_text(_page(f"usdsprite: {ra.path.name} vs {rb.path.name}", body), encoding="utf-8")
+    written = {"html": out_html}
+    if png:
+        _write_png(Path(png), [plot, cost] + ([_stack(tiles, 1)] if tiles else []))
+        written["png"] = Path(png)
+    return written
+
+
+def _movie(rep: _Remap, path: Path, height: int = 360) -> Path:
+    """The target skeleton beside the assembled frames, at the target's rate: ``.webm`` (VP8,
+    plays in browsers and in the page) or ``.mp4`` (MPEG-4 part 2)."""
+    suffix = path.suffix.lower()
+    r = rep.remap
+    first = _movie_frame(rep, 0, height)
     size = (first.shape[1] // 2 * 2, first.shape[0] // 2 * 2)
     with atomic_output(path) as tmp:
-        vw = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), rep.remap.fps, size)
+        fourcc = cv2.VideoWriter_fourcc(*("VP80" if suffix == ".webm" else "mp4v"))
+        with captured_stderr():  # FFmpeg's note that WebM has no codec tags
+            vw = cv2.VideoWriter(str(tmp), cv2.CAP_FFMPEG, fourcc, r.fps, size)
         if not vw.isOpened():
             raise OutputError("cannot write the movie", path=path)
-        for t, s in zip(rep.remap.target_frames.tolist(), rep.remap.source_frames.tolist()):
-            vw.write(cv2.resize(rep.pair(t, s, height), size))
+        for i in range(len(r.target_frames)):
+            vw.write(cv2.resize(_movie_frame(rep, i, height), size))
         vw.release()
     return path
+
+
+def _movie_frame(rep: _Remap, i: int, height: int) -> np.ndarray:
+    """Target skeleton (left) beside the whole chosen source frame with its skeleton."""
+    r = rep.remap
+    t, s = int(r.target_frames[i]), int(r.source_frames[i])
+    src = rep.frame_image(s)
+    k = height / src.shape[0]
+    right = cv2.resize(src, (max(1, int(src.shape[1] * k)), height), interpolation=cv2.INTER_AREA)
+    _draw_skeleton(right, rep.source.positions[rep.index[s]], rep.source.topology.limbs, k)
+    tw, th = rep.target.image_size
+    tk = height / th
+    left = np.full((height, max(1, int(tw * tk)), 3), BG, np.uint8)
+    _draw_skeleton(left, rep.target.positions[rep.tindex[t]], rep.target.topology.limbs, tk,
+                   colour=TARGET_COLOUR)
+    out = np.concatenate([left, right], axis=1)
+    text(out, f"target {t} / source {s}", (5, 15), 0.45, FG)
+    return out
