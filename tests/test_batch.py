@@ -71,7 +71,7 @@ def test_manifest_errors_name_the_shot_and_key(tmp_path, cli):
 
 
 @pytest.mark.slow
-def test_batch_survives_a_killed_worker_and_matches_a_serial_run(tmp_path, cli):
+def test_batch_survives_a_killed_worker_and_matches_a_serial_run(tmp_path, cli, monkeypatch):
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
     env = dict(os.environ, DASK_DISTRIBUTED__WORKER__DAEMON="False")
@@ -116,9 +116,24 @@ def test_batch_survives_a_killed_worker_and_matches_a_serial_run(tmp_path, cli):
             for name in ca:
                 np.testing.assert_array_equal(np.asarray(ca[name].pixels), np.asarray(cb[name].pixels))
         assert not list(a.rglob(".*.exr"))  # nothing partial
-    # a rerun redoes nothing
+        assert 'id="exr-strip"' in (a / "report.html").read_text()  # the rendered frames shown
+    # a rerun redoes nothing, and of a finished batch starts no cluster (it took 5 s here)
+    import usdsprite.batch
+
+    def no_cluster(*_args, **_kwargs):
+        raise AssertionError("a rerun of a finished batch started a cluster")
+    with monkeypatch.context() as m:
+        m.setattr(usdsprite.batch, "_client", no_cluster)
+        code, out, err = cli("batch", serial)
+    assert code == 0 and "already complete" not in err, err
+    assert "sh010: already complete" in out and "sh020: already complete" in out
+    # one frame gone: that shot runs again (its render writes the frame), the other does not
+    missing = tmp_path / "serial" / "sh020" / "exr" / "sprite.1005.exr"
+    missing.unlink()
     code, out, err = cli("batch", serial)
-    assert code == 0 and "already complete" not in err
+    assert code == 0, err
+    assert "sh010: already complete" in out and "sh020: already complete" not in out
+    assert missing.exists() and "sh020: render chunk done" in out
 
 
 @pytest.mark.slow
@@ -262,9 +277,10 @@ def test_a_tls_scheduler_with_the_farms_credentials(tmp_path):
                               *tls], capture_output=True, text=True, timeout=600)
         assert run.returncode == 0, run.stdout + run.stderr
         assert (tmp_path / "farm" / "sh010" / "remap.usda").exists()
-        # without the credentials: one line, exit non-zero
-        run = subprocess.run([str(BIN / "usdsprite"), "batch", str(manifest), "--scheduler", address],
-                             capture_output=True, text=True, timeout=120)
+        # without the credentials (shots with work to do: a finished batch contacts no one):
+        # one line, exit non-zero
+        run = subprocess.run([str(BIN / "usdsprite"), "batch", str(_manifest(tmp_path, "farm2")),
+                              "--scheduler", address], capture_output=True, text=True, timeout=120)
         assert run.returncode != 0 and "Traceback" not in run.stderr
         # credentials without a scheduler: a command-line mistake
         run = subprocess.run([str(BIN / "usdsprite"), "batch", str(manifest), *tls],

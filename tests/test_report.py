@@ -190,7 +190,7 @@ def test_exr_thumbnails_match_oiiotool_through_the_ocio_view(tmp_path):
     oiiotool = Path(sys.executable).parent / "oiiotool"
     ref = tmp_path / "ref.png"
     subprocess.run([str(oiiotool), str(path), "--pattern", "constant:color=0.18,0.18,0.18,1", "80x60", "4",
-                    "--over", "--ch", "R,G,B", f"--ociodisplay:from=lin_rec709_scene", display, view,
+                    "--over", "--ch", "R,G,B", "--ociodisplay:from=lin_rec709_scene", display, view,
                     "-d", "uint8", "-o", str(ref)], check=True)
     theirs = cv2.imread(str(ref))
     assert np.abs(mine.astype(int) - theirs.astype(int)).max() <= 1

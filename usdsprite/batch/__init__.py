@@ -17,7 +17,7 @@ from pathlib import Path
 from dataclasses import dataclass, field
 
 from usdsprite.batch import tasks
-from usdsprite.batch.manifest import Shot, load_manifest
+from usdsprite.batch.manifest import load_manifest
 
 __all__ = ["run_batch", "load_manifest", "ShotResult"]
 
@@ -85,10 +85,23 @@ def run_batch(manifest, scheduler: str | None = None, say=print,
     from distributed import as_completed
 
     shots = load_manifest(manifest)
+    results = {s.name: ShotResult(s.name) for s in shots}
+    # a shot whose every output is there and fresh is done without a cluster: a rerun of a
+    # finished batch costs the checks, not a cluster's start (3 s on 2 cores)
+    for shot in shots:
+        res = results[shot.name]
+        res.started = time.perf_counter()
+        outputs = tasks.finished(shot)
+        if outputs is not None and not _misplaced(shot, outputs):
+            res.status, res.outputs = "done", outputs
+            res.seconds = time.perf_counter() - res.started
+            say(f"{shot.name}: already complete")
+    shots = [s for s in shots if results[s.name].status != "done"]
+    if not shots:
+        return list(results.values())
     client, cluster = _client(scheduler, tls, worker_logs, dashboard)
     if dashboard and cluster is not None:
         say(f"Dask's pages: {cluster.dashboard_link}")
-    results = {s.name: ShotResult(s.name) for s in shots}
     outstanding = {s.name: 0 for s in shots}
     try:
         futures = {}

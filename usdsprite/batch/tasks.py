@@ -49,18 +49,66 @@ def _stamp(output: Path, key: str) -> None:
     os.replace(tmp, _stamp_path(output))
 
 
+def _source_step(shot: Shot) -> tuple[str, str | None]:
+    """The source stage and the key it is made under (None: the manifest gives it)."""
+    src = shot.source
+    if "stage" in src:
+        return src["stage"], None
+    inputs = [src["footage"], src["init"]] + [k for _, k in src.get("keys", [])]
+    return str(shot.output / "source.usda"), _key("track", src, inputs)
+
+
+def _target_step(shot: Shot) -> tuple[str, str | None]:
+    t = shot.target
+    if "stage" in t:
+        return t["stage"], None
+    kind = next(k for k in ("bvh", "keypoints", "usdskel") if k in t)
+    return str(shot.output / "target.usda"), _key(
+        "import", t, [t[kind]] + ([t["joint_map"]] if "joint_map" in t else []))
+
+
+def _report_key(remap: str, exr: str | None) -> str:
+    return _key("report", {}, [remap] + ([exr] if exr else []))
+
+
+def finished(shot: Shot) -> list[str] | None:
+    """The outputs of a shot a rerun would leave as they are (every step's output there and
+    made from the inputs as they are now), or None. Checked in the client, so that a rerun
+    of a finished batch starts no cluster."""
+    from usdsprite.render import pending
+    try:
+        steps = [_source_step(shot), _target_step(shot)]
+        if any(key is not None and not _fresh(Path(out), key) for out, key in steps):
+            return None
+        remap = shot.output / "remap.usda"
+        if not (_fresh(remap, _key("match", shot.match, [out for out, _ in steps]))
+                and (shot.output / "remap.json").exists()):
+            return None
+        pattern = str(shot.output / "exr" / "sprite.####.exr")
+        if pending(str(remap), pattern, render_settings(shot)):
+            return None
+        outputs = [str(remap), pattern]
+        if shot.report:
+            report = shot.output / "report.html"
+            if not _fresh(report, _report_key(str(remap), pattern)):
+                return None
+            outputs.append(str(report))
+        return outputs
+    except Exception:  # noqa: BLE001 - anything amiss: the cluster runs the shot and says what
+        return None
+
+
 def source_task(shot: Shot) -> str:
     """The source skeleton stage: given, or tracked from the footage."""
-    if "stage" in shot.source:
-        return shot.source["stage"]
+    path, key = _source_step(shot)
+    if key is None:
+        return path
     import dataclasses
 
     from usdsprite.formats.usdskel import write_skeleton_stage
     from usdsprite.track import track_footage, write_mattes
-    out = shot.output / "source.usda"
+    out = Path(path)
     src = shot.source
-    inputs = [src["footage"], src["init"]] + [k for _, k in src.get("keys", [])]
-    key = _key("track", src, inputs)
     if _fresh(out, key):
         return str(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -82,16 +130,16 @@ def source_task(shot: Shot) -> str:
 
 def target_task(shot: Shot) -> str:
     """The target skeleton stage: given, or imported."""
-    t = shot.target
-    if "stage" in t:
-        return t["stage"]
+    path, key = _target_step(shot)
+    if key is None:
+        return path
     from usdsprite.core.projection import VIEWS, OrbitCamera
     from usdsprite.core.rigs import load_joint_map
     from usdsprite.formats.usdskel import write_skeleton_stage
     from usdsprite.importers import import_bvh, import_coco, import_openpose, import_usdskel
-    out = shot.output / "target.usda"
+    t = shot.target
+    out = Path(path)
     kind = next(k for k in ("bvh", "keypoints", "usdskel") if k in t)
-    key = _key("import", t, [t[kind]] + ([t["joint_map"]] if "joint_map" in t else []))
     if _fresh(out, key):
         return str(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -157,11 +205,13 @@ def render_task(shot: Shot, remap: str, first: int, last: int) -> str:
     return pattern
 
 
-def report_task(shot: Shot, remap: str, *_rendered) -> str:
+def report_task(shot: Shot, remap: str, *rendered) -> str:
+    """The report, with a strip of the rendered frames (made again when they change)."""
     from usdsprite.report import build_report
     out = shot.output / "report.html"
-    key = _key("report", {}, [remap])
+    exr = rendered[0] if rendered else None
+    key = _report_key(remap, exr)
     if not _fresh(out, key):
-        build_report(remap, out)
+        build_report(remap, out, exr=exr)
         _stamp(out, key)
     return str(out)

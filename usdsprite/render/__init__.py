@@ -127,10 +127,11 @@ def source_identity(foot, matte: str = ""):
 
 
 def plan(remap, footage_frames, settings: RenderSettings, effective: dict | None = None,
-         identity=None) -> list[FramePlan]:
+         identity=None, only=None) -> list[FramePlan]:
     """What every output frame is made of, with its completion key: a hash of the remap's
     and the render's settings, the version, the frame's sources and weights, and (with
-    ``identity``) what the source files are, so changed plates are rendered again."""
+    ``identity``) what the source files are, so changed plates are rendered again.
+    ``only``: the output frame numbers wanted (a farm chunk); the others are not planned."""
     src = remap.source_frames
     have = set(int(f) for f in footage_frames)
     outside = [k for k, s in enumerate(src.tolist()) if s not in have]
@@ -154,6 +155,8 @@ def plan(remap, footage_frames, settings: RenderSettings, effective: dict | None
                     fade[k + i] = (old, 1 - (i + 1) / (n + 1))
     out = []
     for k, (t, s) in enumerate(zip(remap.target_frames.tolist(), src.tolist())):
+        if only is not None and settings.start + k not in only:
+            continue
         sources = ((s, 1.0),) if k not in fade else ((s, 1 - fade[k][1]), (fade[k][0], fade[k][1]))
         seg = next((f"{a}-{b}" for a, b in segs if a <= s <= b), "")
         h = base.copy()
@@ -360,20 +363,11 @@ def _check_links(todo, out_dir: Path, follow: bool) -> None:
                                   "--follow-links)", path=target)
 
 
-def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettings(),
-           frames=None, say=None, threads: int | None = None, progress=None) -> dict:
-    """Render the remap's EXR sequence, or only the output frame numbers in ``frames`` (any
-    collection of them, e.g. ``range(1001, 1051)`` for a farm chunk)."""
+def _prepare(remap_path, settings: RenderSettings, frames):
+    """The remap, its footage and the plan of the output frames in ``frames`` (None: all)."""
     from usdsprite.formats.footage import open_footage
     from usdsprite.formats.remap import read_remap_stage, source_footage
 
-    from usdsprite.formats.footage import is_sequence_pattern
-    if not is_sequence_pattern(str(out_pattern)):
-        raise UsageError("the output needs a frame pattern such as out/sprite.####.exr "
-                         "(#### or %04d or $F4)", path=out_pattern)
-    if not str(out_pattern).lower().endswith(".exr"):
-        raise UsageError("render writes OpenEXR: the output pattern must end in .exr "
-                          "(e.g. out/sprite.####.exr)", path=out_pattern)
     remap = read_remap_stage(remap_path)
     footage = source_footage(remap)
     if settings.multipart and not footage.matte_path:
@@ -383,15 +377,46 @@ def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettin
     foot = open_footage(footage.path, footage.frame_range[0], footage.fps)
     space = settings.input_colorspace or footage.color_space or None
     effective = effective_settings(settings, foot, space)
-    steps = plan(remap, foot.frames, settings, effective, source_identity(foot, footage.matte_path or ""))
-    if frames is not None:
-        wanted = set(frames)
-        steps = [p for p in steps if p.out_frame in wanted]
-        if not steps:
-            from usdsprite.core.skeleton import format_ranges, ranges_of
-            raise UsageError(f"--frames {format_ranges(ranges_of(sorted(wanted)))[:60]}: no output "
-                             f"frame there; the sequence is "
-                             f"{settings.start}-{settings.start + len(remap.target_frames) - 1}")
+    wanted = set(frames) if frames is not None else None
+    steps = plan(remap, foot.frames, settings, effective, source_identity(foot, footage.matte_path or ""),
+                 wanted)
+    if not steps:
+        from usdsprite.core.skeleton import format_ranges, ranges_of
+        raise UsageError(f"--frames {format_ranges(ranges_of(sorted(wanted)))[:60]}: no output "
+                         f"frame there; the sequence is "
+                         f"{settings.start}-{settings.start + len(remap.target_frames) - 1}")
+    return remap, footage, foot, space, effective, steps
+
+
+def _todo(steps, out_pattern: str) -> list:
+    """(plan, file) of the frames not yet complete with this plan's key."""
+    todo = []
+    for p in steps:
+        target = frame_path(out_pattern, p.out_frame)
+        if not (target.exists() and exr.header_value(target, "usdsprite:renderKey") == p.key
+                and exr.is_whole(target)):
+            todo.append((p, target))
+    return todo
+
+
+def pending(remap_path, out_pattern: str, settings: RenderSettings = RenderSettings()) -> int:
+    """How many frames ``render`` would write now: 0 when the sequence is complete and fresh."""
+    steps = _prepare(remap_path, settings, None)[-1]
+    return len(_todo(steps, out_pattern))
+
+
+def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettings(),
+           frames=None, say=None, threads: int | None = None, progress=None) -> dict:
+    """Render the remap's EXR sequence, or only the output frame numbers in ``frames`` (any
+    collection of them, e.g. ``range(1001, 1051)`` for a farm chunk)."""
+    from usdsprite.formats.footage import is_sequence_pattern
+    if not is_sequence_pattern(str(out_pattern)):
+        raise UsageError("the output needs a frame pattern such as out/sprite.####.exr "
+                         "(#### or %04d or $F4)", path=out_pattern)
+    if not str(out_pattern).lower().endswith(".exr"):
+        raise UsageError("render writes OpenEXR: the output pattern must end in .exr "
+                          "(e.g. out/sprite.####.exr)", path=out_pattern)
+    remap, footage, foot, space, effective, steps = _prepare(remap_path, settings, frames)
     first = frame_path(out_pattern, steps[0].out_frame)
     try:
         first.parent.mkdir(parents=True, exist_ok=True)
@@ -399,15 +424,8 @@ def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettin
         raise OutputError(f"cannot create the output folder: {exc.strerror}", path=first.parent) from None
     check_writable_dir(first.parent, first)
     matte = footage.matte_path or ""
-    todo = []
-    skipped = 0
-    for p in steps:
-        target = frame_path(out_pattern, p.out_frame)
-        if (target.exists() and exr.header_value(target, "usdsprite:renderKey") == p.key
-                and exr.is_whole(target)):
-            skipped += 1
-        else:
-            todo.append((p, target))
+    todo = _todo(steps, out_pattern)
+    skipped = len(steps) - len(todo)
 
     out_dir = first.resolve().parent
     _check_links(todo, out_dir, settings.follow_links)
