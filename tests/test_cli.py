@@ -341,3 +341,54 @@ def test_a_reader_that_leaves_early_is_no_error(tmp_path):
     err = proc.stderr.read()
     proc.stderr.close()
     assert proc.wait(120) == 0 and "Broken pipe" not in err, err
+
+
+def _on_a_terminal(argv, timeout=300):
+    """Run ``argv`` with stderr on a pseudo-terminal: (exit code, stdout, what the terminal got)."""
+    import pty
+    import select
+    master, slave = pty.openpty()
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=slave, stdin=subprocess.DEVNULL)
+    os.close(slave)
+    seen = b""
+    while True:
+        ready, _, _ = select.select([master], [], [], timeout)
+        if not ready:
+            proc.kill()
+            raise AssertionError("no output from the terminal in time")
+        try:
+            chunk = os.read(master, 65536)
+        except OSError:  # the child closed it
+            break
+        if not chunk:
+            break
+        seen += chunk
+    out = proc.stdout.read().decode()
+    proc.stdout.close()
+    os.close(master)
+    return proc.wait(), out, seen.decode(errors="replace")
+
+
+def test_progress_on_a_terminal_and_not_elsewhere(tmp_path):
+    """match and render draw a progress bar on a terminal (stderr), nothing when piped; the
+    matcher tells its progress after every block of rows, up to twice the target."""
+    from test_render import _plates, _poses, _remap_over
+    from usdsprite.match import match
+    seen = []
+    source, target = _poses(600, 0), _poses(6000, 1).renumbered(1001)
+    match(source, target, progress=seen.append)
+    assert seen == sorted(seen) and seen[-1] == 2 * target.n_frames and len(seen) == 40
+    _plates(tmp_path / "plates", 40)
+    _remap_over(tmp_path, "plates/plate.####.exr")
+    exe = str(Path(sys.executable).parent / "usdsprite")
+    match_argv = [exe, "match", "--source", str(tmp_path / "src.usda"), "--target", str(tmp_path / "tgt.usda"),
+                  "-o", str(tmp_path / "again.usda")]
+    render_argv = [exe, "render", str(tmp_path / "remap.usda"), "-o", str(tmp_path / "out" / "s.####.exr")]
+    for argv, label in ((match_argv, "matching"), (render_argv, "rendering")):
+        code, out, terminal = _on_a_terminal(argv)
+        assert code == 0, terminal
+        assert label in terminal and label not in out and out.startswith("wrote")
+        if label == "rendering":
+            (tmp_path / "out").rename(tmp_path / f"out_{label}")
+        piped = subprocess.run(argv, capture_output=True, text=True)
+        assert piped.returncode == 0 and label not in piped.stderr and label not in piped.stdout

@@ -122,8 +122,10 @@ def _progress(args, label: str, total: int | None = None):
     if not sys.stderr.isatty() or args.quiet:
         yield None
         return
+    from rich.console import Console
     from rich.progress import Progress
-    bar = Progress(transient=True)
+    bar = Progress(console=Console(stderr=True), transient=True, redirect_stdout=False,
+                   redirect_stderr=False)  # what the command prints stays where it goes
     bar.start()
     task = bar.add_task(label, total=total)
     try:
@@ -296,7 +298,8 @@ def cmd_match(args) -> None:
               "--source and --target swapped? (render assembles the source's footage) "
               f"[{args.source}]", file=sys.stderr)
     try:
-        result = match(source, target, settings, max_memory=args.max_memory)
+        with _progress(args, "matching", target.n_frames * (2 if settings.refine else 1)) as progress:
+            result = match(source, target, settings, max_memory=args.max_memory, progress=progress)
     except errors.MatchError as exc:
         exc.path = exc.path or f"{args.source} -> {args.target}"
         raise

@@ -38,6 +38,9 @@ def block_rows(n_source: int) -> int:
     return int(np.clip(BLOCK_BYTES // (4 * max(n_source, 1)), 16, 1024))
 
 BLAS_THREADS = os.cpu_count() or 1
+#: Blocks of target rows are at most a twentieth of the target (so progress moves), and at
+#: least this many rows.
+PROGRESS_ROWS = 256
 
 
 @dataclass(frozen=True)
@@ -143,7 +146,7 @@ class _Costs:
     def rows(self, n: int):
         """Blocks of rows, in one buffer reused from block to block (each block is consumed
         before the next is made): no fresh pages to fault in for every block."""
-        rows = block_rows(len(self.right_one))
+        rows = min(block_rows(len(self.right_one)), max(PROGRESS_ROWS, -(-n // 20)))
         buf = np.empty((min(n, rows), len(self.right_one)), np.float32)
         for t0 in range(0, n, rows):
             yield t0, self.block(t0, min(n, t0 + rows), buf)
@@ -152,7 +155,7 @@ class _Costs:
         """Like :meth:`rows`, but each row holds only the costs a bounded pass reads: its
         own range and the next row's (for the cut's distance term); the rest is garbage."""
         n = len(lo)
-        rows = block_rows(self.right.shape[0])
+        rows = min(block_rows(self.right.shape[0]), max(PROGRESS_ROWS, -(-n // 20)))
         buf = np.empty((min(n, rows), self.right.shape[0]), dtype=np.float32)
         a = np.minimum(lo, np.append(lo[1:], lo[-1]))
         b = np.maximum(hi, np.append(hi[1:], hi[-1]))
@@ -169,7 +172,7 @@ class _Costs:
 
 
 def _refine(path, costs: _Costs, graph: SourceGraph, pinned, settings, lo0, hi0,
-            segments, ids):
+            segments, ids, progress=None):
     """Match again with each target run held inside its source movement.
 
     One Viterbi pass over the whole target: target frame t may only show frames of the
@@ -186,7 +189,8 @@ def _refine(path, costs: _Costs, graph: SourceGraph, pinned, settings, lo0, hi0,
     inside = ids >= 0
     seg_len[inside] = segments[ids[inside], 1] - segments[ids[inside], 0] + 1
     moves = Movements(ids, seg_len, settings.large_jump_penalty)
-    refined, _ = viterbi(costs.range_rows(lo, hi), len(path), graph, settings, lo, hi, moves)
+    refined, _ = viterbi(_reported(costs.range_rows(lo, hi), progress, len(path)), len(path), graph,
+                         settings, lo, hi, moves)
     return refined
 
 
@@ -205,7 +209,8 @@ def memory_estimate(n_target: int, n_source: int) -> int:
 
 
 def match(source: SkeletonSequence, target: SkeletonSequence,
-          settings: MatchSettings = MatchSettings(), max_memory: str | None = None) -> RemapResult:
+          settings: MatchSettings = MatchSettings(), max_memory: str | None = None,
+          progress=None) -> RemapResult:
     """Pick a source frame for every target frame (articulated video sprites).
 
     Parameters
@@ -216,6 +221,9 @@ def match(source: SkeletonSequence, target: SkeletonSequence,
     max_memory : str, optional
         A budget such as ``"8G"`` (default: what the system has available); a match that
         would need more is refused before anything is allocated.
+    progress : callable, optional
+        Called with the number of target rows searched so far, out of ``T`` for the global
+        pass and ``2 T`` with the refinement, after every block of rows.
 
     Returns
     -------
@@ -230,10 +238,19 @@ def match(source: SkeletonSequence, target: SkeletonSequence,
     # spinning after a product would take the cores from the search, so BLAS gets its
     # threads only while it multiplies.
     with threadpool_limits(1):
-        return _match(source, target, settings)
+        return _match(source, target, settings, progress)
 
 
-def _match(source: SkeletonSequence, target: SkeletonSequence, settings: MatchSettings) -> RemapResult:
+def _reported(blocks, progress, base: int):
+    """``blocks`` as they are, telling ``progress`` the rows done after each is searched."""
+    for t0, block in blocks:
+        yield t0, block
+        if progress is not None:
+            progress(base + t0 + len(block))
+
+
+def _match(source: SkeletonSequence, target: SkeletonSequence, settings: MatchSettings,
+           progress=None) -> RemapResult:
     roll = estimate_roll(source, target, settings)
     sfeat = pose_features(source, settings)
     tfeat = pose_features(target, settings, roll)
@@ -249,7 +266,7 @@ def _match(source: SkeletonSequence, target: SkeletonSequence, settings: MatchSe
     lo, hi = np.zeros(n_t, np.int64), np.full(n_t, n_s - 1, np.int64)
     pinned = pin_bounds(settings, target.frames, source.frames, graph.valid, lo, hi)
     costs = _Costs(tfeat, sfeat)
-    path0, _ = viterbi(costs.rows(n_t), n_t, graph, settings, lo, hi)
+    path0, _ = viterbi(_reported(costs.rows(n_t), progress, 0), n_t, graph, settings, lo, hi)
 
     passes = {"global": {"cost": float(costs.at(np.arange(target.n_frames), path0).sum()),
                          **remap_stats(path0, source.frames, settings.max_skip, settings.stutter_window)}}
@@ -257,7 +274,7 @@ def _match(source: SkeletonSequence, target: SkeletonSequence, settings: MatchSe
     segments = movements.movement_segments(graph, settings)
     ids = movements.segment_ids(segments, graph.n_frames)
     if settings.refine:
-        path = _refine(path0, costs, graph, pinned, settings, lo, hi, segments, ids)
+        path = _refine(path0, costs, graph, pinned, settings, lo, hi, segments, ids, progress)
         passes["refine"] = _pass_summary(path, path0, costs, source.frames, settings)
         runs = movements.runs_of(path, ids, 1)
         fixed = pinned
