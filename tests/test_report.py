@@ -2,6 +2,7 @@
 review behind its warnings (shared with ``match``), on constructed costs; a comparison."""
 
 import base64
+import html
 import re
 import shutil
 import subprocess
@@ -33,7 +34,7 @@ def _images(html: str, container: str) -> list[np.ndarray]:
     end = html.find("<h2>", start)
     part = html[start:end if end > 0 else None]
     return [cv2.imdecode(np.frombuffer(base64.b64decode(m), np.uint8), cv2.IMREAD_COLOR)
-            for m in re.findall(r'src="data:image/png;base64,([^"]+)"', part)]
+            for m in re.findall(r'src="data:image/(?:png|jpeg);base64,([^"]+)"', part)]
 
 
 # --- the review: stretches, threshold, warnings -------------------------------------------
@@ -139,9 +140,10 @@ def test_report_files_relative_paths_tiles_and_movies(shot, cli, tmp_path):  # n
     from usdsprite.report import _Remap
     rep = _Remap(d / "remap.usda")
     assert len(rep.review.jumps) >= 1
-    assert text.count('class="tile jump"') == min(len(rep.review.jumps), 12)
-    assert len(_images(text, "jump-tiles")) == min(len(rep.review.jumps), 12)
-    for k, j in enumerate(rep.review.jumps[:12].tolist()):
+    assert text.count('class="tile jump"') == min(len(rep.review.jumps), 40)
+    assert len(_images(text, "jump-tiles")) == min(len(rep.review.jumps), 40)
+    assert text[text.index('id="jump-table"'):].split("</table>")[0].count("<tr>") == len(rep.review.jumps) + 1
+    for k, j in enumerate(rep.review.jumps[:40].tolist()):
         assert (f"J{k + 1}: target {int(remap.target_frames[j])} -&gt; {int(remap.target_frames[j + 1])}, "
                 f"source {int(remap.source_frames[j])} -&gt; {int(remap.source_frames[j + 1])}") in text
     # the rendered frames (numbered from 101 by --start), 8 of them
@@ -149,6 +151,15 @@ def test_report_files_relative_paths_tiles_and_movies(shot, cli, tmp_path):  # n
     assert len(strip) == 8 and all(img.shape[0] == 150 for img in strip)
     assert "frame 101<" in text
     assert cv2.imread(str(d / "report.png")) is not None
+    assert 'id="warnings-ok"' in text or "rendered frames are not" not in text
+    # a frame of the sequence that shows another pick (an older render): warned at the top
+    last = len(remap.target_frames) - 1
+    assert remap.source_frames[last] != remap.source_frames[0]
+    shutil.copy(d / "exr" / f"s.{101 + last:04d}.exr", d / "exr" / "s.0101.exr")
+    assert cli("report", d / "remap.usda", "-o", page, "--exr", d / "exr" / "s.####.exr")[0] == 0
+    top = html.unescape(page.read_text().split('id="counts"')[0])
+    assert (f"not this remap's (an older render, or another remap's): frame 101 shows source frame "
+            f"{remap.source_frames[last]}, the remap picks {remap.source_frames[0]}") in top
     for movie in (d / "preview.webm", d / "preview.mp4"):
         if movie.suffix == ".mp4":
             assert cli("report", d / "remap.usda", "-o", page, "--movie", movie)[0] == 0

@@ -44,7 +44,7 @@ from usdsprite.report.plots import BG, FG, plot_cost, plot_remap, text
 
 TILE_HEIGHT = 260
 TILE_ASPECT = 0.75    # width / height of each half of a tile
-MOST_JUMPS = 12       # jumps shown as tiles (the rest listed)
+MOST_JUMPS = 40       # jumps shown as tiles (every one is in the table)
 MOST_STRETCHES = 8
 OVERVIEW = 8
 EXR_THUMBNAILS = 8
@@ -68,6 +68,12 @@ def _png(img: np.ndarray) -> bytes:
 
 def _uri(img: np.ndarray) -> str:
     return "data:image/png;base64," + base64.b64encode(_png(img)).decode()
+
+
+def _jpeg_uri(img: np.ndarray) -> str:
+    """Photographic tiles as JPEG: a fifth of the PNG's size, so a page with every jump loads."""
+    data = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 88])[1].tobytes()
+    return "data:image/jpeg;base64," + base64.b64encode(data).decode()
 
 
 def _box(pos: np.ndarray):
@@ -263,10 +269,10 @@ td,th{border:1px solid #444;padding:2px 8px;text-align:left} .n{font-size:22px;f
 .legend span{margin-right:14px} a{color:#8cf}"""
 
 
-def _warnings_html(review: Review, who: str = "") -> str:
-    if not review.warnings:
+def _warnings_html(warnings: list[str], who: str = "") -> str:
+    if not warnings:
         return f'<p class="ok" id="warnings-ok">{_e(who)}nothing suspect found</p>'
-    items = "".join(f"<li>{_e(w)}</li>" for w in review.warnings)
+    items = "".join(f"<li>{_e(w)}</li>" for w in warnings)
     return f'<div id="warnings"><strong>{_e(who)}check before approving:</strong><ul>{items}</ul></div>'
 
 
@@ -279,7 +285,7 @@ def _marks(rep: _Remap):
 
 
 def _figure(img: np.ndarray, caption: str, cls: str = "tile") -> str:
-    return (f'<figure class="{cls}"><img src="{_uri(img)}" alt="{_e(caption)}">'
+    return (f'<figure class="{cls}"><img src="{_jpeg_uri(img)}" alt="{_e(caption)}">'
             f"<figcaption>{_e(caption)}</figcaption></figure>")
 
 
@@ -310,6 +316,9 @@ def _jump_section(rep: _Remap) -> tuple[str, list[np.ndarray]]:
     rv, r = rep.review, rep.remap
     if not len(rv.jumps):
         return "<p>No jumps: every move holds or plays on within a clip.</p>", []
+    rows = "".join(f"<tr><td>J{k + 1}</td><td>{int(r.target_frames[j])} &rarr; {int(r.target_frames[j + 1])}"
+                   f"</td><td>{int(r.source_frames[j])} &rarr; {int(r.source_frames[j + 1])}</td>"
+                   f"<td>{float(r.cost[j + 1]):.2f}</td></tr>" for k, j in enumerate(rv.jumps.tolist()))
     figs, tiles = [], []
     for k, j in enumerate(rv.jumps[:MOST_JUMPS].tolist()):
         before, after = rep.tile(j, "before"), rep.tile(j + 1, "after")
@@ -318,9 +327,17 @@ def _jump_section(rep: _Remap) -> tuple[str, list[np.ndarray]]:
         figs.append(_figure(pair, f"J{k + 1}: target {int(r.target_frames[j])} -> "
                                   f"{int(r.target_frames[j + 1])}, source {int(r.source_frames[j])} -> "
                                   f"{int(r.source_frames[j + 1])}", "tile jump"))
-    more = (f"<p>{len(rv.jumps) - MOST_JUMPS} more jumps not shown.</p>"
-            if len(rv.jumps) > MOST_JUMPS else "")
-    return f'<div class="tiles" id="jump-tiles">{"".join(figs)}</div>{more}', tiles
+    more = (f"<p>Tiles for the first {MOST_JUMPS}; the other {len(rv.jumps) - MOST_JUMPS} are in the "
+            "table.</p>" if len(rv.jumps) > MOST_JUMPS else "")
+    return (f'<table id="jump-table"><tr><th></th><th>target frames</th><th>source frames</th>'
+            f'<th>cost after</th></tr>{rows}</table>'
+            f'<div class="tiles" id="jump-tiles">{"".join(figs)}</div>{more}'), tiles
+
+
+def _movements_html(rep: _Remap) -> str:
+    bands = sorted({(int(a), int(b)) for a, b in rep.remap.segments})
+    items = ", ".join(f"M{k + 1}: source {a}-{b}" for k, (a, b) in enumerate(bands))
+    return f'<p id="movements">Movements used: {_e(items) or "none"}.</p>'
 
 
 def _overview(rep: _Remap) -> tuple[str, list[np.ndarray]]:
@@ -331,10 +348,12 @@ def _overview(rep: _Remap) -> tuple[str, list[np.ndarray]]:
     return f'<div class="tiles" id="overview">{"".join(figs)}</div>', tiles
 
 
-def _exr_section(rep: _Remap, exr: str | None, page: Path) -> tuple[str, list[np.ndarray]]:
+def _exr_section(rep: _Remap, exr: str | None, page: Path) -> tuple[str, list[np.ndarray], list[str]]:
+    """The strip of rendered frames, its images, and warnings (frames that are not what the
+    remap picks: an older render, or another remap's)."""
     if not exr:
         return ("<p>Not given: <code>usdsprite report REMAP -o PAGE --exr 'sprite.####.exr'</code> "
-                "shows the rendered frames here.</p>"), []
+                "shows the rendered frames here.</p>"), [], []
     from usdsprite.formats.footage import frame_path
     from usdsprite.render.exr import header_value
     tf = rep.remap.target_frames
@@ -342,22 +361,35 @@ def _exr_section(rep: _Remap, exr: str | None, page: Path) -> tuple[str, list[np
     if not on_disk:
         raise InputError("no rendered frame found: render first, or give the pattern render wrote",
                          path=exr)
-    # render numbers its frames from --start: the header of one says where the sequence starts
-    first = frame_path(exr, on_disk[0])
-    shown = header_value(first, "usdsprite:targetFrame")
-    position = np.flatnonzero(tf == shown) if shown is not None else []
-    if not len(position):
-        raise InputError(f"this frame shows target frame {shown}, which the remap does not have: "
-                         "is it the render of another remap?", path=first)
-    start = on_disk[0] - int(position[0])
+    # render numbers its frames from --start: the headers of a few say where the sequence
+    # starts (most of them: one stray frame does not shift the strip)
+    starts = []
+    for f in on_disk[:5]:
+        shown = header_value(frame_path(exr, f), "usdsprite:targetFrame")
+        position = np.flatnonzero(tf == shown) if shown is not None else []
+        if len(position):
+            starts.append(f - int(position[0]))
+    if not starts:
+        raise InputError(f"frame {on_disk[0]} shows no target frame of this remap: is it the render "
+                         "of another remap?", path=frame_path(exr, on_disk[0]))
+    start = max(set(starts), key=starts.count)
     wanted = np.unique(np.linspace(0, len(tf) - 1, EXR_THUMBNAILS).round().astype(int))
     strip = _exr_strip(exr, [start + int(i) for i in wanted])
     present = [(f, img) for f, img in strip if img is not None]
     missing = [f for f, img in strip if img is None]
+    stale = []
+    for i, (f, img) in zip(wanted.tolist(), strip):
+        shows = header_value(frame_path(exr, f), "usdsprite:sourceFrame") if img is not None else None
+        if shows is not None and int(shows) != int(rep.remap.source_frames[i]):
+            stale.append(f"{f} shows source frame {int(shows)}, the remap picks {int(rep.remap.source_frames[i])}")
+    warnings = ([f"the rendered frames are not this remap's (an older render, or another "
+                 f"remap's): frame {stale[0]}; {len(stale)} of {len(present)} thumbnails differ"]
+                if stale else [])
     figs = "".join(_figure(img, f"frame {f}", "exr") for f, img in present)
     note = (f"<p>Not on disk: frames {', '.join(map(str, missing))}.</p>" if missing else "")
     return (f"<p>{_e(_rel(exr, page))}, through the OCIO config's default display and view, "
-            f'over mid grey.</p><div class="tiles" id="exr-strip">{figs}</div>{note}'), [img for _, img in present]
+            f'over mid grey.</p><div class="tiles" id="exr-strip">{figs}</div>{note}'), \
+        [img for _, img in present], warnings
 
 
 def _movie_section(movie: Path | None, page: Path) -> str:
@@ -409,7 +441,7 @@ def build_report(remap_path, out_html, png=None, movie=None, exr=None) -> dict:
     stretch_html, stretch_tiles = _stretch_section(rep)
     jump_html, jump_tiles = _jump_section(rep)
     overview_html, overview_tiles = _overview(rep)
-    exr_html, exr_tiles = _exr_section(rep, exr, out_html)
+    exr_html, exr_tiles, exr_warnings = _exr_section(rep, exr, out_html)
     written = {"html": out_html}
     if movie:
         written["movie"] = _movie(rep, Path(movie))
@@ -422,7 +454,7 @@ def build_report(remap_path, out_html, png=None, movie=None, exr=None) -> dict:
 target <a href="{_e(_rel(r.target, out_html))}">{_e(_rel(r.target, out_html))}</a>;
 {len(r.target_frames)} target frames ({int(r.target_frames[0])}-{int(r.target_frames[-1])}) at {r.fps:g} fps;
 usdsprite {_e(usdsprite.__version__)}</p>
-{_warnings_html(rv)}
+{_warnings_html(rv.warnings + exr_warnings)}
 <div id="counts"><span class="n" id="jumps">{rep.stats['jumps']}</span> jumps &nbsp;
 <span class="n" id="freeze">{rep.stats['longest_freeze']}</span> longest freeze &nbsp;
 <span class="n" id="stutters">{rep.stats['stutters']}</span> stutters &nbsp;
@@ -433,6 +465,7 @@ usdsprite {_e(usdsprite.__version__)}</p>
 movements used</span><span>red spans W1&hellip;: worst stretches</span><span>triangles J1&hellip;:
 jumps</span><span>red strip on the source axis: frames with joints the tracker flagged</span></p>
 <img class="plot" id="plot" alt="source frame per target frame" src="{_uri(plot)}">
+{_movements_html(rep)}
 <h2>Pose cost per target frame</h2>
 <img class="plot" id="cost" alt="cost per frame" src="{_uri(cost)}">
 <h2>Worst stretches</h2>{stretch_html}
@@ -510,7 +543,7 @@ def build_comparison(a_path, b_path, out_html, png=None) -> dict:
 <p id="about">A: <a href="{_e(name_a)}">{_e(name_a)}</a>, B: <a href="{_e(name_b)}">{_e(name_b)}</a>;
 target {_e(_rel(ra.target, out_html))}, {len(ra.target_frames)} frames; the two pick different source
 frames for <span id="differ">{differ}</span> of them; usdsprite {_e(usdsprite.__version__)}</p>
-{_warnings_html(a.review, "A: ")}{_warnings_html(b.review, "B: ")}
+{_warnings_html(a.review.warnings, "A: ")}{_warnings_html(b.review.warnings, "B: ")}
 <table id="count-table"><tr><th></th><th>A</th><th>B</th></tr>{counts}</table>
 <h2>Chosen source frame per target frame</h2>
 <p class="legend"><span>yellow, thick: A</span><span>blue, thin: B</span><span>bands, W and J marks: A's</span></p>
