@@ -197,7 +197,7 @@ class _Remap:
 
 def _exr_strip(pattern: str, frames) -> list[tuple[int, np.ndarray | None]]:
     """Rendered frames through the OCIO config's default display and view (composited over
-    mid grey), each ``TILE_HEIGHT`` high; ``None`` for a frame that is not on disk."""
+    mid grey), each ``EXR_HEIGHT`` high; ``None`` for a frame that is not on disk."""
     import OpenImageIO as oiio
 
     from usdsprite.formats import colour
