@@ -334,10 +334,11 @@ def _jump_section(rep: _Remap) -> tuple[str, list[np.ndarray]]:
             f'<div class="tiles" id="jump-tiles">{"".join(figs)}</div>{more}'), tiles
 
 
-def _movements_html(rep: _Remap) -> str:
+def _movements_html(rep: _Remap, most: int = 24) -> str:
     bands = sorted({(int(a), int(b)) for a, b in rep.remap.segments})
-    items = ", ".join(f"M{k + 1}: source {a}-{b}" for k, (a, b) in enumerate(bands))
-    return f'<p id="movements">Movements used: {_e(items) or "none"}.</p>'
+    items = ", ".join(f"M{k + 1}: source {a}-{b}" for k, (a, b) in enumerate(bands[:most]))
+    more = f", and {len(bands) - most} more" if len(bands) > most else ""
+    return f'<p id="movements">{len(bands)} movements used: {_e(items) or "none"}{more}.</p>'
 
 
 def _overview(rep: _Remap) -> tuple[str, list[np.ndarray]]:

@@ -59,6 +59,15 @@ class Axes:
         self.x0, self.x1 = float(xr[0]), float(max(xr[1], xr[0] + 1))
         self.y0, self.y1 = float(yr[0]), float(max(yr[1], yr[0] + 1e-6))
         self.xlabel, self.ylabel, self.integer_y = xlabel, ylabel, integer_y
+        self._free = {}  # per label row: the first x a new label may start at (no overlaps)
+
+    def _label_at(self, row: str, x: int, y: int, label: str, colour, scale=0.35) -> None:
+        """``label`` at ``x`` unless it would run into the last one in its row."""
+        if not label or x < self._free.get(row, -1):
+            return
+        (w, _), _ = cv2.getTextSize(label, FONT, scale, 1)
+        text(self.img, label, (x, y), scale, colour)
+        self._free[row] = x + w + 3
 
     def X(self, x):
         return self.ml + (np.asarray(x, dtype=np.float64) - self.x0) / (self.x1 - self.x0) * (
@@ -72,8 +81,7 @@ class Axes:
         """A vertical band over x in ``[a, b]`` (inclusive frames: drawn to ``b + 1``)."""
         xa, xb = int(self.X(a)), max(int(self.X(b + 1)), int(self.X(a)) + 2)
         cv2.rectangle(self.img, (xa, self.mt), (xb, self.h - self.mb), colour, -1)
-        if label:
-            text(self.img, label, (xa + 1, self.mt + 11), 0.35, FG)
+        self._label_at("span", xa + 1, self.mt + 11, label, FG)
 
     def hband(self, a: float, b: float, colour, label: str = "") -> None:
         """A horizontal band over y in ``[a, b]``, labelled in the right margin."""
@@ -102,8 +110,7 @@ class Axes:
             tri = np.array([[xx - 5, self.mt - 10], [xx + 5, self.mt - 10], [xx, self.mt - 1]],
                            np.int32)
             cv2.fillPoly(self.img, [tri], JUMP)
-            if label:
-                text(self.img, label, (xx + 6, self.mt - 2), 0.33, JUMP)
+            self._label_at("jump", xx + 6, self.mt - 2, label, JUMP, 0.33)
 
     def finish(self) -> np.ndarray:
         img, ml, mt = self.img, self.ml, self.mt
