@@ -289,10 +289,17 @@ def cmd_match(args) -> None:
     from usdsprite.formats.remap import write_remap_json, write_remap_stage
     from usdsprite.formats.usdskel import read_skeleton_stage
     from usdsprite.match import match
+    import threading
+
+    from usdsprite.match.matcher import warm_up
     settings = _settings_from(args)
     _check_outputs(args.output, args.json)  # before a long match, not after
+    # numba's cached kernels load while the stages are read (0.4 s off a 2 s read)
+    warm = threading.Thread(target=warm_up, daemon=True)
+    warm.start()
     source, source_footage = read_skeleton_stage(args.source)
     target, target_footage = read_skeleton_stage(args.target)
+    warm.join()
     if source_footage is None and target_footage is not None:
         print("usdsprite: warning: the source records no footage and the target does: are "
               "--source and --target swapped? (render assembles the source's footage) "

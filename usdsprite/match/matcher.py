@@ -241,6 +241,23 @@ def match(source: SkeletonSequence, target: SkeletonSequence,
         return _match(source, target, settings, progress)
 
 
+def warm_up() -> None:
+    """Load the compiled kernels from numba's cache (0.4 s) with a match of a few frames, so
+    a caller can do it in a thread while it reads its stages (USD and numba's loading both
+    let go of the GIL for most of it). The kernels' types do not depend on the settings, so
+    the defaults load what any match uses; a failure here is left to the real match."""
+    from usdsprite.core.skeleton import HUMAN15
+    rng = np.random.default_rng(0)
+    n = 24
+    pos = 20 + 10 * np.sin(np.arange(n)[:, None, None] / 3 + rng.uniform(0, 6, (1, 15, 2)))
+    seq = SkeletonSequence(HUMAN15, np.arange(n), pos, np.ones((n, 15)), np.ones((n, 15), bool),
+                           24.0, (64, 48))
+    try:
+        match(seq, seq.take(np.r_[0:8, 16:24]))
+    except Exception:  # noqa: BLE001 - only a warm-up: the match that counts reports its own
+        pass
+
+
 def _reported(blocks, progress, base: int):
     """``blocks`` as they are, telling ``progress`` the rows done after each is searched."""
     for t0, block in blocks:
