@@ -286,12 +286,13 @@ def _check_outputs(*paths) -> None:
 
 
 def cmd_match(args) -> None:
+    import threading
+
     from usdsprite.formats.remap import write_remap_json, write_remap_stage
     from usdsprite.formats.usdskel import read_skeleton_stage
     from usdsprite.match import match
-    import threading
-
     from usdsprite.match.matcher import warm_up
+    from usdsprite.match.review import review_remap
     settings = _settings_from(args)
     _check_outputs(args.output, args.json)  # before a long match, not after
     # numba's cached kernels load while the stages are read (0.4 s off a 2 s read)
@@ -321,7 +322,6 @@ def cmd_match(args) -> None:
             write_remap_stage(result, args.source, args.target, args.output, command=args.command_line)
     else:
         write_remap_stage(result, args.source, args.target, args.output, command=args.command_line)
-    from usdsprite.match.review import review_remap
     st = result.stats
     review = review_remap(result.target_frames, result.source_index, result.cost, source,
                           result.settings.as_dict(), st["fallback_frames"])
