@@ -171,6 +171,20 @@ def test_report_files_relative_paths_tiles_and_movies(shot, cli, tmp_path):  # n
         assert n == len(remap.target_frames)
 
 
+def test_report_mistakes_name_the_next_step(shot, cli):  # noqa: F811
+    d, _ = shot
+    (d / "remap.json").write_text('{\n "target_frames": [\n  1,\n  2\n ],\n "source_frames": [1, 2]}\n')
+    for argv, code, words in (
+            ([d / "remap.json"], 3, "match's JSON remap, not a USD stage: give the remap stage"),
+            ([d / "src.usda"], 3, "skeleton stage, not a remap: match it first"),
+            ([d / "remap.usda", "--exr", d / "exr" / "s.exr"], 2, "--exr takes the rendered sequence's frame pattern"),
+            ([d / "remap.usda", "--exr", d / "none" / "s.####.exr"], 3, "no rendered frame found"),
+            ([d / "remap.usda", "--movie", d / "m.avi"], 2, "must end in .webm")):
+        got, _, err = cli("report", *argv, "-o", d / "r.html")
+        assert got == code and words in err and len(err.strip().splitlines()) == 1, err
+        assert not (d / "r.html").exists()
+
+
 def test_tiles_are_cropped_to_the_figure():
     x0, y0, w, h = _window((600, 200, 660, 500), (1280, 720))
     assert h == pytest.approx(300 * 1.3) and w == pytest.approx(h * 0.75)

@@ -322,6 +322,9 @@ def _import_hint(path: Path) -> str | None:
     if path.suffix.lower() == ".bvh" or head.upper().startswith(b"HIERARCHY"):
         return f"this is a BVH file, not a USD stage: import it first with `usdsprite import bvh {name} -o {stem}`"
     if path.suffix.lower() == ".json" or head.startswith((b"{", b"[")):
+        if head.replace(b" ", b"").replace(b"\n", b"").startswith(b'{"target_frames":'):
+            return ("this is match's JSON remap, not a USD stage: give the remap stage match "
+                    f"wrote beside it (`match -o {stem}`)")
         return (f"this is a JSON file, not a USD stage: keypoints are imported first with "
                 f"`usdsprite import keypoints {name} -o {stem}`")
     return None

@@ -431,6 +431,7 @@ def _stack(images: list[np.ndarray], columns: int = 1) -> np.ndarray:
 def build_report(remap_path, out_html, png=None, movie=None, exr=None) -> dict:
     """Write the HTML report (and optionally a PNG of it and a preview movie)."""
     out_html = Path(out_html)
+    _check_exr(exr)
     _check_outputs(out_html, png, movie)
     rep = _Remap(remap_path)
     r, rv = rep.remap, rep.review
@@ -486,6 +487,14 @@ tracker flagged circled red) and the target's laid over it, aligned by centre an
     return written
 
 
+def _check_exr(exr) -> None:
+    from usdsprite.errors import UsageError
+    from usdsprite.formats.footage import is_sequence_pattern
+    if exr and not is_sequence_pattern(str(exr)):
+        raise UsageError("--exr takes the rendered sequence's frame pattern, such as "
+                         "'exr/sprite.####.exr'", path=exr)
+
+
 def _check_outputs(*paths) -> None:
     """Every output's folder writable before any work (a missing folder costs no movie)."""
     for path in paths:
@@ -493,7 +502,9 @@ def _check_outputs(*paths) -> None:
             path = Path(path)
             check_writable_dir(path.parent if str(path.parent) else Path("."), path)
     if len(paths) > 2 and paths[2] and Path(paths[2]).suffix.lower() not in (".webm", ".mp4"):
-        raise OutputError("the preview movie must end in .webm or .mp4", path=paths[2])
+        from usdsprite.errors import UsageError
+        raise UsageError("the preview movie must end in .webm (plays in the page) or .mp4",
+                         path=paths[2])
 
 
 def _write_png(path: Path, parts: list[np.ndarray]) -> None:
