@@ -185,6 +185,37 @@ def test_report_mistakes_name_the_next_step(shot, cli):  # noqa: F811
         assert not (d / "r.html").exists()
 
 
+def test_report_on_real_footage_crops_to_the_person_and_warns_of_flags(tmp_path, cli):
+    """Treadmill clip 27 tracked with no clicks, clip 32's OpenPose detections as the target:
+    every tile shows the tracked person filling its height, and the warnings give the
+    flag rate the source stage holds."""
+    from conftest import shared_path
+    from usdsprite.formats.usdskel import read_skeleton_stage
+    from usdsprite.report import SOURCE_COLOUR
+    root = shared_path("video", "treadmill")
+    assert cli("track", root / "27_Tennage_Hooligan.mp4", "-o", tmp_path / "src.usda")[0] == 0
+    assert cli("import", "keypoints", root / "openpose_json_32", "--format", "openpose",
+               "--footage", root / "32_SCUBA_Diver.mp4", "-o", tmp_path / "tgt.usda")[0] == 0
+    code, _, match_err = cli("match", "--source", tmp_path / "src.usda", "--target", tmp_path / "tgt.usda",
+                             "-o", tmp_path / "remap.usda")
+    assert code == 0, match_err
+    code, _, err = cli("report", tmp_path / "remap.usda", "-o", tmp_path / "report.html")
+    assert code == 0, err
+    text = tmp_path.joinpath("report.html").read_text()
+    tiles = _images(text, "overview")
+    assert len(tiles) == 8
+    for tile in tiles:
+        right = tile[:, tile.shape[1] // 2:]
+        rows = np.flatnonzero((np.abs(right.astype(int) - SOURCE_COLOUR).sum(axis=2) < 60).any(axis=1))
+        assert rows.max() - rows.min() > 0.6 * tile.shape[0]  # the person fills the crop
+    source, _ = read_skeleton_stage(tmp_path / "src.usda")
+    picks = np.searchsorted(source.frames, read_remap_stage(tmp_path / "remap.usda").source_frames)
+    used = np.unique(picks)
+    rate = 100 * source.flagged[used].sum() / (len(used) * source.n_joints)
+    assert f"{rate:.1f} % of the joints in the source frames used were flagged" in html.unescape(text)
+    assert rate > 5 and f"{rate:.1f} % of the joints" in match_err  # match printed it too
+
+
 def test_tiles_are_cropped_to_the_figure():
     x0, y0, w, h = _window((600, 200, 660, 500), (1280, 720))
     assert h == pytest.approx(300 * 1.3) and w == pytest.approx(h * 0.75)

@@ -36,6 +36,7 @@ import cv2
 import numpy as np
 
 import usdsprite
+from usdsprite.core.skeleton import format_ranges
 from usdsprite.errors import InputError, OutputError
 from usdsprite.formats.files import atomic_output, captured_stderr, check_writable_dir
 from usdsprite.match.review import Review, review_remap
@@ -190,7 +191,7 @@ class _Remap:
         out = np.concatenate([left, right], axis=1)
         cv2.line(out, (size[0], 0), (size[0], height), (90, 90, 90), 1)
         text(out, f"target {t}", (4, 14), 0.42)
-        text(out, f"source {s}", (size[0] + 4, 14), 0.42)
+        text(out, f"source {s}", (size[0] + 4, 14), 0.42, backing=True)
         text(out, f"cost {float(r.cost[i]):.2f}" + (f"  {note}" if note else ""), (4, height - 6), 0.42)
         return out
 
@@ -294,7 +295,7 @@ def _stretch_section(rep: _Remap) -> tuple[str, list[np.ndarray]]:
     if not rv.stretches:
         return (f"<p>No frame costs more than the peak threshold {rv.threshold:.2f} "
                 f"(median {rv.median_cost:.2f}).</p>"), []
-    rows = "".join(f"<tr><td>W{k + 1}</td><td>{x.first}-{x.last}</td><td>{x.length}</td>"
+    rows = "".join(f"<tr><td>W{k + 1}</td><td>{format_ranges([(x.first, x.last)])}</td><td>{x.length}</td>"
                    f"<td>{x.peak_cost:.2f} at {int(rep.remap.target_frames[x.peak])}</td>"
                    f"<td>{x.mean_cost:.2f}</td></tr>" for k, x in enumerate(rv.stretches))
     tiles, figs = [], []
@@ -606,5 +607,5 @@ def _movie_frame(rep: _Remap, i: int, height: int) -> np.ndarray:
     _draw_skeleton(left, rep.target.positions[rep.tindex[t]], rep.target.topology.limbs, tk,
                    colour=TARGET_COLOUR)
     out = np.concatenate([left, right], axis=1)
-    text(out, f"target {t} / source {s}", (5, 15), 0.45, FG)
+    text(out, f"target {t} / source {s}", (5, 15), 0.45, FG, backing=True)
     return out

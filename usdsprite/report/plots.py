@@ -39,13 +39,16 @@ def _label(v: float) -> str:
     return f"{v:.0f}" if float(v).is_integer() else f"{v:.3g}"
 
 
-def text(img, s: str, org, scale=0.45, colour=FG, anchor="left"):
-    (w, h), _ = cv2.getTextSize(s, FONT, scale, 1)
+def text(img, s: str, org, scale=0.45, colour=FG, anchor="left", backing: bool = False):
+    """``s`` at ``org`` (its baseline); ``backing``: on a dark box, readable over footage."""
+    (w, h), base = cv2.getTextSize(s, FONT, scale, 1)
     x, y = org
     if anchor == "right":
         x -= w
     elif anchor == "centre":
         x -= w // 2
+    if backing:
+        cv2.rectangle(img, (int(x) - 2, int(y) - h - 2), (int(x) + w + 2, int(y) + base), BG, -1)
     cv2.putText(img, s, (int(x), int(y)), FONT, scale, colour, 1, cv2.LINE_AA)
 
 
