@@ -222,6 +222,9 @@ def test_tiles_are_cropped_to_the_figure():
     assert (x0 + w / 2, y0 + h / 2) == pytest.approx((630, 350))
     wide = _window((100, 100, 500, 160), (1280, 720))  # a figure lying down: the width decides
     assert wide[2] == pytest.approx(400 * 1.3)
+    # a joint tracked 30,000 px off: the crop stays near the image (not a 40,000 px canvas)
+    wild = _window((600, 200, 30000, 500), (1280, 720))
+    assert wild[2] <= 2 * 1280 * 1.3 + 1
 
 
 def test_exr_thumbnails_match_oiiotool_through_the_ocio_view(tmp_path):

@@ -90,7 +90,11 @@ def _window(box, image_size):
     if box is None:
         w, h = image_size
         return 0.0, 0.0, float(w), float(h)
-    x0, y0, x1, y1 = box
+    w, h = image_size  # a joint tracked far off the image makes no crop of the sky
+    x0, y0 = max(box[0], -0.5 * w), max(box[1], -0.5 * h)
+    x1, y1 = min(box[2], 1.5 * w), min(box[3], 1.5 * h)
+    if x1 <= x0 or y1 <= y0:
+        return 0.0, 0.0, float(w), float(h)
     h = max(y1 - y0, (x1 - x0) / TILE_ASPECT, 32.0) * 1.3
     w = h * TILE_ASPECT
     return (x0 + x1) / 2 - w / 2, (y0 + y1) / 2 - h / 2, w, h
