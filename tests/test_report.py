@@ -140,10 +140,10 @@ def test_report_files_relative_paths_tiles_and_movies(shot, cli, tmp_path):  # n
     from usdsprite.report import _Remap
     rep = _Remap(d / "remap.usda")
     assert len(rep.review.jumps) >= 1
-    assert text.count('class="tile jump"') == min(len(rep.review.jumps), 40)
-    assert len(_images(text, "jump-tiles")) == min(len(rep.review.jumps), 40)
+    assert text.count('class="tile jump"') == min(len(rep.review.jumps), 100)
+    assert len(_images(text, "jump-tiles")) == min(len(rep.review.jumps), 100)
     assert text[text.index('id="jump-table"'):].split("</table>")[0].count("<tr>") == len(rep.review.jumps) + 1
-    for k, j in enumerate(rep.review.jumps[:40].tolist()):
+    for k, j in enumerate(rep.review.jumps[:100].tolist()):
         assert (f"J{k + 1}: target {int(remap.target_frames[j])} -&gt; {int(remap.target_frames[j + 1])}, "
                 f"source {int(remap.source_frames[j])} -&gt; {int(remap.source_frames[j + 1])}") in text
     # the rendered frames (numbered from 101 by --start), 8 of them

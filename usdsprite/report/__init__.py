@@ -45,8 +45,8 @@ from usdsprite.report.plots import BG, FG, plot_cost, plot_remap, text
 
 TILE_HEIGHT = 260
 TILE_ASPECT = 0.75    # width / height of each half of a tile
-MOST_JUMPS = 40       # jumps shown as tiles (every one is in the table)
-MOST_STRETCHES = 8
+MOST_JUMPS = 100      # jumps shown as tiles (every one is in the table)
+MOST_STRETCHES = 100  # stretches shown with a tile at their peak (every one is in the table)
 OVERVIEW = 8
 EXR_THUMBNAILS = 8
 EXR_HEIGHT = 150
