@@ -94,6 +94,14 @@ def test_match_prints_the_warnings(tmp_path, cli):
     assert any(re.search(r"\d+ target frames cost more than [\d.]+ \(median [\d.]+\): 10", x)
                for x in lines), err
     assert all(str(tmp_path / "remap.usda") in x for x in lines)
+    # inspect on the remap says the same
+    code, out, _ = cli("inspect", tmp_path / "remap.usda")
+    assert code == 0
+    said = [x.split("warning: ", 1)[1].rsplit(" [", 1)[0] for x in lines]
+    shown = [x[len("warning     "):] for x in out.splitlines() if x.startswith("warning ")]
+    assert shown == said and "remap       20 target frames from" in out
+    code, out, _ = cli("inspect", tmp_path / "src.usda")
+    assert "remap " not in out and "warning " not in out
 
 
 # --- plots --------------------------------------------------------------------------------

@@ -16,7 +16,7 @@ import numpy as np
 from pxr import Usd, UsdSkel, UsdValidation
 
 from usdsprite.core.skeleton import Topology
-from usdsprite.errors import UsdSpriteError
+from usdsprite.errors import InputError, UsdSpriteError
 from usdsprite.formats import usdskel as fmt
 
 _ARRAYS = ("translations", "rotations", "scales", fmt.ATTR_CONFIDENCE, fmt.ATTR_VISIBILITY)
@@ -252,8 +252,34 @@ def inspect_file(path) -> dict:
             "path": footage.path, "frame_range": list(footage.frame_range),
             "resolution": list(footage.resolution), "fps": footage.fps,
             "matte_path": footage.matte_path},
+        "remap": _remap_info(path),
     }
     return info
+
+
+def _remap_info(path: Path) -> dict | None:
+    """For a remap stage: what it picks and the warnings ``match`` printed; else None."""
+    stage = fmt.open_stage(path)
+    root = stage.GetDefaultPrim()
+    if not root or not root.HasAPI(fmt.REMAP_API):
+        return None
+    from usdsprite.formats.remap import read_remap_stage
+    from usdsprite.match.review import review_remap
+    from usdsprite.match.stats import remap_stats
+    r = read_remap_stage(path)
+    source, _ = fmt.read_skeleton_stage(r.source)
+    picks = np.searchsorted(source.frames, r.source_frames)
+    if (picks >= source.n_frames).any() or (source.frames[np.minimum(picks, source.n_frames - 1)]
+                                            != r.source_frames).any():
+        raise InputError("the remap picks source frames its source skeleton does not have: "
+                         "match again", path=path)
+    review = review_remap(r.target_frames, picks, r.cost, source, r.settings,
+                          r.stats.get("fallback_frames", ()))
+    counts = remap_stats(picks, source.frames, int(r.settings.get("max_skip", 3)),
+                         int(r.settings.get("stutter_window", 10)))
+    return {"source": str(r.source), "target": str(r.target) if r.target else None,
+            "target_frames": len(r.target_frames), "source_frames_used": review.used,
+            "source_frames": source.n_frames, **counts, "warnings": review.warnings}
 
 
 def format_inspection(info: dict) -> str:
@@ -277,6 +303,12 @@ def format_inspection(info: dict) -> str:
             lines.append(f"{label:<12}{part['count']} joint-frames ({100 * part['share']:.1f}%) {what}")
             for name, ranges in list(part["by_joint"].items())[:15]:
                 lines.append(f"  {name:<14}{ranges[:100]}")
+    rm = info.get("remap")
+    if rm:
+        lines.append(f"remap       {rm['target_frames']} target frames from {rm['source_frames_used']} "
+                     f"of {rm['source_frames']} source frames ({rm['source']}); {rm['jumps']} jumps, "
+                     f"longest freeze {rm['longest_freeze']}, {rm['stutters']} stutters")
+        lines.extend(f"warning     {w}" for w in rm["warnings"])
     ft = info["footage"]
     if ft:
         lines.append(f"footage     {ft['path']} frames {ft['frame_range'][0]}-{ft['frame_range'][1]}, "
