@@ -502,3 +502,48 @@ def test_a_second_writer_with_other_settings_is_refused(shot, cli):
         holder.stdout.close()
     code, _, err = cli("render", d / "remap.usda", "-o", out / "s.####.exr", "--compression", "zip")
     assert code == 0, err
+
+
+def test_exr_sources_read_through_openexr_as_openimageio_reads_them(tmp_path):
+    """The decoder the conversion uses (the OpenEXR package, faster) gives what OpenImageIO
+    gives: RGBA half, RGB float, an offset data window; other channel sets go to OpenImageIO."""
+    from usdsprite.render import exr as exr_mod
+    rng = np.random.default_rng(4)
+    cases = [("rgba.exr", 4, oiio.HALF, (0, 0)), ("rgb.exr", 3, oiio.FLOAT, (0, 0)),
+             ("window.exr", 4, oiio.HALF, (7, 5)), ("grey.exr", 1, oiio.HALF, (0, 0))]
+    for name, channels, fmt, (x, y) in cases:
+        spec = oiio.ImageSpec(40, 30, channels, fmt)
+        spec.x, spec.y, spec.full_width, spec.full_height = x, y, 60, 50
+        path = str(tmp_path / name)
+        out = oiio.ImageOutput.create(path)
+        assert out.open(path, spec)
+        out.write_image(rng.uniform(0, 2, (30, 40, channels)).astype(np.float32))
+        out.close()
+        fast = exr_mod._read_openexr(path, half=False)
+        assert (fast is None) == (channels == 1), name
+        for half in (False, True):
+            got, got_spec = exr_mod.read_pixels(path, 1, half)
+            buf = oiio.ImageBuf(path)
+            want = buf.get_pixels(oiio.HALF if half else oiio.FLOAT)
+            assert got.dtype == want.dtype and np.array_equal(got, want), name
+            assert (got_spec.x, got_spec.y, got_spec.width) == (x, y, 40)
+
+
+def test_a_truncated_source_is_one_line_and_nothing_on_stdout(shot):
+    """OpenEXR prints its own lines for a damaged file (three on stderr for a truncated one,
+    and one on stdout from the Python package); the render says one line, nothing else."""
+    import subprocess
+    import sys
+    from pathlib import Path
+    d, _ = shot
+    remap = read_remap_stage(d / "remap.usda")
+    victim = d / "plates" / f"plate.{int(remap.source_frames[0]):04d}.exr"
+    data = victim.read_bytes()
+    victim.write_bytes(data[:len(data) * 2 // 3])
+    for argv in (["--compression", "zip"], []):  # decoded and re-encoded; copied as it is
+        run = subprocess.run([str(Path(sys.executable).parent / "usdsprite"), "render",
+                              str(d / "remap.usda"), "-o", str(d / "o" / "s.####.exr"), *argv],
+                             capture_output=True, text=True)
+        assert run.returncode == errors.EXIT_INPUT
+        assert run.stdout == "" and len(run.stderr.strip().splitlines()) == 1, run.stdout + run.stderr
+        assert victim.name in run.stderr

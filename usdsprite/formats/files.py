@@ -131,20 +131,25 @@ def _differences(theirs: str, mine: dict) -> str:
 
 
 class captured_stderr:
-    """File descriptor 2 into a temporary file for a moment (messages printed from C++, such
-    as USD's multi-line warnings); ``text`` holds them afterwards."""
+    """File descriptor 2 (or ``fd``: 1 for C++ that prints to stdout) into a temporary file
+    for a moment (messages printed from C++, such as USD's multi-line warnings); ``text``
+    holds them afterwards. Process-wide: hold a lock around it where threads may print."""
+
+    def __init__(self, fd: int = 2):
+        self.fd = fd
 
     def __enter__(self):
         import sys
+        sys.stdout.flush()
         sys.stderr.flush()
-        self._saved = os.dup(2)
+        self._saved = os.dup(self.fd)
         self._file = tempfile.TemporaryFile()
-        os.dup2(self._file.fileno(), 2)
+        os.dup2(self._file.fileno(), self.fd)
         self.text = ""
         return self
 
     def __exit__(self, *exc):
-        os.dup2(self._saved, 2)
+        os.dup2(self._saved, self.fd)
         os.close(self._saved)
         self._file.seek(0)
         self.text = self._file.read().decode("utf-8", "replace")

@@ -10,7 +10,9 @@ unknown name silently becomes zip.
 
 from __future__ import annotations
 
+import contextlib
 import os
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +39,16 @@ def _error(obj=None) -> str:
 
 def read_pixels(path: str, frame: int, half: bool = False) -> tuple[np.ndarray, oiio.ImageSpec]:
     """``float32`` (or, with ``half``, ``float16``) ``(H, W, C)`` pixels of the data window,
-    and the spec."""
+    and the spec. An EXR is read quietly: OpenEXR prints what it finds wrong in a damaged
+    file (three lines on stderr for a truncated one, one on stdout from the Python package)
+    before the error this raises, which says it in one line."""
+    if path.lower().endswith(".exr"):
+        with _quiet():
+            return _read_openexr(path, half) or _read_oiio(path, frame, half)
+    return _read_oiio(path, frame, half)
+
+
+def _read_oiio(path: str, frame: int, half: bool):
     buf = oiio.ImageBuf(path)
     if buf.has_error:
         raise InputError(f"cannot read source frame {frame}: {_error(buf)}", path=path)
@@ -45,6 +56,44 @@ def read_pixels(path: str, frame: int, half: bool = False) -> tuple[np.ndarray, 
     if pixels is None or buf.has_error:
         raise InputError(f"cannot read source frame {frame}: {_error(buf)}", path=path)
     return np.asarray(pixels), oiio.ImageSpec(buf.spec())
+
+
+_QUIET = threading.Lock()
+
+
+@contextlib.contextmanager
+def _quiet():
+    """stdout and stderr held back for a moment, one thread at a time (the capture is
+    process-wide); what was printed is dropped."""
+    from usdsprite.formats.files import captured_stderr
+    with _QUIET, captured_stderr(1), captured_stderr(2):
+        yield
+
+
+def _read_openexr(path: str, half: bool):
+    """The pixels through the OpenEXR package, whose decoder takes 0.05 CPU-seconds a 1080p
+    zip frame against OpenImageIO's 0.07 (a conversion is mostly decode and encode): for a
+    single-part scanline file of float RGB or RGBA only; None for anything else, or any
+    failure, which OpenImageIO then reads or reports."""
+    inp = oiio.ImageInput.open(path)
+    if inp is None:
+        oiio.geterror()
+        return None
+    spec = oiio.ImageSpec(inp.spec())
+    several = inp.seek_subimage(1, 0)
+    inp.close()
+    names = tuple(spec.channelnames)
+    if (several or spec.deep or spec.tile_width or names not in (("R", "G", "B", "A"), ("R", "G", "B"))
+            or spec.format.basetype not in (oiio.HALF, oiio.FLOAT)):
+        return None
+    import OpenEXR
+    try:
+        px = OpenEXR.File(path, separate_channels=False).channels()["".join(names)].pixels
+    except Exception:  # noqa: BLE001 - OpenImageIO reads it again and says what is wrong
+        return None
+    if px.shape != (spec.height, spec.width, len(names)) or px.dtype not in (np.float16, np.float32):
+        return None
+    return np.ascontiguousarray(px, dtype=np.float16 if half else np.float32), spec
 
 
 class Rational(tuple):
@@ -120,7 +169,8 @@ def copy_frame(source: str, frame: int, target: Path, attrs: dict, compression: 
         out = oiio.ImageOutput.create(str(tmp))
         if out is None or not out.open(str(tmp), spec):
             raise OutputError(f"cannot write: {_error(out)}", path=target)
-        ok = out.copy_image(inp)
+        with _quiet():  # a damaged source: OpenEXR's own lines held back (the decode says it)
+            ok = out.copy_image(inp)
         closed = out.close()
         if not (ok and closed):
             return False
