@@ -133,7 +133,7 @@ def test_batch_survives_a_killed_worker_and_matches_a_serial_run(tmp_path, cli, 
     code, out, err = cli("batch", serial)
     assert code == 0, err
     assert "sh010: already complete" in out and "sh020: already complete" not in out
-    assert missing.exists() and "sh020: render chunk done" in out
+    assert missing.exists() and " done" not in out.split("shot ")[0]  # no progress when piped
 
 
 @pytest.mark.slow
@@ -291,6 +291,21 @@ def test_a_tls_scheduler_with_the_farms_credentials(tmp_path):
         sched.terminate()
         worker.wait(30)
         sched.wait(30)
+
+
+def test_batch_progress_on_a_terminal_only(tmp_path):
+    """On a terminal the batch draws a bar naming each task as it finishes; piped, it says
+    nothing but what failed and the table."""
+    from test_cli import _on_a_terminal
+    manifest = _manifest(tmp_path, "tty")
+    code, out, terminal = _on_a_terminal([str(BIN / "usdsprite"), "batch", str(manifest)], timeout=600)
+    assert code == 0, terminal
+    assert "sh010:" in terminal and "done" in terminal  # the bar's text
+    assert out.startswith("shot ") and "sh010: " not in out  # stdout: the table only
+    piped = subprocess.run([str(BIN / "usdsprite"), "batch", str(manifest)], capture_output=True,
+                           text=True, timeout=600)
+    assert piped.returncode == 0 and "done" not in piped.stderr
+    assert "sh010: already complete" in piped.stdout and "batch" not in piped.stderr
 
 
 def test_a_failure_is_told_under_its_step_without_the_workers_traceback(tmp_path):

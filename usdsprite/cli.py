@@ -128,8 +128,12 @@ def _progress(args, label: str, total: int | None = None):
                    redirect_stderr=False)  # what the command prints stays where it goes
     bar.start()
     task = bar.add_task(label, total=total)
+
+    def update(done, total=None, text=None):
+        bar.update(task, completed=done, **({"total": total} if total else {}),
+                   **({"description": text} if text else {}))
     try:
-        yield lambda done: bar.update(task, completed=done)
+        yield update
     finally:
         bar.stop()
 
@@ -452,8 +456,10 @@ def cmd_batch(args) -> int:
     if args.dashboard and args.scheduler:
         raise errors.UsageError("--dashboard is for the local cluster (a scheduler of your own "
                                 "serves its dashboard where it was started)")
-    results = run_batch(args.manifest, args.scheduler, say=lambda t: _say(args, t), tls=tls,
-                        worker_logs=args.traceback, dashboard=args.dashboard)
+    with _progress(args, "batch") as progress:  # on a terminal; failures are said anyway
+        results = run_batch(args.manifest, args.scheduler, say=lambda t: _say(args, t), tls=tls,
+                            worker_logs=args.traceback, dashboard=args.dashboard,
+                            progress=progress)
     print(table(results))
     return errors.EXIT_OK if all(r.status == "done" for r in results) else errors.EXIT_BATCH
 

@@ -78,10 +78,12 @@ def _client(scheduler: str | None, tls: dict | None = None, worker_logs: bool = 
 
 def run_batch(manifest, scheduler: str | None = None, say=print,
               tls: dict | None = None, worker_logs: bool = False,
-              dashboard: bool = False) -> list[ShotResult]:
+              dashboard: bool = False, progress=None) -> list[ShotResult]:
     """Run every shot of ``manifest``; return their results (status ``done`` or ``failed``).
-    ``tls``: ``tls_ca_file``, ``tls_cert``, ``tls_key`` paths for a TLS scheduler;
-    ``worker_logs``: let the local cluster's workers print their own logs (tracebacks)."""
+    ``say``: a line for what needs telling (a step that failed, one not run, a shot already
+    complete); ``progress(done, total, text)``: after every task that finished (the total grows
+    as render chunks are known); ``tls``: ``tls_ca_file``, ``tls_cert``, ``tls_key`` paths for a
+    TLS scheduler; ``worker_logs``: let the local cluster's workers print their own logs."""
     from distributed import as_completed
 
     shots = load_manifest(manifest)
@@ -139,7 +141,8 @@ def run_batch(manifest, scheduler: str | None = None, say=print,
                         f"{_one_line(fut.exception())}")
             else:
                 value = fut.result()
-                say(f"[{done}/{len(futures)}] {shot.name}: {step} done")
+                if progress is not None:
+                    progress(done, len(futures), f"{shot.name}: {step} done")
                 if step == "match":
                     res.outputs.append(value)
                     parts = [client.submit(tasks.render_task, shot, value, a, b,
