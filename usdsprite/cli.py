@@ -490,8 +490,6 @@ EXAMPLES = {
 }
 
 
-EXIT_USAGE_CODE = errors.EXIT_USAGE
-
 
 class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
     """Every option's default in its help (unless it says it already, or there is none)."""
@@ -524,7 +522,7 @@ class _Parser(argparse.ArgumentParser):
             near = difflib.get_close_matches(choice.group(1), options, n=1, cutoff=0.5)
             hint = f" (did you mean {near[0]}?)" if near else ""
         # one line (the usage block would make it several): what is wrong, and where help is
-        self.exit(EXIT_USAGE_CODE, f"{self.prog}: error: {message}{hint} "
+        self.exit(errors.EXIT_USAGE, f"{self.prog}: error: {message}{hint} "
                                    f"(see {self.prog} --help)\n")
 
     def _root(self):

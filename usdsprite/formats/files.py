@@ -130,10 +130,10 @@ def _differences(theirs: str, mine: dict) -> str:
                      for k in keys[:3]) or "the same record"
 
 
-class captured_stderr:
-    """File descriptor 2 (or ``fd``: 1 for C++ that prints to stdout) into a temporary file
-    for a moment (messages printed from C++, such as USD's multi-line warnings); ``text``
-    holds them afterwards. Process-wide: hold a lock around it where threads may print."""
+class captured_output:
+    """File descriptor ``fd`` (2, stderr; 1, stdout) into a temporary file for a moment
+    (messages printed from C++, such as USD's multi-line warnings); ``text`` holds them
+    afterwards. Process-wide: hold a lock around it where threads may print."""
 
     def __init__(self, fd: int = 2):
         self.fd = fd

@@ -191,6 +191,23 @@ def read_remap_stage(path) -> RemapFile:
                      stage.GetTimeCodesPerSecond(), stats if isinstance(stats, dict) else {})
 
 
+def review_of(remap: RemapFile):
+    """The remap's source skeleton and footage, its picks as positions in that skeleton, and
+    the :class:`~usdsprite.match.review.Review` (what ``match`` warned of), for ``report`` and
+    ``inspect``."""
+    from usdsprite.match.review import review_remap
+    source, footage = fmt.read_skeleton_stage(remap.source)
+    index = {int(f): i for i, f in enumerate(source.frames)}
+    missing = [int(s) for s in remap.source_frames if int(s) not in index]
+    if missing:
+        raise InputError(f"the remap picks source frame {missing[0]}, which the source skeleton "
+                         "does not have: match again", path=remap.path)
+    picks = np.array([index[int(s)] for s in remap.source_frames], dtype=np.int64)
+    review = review_remap(remap.target_frames, picks, remap.cost, source, remap.settings,
+                          remap.stats.get("fallback_frames", ()))
+    return source, footage, picks, review
+
+
 def source_footage(remap: RemapFile):
     """The footage the remap's source skeleton was tracked from (``SpriteFootageAPI``)."""
     footage = fmt.read_skeleton_stage(remap.source)[1]

@@ -16,7 +16,7 @@ import numpy as np
 from pxr import Usd, UsdSkel, UsdValidation
 
 from usdsprite.core.skeleton import Topology
-from usdsprite.errors import InputError, UsdSpriteError
+from usdsprite.errors import UsdSpriteError
 from usdsprite.formats import usdskel as fmt
 
 _ARRAYS = ("translations", "rotations", "scales", fmt.ATTR_CONFIDENCE, fmt.ATTR_VISIBILITY)
@@ -263,23 +263,12 @@ def _remap_info(path: Path) -> dict | None:
     root = stage.GetDefaultPrim()
     if not root or not root.HasAPI(fmt.REMAP_API):
         return None
-    from usdsprite.formats.remap import read_remap_stage
-    from usdsprite.match.review import review_remap
-    from usdsprite.match.stats import remap_stats
+    from usdsprite.formats.remap import read_remap_stage, review_of
     r = read_remap_stage(path)
-    source, _ = fmt.read_skeleton_stage(r.source)
-    picks = np.searchsorted(source.frames, r.source_frames)
-    if (picks >= source.n_frames).any() or (source.frames[np.minimum(picks, source.n_frames - 1)]
-                                            != r.source_frames).any():
-        raise InputError("the remap picks source frames its source skeleton does not have: "
-                         "match again", path=path)
-    review = review_remap(r.target_frames, picks, r.cost, source, r.settings,
-                          r.stats.get("fallback_frames", ()))
-    counts = remap_stats(picks, source.frames, int(r.settings.get("max_skip", 3)),
-                         int(r.settings.get("stutter_window", 10)))
+    source, _, _, review = review_of(r)
     return {"source": str(r.source), "target": str(r.target) if r.target else None,
             "target_frames": len(r.target_frames), "source_frames_used": review.used,
-            "source_frames": source.n_frames, **counts, "warnings": review.warnings}
+            "source_frames": source.n_frames, **review.counts, "warnings": review.warnings}
 
 
 def format_inspection(info: dict) -> str:

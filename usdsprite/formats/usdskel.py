@@ -256,9 +256,9 @@ def open_stage(path) -> Usd.Stage:
     if path.is_dir():
         raise InputError("is a folder, not a USD file", path=path)
     root_layer = _check_stage_memory(path)  # held, so that opening the stage reuses it
-    from usdsprite.formats.files import captured_stderr
+    from usdsprite.formats.files import captured_output
     try:
-        with captured_stderr() as said:  # USD's warnings come as several lines from C++
+        with captured_output() as said:  # USD's warnings come as several lines from C++
             stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
     except Exception as exc:  # pxr raises Tf.ErrorException with a multi-line text
         raise InputError(f"not a readable USD file: {_first_line(exc)}", path=path) from None

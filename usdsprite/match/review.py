@@ -23,7 +23,7 @@ import numpy as np
 
 from usdsprite.core.skeleton import SkeletonSequence, format_ranges, ranges_of
 from usdsprite.match.settings import MatchSettings
-from usdsprite.match.stats import JUMP, classify_moves
+from usdsprite.match.stats import JUMP, classify_moves, remap_stats
 
 PEAK_FACTOR = 3.0
 PEAK_FLOOR_DEGREES = 20.0
@@ -62,6 +62,7 @@ class Review:
     fallback: list[tuple[int, int]]
     flagged_mask: np.ndarray     #: ``bool (S, J)``: joints ``track`` flagged in each source frame
     flag_rate: float             #: flagged joint-frames among the distinct source frames used
+    counts: dict                 #: :func:`~usdsprite.match.stats.remap_stats` of the picks
     warnings: list[str] = field(default_factory=list)
 
 
@@ -131,5 +132,6 @@ def review_remap(target_frames, source_index, cost, source: SkeletonSequence, se
     if rate > MAX_FLAG_RATE:
         warnings.append(f"{100 * rate:.1f} % of the joints in the source frames used were flagged "
                         "by the tracker (lost, or failed the flow check)")
-    return Review(threshold, median, stretches, jumps, used, share, fallback, mask, rate,
+    counts = remap_stats(source_index, source.frames, int(s["max_skip"]), int(s["stutter_window"]))
+    return Review(threshold, median, stretches, jumps, used, share, fallback, mask, rate, counts,
                   warnings)

@@ -65,8 +65,8 @@ _QUIET = threading.Lock()
 def _quiet():
     """stdout and stderr held back for a moment, one thread at a time (the capture is
     process-wide); what was printed is dropped."""
-    from usdsprite.formats.files import captured_stderr
-    with _QUIET, captured_stderr(1), captured_stderr(2):
+    from usdsprite.formats.files import captured_output
+    with _QUIET, captured_output(1), captured_output(2):
         yield
 
 

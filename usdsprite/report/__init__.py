@@ -38,9 +38,7 @@ import numpy as np
 import usdsprite
 from usdsprite.core.skeleton import format_ranges
 from usdsprite.errors import InputError, OutputError
-from usdsprite.formats.files import atomic_output, captured_stderr, check_writable_dir
-from usdsprite.match.review import Review, review_remap
-from usdsprite.match.stats import remap_stats
+from usdsprite.formats.files import atomic_output, captured_output, check_writable_dir
 from usdsprite.report.plots import BG, FG, plot_cost, plot_remap, text
 
 TILE_HEIGHT = 260
@@ -140,14 +138,14 @@ class _Remap:
 
     def __init__(self, remap_path):
         from usdsprite.formats.footage import open_footage
-        from usdsprite.formats.remap import read_remap_stage
+        from usdsprite.formats.remap import read_remap_stage, review_of
         from usdsprite.formats.usdskel import read_skeleton_stage
         from usdsprite.render import _Sources
 
         self.remap = r = read_remap_stage(remap_path)
-        self.source, footage = read_skeleton_stage(r.source)
         if r.target is None:
             raise InputError("the remap names no target stage", path=remap_path)
+        self.source, footage, self.picks, self.review = review_of(r)
         self.target, _ = read_skeleton_stage(r.target)
         self.sources = None
         if footage is not None:
@@ -155,15 +153,6 @@ class _Remap:
                                     footage.color_space or None)
         self.index = {int(f): i for i, f in enumerate(self.source.frames)}
         self.tindex = {int(f): i for i, f in enumerate(self.target.frames)}
-        missing = [int(s) for s in r.source_frames if int(s) not in self.index]
-        if missing:
-            raise InputError(f"the remap picks source frame {missing[0]}, which the source "
-                             "skeleton does not have", path=remap_path)
-        self.picks = np.array([self.index[int(s)] for s in r.source_frames], dtype=np.int64)
-        self.review: Review = review_remap(r.target_frames, self.picks, r.cost, self.source,
-                                           r.settings, r.stats.get("fallback_frames", ()))
-        self.stats = remap_stats(self.picks, self.source.frames, int(r.settings.get("max_skip", 3)),
-                                 int(r.settings.get("stutter_window", 10)))
 
     def frame_image(self, s: int) -> np.ndarray:
         if self.sources is None:
@@ -410,7 +399,7 @@ def _movie_section(movie: Path | None, page: Path) -> str:
 
 
 def _counts(rep: _Remap) -> dict:
-    st, rv, cost = rep.stats, rep.review, rep.remap.cost
+    st, rv, cost = rep.review.counts, rep.review, rep.remap.cost
     return {"jumps": st["jumps"], "longest freeze": st["longest_freeze"], "stutters": st["stutters"],
             "source frames used": f"{rv.used} of {rep.source.n_frames}",
             "frames above threshold": sum(x.length for x in rv.stretches),
@@ -462,9 +451,9 @@ target <a href="{_e(_rel(r.target, out_html))}">{_e(_rel(r.target, out_html))}</
 {len(r.target_frames)} target frames ({int(r.target_frames[0])}-{int(r.target_frames[-1])}) at {r.fps:g} fps;
 usdsprite {_e(usdsprite.__version__)}</p>
 {_warnings_html(rv.warnings + exr_warnings)}
-<div id="counts"><span class="n" id="jumps">{rep.stats['jumps']}</span> jumps &nbsp;
-<span class="n" id="freeze">{rep.stats['longest_freeze']}</span> longest freeze &nbsp;
-<span class="n" id="stutters">{rep.stats['stutters']}</span> stutters &nbsp;
+<div id="counts"><span class="n" id="jumps">{rep.review.counts['jumps']}</span> jumps &nbsp;
+<span class="n" id="freeze">{rep.review.counts['longest_freeze']}</span> longest freeze &nbsp;
+<span class="n" id="stutters">{rep.review.counts['stutters']}</span> stutters &nbsp;
 <span class="n" id="used">{rv.used}</span> of {rep.source.n_frames} source frames used</div>
 <table id="count-table">{counts}</table>
 <h2>Chosen source frame per target frame</h2>
@@ -587,7 +576,7 @@ def _movie(rep: _Remap, path: Path, height: int = 360) -> Path:
     size = (first.shape[1] // 2 * 2, first.shape[0] // 2 * 2)
     with atomic_output(path) as tmp:
         fourcc = cv2.VideoWriter_fourcc(*("VP80" if suffix == ".webm" else "mp4v"))
-        with captured_stderr():  # FFmpeg's note that WebM has no codec tags
+        with captured_output():  # FFmpeg's note that WebM has no codec tags
             vw = cv2.VideoWriter(str(tmp), cv2.CAP_FFMPEG, fourcc, r.fps, size)
         if not vw.isOpened():
             raise OutputError("cannot write the movie", path=path)

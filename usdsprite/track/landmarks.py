@@ -31,7 +31,7 @@ import cv2
 import numpy as np
 
 from usdsprite.errors import InputError
-from usdsprite.formats.files import captured_stderr
+from usdsprite.formats.files import captured_output
 
 MODEL_DIR = Path(__file__).resolve().parent / "models"
 MODELS = ("lite", "full", "heavy")
@@ -72,7 +72,7 @@ def _interpreter(name: str, threads: int):
 
     path = _check_file(name)
     try:
-        with captured_stderr():  # LiteRT's own "INFO: Created TensorFlow Lite XNNPACK delegate"
+        with captured_output():  # LiteRT's own "INFO: Created TensorFlow Lite XNNPACK delegate"
             it = Interpreter(model_path=str(path), num_threads=threads)
             it.allocate_tensors()
     except (ValueError, RuntimeError) as exc:
