@@ -181,6 +181,33 @@ def test_treadmill_with_one_key_in_the_middle(lags, clip, tmp_path):
     assert np.median(e) <= (6.5 if clip == "95" else 6.0), np.median(e)
 
 
+@pytest.mark.shared
+@pytest.mark.slow
+def test_an_arm_the_flow_loses_behind_the_body_follows_the_model():
+    """12 frames/s of fast dribbling: the far arm swings behind the body, its flow window
+    follows the background, and BlazePose, which sees it hidden (visibility 0.05-0.3), still
+    places it from the rest of the body. The fused joint must follow that guess, not stay
+    on the background (it did, 85-160 px off, for 12 frames in a row while landmarks under
+    a visibility of 0.3 were dropped)."""
+    video = shared_path("video", "single_person") / "single_person_demo.mp4"
+    seq = track_footage(video, None).sequence
+    model = lm.LandmarkModel("full", 2)
+    cap = cv2.VideoCapture(str(video))
+    alone, crop = [seq.positions[0]], lm.crop_from_joints(seq.positions[0])
+    ok, img = cap.read()
+    while True:
+        ok, img = cap.read()
+        if not ok:
+            break
+        r = model(img, crop)
+        alone.append(r.joints)
+        crop = r.crop
+    d = np.linalg.norm(seq.positions - np.array(alone), axis=2)
+    arm = d[TrackSettings().agreement_frames + 1:, [HUMAN15.index("r_elbow"), HUMAN15.index("r_wrist")]]
+    assert (arm > 80).mean() <= 0.1, np.round(arm).astype(int).T.tolist()
+    assert np.median(d) < 8
+
+
 # --- the command line ----------------------------------------------------------------------------
 
 def test_bad_model_and_box_are_one_line(tmp_path, cli):

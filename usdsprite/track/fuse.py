@@ -9,9 +9,13 @@ the frames on both sides:
   error, and by ``lost_noise`` where the step is suspect (lost, over the forward–backward
   threshold, or the window stopped matching: something passed in front);
 - **measurement** — BlazePose's landmark for the joint, with an uncertainty of
-  ``model_noise`` over its confidence; a landmark below ``min_model_confidence`` is not
-  used, and one farther from the prediction than ``gate`` standard deviations is taken for
-  the model's mistake and dropped (a suspect step widens the prediction by ``lost_noise``,
+  ``model_noise`` over its confidence (its visibility score). A landmark the model thinks
+  hidden is a weak measurement, not dropped: BlazePose still places a joint behind the body
+  from the rest of it, and where the flow is lost too (an arm swung behind the body at
+  12 frames/s, whose window then follows the background) it is the only guess there is,
+  while a flow that holds barely moves for it (it counts as seen, confirming the flow or
+  agreeing with it, from a visibility of ``SEEN``). One farther from the prediction than
+  ``gate`` standard deviations is taken for the model's mistake and dropped (a suspect step widens the prediction by ``lost_noise``,
   which is how the model recovers a joint the flow lost). When fewer than ``min_agreeing``
   landmarks of a frame pass, the model is lost or sees something else, and none is used.
   Over the first ``agreement_frames`` frames out from the start, where the flow from a key
@@ -44,6 +48,9 @@ from usdsprite.track.lk import TrackSettings, Tracks, _step
 #: Joint index chains of each side (15-joint skeleton), for left/right swaps.
 SIDES = (((2, 3, 4), (5, 6, 7)), ((9, 10, 11), (12, 13, 14)))
 TINY = 1e-6
+#: Visibility from which a landmark counts as seen: it confirms a suspect flow (no flag) and
+#: counts towards ``min_agreeing``; below it, it is only a weak measurement.
+SEEN = 0.3
 
 
 def fix_sides(z: np.ndarray, pred: np.ndarray) -> tuple[np.ndarray, int]:
@@ -144,7 +151,7 @@ def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: 
             conf = lm.confidence
             r = (settings.model_noise / np.maximum(conf, 0.05)) ** 2
             e2 = ((z - pred) ** 2).sum(axis=1)
-            ok = (conf >= settings.min_model_confidence) & np.isfinite(z).all(axis=1)
+            ok = np.isfinite(z).all(axis=1)
             ok &= e2 <= settings.gate ** 2 * 2 * (ppred + r)
             if k <= settings.agreement_frames:
                 # probation: is there a person the model reads? (its own presence score: on a
@@ -154,12 +161,13 @@ def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: 
                 if k == settings.agreement_frames:
                     model_fails = (np.median(seen) < settings.min_presence
                                    or min(seen) < settings.min_presence / 2)
-            elif model_fails or ok.sum() < settings.min_agreeing or lm.presence < 0.5:
+            elif (model_fails or (ok & (conf >= SEEN)).sum() < settings.min_agreeing
+                  or lm.presence < 0.5):
                 ok[:] = False  # the model is lost or sees something else: the flow carries on
             gain = np.where(ok, ppred / (ppred + r), 0.0)
             x = pred + gain[:, None] * np.where(ok[:, None], z - pred, 0.0)
             p = (1 - gain) * ppred
-            used[k] = ok
+            used[k] = ok & (conf >= SEEN)  # a hidden joint's guess confirms nothing
             crop = _next_crop(lm, x)
         else:
             x, p = pred, ppred

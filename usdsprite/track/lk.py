@@ -55,8 +55,6 @@ class TrackSettings:
     model_noise: float = dataclasses.field(
         default=5.0, metadata={"doc": "with a model: a landmark's error, pixels, at confidence 1 "
                                       "(it grows as the confidence falls)"})
-    min_model_confidence: float = dataclasses.field(
-        default=0.3, metadata={"doc": "with a model: landmarks below this confidence are not used"})
     min_agreeing: int = dataclasses.field(
         default=8, metadata={"doc": "with a model: a frame's landmarks are used only when at least "
                                     "this many of the 15 agree with the flow"})
@@ -89,8 +87,8 @@ class TrackSettings:
         for name in ("lk_noise", "lost_noise", "model_noise", "gate"):
             if not getattr(self, name) > 0:
                 raise InputError(f"{name} must be positive")
-        if not self.fb_noise_scale >= 0 or not 0 <= self.min_model_confidence <= 1:
-            raise InputError("fb_noise_scale must be >= 0 and min_model_confidence in [0, 1]")
+        if not self.fb_noise_scale >= 0:
+            raise InputError("fb_noise_scale must be >= 0")
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
