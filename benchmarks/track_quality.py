@@ -10,6 +10,10 @@ percentile of the joint distance to OpenPose are printed for
 - ``fused + 1 key``: with the detection of the middle frame as a correction;
 - ``no clicks``: no ``--init`` at all (the person detector starts it).
 
+Then fast motion: each clip at a half and a third of its frame rate (every 2nd or 3rd frame
+from the detector's first, written as PNGs, so the detections stay the ground truth), model
+alone, fused from the first frame's joints, and with no clicks.
+
 Clips 27 and 32 were used to choose the fusion's settings; clip 95 (a person collapsing) was
 not looked at while choosing them.
 
@@ -64,6 +68,43 @@ def model_alone(video: Path, start: int, joints) -> np.ndarray:
     return out
 
 
+def every_nth(video: Path, lag: int, step: int, folder: Path) -> str:
+    """Decoded frames ``lag``, ``lag + step``, ... as ``folder/f.####.png`` (the pattern)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    cap = cv2.VideoCapture(str(video))
+    i = 0
+    while True:
+        ok, img = cap.read()
+        if not ok:
+            break
+        if i >= lag and (i - lag) % step == 0:
+            cv2.imwrite(str(folder / f"f.{(i - lag) // step:04d}.png"), img)
+        i += 1
+    return str(folder / "f.####.png")
+
+
+def fast_motion(tmp: Path, lags: dict) -> None:
+    from usdsprite.importers import import_openpose
+    from usdsprite.track import track_footage
+    print(f"\n{'clip':5} {'fps':>5}  " + "  ".join(f"{m:>16}" for m in ("model alone", "fused", "no clicks")))
+    for clip, name in CLIPS.items():
+        det = import_openpose(DATA / f"openpose_json_{clip}", fps=23.976, image_size=(720, 720))
+        for step in (2, 3):
+            pattern = every_nth(DATA / name, lags[clip], step, tmp / f"{clip}-{step}")
+            truth = det.positions[::step]
+            n = min(len(truth), len(list((tmp / f"{clip}-{step}").glob("*.png"))))
+            init = joints_file(tmp / "init.json", 0, truth[0])
+            alone = model_alone(Path(pattern.replace("####", "%04d")), 0, truth[0])  # OpenCV's spelling
+
+            def err(pos):
+                e = np.linalg.norm(pos[1:n] - truth[1:n], axis=2)
+                return e[np.isfinite(e)]
+            runs = [err(alone), err(track_footage(pattern, init, fps=23.976 / step).sequence.positions),
+                    err(track_footage(pattern, None, fps=23.976 / step).sequence.positions)]
+            print(f"{clip:5} {23.976 / step:5.1f}  " + "  ".join(
+                f"{np.median(e):7.1f} / {np.percentile(e, 90):5.1f}" for e in runs), flush=True)
+
+
 def main() -> None:
     if not DATA.exists():
         sys.exit(f"needs the shared treadmill clips at {DATA}")
@@ -72,13 +113,14 @@ def main() -> None:
     print(f"{'clip':5} {'lag':>3}  " + "  ".join(f"{m:>16}" for m in
           ("flow alone", "model alone", "fused", "fused + 1 key", "no clicks")))
     print(f"{'':10}" + "  ".join(f"{'median / p90':>16}" for _ in range(5)))
+    lags = {}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         for clip, name in CLIPS.items():
             video = DATA / name
             det = import_openpose(DATA / f"openpose_json_{clip}", fps=23.976, image_size=(720, 720))
             auto = track_footage(video, None).sequence.positions
-            lag = min(range(16), key=lambda k: np.median(errors(auto, det, k)))
+            lag = lags[clip] = min(range(16), key=lambda k: np.median(errors(auto, det, k)))
             init = joints_file(tmp / "init.json", lag, det.positions[0])
             mid = next(i for i in range(45 - lag, det.n_frames) if not det.missing[i].any())
             key = joints_file(tmp / "key.json", mid + lag, det.positions[mid])
@@ -93,6 +135,7 @@ def main() -> None:
             ]
             print(f"{clip:5} {lag:3d}  " + "  ".join(
                 f"{np.median(e):7.1f} / {np.percentile(e, 90):5.1f}" for e in runs), flush=True)
+        fast_motion(tmp, lags)
 
 
 if __name__ == "__main__":

@@ -177,8 +177,38 @@ def test_treadmill_with_one_key_in_the_middle(lags, clip, tmp_path):
     seq = track_footage(video, _init(tmp_path, det, 0, lag),
                         keys=[(None, _init(tmp_path, det, mid, lag))]).sequence
     e = _errors(seq, det, lag, skip={0, mid})
-    # the goal is 6 px; clip 95 (a person collapsing) reaches 6.4 (README)
+    # the goal is 6 px; clip 95 (a person collapsing) reaches 6.45 (README)
     assert np.median(e) <= (6.5 if clip == "95" else 6.0), np.median(e)
+
+
+@pytest.mark.shared
+@pytest.mark.slow
+def test_treadmill_at_a_third_of_its_frame_rate(lags, tmp_path):
+    """Fast motion with ground truth: every 3rd frame of clip 27 (8 frames/s) from the
+    detector's first, the detections kept. The flow loses joints within the model's four
+    frames of probation; those frames are filtered again with the landmarks once the model
+    passes (before: 90th percentile 26.9 px from the first frame's joints, 29.6 with no
+    clicks)."""
+    lag, det = lags[0]["27"], _detections("27")
+    cap = cv2.VideoCapture(str(shared_path("video", "treadmill") / TREADMILL["27"]))
+    i = 0
+    while True:
+        ok, img = cap.read()
+        if not ok:
+            break
+        if i >= lag and (i - lag) % 3 == 0:
+            cv2.imwrite(str(tmp_path / f"f.{(i - lag) // 3:04d}.png"), img)
+        i += 1
+    truth = det.positions[::3]
+    n = min(len(truth), len(list(tmp_path.glob("*.png"))))
+    init = tmp_path / "init.json"
+    init.write_text(json.dumps({"frame": 0, "joints": {
+        name: [float(x), float(y)] for name, (x, y) in zip(HUMAN15.names, truth[0])}}))
+    for start in (init, None):
+        seq = track_footage(str(tmp_path / "f.####.png"), start, fps=23.976 / 3).sequence
+        e = np.linalg.norm(seq.positions[1:n] - truth[1:n], axis=2)
+        e = e[np.isfinite(e)]
+        assert np.median(e) <= 8.0 and np.percentile(e, 90) <= 20.0, (start, np.median(e), np.percentile(e, 90))
 
 
 @pytest.mark.shared

@@ -15,14 +15,18 @@ the frames on both sides:
   12 frames/s, whose window then follows the background) it is the only guess there is,
   while a flow that holds barely moves for it (it counts as seen, confirming the flow or
   agreeing with it, from a visibility of ``SEEN``). One farther from the prediction than
-  ``gate`` standard deviations is taken for the model's mistake and dropped (a suspect step widens the prediction by ``lost_noise``,
-  which is how the model recovers a joint the flow lost). When fewer than ``min_agreeing``
+  ``gate`` standard deviations is taken for the model's mistake and dropped (a suspect
+  step widens the prediction by ``lost_noise``, which is how the model recovers a joint the
+  flow lost). When fewer than ``min_agreeing``
   landmarks of a frame pass, the model is lost or sees something else, and none is used.
-  Over the first ``agreement_frames`` frames out from the start, where the flow from a key
-  is at its best, the landmarks are not used but the model's presence score is watched:
-  on a person it stays near 1; when its median is under ``min_presence`` (or any frame's
-  under half that) the model does not read this figure, and the pass goes on with the flow
-  alone. Later frames whose presence is under 0.5 (the person left the crop) are skipped.
+  Over the first ``agreement_frames`` frames out from the start the model is on probation:
+  its presence score is watched (on a person it stays near 1); when its median is under
+  ``min_presence`` (or any frame's under half that) the model does not read this figure,
+  and the pass goes on with the flow alone; when it passes, those frames are filtered again
+  with their landmarks for the joints whose flow was suspect there (fast motion loses the
+  flow within four frames: on the treadmill clips at a third of their frame rate this took
+  the 90th percentile from 27 px to 15). Later frames whose presence is under 0.5 (the
+  person left the crop) are skipped.
   A landmark whose arm or leg matches the other side's prediction much better is a
   left/right swap of the model's and is swapped back first;
 - **keys** — the user's joints are hard constraints (no uncertainty): the filter passes
@@ -123,11 +127,13 @@ def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: 
     x, p = start_pos.astype(np.float64), np.full(n_j, float(start_var))
     xf[0], pf[0], xp[0], pp[0] = x, p, x, p
     used[0] = True
-    crop = crop or crop_from_joints(x)
+    crop = start_crop = crop or crop_from_joints(x)
     swaps = 0
     seen: list[float] = []
-    model_fails = False
-    for k in range(1, m):
+    held: dict[int, tuple] = {}  # the probation's landmarks and crops, replayed once it is passed
+    model_fails = replaying = False
+    k = 1
+    while k < m:
         i, prev = order[k], order[k - 1]
         nxt, fbe, lost, bad = _step(frames[prev], frames[i], x, settings)
         nxt[lost] = x[lost]
@@ -135,28 +141,33 @@ def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: 
         q = np.where(bad, q + settings.lost_noise ** 2, q)
         pred, ppred = nxt, p + q
         xp[k], pp[k], fb[k], suspect[k] = pred, ppred, fbe, bad
-        image = colour(i) if colour is not None else None  # taken, so the decoder goes on
+        if not replaying:
+            image = colour(i) if colour is not None else None  # taken, so the decoder goes on
+        probation = model is not None and k <= settings.agreement_frames and not replaying
         if i in keys:
             x, p = keys[i].astype(np.float64), np.full(n_j, TINY)
             used[k] = True
-            if model is not None and bias is not None:
+            if model is not None and bias is not None and not replaying:
                 key_crop = crop_from_joints(x)
                 bias.learn(model(image, key_crop), x, key_crop)
                 crop = key_crop
         elif model is not None:
-            lm = model(image, crop)
+            if replaying:
+                lm, crop = held.pop(k)
+            else:
+                lm = model(image, crop)
             joints = bias.correct(lm.joints, crop) if bias is not None else lm.joints
             z, s = fix_sides(joints, pred)
-            swaps += s
             conf = lm.confidence
             r = (settings.model_noise / np.maximum(conf, 0.05)) ** 2
             e2 = ((z - pred) ** 2).sum(axis=1)
             ok = np.isfinite(z).all(axis=1)
             ok &= e2 <= settings.gate ** 2 * 2 * (ppred + r)
-            if k <= settings.agreement_frames:
-                # probation: is there a person the model reads? (its own presence score: on a
-                # person it stays near 1, on a figure it does not read it wanders)
+            if probation:
+                # is there a person the model reads? (its own presence score: on a person it
+                # stays near 1, on a figure it does not read it wanders)
                 seen.append(lm.presence)
+                held[k] = lm, crop
                 ok[:] = False
                 if k == settings.agreement_frames:
                     model_fails = (np.median(seen) < settings.min_presence
@@ -164,6 +175,9 @@ def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: 
             elif (model_fails or (ok & (conf >= SEEN)).sum() < settings.min_agreeing
                   or lm.presence < 0.5):
                 ok[:] = False  # the model is lost or sees something else: the flow carries on
+            elif replaying:
+                ok &= bad  # the probation's frames: only where the flow was lost
+            swaps += s if ok.any() else 0
             gain = np.where(ok, ppred / (ppred + r), 0.0)
             x = pred + gain[:, None] * np.where(ok[:, None], z - pred, 0.0)
             p = (1 - gain) * ppred
@@ -172,8 +186,17 @@ def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: 
         else:
             x, p = pred, ppred
         xf[k], pf[k] = x, p
-        if progress is not None:
+        if progress is not None and not replaying:
             progress()
+        if probation and k == settings.agreement_frames and not model_fails:
+            # the model reads this person: the probation's frames again, with its landmarks
+            replaying, k = True, 1
+            x, p = xf[0].copy(), pf[0].copy()
+            crop = start_crop
+            continue
+        if replaying and k == settings.agreement_frames:
+            replaying = False
+        k += 1
     return xf, pf, xp, pp, fb, suspect, used, swaps
 
 
