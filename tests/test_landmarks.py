@@ -156,6 +156,21 @@ def test_treadmill_with_no_clicks_at_all(lags, clip):
 
 @pytest.mark.shared
 @pytest.mark.slow
+def test_the_stage_flags_what_the_tracker_flagged(lags, tmp_path):
+    """What `inspect`, `match`'s warning and the report read as flagged (the stage's
+    confidence) is what `track` listed: a joint a landmark confirmed is not flagged however
+    far its flow's forward-backward check missed (it read as flagged when that miss passed
+    3.6 px: 431 joint-frames of clip 27 against the 40 the command listed)."""
+    from usdsprite.formats.usdskel import read_skeleton_stage, write_skeleton_stage
+    r, _ = lags[1]["27"]
+    assert 0 < len(r.flagged) < 0.1 * r.sequence.positions[..., 0].size
+    back, _ = read_skeleton_stage(write_skeleton_stage(r.sequence, tmp_path / "s.usda"))
+    names = HUMAN15.names
+    assert sorted((int(back.frames[i]), names[j]) for i, j in np.argwhere(back.flagged)) == sorted(r.flagged)
+
+
+@pytest.mark.shared
+@pytest.mark.slow
 @pytest.mark.parametrize("clip", sorted(TREADMILL))
 def test_treadmill_from_the_first_frames_joints_no_keys(lags, clip, tmp_path):
     det, lag = _detections(clip), lags[0][clip]

@@ -193,10 +193,11 @@ def test_report_mistakes_name_the_next_step(shot, cli):  # noqa: F811
         assert not (d / "r.html").exists()
 
 
-def test_report_on_real_footage_crops_to_the_person_and_warns_of_flags(tmp_path, cli):
+def test_report_on_real_footage_crops_to_the_person_and_counts_flags(tmp_path, cli):
     """Treadmill clip 27 tracked with no clicks, clip 32's OpenPose detections as the target:
-    every tile shows the tracked person filling its height, and the warnings give the
-    flag rate the source stage holds."""
+    every tile shows the tracked person filling its height, and the flag rate is the one the
+    tracker listed (a few per cent: under the 5 % that is warned of; it read 31 % when a
+    landmark-confirmed joint with a poor flow check looked flagged)."""
     from conftest import shared_path
     from usdsprite.formats.usdskel import read_skeleton_stage
     from usdsprite.report import SOURCE_COLOUR
@@ -220,8 +221,8 @@ def test_report_on_real_footage_crops_to_the_person_and_warns_of_flags(tmp_path,
     picks = np.searchsorted(source.frames, read_remap_stage(tmp_path / "remap.usda").source_frames)
     used = np.unique(picks)
     rate = 100 * source.flagged[used].sum() / (len(used) * source.n_joints)
-    assert f"{rate:.1f} % of the joints in the source frames used were flagged" in html.unescape(text)
-    assert rate > 5 and f"{rate:.1f} % of the joints" in match_err  # match printed it too
+    assert 0 < rate < 5, rate
+    assert "were flagged" not in html.unescape(text) and "were flagged" not in match_err
 
 
 def test_tiles_are_cropped_to_the_figure():

@@ -257,7 +257,9 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
     frames.join()
     n, n_j = tracks.positions.shape[:2]
     pos = tracks.positions.copy()
-    conf = np.clip(1.0 - tracks.fb_error / (4 * settings.fb_threshold), 0.1, 1.0)
+    # an unflagged joint stays above the flagged value, which readers take for the flag (with
+    # a model, a landmark confirms a joint whatever the flow's forward-backward error)
+    conf = np.clip(1.0 - tracks.fb_error / (4 * settings.fb_threshold), 2 * FLAGGED_CONFIDENCE, 1.0)
     conf[tracks.flagged] = FLAGGED_CONFIDENCE
     vis = np.ones((n, n_j), dtype=bool)
     blocked = np.zeros((n, n_j), dtype=bool)
