@@ -293,7 +293,7 @@ def cmd_match(args) -> None:
     import threading
 
     from usdsprite.formats.remap import write_remap_json, write_remap_stage
-    from usdsprite.formats.usdskel import read_skeleton_stage
+    from usdsprite.formats.usdskel import open_layer, read_skeleton_stage
     from usdsprite.match import match
     from usdsprite.match.matcher import warm_up
     from usdsprite.match.review import review_remap
@@ -302,6 +302,7 @@ def cmd_match(args) -> None:
     # numba's cached kernels load while the stages are read (0.4 s off a 2 s read)
     warm = threading.Thread(target=warm_up, daemon=True)
     warm.start()
+    source_layer = open_layer(args.source)  # held: the remap references it, so it is parsed once
     source, source_footage = read_skeleton_stage(args.source)
     target, target_footage = read_skeleton_stage(args.target)
     warm.join()
@@ -326,6 +327,7 @@ def cmd_match(args) -> None:
             write_remap_stage(result, args.source, args.target, args.output, command=args.command_line)
     else:
         write_remap_stage(result, args.source, args.target, args.output, command=args.command_line)
+    del source_layer
     st = result.stats
     review = review_remap(result.target_frames, result.source_index, result.cost, source,
                           result.settings.as_dict(), st["fallback_frames"])

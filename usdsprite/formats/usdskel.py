@@ -276,6 +276,16 @@ def open_stage(path) -> Usd.Stage:
     return stage
 
 
+def open_layer(path):
+    """The layer at ``path`` held open (or None when it is not one): while it is held, a
+    stage that opens or references it reuses it rather than parsing the file again."""
+    try:
+        with warnings.catch_warnings():
+            return Sdf.Layer.FindOrOpen(str(path)) if Path(path).is_file() else None
+    except Tf.ErrorException:
+        return None
+
+
 LAYER_EXPANSION = 2.5  # memory per byte of layer on disk (a 3 GB sublayer took 6.4 GB)
 
 
