@@ -192,7 +192,7 @@ def test_treadmill_with_one_key_in_the_middle(lags, clip, tmp_path):
     seq = track_footage(video, _init(tmp_path, det, 0, lag),
                         keys=[(None, _init(tmp_path, det, mid, lag))]).sequence
     e = _errors(seq, det, lag, skip={0, mid})
-    # the goal is 6 px; clip 95 (a person collapsing) reaches 6.45 (README)
+    # the goal is 6 px; clip 95 (a person collapsing) reaches 6.44 (README)
     assert np.median(e) <= (6.5 if clip == "95" else 6.0), np.median(e)
 
 
@@ -251,6 +251,24 @@ def test_an_arm_the_flow_loses_behind_the_body_follows_the_model():
     arm = d[TrackSettings().agreement_frames + 1:, [HUMAN15.index("r_elbow"), HUMAN15.index("r_wrist")]]
     assert (arm > 80).mean() <= 0.1, np.round(arm).astype(int).T.tolist()
     assert np.median(d) < 8
+
+
+@pytest.mark.shared
+@pytest.mark.slow
+@pytest.mark.parametrize("clip", ["27", "32"])
+def test_a_key_teaches_the_frames_before_it_too(lags, clip, tmp_path):
+    """What a key teaches about the model's joints (where the user puts a hip) is used on
+    every frame, not only on those the pass reaches after it: the frames between the start
+    and the key gain as the frames after it do (they gained 0.1 px before; 0.65-0.77 now)."""
+    det, lag = _detections(clip), lags[0][clip]
+    mid = next(i for i in range(45 - lag, det.n_frames) if not det.missing[i].any())
+    video = shared_path("video", "treadmill") / TREADMILL[clip]
+    init = _init(tmp_path, det, 0, lag)
+    plain = track_footage(video, init).sequence
+    keyed = track_footage(video, init, keys=[(None, _init(tmp_path, det, mid, lag))]).sequence
+    before = set(range(mid, det.n_frames)) | {0}
+    gain = np.median(_errors(plain, det, lag, before)) - np.median(_errors(keyed, det, lag, before))
+    assert gain >= 0.4, gain
 
 
 # --- the command line ----------------------------------------------------------------------------

@@ -32,8 +32,12 @@ the frames on both sides:
 - **keys** — the user's joints are hard constraints (no uncertainty): the filter passes
   through them, and the smoother carries each correction to the frames around it. At each
   key the model is run too, and the difference between its joints and the user's (in the
-  body's own frame) moves every later landmark: the user's clicks say where they want a
-  hip, and the model's hip is put there.
+  body's own frame) moves every landmark: the user's clicks say where they want a hip, and
+  the model's hip is put there. A pass learns it at each key it reaches, so once both have
+  run, and keys past the start taught something, both are filtered again from the
+  landmarks they saw (no model run) with what all the keys taught (treadmill clips 27 and
+  32, one key in the middle: the frames before it 0.1 px better than with no key before,
+  0.65-0.77 px now).
 
 A joint the model is unsure of is carried by the flow; where the model fails outright
 (a figure that does not look human) every landmark is dropped and the result is the flow
@@ -76,9 +80,9 @@ class JointBias:
 
     A model's joints are its own definitions (BlazePose's hip landmarks sit elsewhere than
     OpenPose's or an artist's hips). At every key the difference per joint is taken in the
-    crop's own frame (turned with the body, in crop sides), and every landmark after that is
-    moved by the mean difference of the keys seen so far, shrunk by ``n / (n + 1)`` for
-    ``n`` keys (one key is one noisy look at the model's error as well as its definitions).
+    crop's own frame (turned with the body, in crop sides), and landmarks are moved by the
+    mean difference of the keys learnt, shrunk by ``n / (n + 1)`` for ``n`` keys (one key is
+    one noisy look at the model's error as well as its definitions).
     """
 
     def __init__(self, n_joints: int):
@@ -113,8 +117,14 @@ def _next_crop(lm: Landmarks, x: np.ndarray) -> Crop:
 
 
 def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: TrackSettings,
-            crop: Crop | None, progress, bias: JointBias | None):
-    """One filtering pass over the frame indices ``order`` (from the start frame out)."""
+            crop: Crop | None, progress, bias: JointBias | None, again: dict | None = None):
+    """One filtering pass over the frame indices ``order`` (from the start frame out).
+
+    ``again``: what an earlier run of this pass saw (``landmarks``: each frame's landmarks
+    and crop; ``model_fails``: its probation's verdict): the pass is filtered again from
+    them, with no model run and nothing learnt, so that every frame gets the joint
+    definitions all the keys taught ``bias``, not only the keys before it.
+    """
     m = len(order)
     n_j = start_pos.shape[0]
     xf = np.zeros((m, n_j, 2))
@@ -130,8 +140,9 @@ def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: 
     crop = start_crop = crop or crop_from_joints(x)
     swaps = 0
     seen: list[float] = []
-    held: dict[int, tuple] = {}  # the probation's landmarks and crops, replayed once it is passed
-    model_fails = replaying = False
+    held: dict[int, tuple] = again["landmarks"] if again else {}  # each frame's (landmarks, crop)
+    model_fails = again["model_fails"] if again else False
+    replaying = False  # the probation's frames again, once it is passed
     k = 1
     while k < m:
         i, prev = order[k], order[k - 1]
@@ -141,21 +152,24 @@ def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: 
         q = np.where(bad, q + settings.lost_noise ** 2, q)
         pred, ppred = nxt, p + q
         xp[k], pp[k], fb[k], suspect[k] = pred, ppred, fbe, bad
-        if not replaying:
+        stored = replaying or again is not None
+        if not stored:
             image = colour(i) if colour is not None else None  # taken, so the decoder goes on
-        probation = model is not None and k <= settings.agreement_frames and not replaying
+        early = k <= settings.agreement_frames
+        probation = model is not None and early and not stored
         if i in keys:
             x, p = keys[i].astype(np.float64), np.full(n_j, TINY)
             used[k] = True
-            if model is not None and bias is not None and not replaying:
+            if model is not None and bias is not None and not stored:
                 key_crop = crop_from_joints(x)
                 bias.learn(model(image, key_crop), x, key_crop)
                 crop = key_crop
         elif model is not None:
-            if replaying:
-                lm, crop = held.pop(k)
+            if stored:
+                lm, crop = held[k]
             else:
                 lm = model(image, crop)
+                held[k] = lm, crop
             joints = bias.correct(lm.joints, crop) if bias is not None else lm.joints
             z, s = fix_sides(joints, pred)
             conf = lm.confidence
@@ -167,7 +181,6 @@ def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: 
                 # is there a person the model reads? (its own presence score: on a person it
                 # stays near 1, on a figure it does not read it wanders)
                 seen.append(lm.presence)
-                held[k] = lm, crop
                 ok[:] = False
                 if k == settings.agreement_frames:
                     model_fails = (np.median(seen) < settings.min_presence
@@ -175,8 +188,8 @@ def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: 
             elif (model_fails or (ok & (conf >= SEEN)).sum() < settings.min_agreeing
                   or lm.presence < 0.5):
                 ok[:] = False  # the model is lost or sees something else: the flow carries on
-            elif replaying:
-                ok &= bad  # the probation's frames: only where the flow was lost
+            elif early:
+                ok &= bad  # the probation's frames, passed: only where the flow was lost
             swaps += s if ok.any() else 0
             gain = np.where(ok, ppred / (ppred + r), 0.0)
             x = pred + gain[:, None] * np.where(ok[:, None], z - pred, 0.0)
@@ -186,7 +199,7 @@ def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: 
         else:
             x, p = pred, ppred
         xf[k], pf[k] = x, p
-        if progress is not None and not replaying:
+        if progress is not None and not stored:
             progress()
         if probation and k == settings.agreement_frames and not model_fails:
             # the model reads this person: the probation's frames again, with its landmarks
@@ -197,7 +210,8 @@ def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: 
         if replaying and k == settings.agreement_frames:
             replaying = False
         k += 1
-    return xf, pf, xp, pp, fb, suspect, used, swaps
+    seen_again = {"landmarks": held, "model_fails": model_fails}
+    return (xf, pf, xp, pp, fb, suspect, used, swaps), seen_again
 
 
 def _smooth(xf, pf, xp, pp):
@@ -233,14 +247,20 @@ def track_fused(frames, colour, keys: dict[int, np.ndarray], start: int, model,
     used_all = np.zeros((n, n_j), dtype=bool)
     swaps = 0
     tick = (lambda: progress(1)) if progress is not None else None
-    for order in (list(range(start, -1, -1)), list(range(start, n))):
-        bias = None
-        if model is not None and start_image is not None:  # clicked joints at the start
-            bias = JointBias(n_j)
-            key_crop = crop_from_joints(keys[start])
-            bias.learn(model(start_image, key_crop), keys[start], key_crop)
-        xf, pf, xp, pp, fbe, bad, used, s = _filter(frames, colour, order, keys[start], start_var,
-                                                    keys, model, settings, start_crop, tick, bias)
+    bias = JointBias(n_j) if model is not None else None  # taught by every key, both ways
+    if bias is not None and start_image is not None:  # clicked joints at the start
+        key_crop = crop_from_joints(keys[start])
+        bias.learn(model(start_image, key_crop), keys[start], key_crop)
+    orders = (list(range(start, -1, -1)), list(range(start, n)))
+    taught = bias.count if bias is not None else 0
+    runs = [_filter(frames, colour, order, keys[start], start_var, keys, model, settings,
+                    start_crop, tick, bias) for order in orders]
+    if bias is not None and bias.count > taught:
+        # keys past the start moved the model's joints only for the frames after them in
+        # each pass: both passes again, from what they saw, with what all the keys taught
+        runs = [_filter(frames, colour, order, keys[start], start_var, keys, model, settings,
+                        start_crop, None, bias, again) for order, (_, again) in zip(orders, runs)]
+    for order, ((xf, pf, xp, pp, fbe, bad, used, s), _) in zip(orders, runs):
         xs, _ = _smooth(xf, pf, xp, pp)
         idx = np.array(order)
         pos[idx], fb[idx] = xs, fbe
