@@ -273,6 +273,32 @@ def test_a_key_teaches_the_frames_before_it_too(lags, clip, tmp_path):
 
 # --- the command line ----------------------------------------------------------------------------
 
+@pytest.mark.shared
+def test_init_box_chooses_the_person_inside_it(tmp_path, cli):
+    """Two people in a 1080p frame: the detector, on the whole frame, finds the one on the
+    right (0.97) and scores the one on the left 0.37, under its threshold; a box around the
+    left one used to start the right one (the boxes overlapped). It is looked for inside
+    the box now; a box around nobody is one line."""
+    from usdsprite.formats.usdskel import read_skeleton_stage
+    cap = cv2.VideoCapture(str(shared_path("video", "two_people") / "demo_skeleton.mp4"))
+    for i in range(4):
+        cv2.imwrite(str(tmp_path / f"f.{i:04d}.png"), cap.read()[1])
+    for name, box in (("left", (600, 250, 300, 700)), ("right", (900, 150, 350, 850))):
+        out = tmp_path / f"{name}.usda"
+        code, _, err = cli("track", tmp_path / "f.####.png", "--fps", "24", "-o", out,
+                           "--init-box", ",".join(map(str, box)))
+        assert code == 0, err
+        seq, _ = read_skeleton_stage(out)
+        x, y, w, h = box
+        head, pelvis = seq.positions[0, HUMAN15.index("head")], seq.positions[0, HUMAN15.index("pelvis")]
+        for p in (head, pelvis):
+            assert x <= p[0] <= x + w and y <= p[1] <= y + h, (name, p)
+    out = tmp_path / "wall.usda"
+    code, _, err = cli("track", tmp_path / "f.####.png", "--fps", "24", "-o", out, "--init-box", "1400,100,200,300")
+    assert code == 3 and "--init-box 1400,100,200,300: the person detector finds nobody inside it" in err
+    assert len(err.strip().splitlines()) == 1 and not out.exists()
+
+
 def test_bad_model_and_box_are_one_line(tmp_path, cli):
     from test_track import _write_sequence
     img = np.full((120, 160, 3), 90, np.uint8)

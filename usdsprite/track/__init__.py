@@ -237,7 +237,7 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
         start_var, start_crop = 0.0, None
         if init is None:
             from usdsprite.track.landmarks import choose_detection, detect_people
-            person = choose_detection(detect_people(first), init_box)
+            person = choose_detection(detect_people(first, region=init_box), init_box)
             found = model(first, person.crop)
             found = model(first, found.crop)  # a second look, on the crop the landmarks give
             key_pos[start] = found.joints

@@ -207,13 +207,24 @@ class Detection:
     crop: Crop
 
 
-def detect_people(image: np.ndarray, min_score: float = 0.5) -> list[Detection]:
-    """People in a BGR uint8 image, best first (after non-maximum suppression)."""
+def detect_people(image: np.ndarray, min_score: float = 0.5, region=None) -> list[Detection]:
+    """People in a BGR uint8 image, best first (after non-maximum suppression).
+
+    The detector sees 224 x 224 pixels: the whole frame, or with ``region`` (x, y, w, h)
+    a square 1.5 times the region's longer side around it, where a person who is small in
+    the frame is large enough to be found (one of two people in a 1080p frame scored 0.37
+    on the whole frame and 0.97 there).
+    """
     it = _interpreter("pose_detection.tflite", 1)
     h, w = image.shape[:2]
-    side = max(h, w)
-    pad_x, pad_y = (side - w) / 2, (side - h) / 2
-    m = np.array([[DETECT / side, 0, pad_x * DETECT / side], [0, DETECT / side, pad_y * DETECT / side]])
+    if region is None:
+        side = max(h, w)
+        ox, oy = (w - side) / 2, (h - side) / 2
+    else:
+        x, y, bw, bh = (float(v) for v in region)
+        side = 1.5 * max(bw, bh)
+        ox, oy = x + bw / 2 - side / 2, y + bh / 2 - side / 2
+    m = np.array([[DETECT / side, 0, -ox * DETECT / side], [0, DETECT / side, -oy * DETECT / side]])
     patch = cv2.warpAffine(image, m, (DETECT, DETECT), flags=cv2.INTER_AREA,
                            borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))
     x = cv2.cvtColor(patch, cv2.COLOR_BGR2RGB).astype(np.float32)[None] / np.float32(127.5) - 1
@@ -229,7 +240,7 @@ def detect_people(image: np.ndarray, min_score: float = 0.5) -> list[Detection]:
         cx, cy = raw[i, 0] / DETECT + anchors[i, 0], raw[i, 1] / DETECT + anchors[i, 1]
         bw, bh = raw[i, 2] / DETECT, raw[i, 3] / DETECT
         kp = raw[i, 4:12].reshape(4, 2) / DETECT + anchors[i]
-        to_img = lambda p: p * side - [pad_x, pad_y]  # noqa: E731
+        to_img = lambda p: p * side + [ox, oy]  # noqa: E731
         box = np.array([*to_img(np.array([cx - bw / 2, cy - bh / 2])), bw * side, bh * side])
         if any(_iou(box, d.box) > 0.3 for d in found):
             continue
@@ -249,13 +260,19 @@ def _iou(a, b) -> float:
 
 
 def choose_detection(found: list[Detection], box=None) -> Detection:
-    """The person ``box`` (x, y, w, h) covers best, or else the most confident one."""
-    if not found:
-        raise InputError("the person detector finds nobody on the first frame; give the joints "
-                         "with --init, or a box around the person with --init-box")
+    """The person ``box`` (x, y, w, h) covers best, or else the most confident one. A
+    person whose detection box (head and shoulders) is not centred inside ``box`` is not
+    the one the user boxed, however much the boxes overlap."""
     if box is None:
+        if not found:
+            raise InputError("the person detector finds nobody on the first frame; give the "
+                             "joints with --init, or a box around the person with --init-box")
         return found[0]
-    best = max(found, key=lambda d: _iou(np.asarray(box, float), d.box))
-    if _iou(np.asarray(box, float), best.box) <= 0.0:
-        raise InputError(f"no detected person overlaps the box {','.join(f'{v:g}' for v in box)}")
-    return best
+    x, y, w, h = (float(v) for v in box)
+    inside = [d for d in found if x <= d.box[0] + d.box[2] / 2 <= x + w
+              and y <= d.box[1] + d.box[3] / 2 <= y + h]
+    if not inside:
+        raise InputError(f"--init-box {','.join(f'{v:g}' for v in box)}: the person detector finds "
+                         "nobody inside it on the first frame; draw it around the whole person, or "
+                         "give the joints with --init")
+    return max(inside, key=lambda d: _iou(np.asarray(box, float), d.box))
