@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from conftest import SAMPLES, shared_path
@@ -40,6 +41,16 @@ def test_import_bvh_inspect_check_export(cli, tmp_path):
     assert code == 0, err
     back, _ = read_skeleton_stage(tmp_path / "back.usda")
     assert list(back.frames) == list(seq.frames)
+    # the format follows from the path: a folder is OpenPose's, a file COCO's
+    code, _, err = cli("import", "keypoints", tmp_path / "op", "-o", tmp_path / "again.usda",
+                       "--fps", "24", "--image-size", "1280x720")
+    assert code == 0, err
+    assert np.array_equal(read_skeleton_stage(tmp_path / "again.usda")[0].positions, back.positions,
+                          equal_nan=True)
+    one = next((tmp_path / "op").glob("*.json"))
+    code, _, err = cli("import", "keypoints", one, "-o", tmp_path / "one.usda")
+    assert code == 3 and "this is one OpenPose file, not a COCO keypoint file: give the folder" in err
+    assert not (tmp_path / "one.usda").exists()
 
 
 def test_range_and_joint_map_options(cli, tmp_path):

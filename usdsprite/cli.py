@@ -164,7 +164,8 @@ def cmd_import_keypoints(args) -> None:
     assumed = fps is None
     if assumed:
         fps = 30.0
-    if args.format == "openpose":
+    kind = args.format or ("openpose" if Path(args.path).is_dir() else "coco")
+    if kind == "openpose":
         if args.video:
             raise errors.UsageError("--video applies to --format coco only")
         seq = import_openpose(args.path, fps=fps, image_size=size, person=args.person)
@@ -579,7 +580,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = isub.add_parser("keypoints", help="2D detector keypoints (OpenPose folder or COCO JSON)")
     p.add_argument("path", help="folder of OpenPose *.json files, or a COCO keypoint JSON")
-    p.add_argument("--format", choices=("openpose", "coco"), required=True)
+    p.add_argument("--format", choices=("openpose", "coco"),
+                   help="default: openpose for a folder, coco for a JSON file")
     p.add_argument("-o", "--output", required=True)
     p.add_argument("--fps", type=_positive, help="frame rate of the footage (default: --footage's, "
                    "else 30, said when assumed)")

@@ -30,6 +30,9 @@ def read_coco(path, video: str | None = None):
     path = Path(path)
     doc = read_json(path)
     if not isinstance(doc, dict) or not all(isinstance(doc.get(k), list) for k in ("images", "annotations")):
+        if isinstance(doc, dict) and "people" in doc:
+            raise InputError("this is one OpenPose file, not a COCO keypoint file: give the folder "
+                             f"it is in (`usdsprite import keypoints {path.parent.name} -o ...`)", path=path)
         raise InputError("not a COCO keypoint file (needs 'images' and 'annotations' lists)", path=path)
     cats = doc.get("categories") or [{}]
     names = tuple(cats[0].get("keypoints") or COCO_17)
