@@ -74,3 +74,47 @@ def test_unseen_motion_is_close_and_smooth(results, name):
 def test_beats_dtw(results, name):
     _, res = results[name]
     assert res["matcher"]["limb_dir_error"] < res["dtw"]["limb_dir_error"], _report(name, res)
+
+
+def _direction_error(positions, target) -> float:
+    """Mean on-screen limb-direction error (degrees) of ``positions`` against ``target``."""
+    import numpy as np
+
+    from usdsprite.match.features import limb_angles
+    d = limb_angles(positions, target.topology) - limb_angles(target.positions, target.topology)
+    return float(np.degrees(np.nanmean(np.abs((d + np.pi) % (2 * np.pi) - np.pi))))
+
+
+@pytest.mark.slow
+def test_real_footage_tracked_against_its_own_detections():
+    """The whole chain on real footage: the three treadmill clips tracked with no clicks
+    make one source (three clips); each clip's OpenPose detections, imported, are a target.
+    Another detector, another skeleton definition, tracking noise: every target frame
+    must come from its own clip, mostly the very frame (at the detector's offset of 3, 4
+    and 9 frames, data/README.md), elsewhere one of the same pose in another step of the
+    walk, and the picks must lie as close on screen as the frames filmed at those moments
+    (5.4, 7.0, 5.8 degrees against 5.6, 7.4, 6.4). Per-frame nearest neighbour takes up to
+    9 % of clip 32's frames from the other clips."""
+    import numpy as np
+
+    from usdsprite.core.skeleton import SkeletonSequence
+    from usdsprite.importers import import_openpose
+    from usdsprite.match import MatchSettings, match
+    from usdsprite.track import track_footage
+    root = shared_path("video", "treadmill")
+    clips = {"27": ("27_Tennage_Hooligan.mp4", 3), "32": ("32_SCUBA_Diver.mp4", 4),
+             "95": ("95_Collapsing.mp4", 9)}
+    tracked = [track_footage(root / video, None).sequence for video, _ in clips.values()]
+    source = SkeletonSequence(
+        tracked[0].topology, np.concatenate([s.frames + 1000 * k for k, s in enumerate(tracked)]),
+        np.concatenate([s.positions for s in tracked]), np.concatenate([s.confidence for s in tracked]),
+        np.concatenate([s.visible for s in tracked]), tracked[0].fps, tracked[0].image_size, "treadmill")
+    for k, (clip, (_, lag)) in enumerate(clips.items()):
+        target = import_openpose(root / f"openpose_json_{clip}", fps=23.976, image_size=(720, 720))
+        picked = source.frames[match(source, target, MatchSettings()).source_index]
+        assert np.all(picked // 1000 == k), clip
+        own = np.searchsorted(source.frames, np.minimum(target.frames + lag, 89) + 1000 * k)
+        picks = np.searchsorted(source.frames, picked)
+        err, true = (_direction_error(source.positions[i], target) for i in (picks, own))
+        assert err <= true, (clip, err, true)  # as close on screen as the frames filmed then
+        assert np.median(np.abs(picked - 1000 * k - (target.frames + lag))) == 0, clip
