@@ -64,11 +64,13 @@ def _pass_cut(arrive, move, cp, cut_penalty, cut_weight, code):
 
 
 @njit(**_KERNEL)
-def _pass_advance(arrive, move, vo, ho, pen, base, km1):
-    """Advances by k: ``vo``/``ho`` are the previous row shifted by k."""
+def _pass_advance(arrive, move, vo, ho, run, pen, base, km1):
+    """Advances by k (``km1`` = k - 1) at price ``pen``: ``vo``/``ho`` are the previous row
+    shifted by k; ``run`` says how many frames before each state are consecutive (an
+    advance must not cross a clip's start)."""
     for i in range(len(arrive)):
-        v = (vo[i] - base) + pen[i]
-        take = v < arrive[i]
+        v = (vo[i] - base) + pen
+        take = (v < arrive[i]) & (run[i] > km1)
         arrive[i] = v if take else arrive[i]
         move[i] = (ho[i] + km1) if take else move[i]
 
@@ -146,7 +148,7 @@ def _two_best(vn, a, span, chunks, low, best2):
 
 
 @njit(cache=True)
-def _row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut_penalty, cut_weight, adv_pen,
+def _row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut_penalty, cut_weight, adv_pen, run,
          in_ptr, in_src, in_cost, seg_id, seg_len, large_jump, nxt, Vo, Vn, vn, hn,
          freeze_cost, codes, code_base, plain):
     """States c0..c1-1 of a row: arrivals at h = 0 (a cut, the advances, then the graph's
@@ -173,7 +175,7 @@ def _row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut_penalty, cut_weight, adv
         a = max(c0, k)
         if a < c1:
             _pass_advance(arrive[a:c1], move[a - c0:], vo[a - k:c1 - k], ho[a - k:c1 - k],
-                          adv_pen[k - 1, a:c1], base, np.uint8(k - 1))
+                          run[a:c1], adv_pen[k - 1], base, np.uint8(k - 1))
     if not plain:
         n_adv = adv_pen.shape[0]
         for s in range(c0, c1):
@@ -193,7 +195,7 @@ def _row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut_penalty, cut_weight, adv
 
 
 @njit(parallel=True, cache=True)
-def _dp_rows(costs, prev_row, t0, lo, hi, offsets, adv_pen, in_ptr, in_src, in_cost,
+def _dp_rows(costs, prev_row, t0, lo, hi, offsets, adv_pen, run, in_ptr, in_src, in_cost,
              freeze_cost, cut_penalty, cut_weight, seg_id, seg_len, large_jump, nxt,
              V, vmin, hmin, best2, par, codes, cut_src, shift, n_chunks, chunk):
     """Rows t0 .. t0 + len(costs) - 1. ``V[par]`` holds row t0 - 1; returns the new parity.
@@ -238,7 +240,7 @@ def _dp_rows(costs, prev_row, t0, lo, hi, offsets, adv_pen, in_ptr, in_src, in_c
         cr = costs[r]
         cp = prev_row if r == 0 else costs[r - 1]
         if chunks == 1:
-            _row(a, b + 1, cr, cp, vo, ho, base, alt, b1, b2, cut, cut_weight, adv_pen,
+            _row(a, b + 1, cr, cp, vo, ho, base, alt, b1, b2, cut, cut_weight, adv_pen, run,
                  in_ptr, in_src, in_cost, seg_id, seg_len, large_jump, nxt, Vo, Vn, vn, hn,
                  freeze_cost, codes, code_base, plain)
             low[0] = _lowest(vn[a:b + 1], -1)
@@ -246,7 +248,7 @@ def _dp_rows(costs, prev_row, t0, lo, hi, offsets, adv_pen, in_ptr, in_src, in_c
             for ch in prange(chunks):
                 c0 = a + ch * span // chunks
                 c1 = a + (ch + 1) * span // chunks
-                _row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut, cut_weight, adv_pen,
+                _row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut, cut_weight, adv_pen, run,
                      in_ptr, in_src, in_cost, seg_id, seg_len, large_jump, nxt, Vo, Vn, vn,
                      hn, freeze_cost, codes, code_base, plain)
                 low[ch] = _lowest(vn[c0:c1], -1)
@@ -357,9 +359,10 @@ def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSetting
     shift = np.zeros(n_target, dtype=np.float64)
     freeze = freeze_costs(settings).astype(np.float32)
     skip = graph.skip_costs(settings).astype(np.float32)
-    # C order: each k's row is contiguous, so the kernels' passes over it vectorise
-    adv_pen = np.ascontiguousarray(
-        np.where(graph.advance_ok.T, skip[:, None], np.float32(np.inf)), dtype=np.float32)
+    # one price per k, and where an advance is open as one byte a state (graph.run): the
+    # search is bound by memory traffic, and this reads a byte a state, not a float per k
+    adv_pen = skip.astype(np.float32)
+    run = graph.run
     chunks = max(2 * numba.get_num_threads(), min(64, n_src // CHUNK))
     best2 = np.full(2, -1, dtype=np.int64)
     par = 0
@@ -378,7 +381,7 @@ def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSetting
             r = 1
         if r < len(block):
             par = _dp_rows(block[r:], block[r - 1] if r else prev_row, t0 + r, lo, hi, offsets,
-                           adv_pen, graph.in_ptr, graph.in_src,
+                           adv_pen, run, graph.in_ptr, graph.in_src,
                            graph.in_cost, freeze, np.float32(settings.jump_penalty),
                            np.float32(settings.jump_distance_weight), moves.seg_id,
                            moves.seg_len.astype(np.float32), np.float32(moves.large_jump),
@@ -386,7 +389,7 @@ def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSetting
                            shift, chunks, CHUNK)
         prev_row = block[-1].copy()  # not a view: the block's memory can go
     path, last = _backtrack(codes, offsets, lo, hi, V[par], graph.in_ptr, graph.in_src,
-                            graph.advance_ok.shape[1], cut_src)
+                            len(adv_pen), cut_src)
     total = float(last) + float(shift.sum())
     if not np.isfinite(total):
         raise MatchError("no path through the source satisfies the constraints (pins or "

@@ -43,6 +43,10 @@ class SourceGraph:
         Frames that may be shown (usable pose, not excluded).
     advance_ok : bool (S, K)
         ``advance_ok[s, k-1]``: ``s - k -> s`` is an advance within one clip.
+    run : uint8 (S,)
+        How many frames before ``s`` are numbered consecutively up to it (at most K): an
+        advance by ``k <= run[s]`` stays in one clip (the search's form of ``advance_ok``,
+        whose other condition, both ends valid, it has as +inf values).
     nxt : int64 (S,)
         The frame that plays after ``s`` (``s`` itself at the end of a clip).
     in_ptr, in_src, in_cost : CSR arrays
@@ -55,6 +59,7 @@ class SourceGraph:
 
     valid: np.ndarray
     advance_ok: np.ndarray
+    run: np.ndarray
     nxt: np.ndarray
     in_ptr: np.ndarray
     in_src: np.ndarray
@@ -177,10 +182,12 @@ def build_graph(frames: np.ndarray, feat: PoseFeatures, settings: MatchSettings,
     consecutive = np.diff(frames) == 1
     k_max = settings.max_skip
     adv = np.zeros((n, k_max), dtype=bool)
+    run = np.zeros(n, dtype=np.uint8)
     for k in range(1, k_max + 1):
         if n > k:
-            ok = valid[k:] & valid[:-k] & (frames[k:] - frames[:-k] == k)
-            adv[k:, k - 1] = ok
+            consecutive_k = frames[k:] - frames[:-k] == k
+            adv[k:, k - 1] = valid[k:] & valid[:-k] & consecutive_k
+            run[k:] += consecutive_k
     nxt = np.arange(n, dtype=np.int64)
     step = np.zeros(n, dtype=bool)
     step[:-1] = consecutive & valid[1:]
@@ -210,7 +217,7 @@ def build_graph(frames: np.ndarray, feat: PoseFeatures, settings: MatchSettings,
                            settings.stutter_window, dep, land, cost)
         dep, land, cost = dep[:m], land[:m], cost[:m]
     in_ptr, in_src, in_cost = _incoming(n, dep, land, cost, MAX_IN_DEGREE_CODES - k_max)
-    return SourceGraph(valid, adv, nxt, in_ptr, in_src, in_cost, left, right, feat.constant)
+    return SourceGraph(valid, adv, run, nxt, in_ptr, in_src, in_cost, left, right, feat.constant)
 
 
 def _incoming(n, dep, land, cost, cap):
