@@ -221,9 +221,9 @@ def detect_people(image: np.ndarray, min_score: float = 0.5, region=None) -> lis
         side = max(h, w)
         ox, oy = (w - side) / 2, (h - side) / 2
     else:
-        x, y, bw, bh = (float(v) for v in region)
-        side = 1.5 * max(bw, bh)
-        ox, oy = x + bw / 2 - side / 2, y + bh / 2 - side / 2
+        rx, ry, rw, rh = (float(v) for v in region)
+        side = 1.5 * max(rw, rh)
+        ox, oy = rx + rw / 2 - side / 2, ry + rh / 2 - side / 2
     m = np.array([[DETECT / side, 0, -ox * DETECT / side], [0, DETECT / side, -oy * DETECT / side]])
     patch = cv2.warpAffine(image, m, (DETECT, DETECT), flags=cv2.INTER_AREA,
                            borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))
