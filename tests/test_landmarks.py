@@ -274,6 +274,29 @@ def test_a_key_teaches_the_frames_before_it_too(lags, clip, tmp_path):
 # --- the command line ----------------------------------------------------------------------------
 
 @pytest.mark.shared
+def test_footage_shorter_than_the_probation_never_uses_the_model(tmp_path):
+    """Four frames (clip 27 at a third of its rate), the start and a key at the ends: the
+    model's four frames of probation never finish, so no landmark is used, in the first
+    run or in the one after the key taught the bias (which used 20 of the 30 joint-frames
+    between them)."""
+    det = _detections("27")
+    cap = cv2.VideoCapture(str(shared_path("video", "treadmill") / TREADMILL["27"]))
+    i = n = 0
+    while n < 4:
+        ok, img = cap.read()
+        if i >= 3 and (i - 3) % 3 == 0:
+            cv2.imwrite(str(tmp_path / f"f.{n:04d}.png"), img)
+            n += 1
+        i += 1
+    for frame, d in ((0, 0), (3, 9)):
+        (tmp_path / f"k{frame}.json").write_text(json.dumps({"frame": frame, "joints": {
+            name: [float(x), float(y)] for name, (x, y) in zip(HUMAN15.names, det.positions[d])}}))
+    r = track_footage(str(tmp_path / "f.####.png"), tmp_path / "k0.json",
+                      keys=[(None, tmp_path / "k3.json")], fps=8)
+    assert r.stats["model_share"] == 0.5  # the start and the key, nothing else
+
+
+@pytest.mark.shared
 def test_init_box_chooses_the_person_inside_it(tmp_path, cli):
     """Two people in a 1080p frame: the detector, on the whole frame, finds the one on the
     right (0.97) and scores the one on the left 0.37, under its threshold; a box around the

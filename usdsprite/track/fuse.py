@@ -142,7 +142,7 @@ def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: 
     seen: list[float] = []
     held: dict[int, tuple] = again["landmarks"] if again else {}  # each frame's (landmarks, crop)
     model_fails = again["model_fails"] if again else False
-    replaying = False  # the probation's frames again, once it is passed
+    replaying = passed = False  # the probation's frames again, once it is passed
     k = 1
     while k < m:
         i, prev = order[k], order[k - 1]
@@ -203,14 +203,15 @@ def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: 
             progress()
         if probation and k == settings.agreement_frames and not model_fails:
             # the model reads this person: the probation's frames again, with its landmarks
-            replaying, k = True, 1
+            replaying, passed, k = True, True, 1
             x, p = xf[0].copy(), pf[0].copy()
             crop = start_crop
             continue
         if replaying and k == settings.agreement_frames:
             replaying = False
         k += 1
-    seen_again = {"landmarks": held, "model_fails": model_fails}
+    # a pass too short to finish the probation never used the model: nor does its rerun
+    seen_again = {"landmarks": held, "model_fails": model_fails if again else not passed}
     return (xf, pf, xp, pp, fb, suspect, used, swaps), seen_again
 
 
