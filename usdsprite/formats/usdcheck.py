@@ -229,6 +229,7 @@ def _joint_frames(seq, mask) -> dict:
 def inspect_file(path) -> dict:
     """What a skeleton stage holds: joints, frames, rate, image, footage, visibility."""
     path = Path(path)
+    layer = fmt.open_layer(path)  # held: the remap check below reopens the stage, not the file
     seq, footage = fmt.read_skeleton_stage(path)
     vis = seq.visible.mean(axis=0)
     info = {
@@ -254,6 +255,7 @@ def inspect_file(path) -> dict:
             "matte_path": footage.matte_path},
         "remap": _remap_info(path),
     }
+    del layer
     return info
 
 

@@ -298,13 +298,9 @@ def _check_stage_memory(path: Path):
     what = f"opening {path.name}"
     advice = "give more memory (--max-memory or $USDSPRITE_MAX_MEMORY), or split the layers"
     memory.require(int(size * LAYER_EXPANSION), what, advice, path=path)
-    try:
-        with warnings.catch_warnings():
-            layer = Sdf.Layer.FindOrOpen(str(path))
-    except Tf.ErrorException:
-        return None  # not readable as a layer: opening it says why
+    layer = open_layer(path)
     if layer is None:
-        return None
+        return None  # not readable as a layer: opening it says why
     for dep in layer.GetCompositionAssetDependencies():
         try:
             size += os.path.getsize(layer.ComputeAbsolutePath(dep))

@@ -358,11 +358,9 @@ def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSetting
     cut_src = np.full((n_target, 2), -1, dtype=np.int64)
     shift = np.zeros(n_target, dtype=np.float64)
     freeze = freeze_costs(settings).astype(np.float32)
-    skip = graph.skip_costs(settings).astype(np.float32)
     # one price per k, and where an advance is open as one byte a state (graph.run): the
     # search is bound by memory traffic, and this reads a byte a state, not a float per k
-    adv_pen = skip.astype(np.float32)
-    run = graph.run
+    adv_pen = graph.skip_costs(settings).astype(np.float32)
     chunks = max(2 * numba.get_num_threads(), min(64, n_src // CHUNK))
     best2 = np.full(2, -1, dtype=np.int64)
     par = 0
@@ -381,7 +379,7 @@ def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSetting
             r = 1
         if r < len(block):
             par = _dp_rows(block[r:], block[r - 1] if r else prev_row, t0 + r, lo, hi, offsets,
-                           adv_pen, run, graph.in_ptr, graph.in_src,
+                           adv_pen, graph.run, graph.in_ptr, graph.in_src,
                            graph.in_cost, freeze, np.float32(settings.jump_penalty),
                            np.float32(settings.jump_distance_weight), moves.seg_id,
                            moves.seg_len.astype(np.float32), np.float32(moves.large_jump),
