@@ -126,6 +126,20 @@ def _init(tmp_path, det, i, lag):
     return path
 
 
+def _every_third(video, lag, folder, count=None):
+    """Decoded frames lag, lag + 3, ... of a treadmill clip as ``folder/f.####.png``."""
+    cap = cv2.VideoCapture(str(shared_path("video", "treadmill") / video))
+    i = n = 0
+    while count is None or n < count:
+        ok, img = cap.read()
+        if not ok:
+            break
+        if i >= lag and (i - lag) % 3 == 0:
+            cv2.imwrite(str(folder / f"f.{n:04d}.png"), img)
+            n += 1
+        i += 1
+
+
 @pytest.fixture(scope="module")
 def lags():
     """Found from a start with no clicks (the detector), so no lag is assumed anywhere."""
@@ -205,15 +219,7 @@ def test_treadmill_at_a_third_of_its_frame_rate(lags, tmp_path):
     passes (before: 90th percentile 26.9 px from the first frame's joints, 29.6 with no
     clicks)."""
     lag, det = lags[0]["27"], _detections("27")
-    cap = cv2.VideoCapture(str(shared_path("video", "treadmill") / TREADMILL["27"]))
-    i = 0
-    while True:
-        ok, img = cap.read()
-        if not ok:
-            break
-        if i >= lag and (i - lag) % 3 == 0:
-            cv2.imwrite(str(tmp_path / f"f.{(i - lag) // 3:04d}.png"), img)
-        i += 1
+    _every_third(TREADMILL["27"], lag, tmp_path)
     truth = det.positions[::3]
     n = min(len(truth), len(list(tmp_path.glob("*.png"))))
     init = tmp_path / "init.json"
@@ -280,14 +286,7 @@ def test_footage_shorter_than_the_probation_never_uses_the_model(tmp_path):
     run or in the one after the key taught the bias (which used 20 of the 30 joint-frames
     between them)."""
     det = _detections("27")
-    cap = cv2.VideoCapture(str(shared_path("video", "treadmill") / TREADMILL["27"]))
-    i = n = 0
-    while n < 4:
-        ok, img = cap.read()
-        if i >= 3 and (i - 3) % 3 == 0:
-            cv2.imwrite(str(tmp_path / f"f.{n:04d}.png"), img)
-            n += 1
-        i += 1
+    _every_third(TREADMILL["27"], 3, tmp_path, count=4)
     for frame, d in ((0, 0), (3, 9)):
         (tmp_path / f"k{frame}.json").write_text(json.dumps({"frame": frame, "joints": {
             name: [float(x), float(y)] for name, (x, y) in zip(HUMAN15.names, det.positions[d])}}))
