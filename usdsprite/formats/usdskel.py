@@ -255,7 +255,7 @@ def open_stage(path) -> Usd.Stage:
         raise InputError(hint, path=path)
     if path.is_dir():
         raise InputError("is a folder, not a USD file", path=path)
-    root_layer = _check_stage_memory(path)  # held, so that opening the stage reuses it
+    root_layer = open_layer(path)  # held, so that opening the stage reuses it
     from usdsprite.formats.files import captured_output
     try:
         with captured_output() as said:  # USD's warnings come as several lines from C++
@@ -276,29 +276,28 @@ def open_stage(path) -> Usd.Stage:
     return stage
 
 
-def open_layer(path):
-    """The layer at ``path`` held open (or None when it is not one): while it is held, a
-    stage that opens or references it reuses it rather than parsing the file again."""
-    try:
-        with warnings.catch_warnings():
-            return Sdf.Layer.FindOrOpen(str(path)) if Path(path).is_file() else None
-    except Tf.ErrorException:
-        return None
-
-
 LAYER_EXPANSION = 2.5  # memory per byte of layer on disk (a 3 GB sublayer took 6.4 GB)
 
 
-def _check_stage_memory(path: Path):
-    """Refuse a stage whose layers (the root's own size, then what it sublayers and references,
-    read from the root layer alone) would not fit in memory once opened; returns the root
-    layer (or None), which the caller holds while it opens the stage so it is read once."""
+def open_layer(path):
+    """The root layer of the stage at ``path``, to hold (None when it is not a readable
+    layer): while it is held, a stage that opens or references it reuses it rather than
+    parsing the file again. A stage whose layers (the root's own size, then what it
+    sublayers and references, read from the root layer alone) would not fit in memory once
+    opened is refused first."""
     from usdsprite.core import memory
+    path = Path(path)
+    if not path.is_file():
+        return None  # opening it says why
     size = path.stat().st_size
     what = f"opening {path.name}"
     advice = "give more memory (--max-memory or $USDSPRITE_MAX_MEMORY), or split the layers"
     memory.require(int(size * LAYER_EXPANSION), what, advice, path=path)
-    layer = open_layer(path)
+    try:
+        with warnings.catch_warnings():
+            layer = Sdf.Layer.FindOrOpen(str(path))
+    except Tf.ErrorException:
+        layer = None
     if layer is None:
         return None  # not readable as a layer: opening it says why
     for dep in layer.GetCompositionAssetDependencies():
