@@ -347,3 +347,50 @@ def test_the_two_best_states_are_found_across_chunks(chunks):
         want = [int(i) + a if np.isfinite(x[i]) else -1 for i in order[:2]]
         assert list(got) == want, (chunks, x[:span])
 
+
+
+# --- memory: no transparent huge pages (their first touch is slow on virtual machines) ----
+
+_VM_FLAGS = """
+import sys
+{setup}
+addr = a.ctypes.data + a.nbytes // 2
+inside = False
+for line in open("/proc/self/smaps"):
+    head = line.split()
+    if head and "-" in head[0] and all(c in "0123456789abcdef-" for c in head[0]):
+        lo, hi = (int(x, 16) for x in head[0].split("-"))
+        inside = lo <= addr < hi
+    elif line.startswith("VmFlags") and inside:
+        print(line.split(":", 1)[1].strip())
+"""
+
+
+def _vm_flags(setup: str) -> list[str]:
+    """The kernel's flags of the mapping that holds the middle of the array ``a`` made by
+    ``setup`` in a fresh interpreter (``hg``: huge pages asked for, ``nh``: declined)."""
+    import os
+    import subprocess
+    import sys
+    import textwrap
+    env = {k: v for k, v in os.environ.items() if k != "NUMPY_MADVISE_HUGEPAGE"}  # as a shell's
+    out = subprocess.run([sys.executable, "-c", _VM_FLAGS.format(setup=textwrap.dedent(setup))],
+                         capture_output=True, text=True, check=True, env=env).stdout
+    return out.split()
+
+
+@pytest.mark.skipif(not __import__("os").path.exists("/proc/self/smaps"), reason="Linux only")
+def test_large_arrays_do_not_ask_for_huge_pages():
+    # numpy alone asks for them on a large array: the check can see it
+    assert "hg" in _vm_flags("import numpy as np; a = np.ones(64 << 20, np.uint8)")
+    # with usdsprite imported first (the command line, the batch's workers) it does not
+    assert "hg" not in _vm_flags("import usdsprite, numpy as np; a = np.ones(64 << 20, np.uint8)")
+    # the search's backpointer table declines them even where numpy was imported first
+    flags = _vm_flags("""
+        import numpy as np
+        from usdsprite.core import memory
+        a = memory.table((1024, 65536), np.uint8)
+        a[:] = 7
+        assert a.shape == (1024, 65536) and a.dtype == np.uint8 and (a == 7).all()
+    """)
+    assert "nh" in flags and "hg" not in flags

@@ -10,8 +10,14 @@ Houdini, put ``usdsprite/schemas`` on ``PXR_PLUGINPATH_NAME`` before start-up.
 It also shortens how long OpenBLAS's idle threads spin (``OPENBLAS_THREAD_TIMEOUT``,
 unless set): the matcher alternates BLAS products with numba's threaded search, and
 threads left spinning after a product took the cores from the search (the 54,000 x
-9,000 match: search 2.0 s with the default spin, 1.0 s without). It acts only when
-numpy has not been imported yet, as in the command line.
+9,000 match: search 2.0 s with the default spin, 1.0 s without). And it stops numpy
+from asking Linux for transparent huge pages (``NUMPY_MADVISE_HUGEPAGE=0``, unless set): a
+huge page is cleared whole at its first touch, and on virtual machines (farm nodes, the
+benchmark's machine) that touch is where the host backs the memory. The same match spent
+4 to 9 s of system time in those faults, 0.9 s in ordinary pages; the whole command went
+from 10.9-12.4 s to 4.5-5.0 s (4 alternating runs each). Both act only when numpy has not
+been imported yet, as in the command line and the batch's own workers; the search's
+backpointer table declines huge pages itself (:func:`usdsprite.core.memory.table`).
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ from pathlib import Path
 __version__ = "0.1.0"
 
 os.environ.setdefault("OPENBLAS_THREAD_TIMEOUT", "10")  # 2**10 cycles of spinning, not 2**28
+os.environ.setdefault("NUMPY_MADVISE_HUGEPAGE", "0")
 
 SCHEMA_DIR = Path(__file__).resolve().parent / "schemas"
 

@@ -56,3 +56,27 @@ def require(need: int, what: str, advice: str, max_memory: str | None = None, pa
     if need > budget:
         raise InputError(f"{what} needs about {size_text(need)}, more than the "
                          f"{size_text(budget)} {source}: {advice}", path=path)
+
+
+def table(shape, dtype) -> "np.ndarray":
+    """An uninitialised array for a large table written once (the search's backpointers),
+    in its own anonymous mapping with transparent huge pages declined.
+
+    numpy asks Linux for huge pages on every large array (``madvise(MADV_HUGEPAGE)``). A
+    huge page must be found whole and cleared at its first touch, and on virtual machines
+    (render-farm nodes, this one) that first touch is where the host backs the memory: the
+    54,000 x 9,000 match spent 6.9 s of system time faulting in its 486 MB of backpointers
+    that way, against under 0.3 s in ordinary pages.
+    """
+    import mmap
+
+    import numpy as np
+
+    dtype = np.dtype(dtype)
+    count = int(np.prod(shape, dtype=np.int64))
+    if count * dtype.itemsize < 1 << 22:  # small: nothing to gain
+        return np.empty(shape, dtype)
+    buf = mmap.mmap(-1, count * dtype.itemsize, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)
+    if hasattr(mmap, "MADV_NOHUGEPAGE"):
+        buf.madvise(mmap.MADV_NOHUGEPAGE)
+    return np.frombuffer(buf, dtype, count).reshape(shape)

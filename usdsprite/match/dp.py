@@ -38,6 +38,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
+from usdsprite.core import memory
 from usdsprite.errors import MatchError
 from usdsprite.match.graph import CUT_CODE, SourceGraph
 from usdsprite.match.settings import MatchSettings
@@ -354,7 +355,7 @@ def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSetting
     vmin = np.full((2, n_src), np.inf, dtype=np.float32)
     hmin = np.zeros((2, n_src), dtype=np.uint8)  # 32 * h, as in the codes
     offsets = np.concatenate([[0], np.cumsum(hi - lo + 1)]).astype(np.int64)
-    codes = np.empty(int(offsets[-1]), dtype=np.uint8)  # every visited state writes its code
+    codes = memory.table(int(offsets[-1]), np.uint8)  # every visited state writes its code
     cut_src = np.full((n_target, 2), -1, dtype=np.int64)
     shift = np.zeros(n_target, dtype=np.float64)
     freeze = freeze_costs(settings).astype(np.float32)
