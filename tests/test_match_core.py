@@ -216,6 +216,25 @@ def test_rows_split_for_threads_give_the_same_optimum(kernel, prices, monkeypatc
         assert list(path) == ref_path and total == pytest.approx(ref_total, rel=1e-5), chunk
 
 
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_backpointers_take_half_a_byte_when_the_codes_fit(kernel, monkeypatch):
+    """The default moves (3 advances and the cut, 3 repeat counts: 12 codes) are stored two a
+    byte, exactly; with the graph's jumps there are more than 16 codes and a byte each. An
+    odd row length and chunk edges inside a row are on the way."""
+    s, _, _, graph, costs = _setup(61, 30, 3, hold_penalty=0.1, jump_penalty=0.2, **kernel)
+    costs = costs.astype(np.float32).astype(np.float64)
+    sizes, real = [], dp.memory.table
+    monkeypatch.setattr(dp.memory, "table", lambda n, dtype: sizes.append(n) or real(n, dtype))
+    ref_path, ref_total = reference_path(costs, graph, s)
+    for chunk in (5, 7, 2048):
+        monkeypatch.setattr(dp, "CHUNK", chunk)
+        path, total = _fast(costs, graph, s)
+        assert list(path) == ref_path and total == pytest.approx(ref_total, rel=1e-5), chunk
+    n_codes = (s.max_freeze + 1) * (s.max_skip + 1 + int(np.diff(graph.in_ptr).max()))
+    assert (n_codes <= 16) == (s.jump_candidates == 0)
+    assert sizes == [30 * (31 if n_codes <= 16 else 61)] * 3
+
+
 def test_freeze_penalty_grows_with_the_run():
     s = MatchSettings(hold_penalty=0.01, freeze_penalty=0.1, max_freeze=3, jump_candidates=0)
     src = random_poses(1, 0)
@@ -339,7 +358,7 @@ def test_the_two_best_states_are_found_across_chunks(chunks):
         a, span = 3, 35
         vn = np.full(50, -5.0, np.float32)  # outside the row: never chosen
         vn[a:a + span] = x[:span]
-        low = np.array([x[ch * span // chunks:(ch + 1) * span // chunks].min()
+        low = np.array([x[dp._edge(0, span, chunks, ch):dp._edge(0, span, chunks, ch + 1)].min()
                         for ch in range(chunks)], np.float32)
         got = np.full(2, -7, np.int64)
         dp._two_best(vn, a, span, chunks, low, got)

@@ -446,12 +446,16 @@ def read_skeleton_stage(path) -> tuple[SkeletonSequence, Footage | None]:
         if missing:
             raise InputError(f"SkelAnimation lacks joints {sorted(missing)[:3]}", path=path, where=awhere)
         order = [anim_joints.index(p) for p in topo.paths]
-    xforms = [query.ComputeJointSkelTransforms(Usd.TimeCode(t)) for t in times]
-    for t, x in zip(times, xforms):
-        if len(x) != n_j:
-            raise InputError(f"{len(x)} joint transforms at frame {int(t)}, topology has {n_j}",
-                             path=path, where=awhere)
-    pos = _stacked(xforms, np.float64).reshape(len(times), n_j, 4, 4)[:, :, 3, :2].copy()
+    # a block of frames at a time: the 4x4 transforms are 16 times the positions kept (a
+    # 216,000-frame source made 0.8 GB of them at once, all memory the kernel had to fault in)
+    pos = np.empty((len(times), n_j, 2))
+    for b in range(0, len(times), 4096):
+        xforms = [query.ComputeJointSkelTransforms(Usd.TimeCode(t)) for t in times[b:b + 4096]]
+        for t, x in zip(times[b:], xforms):
+            if len(x) != n_j:
+                raise InputError(f"{len(x)} joint transforms at frame {int(t)}, topology has "
+                                 f"{n_j}", path=path, where=awhere)
+        pos[b:b + len(xforms)] = _stacked(xforms, np.float64).reshape(-1, n_j, 4, 4)[:, :, 3, :2]
     conf = np.ones((len(times), n_j), dtype=np.float32)
     vis = np.ones((len(times), n_j), dtype=bool)
     for name, out in ((ATTR_CONFIDENCE, conf), (ATTR_VISIBILITY, vis)):

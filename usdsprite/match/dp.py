@@ -26,8 +26,11 @@ movement costs ``large_jump_penalty * |landing - nxt(departure)| / length`` more
 :func:`reference_path` is the same recurrence written plainly, and
 :func:`path_cost` prices any path, for tests against brute force.
 
-Memory: one byte of backpointer per (target frame, source frame); the values
-are kept for one target frame at a time.
+Memory: half a byte of backpointer per (target frame, source frame) when the moves and
+repeats fit in 16 codes (the defaults: 3 advances and the cut, 3 repeat counts), else one
+byte; the values are kept for one target frame at a time. The half byte is worth its
+packing pass: on virtual machines (farm nodes) fresh memory costs more to fault in than the
+search costs to run (the 216,000 x 9,000 match: 2 GB of byte codes, 15 s of system time).
 """
 
 from __future__ import annotations
@@ -130,6 +133,32 @@ def _find(v, c0, c1, value, skip):
 
 
 @njit(cache=True)
+def _edge(a, span, chunks, ch):
+    """First state of chunk ``ch`` of a row's ``span`` states from ``a`` (an even offset from
+    ``a``, so that two states sharing a byte of packed codes are in one chunk)."""
+    return a + (span if ch >= chunks else (ch * span // chunks) & ~1)
+
+
+@njit(**_KERNEL)
+def _store(move, out, packed, n_moves, cut):
+    """A chunk's codes (``32 * h' + move``, one byte a state) into the backpointer table:
+    as they are, or two a byte as ``h' * n_moves + move`` (the cut's 31 becoming ``cut``)."""
+    if not packed:
+        for i in range(len(move)):
+            out[i] = move[i]
+        return
+    n = len(move)
+    for i in range(n // 2):
+        x, y = np.int32(move[2 * i]), np.int32(move[2 * i + 1])
+        lo = (x >> 5) * n_moves + min(x & 31, cut)
+        hi = (y >> 5) * n_moves + min(y & 31, cut)
+        out[i] = np.uint8(lo | (hi << 4))
+    if n % 2:
+        x = np.int32(move[n - 1])
+        out[n // 2] = np.uint8((x >> 5) * n_moves + min(x & 31, cut))
+
+
+@njit(cache=True)
 def _two_best(vn, a, span, chunks, low, best2):
     """Into ``best2``: the state of the lowest value of ``vn[a:a + span]`` (the first, on a
     tie) and the lowest other one, given each chunk's lowest value in ``low``: that chunk
@@ -138,26 +167,26 @@ def _two_best(vn, a, span, chunks, low, best2):
     for ch in range(1, chunks):
         if low[ch] < low[k1]:
             k1 = ch
-    a1, e1 = a + k1 * span // chunks, a + (k1 + 1) * span // chunks
+    a1, e1 = _edge(a, span, chunks, k1), _edge(a, span, chunks, k1 + 1)
     s1 = _find(vn, a1, e1, low[k1], -1)
     k2, v2 = k1, _lowest(vn[a1:e1], s1 - a1)
     for ch in range(chunks):
         if ch != k1 and low[ch] < v2:
             k2, v2 = ch, low[ch]
     best2[0] = s1
-    best2[1] = _find(vn, a + k2 * span // chunks, a + (k2 + 1) * span // chunks, v2, s1)
+    best2[1] = _find(vn, _edge(a, span, chunks, k2), _edge(a, span, chunks, k2 + 1), v2, s1)
 
 
 @njit(cache=True)
 def _row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut_penalty, cut_weight, adv_pen, run,
          in_ptr, in_src, in_cost, seg_id, seg_len, large_jump, nxt, Vo, Vn, vn, hn,
-         freeze_cost, codes, code_base, plain):
+         freeze_cost, rowcodes, plain):
     """States c0..c1-1 of a row: arrivals at h = 0 (a cut, the advances, then the graph's
     jumps, compared in that order, strictly, so ties keep the earlier move), then the holds.
-    The best arrival and its move are built in place: in ``Vn[0]`` and in the row's codes."""
+    The best arrival and its move are built in place: in ``Vn[0]`` and in ``rowcodes``."""
     n_h = Vn.shape[0]
     arrive = Vn[0]
-    move = codes[code_base + c0:code_base + c1]  # move[s - c0]: the code of state s
+    move = rowcodes[c0:c1]  # move[s - c0]: the code of state s
     h1 = ho[b1] if b1 >= 0 else np.uint8(0)
     h2 = ho[b2] if b2 >= 0 else np.uint8(0)
     # a cut leaves from the best state of the row before (the second best when that is s);
@@ -198,14 +227,16 @@ def _row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut_penalty, cut_weight, adv
 @njit(parallel=True, cache=True)
 def _dp_rows(costs, prev_row, t0, lo, hi, offsets, adv_pen, run, in_ptr, in_src, in_cost,
              freeze_cost, cut_penalty, cut_weight, seg_id, seg_len, large_jump, nxt,
-             V, vmin, hmin, best2, par, codes, cut_src, shift, n_chunks, chunk):
+             V, vmin, hmin, best2, par, codes, rowcodes, packed, n_moves, cut_nib,
+             cut_src, shift, n_chunks, chunk):
     """Rows t0 .. t0 + len(costs) - 1. ``V[par]`` holds row t0 - 1; returns the new parity.
 
     Values are float32 and kept small: each row is stored minus the best value of the
     row before (``shift[t]`` records it; the true value is the running sum). ``best2``
     holds the best and second-best state of the row before (the departures of cuts).
     Backpointer codes are ``32 * h' + move``, and the ``h`` of each state is kept
-    pre-multiplied by 32 in ``hmin``. Each buffer of ``V`` / ``vmin`` is +inf outside the
+    pre-multiplied by 32 in ``hmin``; each chunk stores its codes in the table (packed two a
+    byte when ``packed``, see :func:`_store`). Each buffer of ``V`` / ``vmin`` is +inf outside the
     range of the row last written into it, so only the states lo[t]..hi[t] of each row
     are visited. A row is split in chunks of about ``chunk`` states for the threads (one
     chunk when the row is short, where starting threads would cost more than the row);
@@ -237,21 +268,23 @@ def _dp_rows(costs, prev_row, t0, lo, hi, offsets, adv_pen, run, in_ptr, in_src,
         a, b = lo[t], hi[t]
         span = b - a + 1
         chunks = min(n_chunks, span // chunk) if span >= 2 * chunk else 1
-        code_base = offsets[t] - a
         cr = costs[r]
         cp = prev_row if r == 0 else costs[r - 1]
         if chunks == 1:
             _row(a, b + 1, cr, cp, vo, ho, base, alt, b1, b2, cut, cut_weight, adv_pen, run,
                  in_ptr, in_src, in_cost, seg_id, seg_len, large_jump, nxt, Vo, Vn, vn, hn,
-                 freeze_cost, codes, code_base, plain)
+                 freeze_cost, rowcodes, plain)
+            _store(rowcodes[a:b + 1], codes[offsets[t]:offsets[t + 1]], packed, n_moves,
+                   cut_nib)
             low[0] = _lowest(vn[a:b + 1], -1)
         else:
             for ch in prange(chunks):
-                c0 = a + ch * span // chunks
-                c1 = a + (ch + 1) * span // chunks
+                c0, c1 = _edge(a, span, chunks, ch), _edge(a, span, chunks, ch + 1)
                 _row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut, cut_weight, adv_pen, run,
                      in_ptr, in_src, in_cost, seg_id, seg_len, large_jump, nxt, Vo, Vn, vn,
-                     hn, freeze_cost, codes, code_base, plain)
+                     hn, freeze_cost, rowcodes, plain)
+                o = offsets[t] + ((c0 - a) // 2 if packed else c0 - a)
+                _store(rowcodes[c0:c1], codes[o:offsets[t + 1]], packed, n_moves, cut_nib)
                 low[ch] = _lowest(vn[c0:c1], -1)
         _two_best(vn, a, span, chunks, low, best2)
         par = new
@@ -259,7 +292,8 @@ def _dp_rows(costs, prev_row, t0, lo, hi, offsets, adv_pen, run, in_ptr, in_src,
 
 
 @njit(cache=True)
-def _backtrack(codes, offsets, lo, hi, V_last, in_ptr, in_src, n_adv, cut_src):
+def _backtrack(codes, offsets, lo, hi, V_last, in_ptr, in_src, n_adv, cut_src, packed,
+               n_moves, cut_nib):
     n_t = len(lo)
     n_h = V_last.shape[0]
     best = np.inf
@@ -279,9 +313,15 @@ def _backtrack(codes, offsets, lo, hi, V_last, in_ptr, in_src, n_adv, cut_src):
         if h > 0:
             h -= 1
             continue
-        code = codes[offsets[t] + s - lo[t]]
-        trans = code & 31
-        hp = code >> 5
+        i = s - lo[t]
+        if packed:
+            byte = np.int64(codes[offsets[t] + i // 2])
+            nib = (byte >> 4) if i & 1 else (byte & 15)
+            trans, hp = nib % n_moves, nib // n_moves
+            trans = CUT_CODE if trans == cut_nib else trans
+        else:
+            code = np.int64(codes[offsets[t] + i])
+            trans, hp = code & 31, code >> 5
         if trans < n_adv:
             s = s - (trans + 1)
         elif trans == CUT_CODE:
@@ -354,14 +394,21 @@ def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSetting
     V = np.full((2, n_h, n_src), np.inf, dtype=np.float32)
     vmin = np.full((2, n_src), np.inf, dtype=np.float32)
     hmin = np.zeros((2, n_src), dtype=np.uint8)  # 32 * h, as in the codes
-    offsets = np.concatenate([[0], np.cumsum(hi - lo + 1)]).astype(np.int64)
+    # the codes: the advances, then the graph's jumps into a state, then the cut, per repeat
+    # count h' of the state left; two a byte when they fit in 16
+    adv_pen = graph.skip_costs(settings).astype(np.float32)
+    cut_nib = np.int32(len(adv_pen) + np.diff(graph.in_ptr).max(initial=0))
+    n_moves = np.int32(cut_nib + 1)
+    packed = bool(n_h * n_moves <= 16)
+    span = hi - lo + 1
+    offsets = np.concatenate([[0], np.cumsum((span + 1) // 2 if packed else span)]).astype(np.int64)
     codes = memory.table(int(offsets[-1]), np.uint8)  # every visited state writes its code
+    rowcodes = np.empty(n_src, dtype=np.uint8)
     cut_src = np.full((n_target, 2), -1, dtype=np.int64)
     shift = np.zeros(n_target, dtype=np.float64)
     freeze = freeze_costs(settings).astype(np.float32)
-    # one price per k, and where an advance is open as one byte a state (graph.run): the
-    # search is bound by memory traffic, and this reads a byte a state, not a float per k
-    adv_pen = graph.skip_costs(settings).astype(np.float32)
+    # one price per k (adv_pen), and where an advance is open as one byte a state (graph.run):
+    # the search is bound by memory traffic, and this reads a byte a state, not a float per k
     chunks = max(2 * numba.get_num_threads(), min(64, n_src // CHUNK))
     best2 = np.full(2, -1, dtype=np.int64)
     par = 0
@@ -384,11 +431,11 @@ def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSetting
                            graph.in_cost, freeze, np.float32(settings.jump_penalty),
                            np.float32(settings.jump_distance_weight), moves.seg_id,
                            moves.seg_len.astype(np.float32), np.float32(moves.large_jump),
-                           graph.nxt, V, vmin, hmin, best2, par, codes, cut_src,
-                           shift, chunks, CHUNK)
+                           graph.nxt, V, vmin, hmin, best2, par, codes, rowcodes, packed,
+                           n_moves, cut_nib, cut_src, shift, chunks, CHUNK)
         prev_row = block[-1].copy()  # not a view: the block's memory can go
     path, last = _backtrack(codes, offsets, lo, hi, V[par], graph.in_ptr, graph.in_src,
-                            len(adv_pen), cut_src)
+                            len(adv_pen), cut_src, packed, n_moves, cut_nib)
     total = float(last) + float(shift.sum())
     if not np.isfinite(total):
         raise MatchError("no path through the source satisfies the constraints (pins or "
