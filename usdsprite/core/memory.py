@@ -9,8 +9,11 @@ system says is available (``MemAvailable``), or with a limit the user gives
 
 from __future__ import annotations
 
+import mmap
 import os
 import re
+
+import numpy as np
 
 from usdsprite.errors import InputError, UsageError
 
@@ -58,7 +61,7 @@ def require(need: int, what: str, advice: str, max_memory: str | None = None, pa
                          f"{size_text(budget)} {source}: {advice}", path=path)
 
 
-def table(shape, dtype) -> "np.ndarray":
+def table(shape, dtype) -> np.ndarray:
     """An uninitialised array for a large table written once (the search's backpointers),
     in its own anonymous mapping with transparent huge pages declined.
 
@@ -68,10 +71,6 @@ def table(shape, dtype) -> "np.ndarray":
     54,000 x 9,000 match spent 6.9 s of system time faulting in its 486 MB of backpointers
     that way, against under 0.3 s in ordinary pages.
     """
-    import mmap
-
-    import numpy as np
-
     dtype = np.dtype(dtype)
     count = int(np.prod(shape, dtype=np.int64))
     if count * dtype.itemsize < 1 << 22:  # small: nothing to gain

@@ -164,6 +164,47 @@ def _usable_joints(seq: SkeletonSequence, settings: MatchSettings) -> np.ndarray
     return seq.visible & (seq.confidence >= settings.min_confidence) & ~seq.missing
 
 
+#: Frames worked on at a time: whole-sequence temporaries of a 216,000-frame source came to
+#: gigabytes, and fresh memory is slow to fault in on virtual machines.
+ROWS = 16384
+
+
+def _pair_terms(pos, ok, pairs):
+    """cos, sin and log length ratio of every adjacent pair, and where they are usable."""
+    centre, a, b = pos[:, pairs[:, 0]], pos[:, pairs[:, 1]], pos[:, pairs[:, 2]]
+    u, v = a - centre, b - centre
+    lu, lv = np.hypot(u[..., 0], u[..., 1]), np.hypot(v[..., 0], v[..., 1])
+    mask = ok[:, pairs].all(axis=2) & (lu > 1e-6) & (lv > 1e-6)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        norm = lu * lv
+        cos = (u * v).sum(axis=-1) / norm
+        sin = (u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]) / norm
+        rho = np.log(lv / lu)
+    return cos, sin, rho, mask
+
+
+def _frame_values(pos, ok, topology, pairs, settings, roll, rho_median):
+    """Values and masks of a block of frames (pairs, then limbs), 0 where missing."""
+    aw, rw, dw = settings.angle_weight, settings.ratio_weight, settings.direction_weight
+    limbs = topology.limbs
+    values, masks = [], []
+    if aw + rw > 0:
+        cos, sin, rho, mask = _pair_terms(pos, ok, pairs)
+        rho = rho - rho_median  # this body's proportions taken out
+        values.append(np.stack([np.sqrt(aw) * cos, np.sqrt(aw) * sin, np.sqrt(rw) * rho], axis=-1))
+        masks.append(mask)
+    if dw > 0 and len(limbs):
+        phi = limb_angles(pos, topology) - roll
+        d = pos[:, limbs[:, 1]] - pos[:, limbs[:, 0]]
+        mask = ok[:, limbs].all(axis=2) & (np.hypot(d[..., 0], d[..., 1]) > 1e-6)
+        zero = np.zeros_like(phi)
+        values.append(np.stack([np.sqrt(dw) * np.cos(phi), np.sqrt(dw) * np.sin(phi), zero], axis=-1))
+        masks.append(mask)
+    values = np.concatenate(values, axis=1)
+    mask = np.concatenate(masks, axis=1)
+    return np.where(mask[..., None], values, 0.0), mask
+
+
 def pose_features(seq: SkeletonSequence, settings: MatchSettings, roll: float = 0.0) -> PoseFeatures:
     """The features of every frame of ``seq``; ``roll`` (radians) is taken off its directions."""
     pairs = limb_pairs(seq.topology)
@@ -174,47 +215,38 @@ def pose_features(seq: SkeletonSequence, settings: MatchSettings, roll: float = 
     jw = _joint_weights(seq.topology, settings.joint_weights)
     ok = _usable_joints(seq, settings)
     pos = seq.positions
-    values, masks, weights, missing, columns = [], [], [], [], []
+    blocks = range(0, seq.n_frames, ROWS)
+    weights, missing, columns = [], [], []
+    rho_median = 0.0
     if aw + rw > 0:
-        centre, a, b = pos[:, pairs[:, 0]], pos[:, pairs[:, 1]], pos[:, pairs[:, 2]]
-        u, v = a - centre, b - centre
-        lu, lv = np.hypot(u[..., 0], u[..., 1]), np.hypot(v[..., 0], v[..., 1])
-        mask = ok[:, pairs].all(axis=2) & (lu > 1e-6) & (lv > 1e-6)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            norm = lu * lv
-            cos = (u * v).sum(axis=-1) / norm
-            sin = (u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]) / norm
-            rho = np.log(lv / lu)
-        rho = rho - _median_where(rho, mask)  # this body's proportions taken out
-        values.append(np.stack([np.sqrt(aw) * cos, np.sqrt(aw) * sin, np.sqrt(rw) * rho], axis=-1))
-        masks.append(mask)
+        terms = [_pair_terms(pos[b:b + ROWS], ok[b:b + ROWS], pairs) for b in blocks]
+        rho_median = _median_where(np.concatenate([t[2] for t in terms]),
+                                   np.concatenate([t[3] for t in terms]))
+        del terms
         weights.append(jw[pairs].min(axis=1))
         missing.append(np.full(len(pairs), settings.missing_cost * (aw + rw)))
         columns.append(np.tile([True, True, rw > 0], (len(pairs), 1)))
     if dw > 0 and len(limbs):
-        phi = limb_angles(pos, seq.topology) - roll
-        d = pos[:, limbs[:, 1]] - pos[:, limbs[:, 0]]
-        mask = ok[:, limbs].all(axis=2) & (np.hypot(d[..., 0], d[..., 1]) > 1e-6)
-        zero = np.zeros_like(phi)
-        values.append(np.stack([np.sqrt(dw) * np.cos(phi), np.sqrt(dw) * np.sin(phi), zero], axis=-1))
-        masks.append(mask)
         weights.append(jw[limbs].min(axis=1))
         missing.append(np.full(len(limbs), settings.missing_cost * dw))
         columns.append(np.tile([True, True, False], (len(limbs), 1)))
-    if not values:
+    if not weights:
         raise MatchError("every pose term has weight 0 (angle, ratio and direction weights): "
                          "nothing left to match")
+    n_first = len(weights[0])
     for k, w in enumerate(weights):
         total = w.sum()
         if total <= 0:
             raise MatchError("every limb has joint weight 0: nothing left to match")
         weights[k] = w / total
-    values = np.concatenate(values, axis=1)
-    mask = np.concatenate(masks, axis=1)
-    values = np.where(mask[..., None], values, 0.0)
     weights = np.concatenate(weights)
-    usable = (mask[:, :masks[0].shape[1]] & (weights[:masks[0].shape[1]] > 0)).sum(axis=1) \
-        >= max(settings.min_terms, 1)
+    n_terms = len(weights)
+    values = np.empty((seq.n_frames, n_terms, 3))
+    mask = np.empty((seq.n_frames, n_terms), dtype=bool)
+    for b in blocks:
+        values[b:b + ROWS], mask[b:b + ROWS] = _frame_values(
+            pos[b:b + ROWS], ok[b:b + ROWS], seq.topology, pairs, settings, roll, rho_median)
+    usable = (mask[:, :n_first] & (weights[:n_first] > 0)).sum(axis=1) >= max(settings.min_terms, 1)
     return PoseFeatures(values, mask, weights, np.concatenate(missing), np.concatenate(columns),
                         usable)
 
@@ -241,23 +273,28 @@ def embed(feat: PoseFeatures, side: str, compact: bool = False) -> np.ndarray:
 
     With ``a = w m (|f|^2 - c/2)``: left ``[a, m, -2 w m f]``, right ``[m, a, m f]``, so
     ``left_i . right_j = sum_n w m_i m_j (d_n - c_n)``. When no term is missing in either
-    sequence, ``compact`` sums the first two blocks to one column each.
+    sequence, ``compact`` sums the first two blocks to one column each. Made :data:`ROWS`
+    frames at a time.
     """
-    m = feat.mask.astype(np.float64)
-    w = feat.weights[None, :]
-    sq = (feat.values ** 2).sum(axis=-1)
-    a = w * m * (sq - feat.missing[None, :] / 2)
-    n = len(m)
     cols = feat.columns.ravel()
-    f = (feat.values * m[..., None]).reshape(n, -1)[:, cols]
     wf = np.repeat(feat.weights, 3)[cols][None, :]
-    if compact:
-        one = np.ones((n, 1))
-        a = a.sum(axis=1, keepdims=True)
-        parts = [a, one, -2 * wf * f] if side == "left" else [one, a, f]
-    else:
-        parts = [a, m, -2 * wf * f] if side == "left" else [m, a, f]
-    return np.ascontiguousarray(np.concatenate(parts, axis=1), dtype=np.float32)
+    w = feat.weights[None, :]
+    n_terms = len(feat.weights)
+    out = np.empty((feat.n_frames, (2 if compact else 2 * n_terms) + int(cols.sum())), np.float32)
+    for b in range(0, feat.n_frames, ROWS):
+        values, m = feat.values[b:b + ROWS], feat.mask[b:b + ROWS].astype(np.float64)
+        n = len(m)
+        sq = (values ** 2).sum(axis=-1)
+        a = w * m * (sq - feat.missing[None, :] / 2)
+        f = (values * m[..., None]).reshape(n, -1)[:, cols]
+        if compact:
+            one = np.ones((n, 1))
+            a = a.sum(axis=1, keepdims=True)
+            parts = [a, one, -2 * wf * f] if side == "left" else [one, a, f]
+        else:
+            parts = [a, m, -2 * wf * f] if side == "left" else [m, a, f]
+        out[b:b + n] = np.concatenate(parts, axis=1)
+    return out
 
 
 def cost_block(left: np.ndarray, right: np.ndarray, constant: float) -> np.ndarray:
