@@ -140,22 +140,18 @@ def _edge(a, span, chunks, ch):
 
 
 @njit(**_KERNEL)
-def _store(move, out, packed, n_moves, cut):
-    """A chunk's codes (``32 * h' + move``, one byte a state) into the backpointer table:
-    as they are, or two a byte as ``h' * n_moves + move`` (the cut's 31 becoming ``cut``)."""
+def _store(move, out, packed):
+    """A chunk's codes (one byte a state) into the backpointer table: as they are, or two a
+    byte (each code < 16 then)."""
     if not packed:
         for i in range(len(move)):
             out[i] = move[i]
         return
     n = len(move)
     for i in range(n // 2):
-        x, y = np.int32(move[2 * i]), np.int32(move[2 * i + 1])
-        lo = (x >> 5) * n_moves + min(x & 31, cut)
-        hi = (y >> 5) * n_moves + min(y & 31, cut)
-        out[i] = np.uint8(lo | (hi << 4))
+        out[i] = move[2 * i] | (move[2 * i + 1] << np.uint8(4))
     if n % 2:
-        x = np.int32(move[n - 1])
-        out[n // 2] = np.uint8((x >> 5) * n_moves + min(x & 31, cut))
+        out[n // 2] = move[n - 1]
 
 
 @njit(cache=True)
@@ -180,7 +176,7 @@ def _two_best(vn, a, span, chunks, low, best2):
 @njit(cache=True)
 def _row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut_penalty, cut_weight, adv_pen, run,
          in_ptr, in_src, in_cost, seg_id, seg_len, large_jump, nxt, Vo, Vn, vn, hn,
-         freeze_cost, rowcodes, plain):
+         freeze_cost, rowcodes, plain, hmul, cut_code):
     """States c0..c1-1 of a row: arrivals at h = 0 (a cut, the advances, then the graph's
     jumps, compared in that order, strictly, so ties keep the earlier move), then the holds.
     The best arrival and its move are built in place: in ``Vn[0]`` and in ``rowcodes``."""
@@ -192,10 +188,10 @@ def _row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut_penalty, cut_weight, adv
     # a cut leaves from the best state of the row before (the second best when that is s);
     # its code keeps that state's h, as an advance's does
     _pass_cut(arrive[c0:c1], move, cp[c0:c1], cut_penalty, cut_weight,
-              np.uint8(CUT_CODE) + h1)
+              cut_code + h1)
     if c0 <= b1 < c1:
         arrive[b1] = (alt + cut_penalty) + cut_weight * cp[b1]
-        move[b1 - c0] = np.uint8(CUT_CODE) + h2
+        move[b1 - c0] = cut_code + h2
     if large_jump > 0:
         for s in range(c0, c1):
             sp = b1 if s != b1 else b2
@@ -221,22 +217,22 @@ def _row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut_penalty, cut_weight, adv
     _pass_arrive(Vn[0, c0:c1], vn[c0:c1], hn[c0:c1], cr[c0:c1])
     for h in range(1, n_h):
         _pass_hold(Vn[h, c0:c1], vn[c0:c1], hn[c0:c1], Vo[h - 1, c0:c1], cr[c0:c1], base,
-                   freeze_cost[h], np.uint8(32 * h))
+                   freeze_cost[h], np.uint8(hmul * h))
 
 
 @njit(parallel=True, cache=True)
 def _dp_rows(costs, prev_row, t0, lo, hi, offsets, adv_pen, run, in_ptr, in_src, in_cost,
              freeze_cost, cut_penalty, cut_weight, seg_id, seg_len, large_jump, nxt,
-             V, vmin, hmin, best2, par, codes, rowcodes, packed, n_moves, cut_nib,
+             V, vmin, hmin, best2, par, codes, rowcodes, packed, hmul, cut_code,
              cut_src, shift, n_chunks, chunk):
     """Rows t0 .. t0 + len(costs) - 1. ``V[par]`` holds row t0 - 1; returns the new parity.
 
     Values are float32 and kept small: each row is stored minus the best value of the
     row before (``shift[t]`` records it; the true value is the running sum). ``best2``
     holds the best and second-best state of the row before (the departures of cuts).
-    Backpointer codes are ``32 * h' + move``, and the ``h`` of each state is kept
-    pre-multiplied by 32 in ``hmin``; each chunk stores its codes in the table (packed two a
-    byte when ``packed``, see :func:`_store`). Each buffer of ``V`` / ``vmin`` is +inf outside the
+    Backpointer codes are ``hmul * h' + move`` (the cut: ``move = cut_code``), and the ``h``
+    of each state is kept pre-multiplied by ``hmul`` in ``hmin``; each chunk stores its codes
+    in the table (two a byte when ``packed``, see :func:`_store`). Each buffer of ``V`` / ``vmin`` is +inf outside the
     range of the row last written into it, so only the states lo[t]..hi[t] of each row
     are visited. A row is split in chunks of about ``chunk`` states for the threads (one
     chunk when the row is short, where starting threads would cost more than the row);
@@ -273,18 +269,17 @@ def _dp_rows(costs, prev_row, t0, lo, hi, offsets, adv_pen, run, in_ptr, in_src,
         if chunks == 1:
             _row(a, b + 1, cr, cp, vo, ho, base, alt, b1, b2, cut, cut_weight, adv_pen, run,
                  in_ptr, in_src, in_cost, seg_id, seg_len, large_jump, nxt, Vo, Vn, vn, hn,
-                 freeze_cost, rowcodes, plain)
-            _store(rowcodes[a:b + 1], codes[offsets[t]:offsets[t + 1]], packed, n_moves,
-                   cut_nib)
+                 freeze_cost, rowcodes, plain, hmul, cut_code)
+            _store(rowcodes[a:b + 1], codes[offsets[t]:offsets[t + 1]], packed)
             low[0] = _lowest(vn[a:b + 1], -1)
         else:
             for ch in prange(chunks):
                 c0, c1 = _edge(a, span, chunks, ch), _edge(a, span, chunks, ch + 1)
                 _row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut, cut_weight, adv_pen, run,
                      in_ptr, in_src, in_cost, seg_id, seg_len, large_jump, nxt, Vo, Vn, vn,
-                     hn, freeze_cost, rowcodes, plain)
+                     hn, freeze_cost, rowcodes, plain, hmul, cut_code)
                 o = offsets[t] + ((c0 - a) // 2 if packed else c0 - a)
-                _store(rowcodes[c0:c1], codes[o:offsets[t + 1]], packed, n_moves, cut_nib)
+                _store(rowcodes[c0:c1], codes[o:offsets[t + 1]], packed)
                 low[ch] = _lowest(vn[c0:c1], -1)
         _two_best(vn, a, span, chunks, low, best2)
         par = new
@@ -293,7 +288,7 @@ def _dp_rows(costs, prev_row, t0, lo, hi, offsets, adv_pen, run, in_ptr, in_src,
 
 @njit(cache=True)
 def _backtrack(codes, offsets, lo, hi, V_last, in_ptr, in_src, n_adv, cut_src, packed,
-               n_moves, cut_nib):
+               hmul, cut_code):
     n_t = len(lo)
     n_h = V_last.shape[0]
     best = np.inf
@@ -316,15 +311,13 @@ def _backtrack(codes, offsets, lo, hi, V_last, in_ptr, in_src, n_adv, cut_src, p
         i = s - lo[t]
         if packed:
             byte = np.int64(codes[offsets[t] + i // 2])
-            nib = (byte >> 4) if i & 1 else (byte & 15)
-            trans, hp = nib % n_moves, nib // n_moves
-            trans = CUT_CODE if trans == cut_nib else trans
+            code = (byte >> 4) if i & 1 else (byte & 15)
         else:
             code = np.int64(codes[offsets[t] + i])
-            trans, hp = code & 31, code >> 5
+        trans, hp = code % hmul, code // hmul
         if trans < n_adv:
             s = s - (trans + 1)
-        elif trans == CUT_CODE:
+        elif trans == cut_code:
             s = cut_src[t, 0] if cut_src[t, 0] != s else cut_src[t, 1]
         else:
             s = in_src[in_ptr[s] + trans - n_adv]
@@ -393,13 +386,14 @@ def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSetting
     n_h = settings.max_freeze + 1
     V = np.full((2, n_h, n_src), np.inf, dtype=np.float32)
     vmin = np.full((2, n_src), np.inf, dtype=np.float32)
-    hmin = np.zeros((2, n_src), dtype=np.uint8)  # 32 * h, as in the codes
-    # the codes: the advances, then the graph's jumps into a state, then the cut, per repeat
-    # count h' of the state left; two a byte when they fit in 16
+    # the codes: hmul * h' (the repeat count of the state left) + the move: the advances,
+    # then the graph's jumps into a state, then the cut; two a byte when they fit in 16
     adv_pen = graph.skip_costs(settings).astype(np.float32)
-    cut_nib = np.int32(len(adv_pen) + np.diff(graph.in_ptr).max(initial=0))
-    n_moves = np.int32(cut_nib + 1)
-    packed = bool(n_h * n_moves <= 16)
+    n_moves = len(adv_pen) + int(np.diff(graph.in_ptr).max(initial=0)) + 1
+    packed = n_h * n_moves <= 16
+    hmul = np.uint8(n_moves if packed else 32)
+    cut_code = np.uint8(n_moves - 1 if packed else CUT_CODE)
+    hmin = np.zeros((2, n_src), dtype=np.uint8)  # hmul * h, as in the codes
     span = hi - lo + 1
     offsets = np.concatenate([[0], np.cumsum((span + 1) // 2 if packed else span)]).astype(np.int64)
     codes = memory.table(int(offsets[-1]), np.uint8)  # every visited state writes its code
@@ -432,10 +426,10 @@ def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSetting
                            np.float32(settings.jump_distance_weight), moves.seg_id,
                            moves.seg_len.astype(np.float32), np.float32(moves.large_jump),
                            graph.nxt, V, vmin, hmin, best2, par, codes, rowcodes, packed,
-                           n_moves, cut_nib, cut_src, shift, chunks, CHUNK)
+                           hmul, cut_code, cut_src, shift, chunks, CHUNK)
         prev_row = block[-1].copy()  # not a view: the block's memory can go
     path, last = _backtrack(codes, offsets, lo, hi, V[par], graph.in_ptr, graph.in_src,
-                            len(adv_pen), cut_src, packed, n_moves, cut_nib)
+                            len(adv_pen), cut_src, packed, hmul, cut_code)
     total = float(last) + float(shift.sum())
     if not np.isfinite(total):
         raise MatchError("no path through the source satisfies the constraints (pins or "
