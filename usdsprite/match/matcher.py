@@ -203,8 +203,9 @@ def _run_table(path, ids, segments, frames_src, frames_tgt):
 
 
 def memory_estimate(n_target: int, n_source: int) -> int:
-    """Bytes a match allocates: one byte of backpointer per target x source frame, two
-    blocks of pose costs, and the features and sequences (about 2 kB a frame)."""
+    """Bytes a match allocates, at most: one byte of backpointer per target x source frame
+    (half a byte with the default moves), two blocks of pose costs, and the features and
+    sequences (about 2 kB a frame)."""
     return n_target * n_source + 2 * BLOCK_BYTES + 2000 * (n_target + n_source)
 
 
