@@ -28,9 +28,9 @@ movement costs ``large_jump_penalty * |landing - nxt(departure)| / length`` more
 
 Memory: half a byte of backpointer per (target frame, source frame) when the moves and
 repeats fit in 16 codes (the defaults: 3 advances and the cut, 3 repeat counts), else one
-byte; the values are kept for one target frame at a time. The half byte is worth its
-packing pass: on virtual machines (farm nodes) fresh memory costs more to fault in than the
-search costs to run (the 216,000 x 9,000 match: 2 GB of byte codes, 15 s of system time).
+byte; the values are kept for one target frame at a time. On virtual machines (farm nodes)
+fresh memory costs more to fault in than the search costs to run: the 216,000 x 9,000 match
+spent 15 s of system time on 2 GB of byte codes, 7 s on the 1 GB of half bytes.
 """
 
 from __future__ import annotations
@@ -232,12 +232,12 @@ def _dp_rows(costs, prev_row, t0, lo, hi, offsets, adv_pen, run, in_ptr, in_src,
     holds the best and second-best state of the row before (the departures of cuts).
     Backpointer codes are ``hmul * h' + move`` (the cut: ``move = cut_code``), and the ``h``
     of each state is kept pre-multiplied by ``hmul`` in ``hmin``; each chunk stores its codes
-    in the table (two a byte when ``packed``, see :func:`_store`). Each buffer of ``V`` / ``vmin`` is +inf outside the
-    range of the row last written into it, so only the states lo[t]..hi[t] of each row
-    are visited. A row is split in chunks of about ``chunk`` states for the threads (one
-    chunk when the row is short, where starting threads would cost more than the row);
-    each reports its lowest
-    value, and the row's two best states are then looked up in at most two chunks.
+    in the table (two a byte when ``packed``, see :func:`_store`). Each buffer of ``V`` /
+    ``vmin`` is +inf outside the range of the row last written into it, so only the states
+    lo[t]..hi[t] of each row are visited. A row is split in chunks of about ``chunk`` states
+    for the threads (one chunk when the row is short, where starting threads would cost more
+    than the row); each reports its lowest value, and the row's two best states are then
+    looked up in at most two chunks.
     """
     n_h = V.shape[1]
     plain = large_jump == 0 and in_ptr[len(in_ptr) - 1] == 0
