@@ -19,7 +19,7 @@ a 5-minute target), huge (216,000 x 9,000: a 2-hour source) and a 240-frame sour
 
 The machine's load average is printed before and after. A run waits (``--wait`` seconds)
 for the 1-minute load to fall to ``--max-load`` (0.5) and, if it does not, is marked
-LOADED: its figures are not comparable with a quiet machine's. Medians of ``--repeat`` (5).
+LOADED: its figures are not comparable with a quiet machine's (``quiet.py``). Medians of ``--repeat`` (5).
 
     .venv/bin/python benchmarks/match_speed.py [--repeat 5] [--cases small,large,huge,scaling]
 """
@@ -38,7 +38,8 @@ import tempfile
 import time
 from pathlib import Path
 
-import usdsprite  # noqa: F401  (before numpy: its OpenBLAS settings, as in the command line)
+import quiet
+import usdsprite  # noqa: F401  (before numpy: its OpenBLAS and memory settings, as in the command line)
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -58,10 +59,6 @@ def cpu_model() -> str:
     except OSError:
         pass
     return platform.machine()
-
-
-def load() -> str:
-    return " ".join(f"{v:.2f}" for v in os.getloadavg())
 
 
 def clips():
@@ -170,13 +167,6 @@ def in_child(which: str, src: Path, tgt: Path) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def wait_for_quiet(max_load: float, wait: float) -> bool:
-    deadline = time.monotonic() + wait
-    while os.getloadavg()[0] > max_load and time.monotonic() < deadline:
-        time.sleep(10)
-    return os.getloadavg()[0] <= max_load
-
-
 def line(name: str, method: str, runs: list[dict]) -> str:
     secs = [r["seconds"] for r in runs]
     return (f"{name:6} {method:9} median {statistics.median(secs):7.3f} s  (runs "
@@ -188,10 +178,7 @@ def main() -> None:
     p.add_argument("--repeat", type=int, default=5)
     p.add_argument("--cases", default="small,large,huge,scaling",
                    help="comma-separated: small, large, huge, scaling (default: all)")
-    p.add_argument("--max-load", type=float, default=0.5,
-                   help="1-minute load average a quiet machine has (default 0.5)")
-    p.add_argument("--wait", type=float, default=300,
-                   help="seconds to wait for the load to fall to --max-load (default 300)")
+    quiet.add_arguments(p)
     p.add_argument("--one", nargs=3, metavar=("METHOD", "SOURCE", "TARGET"), help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.one:
@@ -203,11 +190,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="match-speed-") as tmp:
         folder = Path(tmp)
         stages = {size: write_stages(size, folder) for size in sizes}
-        quiet = wait_for_quiet(args.max_load, args.wait)
         print(f"machine: {cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
-              f"load average before: {load()}"
-              + ("" if quiet else f"  LOADED: above {args.max_load} before the run, figures not "
-                 "comparable with a quiet machine's"))
+              + quiet.before(args))
         run_cli("small", *stages.get("small", next(iter(stages.values()))), folder)  # numba's cache
         medians = {}
         for size in sizes:
@@ -238,7 +222,7 @@ def main() -> None:
             print("240-frame source, CLI time per 5,000 target frames: " + ", ".join(
                 f"{SIZES[s][1]:,}: {medians[(s, 'cli')] / (SIZES[s][1] / 5000):.2f} s"
                 for s in ("t5k", "t20k", "t100k")) + f" (5,000: {base:.2f} s in all)")
-    print(f"load average after: {load()}")
+    print(f"load average after: {quiet.load()}")
 
 
 if __name__ == "__main__":

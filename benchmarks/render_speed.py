@@ -9,15 +9,15 @@ them (every frame shown once, in another order). Then, in one run:
    conversion on the same frames; goal >= 2 times oiiotool's throughput, both cores
    (it was 1.5; oiiotool itself keeps about 1.5 of the 2 cores busy, printed below).
 
-Medians of ``--repeat`` runs; prints frames/s, the ratios and the load average.
+Medians of ``--repeat`` runs; prints frames/s, the ratios and the load average, after
+waiting for a quiet machine (see ``quiet.py``: a run that starts loaded is marked LOADED).
 
-    .venv/bin/python benchmarks/render_speed.py [--repeat 3] [--frames 48]
+    .venv/bin/python benchmarks/render_speed.py [--repeat 5] [--frames 48]
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import resource
 import shutil
 import statistics
@@ -27,6 +27,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import quiet
+import usdsprite  # noqa: F401  (before numpy: its memory settings, as in the command line)
 import numpy as np
 import OpenImageIO as oiio
 
@@ -70,8 +72,9 @@ def timed(fn) -> float:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--repeat", type=int, default=5)
     p.add_argument("--frames", type=int, default=48)
+    quiet.add_arguments(p)
     args = p.parse_args()
     from usdsprite.render import RenderSettings, render
     oiiotool = shutil.which("oiiotool", path=str(Path(sys.executable).parent)) or shutil.which("oiiotool")
@@ -83,7 +86,7 @@ def main() -> None:
         remap = make_shot(d, n)
         plates = d / "plates"
         copy, retime, tool, convert, tool_cores = [], [], [], [], []
-        print(f"load average before: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
+        print(quiet.before(args))
         for r in range(args.repeat):
             out = d / f"copy{r}"
             out.mkdir()
@@ -106,7 +109,7 @@ def main() -> None:
     print(f"render, pure retime    {med(retime):7.1f} frames/s   ratio to copy {med(retime) / med(copy):.2f} (goal >= 0.5)")
     print(f"oiiotool --frames piz  {med(tool):7.1f} frames/s   using {med(tool_cores):.2f} cores on average")
     print(f"render, zip to piz     {med(convert):7.1f} frames/s   ratio to oiiotool {med(convert) / med(tool):.2f} (goal >= 2)")
-    print(f"load average after: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
+    print(f"load average after: {quiet.load()}")
 
 
 if __name__ == "__main__":

@@ -10,8 +10,9 @@ libx264), then times, each as a fresh process so start-up is included:
 - ``track (model)``: ``usdsprite track VIDEO -o OUT`` with the default landmark model
   (BlazePose full) and no ``--init``: the person detector finds the person.
 
-Medians of ``--repeat`` runs and the load average before and after are printed; goals:
-the flow at >= 0.5 of the decode rate, the model at >= 25 frames/s.
+Medians of ``--repeat`` runs and the load average before and after are printed, after
+waiting for a quiet machine (see ``quiet.py``: a run that starts loaded is marked LOADED);
+goals: the flow at >= 0.5 of the decode rate, the model at >= 25 frames/s.
 
     .venv/bin/python benchmarks/track_speed.py [--repeat 5]
 """
@@ -20,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shutil
 import statistics
 import subprocess
@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 
 import cv2
+import quiet
 
 ROOT = Path(__file__).resolve().parent.parent
 SOURCE = ROOT.parent / "shared" / "data" / "video" / "two_people" / "demo_skeleton.mp4"
@@ -85,17 +86,14 @@ def timed(cmd: list[str]) -> float:
     return time.perf_counter() - t
 
 
-def load() -> str:
-    return " ".join(f"{v:.2f}" for v in os.getloadavg())
-
-
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeat", type=int, default=5)
+    quiet.add_arguments(p)
     args = p.parse_args()
     if not SOURCE.exists():
         sys.exit(f"needs the shared video at {SOURCE}")
-    print(f"load average before: {load()}")
+    print(quiet.before(args))
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         video = long_clip(tmp)
@@ -120,7 +118,7 @@ def main() -> None:
         print(f"{name:14} median {med[name]:6.1f} frames/s  (runs {', '.join(f'{x:.1f}' for x in r)})")
     print(f"track (flow) / decode = {med['track (flow)'] / med['decode']:.2f}  (goal >= 0.5)")
     print(f"track (model) = {med['track (model)']:.1f} frames/s  (goal >= 25)")
-    print(f"load average after: {load()}")
+    print(f"load average after: {quiet.load()}")
 
 
 if __name__ == "__main__":
