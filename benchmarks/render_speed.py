@@ -18,6 +18,7 @@ waiting for a quiet machine (see ``quiet.py``: a run that starts loaded is marke
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import shutil
 import statistics
@@ -65,6 +66,7 @@ def make_shot(folder: Path, n: int) -> Path:
 
 
 def timed(fn) -> float:
+    os.sync()  # the step before's files written out first: no step pays for another's writes
     t = time.perf_counter()
     fn()
     return time.perf_counter() - t
