@@ -73,8 +73,8 @@ def table(shape, dtype) -> np.ndarray:
     """
     dtype = np.dtype(dtype)
     count = int(np.prod(shape, dtype=np.int64))
-    if count * dtype.itemsize < 1 << 22:  # small: nothing to gain
-        return np.empty(shape, dtype)
+    if count * dtype.itemsize < 1 << 22 or not hasattr(mmap, "MAP_ANONYMOUS"):
+        return np.empty(shape, dtype)  # small, or not POSIX (Windows): numpy's own
     buf = mmap.mmap(-1, count * dtype.itemsize, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)
     if hasattr(mmap, "MADV_NOHUGEPAGE"):
         buf.madvise(mmap.MADV_NOHUGEPAGE)
