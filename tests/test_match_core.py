@@ -398,7 +398,8 @@ def _vm_flags(setup: str) -> list[str]:
     return out.split()
 
 
-@pytest.mark.skipif(not __import__("os").path.exists("/proc/self/smaps"), reason="Linux only")
+@pytest.mark.skipif(not __import__("os").path.exists("/sys/kernel/mm/transparent_hugepage"),
+                    reason="a Linux kernel with transparent huge pages")
 def test_large_arrays_do_not_ask_for_huge_pages():
     # numpy alone asks for them on a large array: the check can see it
     assert "hg" in _vm_flags("import numpy as np; a = np.ones(64 << 20, np.uint8)")
