@@ -183,13 +183,14 @@ def _pair_terms(pos, ok, pairs):
     return cos, sin, rho, mask
 
 
-def _frame_values(pos, ok, topology, pairs, settings, roll, rho_median):
-    """Values and masks of a block of frames (pairs, then limbs), 0 where missing."""
+def _frame_values(pos, ok, topology, pair_terms, settings, roll, rho_median):
+    """Values and masks of a block of frames (pairs, then limbs), 0 where missing;
+    ``pair_terms``: the block's :func:`_pair_terms` (None without pair terms)."""
     aw, rw, dw = settings.angle_weight, settings.ratio_weight, settings.direction_weight
     limbs = topology.limbs
     values, masks = [], []
-    if aw + rw > 0:
-        cos, sin, rho, mask = _pair_terms(pos, ok, pairs)
+    if pair_terms is not None:
+        cos, sin, rho, mask = pair_terms
         rho = rho - rho_median  # this body's proportions taken out
         values.append(np.stack([np.sqrt(aw) * cos, np.sqrt(aw) * sin, np.sqrt(rw) * rho], axis=-1))
         masks.append(mask)
@@ -217,12 +218,11 @@ def pose_features(seq: SkeletonSequence, settings: MatchSettings, roll: float = 
     pos = seq.positions
     blocks = range(0, seq.n_frames, ROWS)
     weights, missing, columns = [], [], []
-    rho_median = 0.0
-    if aw + rw > 0:
+    rho_median, terms = 0.0, [None] * len(blocks)
+    if aw + rw > 0:  # the pairs' terms first: the ratios' medians are over the whole sequence
         terms = [_pair_terms(pos[b:b + ROWS], ok[b:b + ROWS], pairs) for b in blocks]
         rho_median = _median_where(np.concatenate([t[2] for t in terms]),
                                    np.concatenate([t[3] for t in terms]))
-        del terms
         weights.append(jw[pairs].min(axis=1))
         missing.append(np.full(len(pairs), settings.missing_cost * (aw + rw)))
         columns.append(np.tile([True, True, rw > 0], (len(pairs), 1)))
@@ -243,9 +243,9 @@ def pose_features(seq: SkeletonSequence, settings: MatchSettings, roll: float = 
     n_terms = len(weights)
     values = np.empty((seq.n_frames, n_terms, 3))
     mask = np.empty((seq.n_frames, n_terms), dtype=bool)
-    for b in blocks:
+    for b, pair_terms in zip(blocks, terms):
         values[b:b + ROWS], mask[b:b + ROWS] = _frame_values(
-            pos[b:b + ROWS], ok[b:b + ROWS], seq.topology, pairs, settings, roll, rho_median)
+            pos[b:b + ROWS], ok[b:b + ROWS], seq.topology, pair_terms, settings, roll, rho_median)
     usable = (mask[:, :n_first] & (weights[:n_first] > 0)).sum(axis=1) >= max(settings.min_terms, 1)
     return PoseFeatures(values, mask, weights, np.concatenate(missing), np.concatenate(columns),
                         usable)
