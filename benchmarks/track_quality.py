@@ -14,6 +14,10 @@ Then fast motion: each clip at a half and a third of its frame rate (every 2nd o
 from the detector's first, written as PNGs, so the detections stay the ground truth), model
 alone, fused from the first frame's joints, and with no clicks.
 
+Then the three landmark models (``--model blazepose-lite|full|heavy``): fused with no key, with
+the middle key, and with no clicks, beside each model's time per crop on two threads (on
+the clip's first frame, median of 20), which is what chose the default.
+
 Clips 27 and 32 were used to choose the fusion's settings; clip 95 (a person collapsing) was
 not looked at while choosing them.
 
@@ -105,6 +109,50 @@ def fast_motion(tmp: Path, lags: dict) -> None:
                 f"{np.median(e):7.1f} / {np.percentile(e, 90):5.1f}" for e in runs), flush=True)
 
 
+def crop_time(name: str, video: Path, joints: np.ndarray) -> float:
+    """Milliseconds per crop of landmark model ``name`` on two threads, on the first frame of
+    ``video`` around ``joints`` (median of 20)."""
+    import time
+
+    from usdsprite.track.landmarks import LandmarkModel, crop_from_joints
+    ok, image = cv2.VideoCapture(str(video)).read()
+    crop = crop_from_joints(joints)
+    model = LandmarkModel(name, threads=2)
+    model(image, crop)
+    times = []
+    for _ in range(20):
+        t = time.perf_counter()
+        model(image, crop)
+        times.append(time.perf_counter() - t)
+    return 1000 * float(np.median(times))
+
+
+def models(tmp: Path, lags: dict) -> None:
+    from usdsprite.importers import import_openpose
+    from usdsprite.track import TrackSettings, track_footage
+    print(f"\n{'model':6} {'clip':4}  " + "  ".join(f"{m:>16}" for m in ("fused", "fused + 1 key", "no clicks"))
+          + "  ms/crop")
+    for name in ("lite", "full", "heavy"):
+        settings = TrackSettings(model=f"blazepose-{name}")
+        for clip, video in CLIPS.items():
+            det = import_openpose(DATA / f"openpose_json_{clip}", fps=23.976, image_size=(720, 720))
+            ms = crop_time(name, DATA / video, det.positions[0])
+            lag = lags[clip]
+            init = joints_file(tmp / "init.json", lag, det.positions[0])
+            mid = next(i for i in range(45 - lag, det.n_frames) if not det.missing[i].any())
+            key = joints_file(tmp / "key.json", mid + lag, det.positions[mid])
+            runs = [
+                errors(track_footage(DATA / video, init, settings=settings).sequence.positions,
+                       det, lag, {0}),
+                errors(track_footage(DATA / video, init, keys=[(None, key)], settings=settings)
+                       .sequence.positions, det, lag, {0, mid}),
+                errors(track_footage(DATA / video, None, settings=settings).sequence.positions, det, lag),
+            ]
+            print(f"{name:6} {clip:4}  " + "  ".join(
+                f"{np.median(e):7.1f} / {np.percentile(e, 90):5.1f}" for e in runs) + f"  {ms:7.1f}",
+                flush=True)
+
+
 def main() -> None:
     if not DATA.exists():
         sys.exit(f"needs the shared treadmill clips at {DATA}")
@@ -136,6 +184,7 @@ def main() -> None:
             print(f"{clip:5} {lag:3d}  " + "  ".join(
                 f"{np.median(e):7.1f} / {np.percentile(e, 90):5.1f}" for e in runs), flush=True)
         fast_motion(tmp, lags)
+        models(tmp, lags)
 
 
 if __name__ == "__main__":

@@ -8,7 +8,10 @@ libx264), then times, each as a fresh process so start-up is included:
 - ``track (flow)``: ``usdsprite track VIDEO --init INIT -o OUT --model none`` (15 joints
   placed on strong corners inside a person-sized box at the centre of the first frame);
 - ``track (model)``: ``usdsprite track VIDEO -o OUT`` with the default landmark model
-  (BlazePose full) and no ``--init``: the person detector finds the person.
+  (BlazePose full) and no ``--init``: the person detector finds the person;
+- with ``--all-models``, ``track (lite)`` and ``track (heavy)`` too (``--model blazepose-lite``,
+  ``--model blazepose-heavy``), to weigh the models' speed against their accuracy
+  (``track_quality.py``).
 
 Medians of ``--repeat`` runs and the load average before and after are printed, after
 waiting for a quiet machine (see ``quiet.py``: a run that starts loaded is marked LOADED);
@@ -89,6 +92,7 @@ def timed(cmd: list[str]) -> float:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeat", type=int, default=5)
+    p.add_argument("--all-models", action="store_true", help="time lite and heavy too")
     quiet.add_arguments(p)
     args = p.parse_args()
     if not SOURCE.exists():
@@ -105,6 +109,10 @@ def main() -> None:
                              "-o", str(tmp / "flow.usda"), "--model", "none"],
             "track (model)": [str(CLI), "-q", "track", str(video), "-o", str(tmp / "model.usda")],
         }
+        if args.all_models:
+            for name in ("lite", "heavy"):
+                runs[f"track ({name})"] = [str(CLI), "-q", "track", str(video), "-o", str(tmp / f"{name}.usda"),
+                                           "--model", f"blazepose-{name}"]
         for cmd in runs.values():  # warm: numba caches, file cache
             timed(cmd)
         rates = {name: [] for name in runs}
