@@ -194,3 +194,59 @@ def test_outputs_get_ordinary_permissions(tmp_path):
     mask = os.umask(0)
     os.umask(mask)
     assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~mask  # not mkstemp's 0600
+
+
+def _usdskel_positions(path):
+    """What UsdSkel itself evaluates for the stage's frames (the reference the reader's own
+    sums of translations must equal)."""
+    stage = Usd.Stage.Open(str(path))
+    skel = UsdSkel.Skeleton(stage.GetPrimAtPath("/Sprite/Skel"))
+    query = UsdSkel.Cache().GetSkelQuery(skel)
+    times = list(UsdSkel.Animation(stage.GetPrimAtPath("/Sprite/Skel/Anim")).GetTranslationsAttr().GetTimeSamples())
+    return usdskel.quantise(usdskel.skel_space_positions(query, times, 15))
+
+
+@pytest.mark.parametrize("suffix", ["usda", "usdc"])
+def test_plain_translations_are_summed_as_usdskel_evaluates_them(tmp_path, monkeypatch, suffix):
+    seq = random_seq(40)
+    path = usdskel.write_skeleton_stage(seq, tmp_path / f"s.{suffix}")
+    ref = _usdskel_positions(path)
+    ref[seq.missing] = np.nan
+    calls = []
+    real = usdskel.skel_space_positions
+    monkeypatch.setattr(usdskel, "skel_space_positions", lambda *a: calls.append(1) or real(*a))
+    back, _ = usdskel.read_skeleton_stage(path)
+    assert calls == []  # no rotation or scale anywhere: the translations are summed
+    np.testing.assert_array_equal(back.positions, ref)
+    np.testing.assert_array_equal(back.confidence, seq.confidence)
+    np.testing.assert_array_equal(back.visible, seq.visible)
+
+
+def test_a_rotation_or_a_layer_over_the_samples_is_resolved_by_usd(tmp_path):
+    """The short cuts hold only for one layer's samples and no rotation: a turned joint goes
+    through UsdSkel, and samples a stronger layer overrides (the stage a sublayer under the
+    edits) read as USD resolves them."""
+    seq = random_seq(12)
+    base = usdskel.write_skeleton_stage(seq, tmp_path / "base.usda")
+    top = Sdf.Layer.CreateNew(str(tmp_path / "top.usda"))
+    top.subLayerPaths.append("base.usda")
+    top.timeCodesPerSecond = top.framesPerSecond = 23.976
+    top.Save()
+    stage = Usd.Stage.Open(str(tmp_path / "top.usda"))
+    stage.SetEditTarget(stage.GetRootLayer())
+    anim = stage.GetPrimAtPath("/Sprite/Skel/Anim")
+    turned = [Gf.Quatf(1.0)] * 15
+    turned[2] = Gf.Quatf(0.8, 0, 0, 0.6)  # r_shoulder turned about z: its children move
+    anim.GetAttribute("rotations").Set(turned)
+    conf = anim.GetAttribute("sprite:confidence")
+    conf.Set([0.25] * 15, 1005)  # one sample of confidence in the stronger layer
+    stage.GetRootLayer().Save()
+    back, _ = usdskel.read_skeleton_stage(tmp_path / "top.usda")
+    ref = _usdskel_positions(tmp_path / "top.usda")
+    # a stronger layer's time samples replace the weaker one's whole (USD does not merge
+    # them): 0.25 at every frame, so no joint reads as missing
+    np.testing.assert_array_equal(back.positions, ref)
+    plain, _ = usdskel.read_skeleton_stage(base)
+    assert not np.allclose(back.positions[:, 3], plain.positions[:, 3], equal_nan=True)
+    np.testing.assert_array_equal(back.positions[:, :2], _usdskel_positions(base)[:, :2])
+    np.testing.assert_array_equal(back.confidence, np.full((12, 15), 0.25, np.float32))

@@ -401,6 +401,69 @@ def _stacked(arrays, dtype) -> np.ndarray:
     return np.frombuffer(b"".join(memoryview(a).tobytes() for a in arrays), dtype=dtype)
 
 
+def _samples(attr: Usd.Attribute, times: list) -> list:
+    """``attr``'s value at each of ``times``. When its one opinion is time samples in one
+    layer at exactly those times (what usdsprite and most exporters write), they are taken
+    from that layer whole: a quarter of the time of resolving each frame (0.02 s against
+    0.08 s for 54,000 frames). Anything else (several layers, value clips, blocks, other
+    sample times) is resolved by USD frame by frame."""
+    stack = attr.GetPropertyStack(Usd.TimeCode.Default())
+    if len(stack) == 1 and attr.GetResolveInfo().GetSource() == Usd.ResolveInfoSourceTimeSamples:
+        found = stack[0].GetInfo("timeSamples")
+        values = list(found.values())
+        if list(found) == times and values and hasattr(values[0], "__len__") \
+                and all(type(v) is type(values[0]) for v in values):
+            return values
+    query = Usd.AttributeQuery(attr)  # resolved once: half the time of attr.Get per frame
+    return [query.Get(t) for t in times]
+
+
+def _unit(attr: Usd.Attribute, one) -> bool:
+    """Whether ``attr`` holds ``one`` for every joint at every time (no samples)."""
+    if attr.GetNumTimeSamples():
+        return False
+    value = attr.Get()
+    return value is not None and all(v == one for v in value)
+
+
+def skel_space_positions(query: UsdSkel.SkeletonQuery, times: list, n_j: int, path=None,
+                         where=None) -> np.ndarray:
+    """``(len(times), n_j, 2)`` joint positions as UsdSkel evaluates them (skel space)."""
+    # a block of frames at a time: the 4x4 transforms are 16 times the positions kept (a
+    # 216,000-frame source made 0.8 GB of them at once, all memory the kernel had to fault in)
+    pos = np.empty((len(times), n_j, 2))
+    for b in range(0, len(times), 4096):
+        xforms = [query.ComputeJointSkelTransforms(Usd.TimeCode(t)) for t in times[b:b + 4096]]
+        for t, x in zip(times[b:], xforms):
+            if len(x) != n_j:
+                raise InputError(f"{len(x)} joint transforms at frame {int(t)}, topology has "
+                                 f"{n_j}", path=path, where=where)
+        pos[b:b + len(xforms)] = _stacked(xforms, np.float64).reshape(-1, n_j, 4, 4)[:, :, 3, :2]
+    return pos
+
+
+def _joint_positions(anim: UsdSkel.Animation, query: UsdSkel.SkeletonQuery, topo: Topology,
+                     order, times: list, path, where) -> np.ndarray:
+    """Skel-space joint positions. With no rotation or scale anywhere (identity rotations and
+    unit scales, no time samples: how usdsprite writes them) a joint's skel-space transform
+    is the sum of its own and its ancestors' translations, added in UsdSkel's order and in
+    doubles as UsdSkel does (the same numbers bit for bit, tested): a third of the time of
+    UsdSkel's evaluation (0.4 s for 54,000 frames). Any rotation or scale (a DCC's
+    re-export) goes through UsdSkel."""
+    if not (_unit(anim.GetRotationsAttr(), Gf.Quatf(1.0)) and _unit(anim.GetScalesAttr(), Gf.Vec3h(1.0))):
+        return skel_space_positions(query, times, topo.n_joints, path, where)
+    values = _samples(anim.GetTranslationsAttr(), times)
+    width = len(anim.GetJointsAttr().Get() or ())
+    for t, v in zip(times, values):
+        if v is None or len(v) != width:
+            raise InputError(f"{0 if v is None else len(v)} joint translations at frame {int(t)}, "
+                             f"the animation has {width} joints", path=path, where=where)
+    local = _stacked(values, np.float32).reshape(len(times), width, 3)
+    if order is not None:
+        local = local[:, order]
+    return _local_to_skel_space(local[..., :2].astype(np.float64), topo.parents)
+
+
 def read_skeleton_stage(path) -> tuple[SkeletonSequence, Footage | None]:
     """Read a skeleton stage written by usdsprite (or re-exported by a DCC).
 
@@ -446,24 +509,14 @@ def read_skeleton_stage(path) -> tuple[SkeletonSequence, Footage | None]:
         if missing:
             raise InputError(f"SkelAnimation lacks joints {sorted(missing)[:3]}", path=path, where=awhere)
         order = [anim_joints.index(p) for p in topo.paths]
-    # a block of frames at a time: the 4x4 transforms are 16 times the positions kept (a
-    # 216,000-frame source made 0.8 GB of them at once, all memory the kernel had to fault in)
-    pos = np.empty((len(times), n_j, 2))
-    for b in range(0, len(times), 4096):
-        xforms = [query.ComputeJointSkelTransforms(Usd.TimeCode(t)) for t in times[b:b + 4096]]
-        for t, x in zip(times[b:], xforms):
-            if len(x) != n_j:
-                raise InputError(f"{len(x)} joint transforms at frame {int(t)}, topology has "
-                                 f"{n_j}", path=path, where=awhere)
-        pos[b:b + len(xforms)] = _stacked(xforms, np.float64).reshape(-1, n_j, 4, 4)[:, :, 3, :2]
+    pos = _joint_positions(anim, query, topo, order, times, path, awhere)
     conf = np.ones((len(times), n_j), dtype=np.float32)
     vis = np.ones((len(times), n_j), dtype=bool)
     for name, out in ((ATTR_CONFIDENCE, conf), (ATTR_VISIBILITY, vis)):
         attr = anim.GetPrim().GetAttribute(name)
         if not attr:
             continue
-        query = Usd.AttributeQuery(attr)  # resolved once: half the time of attr.Get per frame
-        values = [query.Get(t) for t in times]
+        values = _samples(attr, times)
         have = [i for i, v in enumerate(values) if v is not None]
         if not have:
             continue
