@@ -450,9 +450,11 @@ def _joint_positions(anim: UsdSkel.Animation, query: UsdSkel.SkeletonQuery, topo
     doubles as UsdSkel does (the same numbers bit for bit, tested): a third of the time of
     UsdSkel's evaluation (0.4 s for 54,000 frames). Any rotation or scale (a DCC's
     re-export) goes through UsdSkel."""
-    if not (_unit(anim.GetRotationsAttr(), Gf.Quatf(1.0)) and _unit(anim.GetScalesAttr(), Gf.Vec3h(1.0))):
+    translations = anim.GetTranslationsAttr()
+    if not (translations.GetTypeName() == Sdf.ValueTypeNames.Float3Array
+            and _unit(anim.GetRotationsAttr(), Gf.Quatf(1.0)) and _unit(anim.GetScalesAttr(), Gf.Vec3h(1.0))):
         return skel_space_positions(query, times, topo.n_joints, path, where)
-    values = _samples(anim.GetTranslationsAttr(), times)
+    values = _samples(translations, times)
     width = len(anim.GetJointsAttr().Get() or ())
     for t, v in zip(times, values):
         if v is None or len(v) != width:
