@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from usdsprite.match import MatchSettings
-from usdsprite.match.evaluation import compare, goals_missed, score, standard_cases
+from usdsprite.match.evaluation import UNSEEN_JUMP_RATIO, compare, goals_missed, score, standard_cases
 
 ROOT = Path(__file__).resolve().parent.parent
 MOCAP = ROOT.parent / "shared" / "data" / "mocap"
@@ -48,27 +48,45 @@ def table(cases, settings: MatchSettings) -> None:
             print(f"{name:15} {label:17} " + " ".join(cells) + f"  {note}", flush=True)
 
 
-GRID = {"direction_weight": (0.0, 1.0, 2.0, 4.0), "ratio_weight": (0.0, 0.5),
-        "jump_penalty": (0.25, 0.5, 1.0), "jump_distance_weight": (0.3, 1.0)}
+GRID = {"angle_weight": (0.0, 1.0), "direction_weight": (0.0, 1.0, 2.0, 4.0), "ratio_weight": (0.0, 0.5),
+        "jump_penalty": (0.25, 0.4, 0.5, 1.0), "jump_distance_weight": (0.3, 1.0)}
 
 
 def tune(cases) -> None:
-    """The grid over the pose-cost weights, on the tuned cases only."""
+    """The grid over the pose-cost weights, on the tuned cases only; the chosen row is the
+    one of lowest mean error among those that keep every tuned case's glitch goals (no
+    stutter; a retimed case with at most one jump more than its cuts and freezes of at most
+    2 frames, an unseen case within its jump budget)."""
     tuned = [c for c in cases if c.tuned]
     print("tuning on: " + ", ".join(c.name for c in tuned))
     names = list(GRID)
     print(" ".join(f"{n:>16}" for n in names) + " " + " ".join(f"{c.name[:14]:>14}" for c in tuned)
           + "      glitches")
     from usdsprite.match import match
+    # an unseen case's jump budget: the goal's share of nearest neighbour's jumps (as the table)
+    budget = {c.name: UNSEEN_JUMP_RATIO * compare(c, MatchSettings())["nearest"]["jumps"]
+              for c in tuned if not c.retimed}
+    best = None
     for values in itertools.product(*GRID.values()):
-        s = MatchSettings(**dict(zip(names, values)))
-        errs, glitches = [], 0
+        weights = dict(zip(names, values))
+        if not any(weights[w] for w in ("angle_weight", "direction_weight", "ratio_weight")):
+            continue  # no pose term left: nothing to match
+        s = MatchSettings(**weights)
+        errs, glitches, keeps = [], 0, True
         for c in tuned:
             sc = score(c, match(c.source, c.target, s).source_index)
             errs.append(sc["limb_dir_error"])
             glitches += sc.get("stray_jumps", sc["jumps"]) + sc["stutters"]
+            keeps &= sc["stutters"] == 0 and (sc["jumps"] <= sc["true_cuts"] + 1 and sc["longest_freeze"] <= 2
+                                              if c.retimed else sc["jumps"] <= budget[c.name])
         print(" ".join(f"{v:16g}" for v in values) + " " + " ".join(f"{e:14.3f}" for e in errs)
-              + f" {glitches:13d}   mean {np.mean(errs):.3f}", flush=True)
+              + f" {glitches:13d}   mean {np.mean(errs):.3f}" + ("" if keeps else "   (a glitch goal missed)"),
+              flush=True)
+        if keeps and (best is None or np.mean(errs) < best[0]):
+            best = (float(np.mean(errs)), values)
+    if best is not None:
+        print("chosen: " + ", ".join(f"{n} {v:g}" for n, v in zip(names, best[1]))
+              + f" (mean {best[0]:.3f})")
 
 
 def main() -> None:

@@ -41,13 +41,15 @@ def walking(n, seed=0, phase=0.0, speed=1.0):
 
 def test_compact_embedding_gives_the_same_cost():
     from usdsprite.match.features import cost_block, embed
-    s = MatchSettings(ratio_weight=0.5)
+    s = MatchSettings(ratio_weight=0.5, angle_weight=1.0)
     a, b = pose_features(random_poses(6, 1), s), pose_features(random_poses(8, 2), s)
     full = cost_block(embed(a, "left"), embed(b, "right"), a.constant)
     compact = cost_block(embed(a, "left", True), embed(b, "right", True), a.constant)
     assert embed(a, "left", True).shape[1] == 3 * 17 + 2 * 14 + 2  # pairs: 3 values, limbs: 2
-    no_ratio = pose_features(random_poses(6, 1), MatchSettings(ratio_weight=0.0))
+    no_ratio = pose_features(random_poses(6, 1), MatchSettings(ratio_weight=0.0, angle_weight=1.0))
     assert embed(no_ratio, "left", True).shape[1] == 2 * 17 + 2 * 14 + 2
+    directions = pose_features(random_poses(6, 1), MatchSettings())  # the defaults: limbs alone
+    assert embed(directions, "left", True).shape[1] == 2 * 14 + 2
     np.testing.assert_allclose(compact, full, atol=2e-5)
 
 
@@ -84,7 +86,7 @@ def test_cost_ignores_position_and_scale():
 def test_directions_see_roll_and_the_roll_estimate_takes_it_off():
     seq = random_poses(5, 3)
     rolled = _moved(seq, 8)
-    s = MatchSettings()
+    s = MatchSettings(angle_weight=1.0)
     c = cost_matrix(pose_features(seq, s), pose_features(rolled, s))
     assert np.diag(c).min() > 0.01  # the sprite is shown as filmed: a rolled pose differs
     relative_only = s.replace(direction_weight=0.0)
@@ -127,7 +129,7 @@ def test_another_body_matches_as_well_as_the_same_body():
 
 
 def test_missing_target_joint_does_not_change_the_ranking():
-    s = MatchSettings()
+    s = MatchSettings(angle_weight=1.0)
     src = pose_features(random_poses(20, 4), s)
     tgt_seq = random_poses(1, 5)
     pos = tgt_seq.positions.copy()

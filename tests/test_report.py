@@ -50,9 +50,11 @@ def test_stretches_above_the_threshold_merge_close_runs_worst_first():
     assert got[1].length == 8 and got[1].peak == 10
     # a near-perfect remap: the floor (every limb 20 degrees off) keeps small costs quiet
     quiet = np.full(60, 0.01)
-    quiet[30] = 0.5
+    quiet[30] = 0.45
     r = review_remap(frames, np.arange(60), quiet, _poses(60, 0), {})
-    assert r.threshold > 0.5 and r.stretches == [] and r.warnings == []
+    # the default weights: every limb's direction 20 degrees off costs 4 (2 - 2 cos 20)
+    assert r.threshold == pytest.approx(4 * (2 - 2 * np.cos(np.radians(20))))
+    assert r.stretches == [] and r.warnings == []
 
 
 def test_review_warns_of_few_frames_used_bridged_frames_peaks_and_flags():

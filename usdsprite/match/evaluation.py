@@ -378,7 +378,7 @@ def standard_cases(mocap, jointmaps) -> list[Case]:
 
 #: Nearest neighbour's feature sets; the table shows the best one per case.
 NEAREST_FEATURES = {
-    "relative": dict(direction_weight=0.0),
+    "relative": dict(direction_weight=0.0, angle_weight=1.0),
     "direction": dict(angle_weight=0.0, ratio_weight=0.0, max_roll=0.0),
     "matcher": {},
 }

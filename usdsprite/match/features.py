@@ -19,6 +19,9 @@ the viewer sees directions on screen. The directions do depend on camera roll, w
 first two terms ignore: a target filmed with a slightly rolled camera is handled by the
 matcher's roll estimate (``max_roll``, see :func:`estimate_roll`), which turns the target's
 directions back by the roll between the two sequences before they are compared.
+The defaults weigh the directions alone (``angle_weight`` and ``ratio_weight`` 0): the
+grid of ``benchmarks/match_quality.py --tune`` chose them on the tuned cases, where the
+relative angles added error on screen; the roll estimate still compares relative angles.
 
 The cost between two frames is the weighted mean of the terms over the limbs and pairs,
 each kind averaged on its own and the kinds added; a term missing in either frame (a joint

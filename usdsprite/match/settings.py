@@ -25,7 +25,8 @@ class MatchSettings:
     # --- pose cost ---------------------------------------------------------
     angle_weight: float = _doc(
         "weight of the relative angle of two adjacent limbs (2 - 2 cos of the difference, "
-        "averaged over the pairs)", default=1.0)
+        "averaged over the pairs; 0 by default: on the benchmark the directions alone did "
+        "better, and the roll estimate uses these angles whatever the weight)", default=0.0)
     ratio_weight: float = _doc(
         "weight of the log length ratio of two adjacent limbs, each taken against its median "
         "over the sequence so that another body's proportions do not count", default=0.0)
@@ -65,7 +66,7 @@ class MatchSettings:
         "most repeats of one source frame in a row (1-7): a frame is shown at most "
         "max_freeze + 1 times running", default=2)
     jump_penalty: float = _doc(
-        "fixed cost of a jump (any move that is not a hold or a forward step)", default=1.0)
+        "fixed cost of a jump (any move that is not a hold or a forward step)", default=0.4)
     jump_distance_weight: float = _doc(
         "weight of the pose distance between the landing frame and the frame that would "
         "have followed the departure", default=0.3)
