@@ -66,8 +66,9 @@ def test_unseen_motion_is_close_and_smooth(results, name):
     why = _report(name, res)
     assert m["stutters"] == 0, why
     assert m["jumps"] <= 0.2 * nn["jumps"], why
-    # the goal is 1.05x nearest neighbour's error; today 1.13x and 1.06x (README)
-    assert m["limb_dir_error"] <= 1.15 * nn["limb_dir_error"], why
+    # the goal is 1.05x nearest neighbour's error: met on the wave; the walk is 1.11x (README)
+    limit = {"unseen-walk": 1.12, "unseen-wave": 1.05}[name]
+    assert m["limb_dir_error"] <= limit * nn["limb_dir_error"], why
 
 
 @pytest.mark.parametrize("name", RETIMED + UNSEEN)
