@@ -94,8 +94,8 @@ def test_real_footage_tracked_against_its_own_detections():
     must come from its own clip, mostly the very frame (at the detector's offset of 3, 4
     and 9 frames, data/README.md), elsewhere one of the same pose in another step of the
     walk, and the picks must lie as close on screen as the frames filmed at those moments
-    (5.4, 7.0, 5.8 degrees against 5.6, 7.4, 6.4). Per-frame nearest neighbour takes up to
-    9 % of clip 32's frames from the other clips."""
+    (5.4, 6.8, 5.8 degrees against 5.6, 7.4, 6.4). Per-frame nearest neighbour takes 8 %
+    of clip 32's frames from the other clips."""
     import numpy as np
 
     from usdsprite.core.skeleton import SkeletonSequence
