@@ -81,8 +81,10 @@ def _truncated_bvh(tmp_path):
 
 
 def _garbage(tmp_path, name):
+    """3,000 bytes of noise, seeded; the first is not one a JSON or BVH file starts with (raw
+    noise starts with "{" or "[" about once in 128 runs, and is then read as a JSON file)."""
     path = tmp_path / name
-    path.write_bytes(os.urandom(3000))
+    path.write_bytes(b"\x01" + np.random.default_rng(7).bytes(2999))
     return path
 
 
