@@ -87,12 +87,16 @@ def every_nth(video: Path, lag: int, step: int, folder: Path) -> str:
     return str(folder / "f.####.png")
 
 
-def fast_motion(tmp: Path, lags: dict) -> None:
+def detections(clip: str):
     from usdsprite.importers import import_openpose
+    return import_openpose(DATA / f"openpose_json_{clip}", fps=23.976, image_size=(720, 720))
+
+
+def fast_motion(tmp: Path, lags: dict) -> None:
     from usdsprite.track import track_footage
     print(f"\n{'clip':5} {'fps':>5}  " + "  ".join(f"{m:>16}" for m in ("model alone", "fused", "no clicks")))
     for clip, name in CLIPS.items():
-        det = import_openpose(DATA / f"openpose_json_{clip}", fps=23.976, image_size=(720, 720))
+        det = detections(clip)
         for step in (2, 3):
             pattern = every_nth(DATA / name, lags[clip], step, tmp / f"{clip}-{step}")
             truth = det.positions[::step]
@@ -109,13 +113,21 @@ def fast_motion(tmp: Path, lags: dict) -> None:
                 f"{np.median(e):7.1f} / {np.percentile(e, 90):5.1f}" for e in runs), flush=True)
 
 
+def start_and_key(tmp: Path, det, lag: int) -> tuple[Path, int, Path]:
+    """The first detection's joints as INIT, and the middle key: the first frame from 45 on
+    with every joint detected (its index among the detections, and its joints file)."""
+    init = joints_file(tmp / "init.json", lag, det.positions[0])
+    mid = next(i for i in range(45 - lag, det.n_frames) if not det.missing[i].any())
+    return init, mid, joints_file(tmp / "key.json", mid + lag, det.positions[mid])
+
+
 def crop_time(name: str, video: Path, joints: np.ndarray) -> float:
     """Milliseconds per crop of landmark model ``name`` on two threads, on the first frame of
     ``video`` around ``joints`` (median of 20)."""
     import time
 
     from usdsprite.track.landmarks import LandmarkModel, crop_from_joints
-    ok, image = cv2.VideoCapture(str(video)).read()
+    _, image = cv2.VideoCapture(str(video)).read()
     crop = crop_from_joints(joints)
     model = LandmarkModel(name, threads=2)
     model(image, crop)
@@ -128,19 +140,16 @@ def crop_time(name: str, video: Path, joints: np.ndarray) -> float:
 
 
 def models(tmp: Path, lags: dict) -> None:
-    from usdsprite.importers import import_openpose
     from usdsprite.track import TrackSettings, track_footage
     print(f"\n{'model':6} {'clip':4}  " + "  ".join(f"{m:>16}" for m in ("fused", "fused + 1 key", "no clicks"))
           + "  ms/crop")
     for name in ("lite", "full", "heavy"):
         settings = TrackSettings(model=f"blazepose-{name}")
         for clip, video in CLIPS.items():
-            det = import_openpose(DATA / f"openpose_json_{clip}", fps=23.976, image_size=(720, 720))
+            det = detections(clip)
             ms = crop_time(name, DATA / video, det.positions[0])
             lag = lags[clip]
-            init = joints_file(tmp / "init.json", lag, det.positions[0])
-            mid = next(i for i in range(45 - lag, det.n_frames) if not det.missing[i].any())
-            key = joints_file(tmp / "key.json", mid + lag, det.positions[mid])
+            init, mid, key = start_and_key(tmp, det, lag)
             runs = [
                 errors(track_footage(DATA / video, init, settings=settings).sequence.positions,
                        det, lag, {0}),
@@ -156,7 +165,6 @@ def models(tmp: Path, lags: dict) -> None:
 def main() -> None:
     if not DATA.exists():
         sys.exit(f"needs the shared treadmill clips at {DATA}")
-    from usdsprite.importers import import_openpose
     from usdsprite.track import TrackSettings, track_footage
     print(f"{'clip':5} {'lag':>3}  " + "  ".join(f"{m:>16}" for m in
           ("flow alone", "model alone", "fused", "fused + 1 key", "no clicks")))
@@ -166,12 +174,10 @@ def main() -> None:
         tmp = Path(tmp)
         for clip, name in CLIPS.items():
             video = DATA / name
-            det = import_openpose(DATA / f"openpose_json_{clip}", fps=23.976, image_size=(720, 720))
+            det = detections(clip)
             auto = track_footage(video, None).sequence.positions
             lag = lags[clip] = min(range(16), key=lambda k: np.median(errors(auto, det, k)))
-            init = joints_file(tmp / "init.json", lag, det.positions[0])
-            mid = next(i for i in range(45 - lag, det.n_frames) if not det.missing[i].any())
-            key = joints_file(tmp / "key.json", mid + lag, det.positions[mid])
+            init, mid, key = start_and_key(tmp, det, lag)
             runs = [
                 errors(track_footage(video, init, settings=TrackSettings(model="none"))
                        .sequence.positions, det, lag, {0}),

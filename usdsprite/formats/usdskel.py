@@ -443,19 +443,19 @@ def skel_space_positions(query: UsdSkel.SkeletonQuery, times: list, n_j: int, pa
 
 
 def _joint_positions(anim: UsdSkel.Animation, query: UsdSkel.SkeletonQuery, topo: Topology,
-                     order, times: list, path, where) -> np.ndarray:
+                     width: int, order, times: list, path, where) -> np.ndarray:
     """Skel-space joint positions. With no rotation or scale anywhere (identity rotations and
     unit scales, no time samples: how usdsprite writes them) a joint's skel-space transform
     is the sum of its own and its ancestors' translations, added in UsdSkel's order and in
     doubles as UsdSkel does (the same numbers bit for bit, tested): a third of the time of
     UsdSkel's evaluation (0.4 s for 54,000 frames). Any rotation or scale (a DCC's
-    re-export) goes through UsdSkel."""
+    re-export) goes through UsdSkel. ``width``: the animation's joint count; ``order``: the
+    topology's joints among them (None when they are the same)."""
     translations = anim.GetTranslationsAttr()
     if not (translations.GetTypeName() == Sdf.ValueTypeNames.Float3Array
             and _unit(anim.GetRotationsAttr(), Gf.Quatf(1.0)) and _unit(anim.GetScalesAttr(), Gf.Vec3h(1.0))):
         return skel_space_positions(query, times, topo.n_joints, path, where)
     values = _samples(translations, times)
-    width = len(anim.GetJointsAttr().Get() or ())
     for t, v in zip(times, values):
         if v is None or len(v) != width:
             raise InputError(f"{0 if v is None else len(v)} joint translations at frame {int(t)}, "
@@ -511,7 +511,7 @@ def read_skeleton_stage(path) -> tuple[SkeletonSequence, Footage | None]:
         if missing:
             raise InputError(f"SkelAnimation lacks joints {sorted(missing)[:3]}", path=path, where=awhere)
         order = [anim_joints.index(p) for p in topo.paths]
-    pos = _joint_positions(anim, query, topo, order, times, path, awhere)
+    pos = _joint_positions(anim, query, topo, len(anim_joints), order, times, path, awhere)
     conf = np.ones((len(times), n_j), dtype=np.float32)
     vis = np.ones((len(times), n_j), dtype=bool)
     for name, out in ((ATTR_CONFIDENCE, conf), (ATTR_VISIBILITY, vis)):
