@@ -2,16 +2,19 @@
 
 An exact search over states (source frame, repeats so far <= 2, jumps used <= budget): a
 path may play on by 1-3 frames within a clip (as the matcher's ``max_skip``), repeat a frame
-at most twice running (``max_freeze``), or jump anywhere, using one jump of the budget
-(0.2 x nearest neighbour's jumps, the goal's). Holds and skips cost nothing, so this is a
-floor for any matcher with those limits. It minimises a per-frame price, then reports the
-path's on-screen limb-direction error against the clean pose (the table's headline), its
-jumps and stutters:
+at most twice running (``max_freeze``), or jump anywhere but back by 1-10 frames (a stutter,
+which the goal forbids), using one jump of the budget (0.2 x nearest neighbour's jumps, the
+goal's). Holds and skips cost nothing, so this is a floor for any matcher with those limits.
+It minimises a per-frame price, then reports the path's on-screen limb-direction error
+against the clean pose (the table's headline), its jumps and stutters:
 
 - ``2-2cos, target``: the matcher's own kind of on-screen term (directions only), against
   the noisy target the matcher sees;
 - ``angle, target``: the absolute angle the headline measures, against that target;
 - ``angle, clean``: the absolute angle against the clean pose (what an oracle could do).
+
+Then, for the matcher's kind of price, the floor with fewer jumps allowed: how many jumps a
+path needs to meet the goal at all.
 
     .venv/bin/python benchmarks/match_bound.py
 """
@@ -34,25 +37,37 @@ MOCAP = ROOT.parent / "shared" / "data" / "mocap"
 
 
 @njit(cache=True)
-def best_path(price, frames, max_skip, budget, max_freeze):
-    """The path of least total ``price`` (T, S) with at most ``budget`` jumps."""
+def best_path(price, frames, max_skip, budget, max_freeze, window):
+    """The path of least total ``price`` (T, S) with at most ``budget`` jumps, none of them
+    back by 1..``window`` source frames."""
     n_t, n_s = price.shape
     n_h = max_freeze + 1
     big = 1e30
     v = np.full((budget + 1, n_h, n_s), big)
     v[0, 0] = price[0]
     back = np.zeros((n_t, budget + 1, n_h, n_s, 3), np.int32)  # (j, h, s) before
+    vm = np.empty(n_s)
+    hm = np.zeros(n_s, np.int64)
     for t in range(1, n_t):
         new = np.full((budget + 1, n_h, n_s), big)
         for j in range(budget + 1):
-            gv, gh, gs = big, 0, 0  # the best state with one jump fewer: where a jump leaves
-            if j > 0:
-                for h in range(n_h):
-                    for s in range(n_s):
-                        if v[j - 1, h, s] < gv:
-                            gv, gh, gs = v[j - 1, h, s], h, s
+            order = np.zeros(0, np.int64)
+            if j > 0:  # where a jump leaves: the states with one jump fewer, best first
+                for s in range(n_s):
+                    vm[s], hm[s] = big, 0
+                    for h in range(n_h):
+                        if v[j - 1, h, s] < vm[s]:
+                            vm[s], hm[s] = v[j - 1, h, s], h
+                order = np.argsort(vm)
             for s in range(n_s):
-                best, bj, bh, bs = gv, j - 1, gh, gs
+                best, bj, bh, bs = big, 0, 0, 0
+                for sp in order:  # the best departure that is not s nor a stutter into s
+                    if vm[sp] >= big:
+                        break
+                    d = frames[sp] - frames[s]
+                    if sp != s and not 0 < d <= window:
+                        best, bj, bh, bs = vm[sp], j - 1, hm[sp], sp
+                        break
                 for k in range(1, max_skip + 1):
                     if s - k >= 0 and frames[s] - frames[s - k] == k:
                         for h in range(n_h):
@@ -94,7 +109,9 @@ def main() -> int:
     settings = MatchSettings()
     cases = [c for c in standard_cases(MOCAP, ROOT / "samples" / "jointmaps") if not c.retimed]
     print(f"{'case':14} {'price':17} {'dir_err':>8} {'jumps':>6} {'stutters':>8}  goal")
+    floors = {}
     for case in cases:
+        frames = case.source.frames.astype(np.int64)
         res = compare(case, settings)
         nn, m = res["nearest"], res["matcher"]
         budget = int(UNSEEN_JUMP_RATIO * nn["jumps"])
@@ -103,11 +120,22 @@ def main() -> int:
               f"{m['stutters']:8d}  {goal}")
         for kind, seen, name in (("2-2cos", case.target, "target"), ("angle", case.target, "target"),
                                  ("angle", case.truth, "clean")):
-            path = best_path(prices(case.source, seen, kind), case.source.frames.astype(np.int64),
-                             settings.max_skip, budget, settings.max_freeze)
+            path = best_path(prices(case.source, seen, kind), frames, settings.max_skip, budget,
+                             settings.max_freeze, settings.stutter_window)
             sc = score(case, path)
             print(f"{case.name:14} {kind + ', ' + name:17} {sc['limb_dir_error']:8.3f} "
                   f"{sc['jumps']:6d} {sc['stutters']:8d}")
+        floors[case.name] = budget
+    print("\nfloor by jumps allowed (2-2cos, target):")
+    for case in cases:
+        price = prices(case.source, case.target, "2-2cos")
+        frames = case.source.frames.astype(np.int64)
+        row = []
+        for budget in range(2, floors[case.name] + 1, 2):
+            path = best_path(price, frames, settings.max_skip, budget, settings.max_freeze,
+                             settings.stutter_window)
+            row.append(f"{budget}: {score(case, path)['limb_dir_error']:.3f}")
+        print(f"{case.name:14} " + ", ".join(row))
     return 0
 
 
