@@ -14,9 +14,10 @@ Then fast motion: each clip at a half and a third of its frame rate (every 2nd o
 from the detector's first, written as PNGs, so the detections stay the ground truth), model
 alone, fused from the first frame's joints, and with no clicks.
 
-Then the three landmark models (``--model blazepose-lite|full|heavy``): fused with no key, with
-the middle key, and with no clicks, beside each model's time per crop on two threads (on
-the clip's first frame, median of 20), which is what chose the default.
+Then the three landmark models (``--model blazepose-lite|full|heavy``), and full with one look
+a frame (``--no-mirror``: the crop only, not its mirror image too): fused with no key, with
+the middle key, and with no clicks, beside each one's time per crop on two threads (on the
+clip's first frame, median of 20), which is what chose the default.
 
 Clips 27 and 32 were used to choose the fusion's settings; clip 95 (a person collapsing) was
 not looked at while choosing them.
@@ -121,15 +122,15 @@ def start_and_key(tmp: Path, det, lag: int) -> tuple[Path, int, Path]:
     return init, mid, joints_file(tmp / "key.json", mid + lag, det.positions[mid])
 
 
-def crop_time(name: str, video: Path, joints: np.ndarray) -> float:
-    """Milliseconds per crop of landmark model ``name`` on two threads, on the first frame of
-    ``video`` around ``joints`` (median of 20)."""
+def crop_time(name: str, mirror: bool, video: Path, joints: np.ndarray) -> float:
+    """Milliseconds per crop (and its mirror image, with ``mirror``) of landmark model ``name``
+    on two threads, on the first frame of ``video`` around ``joints`` (median of 20)."""
     import time
 
     from usdsprite.track.landmarks import LandmarkModel, crop_from_joints
     _, image = cv2.VideoCapture(str(video)).read()
     crop = crop_from_joints(joints)
-    model = LandmarkModel(name, threads=2)
+    model = LandmarkModel(name, threads=2, mirror=mirror)
     model(image, crop)
     times = []
     for _ in range(20):
@@ -141,13 +142,13 @@ def crop_time(name: str, video: Path, joints: np.ndarray) -> float:
 
 def models(tmp: Path, lags: dict) -> None:
     from usdsprite.track import TrackSettings, track_footage
-    print(f"\n{'model':6} {'clip':4}  " + "  ".join(f"{m:>16}" for m in ("fused", "fused + 1 key", "no clicks"))
-          + "  ms/crop")
-    for name in ("lite", "full", "heavy"):
-        settings = TrackSettings(model=f"blazepose-{name}")
+    print(f"\n{'model':6} {'looks':5} {'clip':4}  " + "  ".join(
+        f"{m:>16}" for m in ("fused", "fused + 1 key", "no clicks")) + "  ms/crop")
+    for name, mirror in (("lite", True), ("full", True), ("heavy", True), ("full", False)):
+        settings = TrackSettings(model=f"blazepose-{name}", mirror=mirror)
         for clip, video in CLIPS.items():
             det = detections(clip)
-            ms = crop_time(name, DATA / video, det.positions[0])
+            ms = crop_time(name, mirror, DATA / video, det.positions[0])
             lag = lags[clip]
             init, mid, key = start_and_key(tmp, det, lag)
             runs = [
@@ -157,7 +158,7 @@ def models(tmp: Path, lags: dict) -> None:
                        .sequence.positions, det, lag, {0, mid}),
                 errors(track_footage(DATA / video, None, settings=settings).sequence.positions, det, lag),
             ]
-            print(f"{name:6} {clip:4}  " + "  ".join(
+            print(f"{name:6} {2 if mirror else 1:5d} {clip:4}  " + "  ".join(
                 f"{np.median(e):7.1f} / {np.percentile(e, 90):5.1f}" for e in runs) + f"  {ms:7.1f}",
                 flush=True)
 

@@ -10,7 +10,8 @@ libx264), then times, each as a fresh process so start-up is included:
 - ``track (model)``: ``usdsprite track VIDEO -o OUT`` with the default landmark model
   (BlazePose full) and no ``--init``: the person detector finds the person;
 - with ``--all-models``, ``track (lite)`` and ``track (heavy)`` too (``--model blazepose-lite``,
-  ``--model blazepose-heavy``), to weigh the models' speed against their accuracy
+  ``--model blazepose-heavy``), and ``track (no mirror)`` (the full model with ``--no-mirror``:
+  one look a frame, not two), to weigh their speed against their accuracy
   (``track_quality.py``).
 
 Medians of ``--repeat`` runs and the load average before and after are printed, after
@@ -92,7 +93,7 @@ def timed(cmd: list[str]) -> float:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeat", type=int, default=5)
-    p.add_argument("--all-models", action="store_true", help="time lite and heavy too")
+    p.add_argument("--all-models", action="store_true", help="time lite, heavy and no mirror too")
     quiet.add_arguments(p)
     args = p.parse_args()
     if not SOURCE.exists():
@@ -113,6 +114,7 @@ def main() -> None:
             for name in ("lite", "heavy"):
                 runs[f"track ({name})"] = [str(CLI), "-q", "track", str(video), "-o", str(tmp / f"{name}.usda"),
                                            "--model", f"blazepose-{name}"]
+            runs["track (no mirror)"] = [*runs["track (model)"][:-1], str(tmp / "one.usda"), "--no-mirror"]
         for cmd in runs.values():  # warm: numba caches, file cache
             timed(cmd)
         rates = {name: [] for name in runs}
@@ -123,7 +125,7 @@ def main() -> None:
     med = {}
     for name, r in rates.items():
         med[name] = statistics.median(r)
-        print(f"{name:14} median {med[name]:6.1f} frames/s  (runs {', '.join(f'{x:.1f}' for x in r)})")
+        print(f"{name:17} median {med[name]:6.1f} frames/s  (runs {', '.join(f'{x:.1f}' for x in r)})")
     print(f"track (flow) / decode = {med['track (flow)'] / med['decode']:.2f}  (goal >= 0.5)")
     print(f"track (model) = {med['track (model)']:.1f} frames/s  (goal >= 25)")
     print(f"load average after: {quiet.load()}")

@@ -206,8 +206,53 @@ def test_treadmill_with_one_key_in_the_middle(lags, clip, tmp_path):
     seq = track_footage(video, _init(tmp_path, det, 0, lag),
                         keys=[(None, _init(tmp_path, det, mid, lag))]).sequence
     e = _errors(seq, det, lag, skip={0, mid})
-    # the goal is 6 px; clip 95 (a person collapsing) reaches 6.44 (README)
-    assert np.median(e) <= (6.5 if clip == "95" else 6.0), np.median(e)
+    assert np.median(e) <= 6.0, np.median(e)
+
+
+@pytest.mark.shared
+@pytest.mark.slow
+@pytest.mark.parametrize("clip", sorted(TREADMILL))
+def test_the_mirror_halves_the_treadmill_error_it_adds(lags, clip, tmp_path):
+    """Averaging the model's answers on a crop and on its mirror is what brings the one-key
+    case under 6 px (clip 95 was at 6.44 with one look); it must lower the error on every clip."""
+    det, lag = _detections(clip), lags[0][clip]
+    video = shared_path("video", "treadmill") / TREADMILL[clip]
+    e = [np.median(_errors(track_footage(video, _init(tmp_path, det, 0, lag),
+                                         settings=TrackSettings(mirror=m)).sequence, det, lag, skip={0}))
+         for m in (False, True)]
+    assert e[1] <= e[0] - 0.3, e
+
+
+@pytest.mark.shared
+def test_the_mirrored_crops_landmarks_are_put_back_in_place():
+    """The model on a crop and on the same crop mirrored: the mirrored answer, its x mirrored
+    and left and right exchanged (``MIRRORED``), lands on the first answer's landmarks; without
+    the exchange the arms and legs land on the other side's."""
+    cap = cv2.VideoCapture(str(shared_path("video", "treadmill") / TREADMILL["32"]))
+    det = _detections("32")
+    model = lm.LandmarkModel("full", 2, mirror=False)
+    crop = lm.crop_from_joints(det.positions[0])
+    put_back, not_exchanged, centre = [], [], []
+    for i in range(40):
+        ok, img = cap.read()
+        assert ok
+        patch = cv2.warpAffine(img, crop.matrix(lm.CROP), (lm.CROP, lm.CROP), flags=cv2.INTER_LINEAR)
+        raw = []
+        for p in (patch, patch[:, ::-1]):
+            x = cv2.cvtColor(np.ascontiguousarray(p), cv2.COLOR_BGR2RGB).astype(np.float32)[None] / 255
+            model._it.set_tensor(model._in, x)
+            model._it.invoke()
+            raw.append(model._it.get_tensor(model._lm).reshape(39, 5)[:33, :2].astype(float))
+        a, b = raw
+        for perm, out in ((lm.MIRRORED[:33], put_back), (np.arange(33), not_exchanged)):
+            back = b[perm].copy()
+            back[:, 0] = lm.CROP - back[:, 0]
+            out.append(np.median(np.hypot(*(a - back).T)))
+        centre.append(np.median(a[:, 0] + b[lm.MIRRORED[:33], 0]))
+        crop = model(img, crop).crop
+    assert abs(np.median(centre) - lm.CROP) < 0.5  # x mirrors as CROP - x
+    assert np.median(put_back) < 3 and np.median(not_exchanged) > 3 * np.median(put_back), (
+        np.median(put_back), np.median(not_exchanged))
 
 
 @pytest.mark.shared
@@ -265,7 +310,9 @@ def test_an_arm_the_flow_loses_behind_the_body_follows_the_model():
 def test_a_key_teaches_the_frames_before_it_too(lags, clip, tmp_path):
     """What a key teaches about the model's joints (where the user puts a hip) is used on
     every frame, not only on those the pass reaches after it: the frames between the start
-    and the key gain as the frames after it do (they gained 0.1 px before; 0.65-0.77 now)."""
+    and the key gain as the frames after it do (they gained 0.1 px when it was not; 0.65-0.77
+    with one look of the model a frame; 0.68 and 0.40 with the mirrored look too, which leaves
+    less to gain)."""
     det, lag = _detections(clip), lags[0][clip]
     mid = next(i for i in range(45 - lag, det.n_frames) if not det.missing[i].any())
     video = shared_path("video", "treadmill") / TREADMILL[clip]
@@ -274,7 +321,7 @@ def test_a_key_teaches_the_frames_before_it_too(lags, clip, tmp_path):
     keyed = track_footage(video, init, keys=[(None, _init(tmp_path, det, mid, lag))]).sequence
     before = set(range(mid, det.n_frames)) | {0}
     gain = np.median(_errors(plain, det, lag, before)) - np.median(_errors(keyed, det, lag, before))
-    assert gain >= 0.4, gain
+    assert gain >= 0.3, gain
 
 
 # --- the command line ----------------------------------------------------------------------------

@@ -364,7 +364,7 @@ def cmd_track(args) -> None:
 
     from usdsprite.track import TrackSettings, summarise_flags, track_footage
     settings = TrackSettings(window=args.window, levels=args.levels, fb_threshold=args.fb_threshold,
-                             model=args.model)
+                             model=args.model, mirror=not args.no_mirror)
     keys, occluded = list(args.key or ()), list(args.occluded or ())
     if args.annotations:
         from usdsprite.annotate import load_annotations
@@ -635,6 +635,9 @@ def build_parser() -> argparse.ArgumentParser:
                    choices=("none", "blazepose-lite", "blazepose-full", "blazepose-heavy"),
                    help="learned landmark model fused with the flow and the keys; none: Lucas-Kanade "
                         "and the keys alone (default blazepose-full)")
+    p.add_argument("--no-mirror", action="store_true",
+                   help="run the model once a frame, not also on the mirrored crop (about 1.4 times "
+                        "faster with the full model, 0.5-0.9 px more error on the treadmill clips)")
     p.add_argument("--colorspace", metavar="NAME",
                    help="what the footage's pixels are (an OCIO name: sRGB, linear, ACEScg, ...); "
                         "default: what the files declare, sRGB for a video")

@@ -204,7 +204,7 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
     if settings.model != "none" or init is None:
         from usdsprite.track.landmarks import LandmarkModel
         name = settings.model if settings.model != "none" else "blazepose-full"
-        model = LandmarkModel(name.split("-", 1)[1], threads=2)
+        model = LandmarkModel(name.split("-", 1)[1], threads=2, mirror=settings.mirror)
     if init_box is not None:
         _check_box(init_box, foot.size)
     key_pos: dict[int, np.ndarray] = {}

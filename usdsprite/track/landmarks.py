@@ -42,6 +42,12 @@ DETECT = 224
 JOINT_LANDMARKS = ((0,), (11, 12), (12,), (14,), (16,), (11,), (13,), (15,), (23, 24), (24,),
                    (26,), (28,), (23,), (25,), (27,))
 HIP_CENTRE, SCALE_POINT = 33, 34
+#: Each of the 39 landmarks' own index in a mirrored image: left and right change places
+#: (eyes, ears, mouth corners, arms, hands, legs, feet); the nose and the alignment points stay.
+MIRRORED = np.arange(39)
+for _left in (1, 2, 3, 7, 9, *range(11, 33, 2)):
+    _right = _left + 3 if _left <= 3 else _left + 1
+    MIRRORED[_left], MIRRORED[_right] = _right, _left
 
 
 def _sigmoid(x):
@@ -67,13 +73,15 @@ def _check_file(name: str) -> Path:
 
 
 @lru_cache(maxsize=None)
-def _interpreter(name: str, threads: int):
+def _interpreter(name: str, threads: int, batch: int = 1):
     from ai_edge_litert.interpreter import Interpreter
 
     path = _check_file(name)
     try:
         with captured_output():  # LiteRT's own "INFO: Created TensorFlow Lite XNNPACK delegate"
             it = Interpreter(model_path=str(path), num_threads=threads)
+            if batch != 1:
+                it.resize_tensor_input(it.get_input_details()[0]["index"], [batch, CROP, CROP, 3])
             it.allocate_tensors()
     except (ValueError, RuntimeError) as exc:
         raise InputError(f"LiteRT cannot load the model: {str(exc).splitlines()[0]}", path=path) from None
@@ -148,25 +156,42 @@ class Landmarks:
 
 
 class LandmarkModel:
-    """BlazePose's landmark model on rotated crops of BGR uint8 frames."""
+    """BlazePose's landmark model on rotated crops of BGR uint8 frames.
 
-    def __init__(self, model: str = "full", threads: int = 1):
+    With ``mirror`` the model also sees the crop mirrored left to right, in one batch of two,
+    and the two answers are averaged (the mirrored one's landmarks put back: x mirrored, left
+    and right exchanged). The model's errors on a crop and on its mirror image are partly
+    independent, so the mean is nearer: on the treadmill clips 0.5-0.9 px less median error
+    against OpenPose, for 1.7 times the model's time (a batch of two runs in 22 ms where one
+    crop takes 13, full model, two threads).
+    """
+
+    def __init__(self, model: str = "full", threads: int = 1, mirror: bool = True):
         self.name = model
-        self._it = _interpreter(model_file(model), threads)
+        self.mirror = mirror
+        self._it = _interpreter(model_file(model), threads, 2 if mirror else 1)
         self._in = self._it.get_input_details()[0]["index"]
         outs = self._it.get_output_details()
-        self._lm = next(o["index"] for o in outs if tuple(o["shape"]) == (1, 195))
-        self._flag = next(o["index"] for o in outs if tuple(o["shape"]) == (1, 1))
+        self._lm = next(o["index"] for o in outs if tuple(o["shape"][1:]) == (195,))
+        self._flag = next(o["index"] for o in outs if tuple(o["shape"][1:]) == (1,))
 
     def __call__(self, image: np.ndarray, crop: Crop) -> Landmarks:
         m = crop.matrix(CROP)
         patch = cv2.warpAffine(image, m, (CROP, CROP), flags=cv2.INTER_LINEAR,
                                borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))
         x = cv2.cvtColor(patch, cv2.COLOR_BGR2RGB).astype(np.float32)[None] * np.float32(1 / 255)
+        if self.mirror:
+            x = np.concatenate([x, x[:, :, ::-1]])
         self._it.set_tensor(self._in, x)
         self._it.invoke()
-        raw = self._it.get_tensor(self._lm).reshape(39, 5).astype(np.float64)
-        flag = float(self._it.get_tensor(self._flag).ravel()[0])
+        raw = self._it.get_tensor(self._lm).reshape(-1, 39, 5).astype(np.float64)
+        flag = float(self._it.get_tensor(self._flag).mean())
+        if self.mirror:  # the mirrored crop's answer, put back, averaged with the crop's
+            back = raw[1, MIRRORED]
+            back[:, 0] = CROP - back[:, 0]
+            raw = (raw[0] + back) / 2
+        else:
+            raw = raw[0]
         presence = flag if 0.0 <= flag <= 1.0 else float(_sigmoid(flag))
         pts = crop.to_image(raw[:, :2], CROP)
         vis = _sigmoid(raw[:, 3]) * _sigmoid(raw[:, 4])

@@ -44,6 +44,9 @@ class TrackSettings:
     model: str = dataclasses.field(
         default="blazepose-full", metadata={"doc": "landmark model fused with the flow: none, or "
                                          "blazepose-lite, -full or -heavy"})
+    mirror: bool = dataclasses.field(
+        default=True, metadata={"doc": "with a model: it also sees each crop mirrored, and the two "
+                                       "answers are averaged (less error, 1.7 times the model's time)"})
     lk_noise: float = dataclasses.field(
         default=3.0, metadata={"doc": "with a model: how far, pixels, the flow may drift in one "
                                       "frame (its standard deviation)"})
