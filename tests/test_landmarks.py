@@ -368,6 +368,28 @@ def test_init_box_chooses_the_person_inside_it(tmp_path, cli):
     assert len(err.strip().splitlines()) == 1 and not out.exists()
 
 
+@pytest.mark.shared
+def test_no_mirror_runs_one_look_and_says_so(tmp_path, cli):
+    """``--no-mirror`` reaches the model (its joints are the one-look ones, not the default's)
+    and the stage records which it was."""
+    from pxr import Sdf
+
+    from usdsprite.formats.usdskel import read_skeleton_stage
+    cap = cv2.VideoCapture(str(shared_path("video", "two_people") / "demo_skeleton.mp4"))
+    for i in range(6):
+        cv2.imwrite(str(tmp_path / f"f.{i:04d}.png"), cap.read()[1])
+    runs = {}
+    for name, flags in (("two", ()), ("one", ("--no-mirror",))):
+        out = tmp_path / f"{name}.usda"
+        code, _, err = cli("track", tmp_path / "f.####.png", "--fps", "24", "-o", out, *flags)
+        assert code == 0, err
+        runs[name] = read_skeleton_stage(out)[0].positions
+        assert Sdf.Layer.FindOrOpen(str(out)).customLayerData["usdsprite"]["track"]["mirror"] is (name == "two")
+    one = track_footage(str(tmp_path / "f.####.png"), None, fps=24, settings=TrackSettings(mirror=False))
+    assert np.allclose(runs["one"], one.sequence.positions, atol=1e-3)
+    assert np.abs(runs["one"] - runs["two"]).max() > 0.5
+
+
 def test_bad_model_and_box_are_one_line(tmp_path, cli):
     from test_track import _write_sequence
     img = np.full((120, 160, 3), 90, np.uint8)

@@ -636,7 +636,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="learned landmark model fused with the flow and the keys; none: Lucas-Kanade "
                         "and the keys alone (default blazepose-full)")
     p.add_argument("--no-mirror", action="store_true",
-                   help="run the model once a frame, not also on the mirrored crop (about 1.4 times "
+                   help="run the model once a frame, not also on the mirrored crop (1.4-1.6 times "
                         "faster with the full model, 0.5-0.9 px more error on the treadmill clips)")
     p.add_argument("--colorspace", metavar="NAME",
                    help="what the footage's pixels are (an OCIO name: sRGB, linear, ACEScg, ...); "
