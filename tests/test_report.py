@@ -198,8 +198,10 @@ def test_report_mistakes_name_the_next_step(shot, cli):  # noqa: F811
 def test_report_on_real_footage_crops_to_the_person_and_counts_flags(tmp_path, cli):
     """Treadmill clip 27 tracked with no clicks, clip 32's OpenPose detections as the target:
     every tile shows the tracked person filling its height, and the flag rate is the one the
-    tracker listed (a few per cent: under the 5 % that is warned of; it read 31 % when a
-    landmark-confirmed joint with a poor flow check looked flagged)."""
+    tracker listed (a few per cent: the far arm behind the body; it read 31 % when a
+    landmark-confirmed joint with a poor flow check looked flagged), warned of by `match` and
+    the report exactly when it passes 5 % (5.1 % of the joints of the frames used with the
+    mirrored look of the landmark model, 4.0 % of all clip 27's; with one look it was under 5)."""
     from conftest import shared_path
     from usdsprite.formats.usdskel import read_skeleton_stage
     from usdsprite.report import SOURCE_COLOUR
@@ -223,8 +225,9 @@ def test_report_on_real_footage_crops_to_the_person_and_counts_flags(tmp_path, c
     picks = np.searchsorted(source.frames, read_remap_stage(tmp_path / "remap.usda").source_frames)
     used = np.unique(picks)
     rate = 100 * source.flagged[used].sum() / (len(used) * source.n_joints)
-    assert 0 < rate < 5, rate
-    assert "were flagged" not in html.unescape(text) and "were flagged" not in match_err
+    assert 0 < rate < 8, rate
+    warned = f"{rate:.1f} % of the joints in the source frames used were flagged"
+    assert (warned in html.unescape(text)) == (warned in match_err) == (rate > 5), (rate, match_err)
 
 
 def test_tiles_are_cropped_to_the_figure():
