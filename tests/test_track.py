@@ -277,3 +277,30 @@ def test_init_from_a_skeleton_stage(synthetic, tmp_path, cli):
     got, _ = read_skeleton_stage(tmp_path / "src.usda")
     np.testing.assert_allclose(got.positions[2], truth[2] / 2, atol=1 / 256)
     assert np.median(np.linalg.norm(got.positions - truth[:6] / 2, axis=2)) < 1.0
+
+
+def test_footage_too_large_for_memory_is_refused_before_decoding(tmp_path, cli, monkeypatch):
+    """Every grey frame is held while tracking (the passes go back over them): footage that
+    would not fit is one line naming the figure and the footage, exit 3, no output, and a
+    stage already there is left as it was."""
+    from usdsprite.formats import footage as footage_io
+    from usdsprite.track import memory_needed
+    img = np.full((1080, 1920, 3), 90, np.uint8)
+    _write_sequence(tmp_path / "plates", [img] * 3)
+    pattern = tmp_path / "plates" / "plate.####.png"
+    init = _joints_json(tmp_path / "init.json", 1001, np.tile([[900.0, 500.0]], (15, 1)))
+    foot = footage_io.open_footage(str(pattern))
+    assert memory_needed(foot, False) == 3 * 1920 * 1080
+    assert memory_needed(foot, True) == 3 * 1920 * 1080 + 33 * 1920 * 1080 * 3 + (300 << 20)
+    out = tmp_path / "src.usda"
+    out.write_text("#usda 1.0\n")
+    decoded = []
+    monkeypatch.setattr(footage_io, "grey_frames", lambda *a, **k: decoded.append(1) or iter(()))
+    code, _, err = cli("track", pattern, "--init", init, "--model", "none", "-o", out, "--max-memory", "4M")
+    assert code == 3, err
+    assert "tracking 3 frames of 1920x1080 needs about 6 MiB, more than the 4 MiB --max-memory" in err
+    assert str(pattern) in err and len(err.strip().splitlines()) == 1
+    assert out.read_text() == "#usda 1.0\n" and not decoded
+    monkeypatch.setenv("USDSPRITE_MAX_MEMORY", "200M")  # with the model: its frames and itself
+    code, _, err = cli("track", pattern, "-o", out)
+    assert code == 3 and "needs about 502 MiB, more than the 200 MiB --max-memory" in err, err

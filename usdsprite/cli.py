@@ -380,7 +380,7 @@ def cmd_track(args) -> None:
     with _progress(args, "tracking") as progress:
         result = track_footage(args.footage, args.init, keys, occluded, settings,
                                args.first_frame, args.fps, args.init_frame, progress, args.init_box,
-                               args.colorspace)
+                               args.colorspace, args.max_memory)
     out_dir = Path(args.output).resolve().parent
     footage = dataclasses.replace(result.footage, path=os.path.relpath(Path(args.footage).resolve(), out_dir))
     if args.matte:
@@ -635,6 +635,8 @@ def build_parser() -> argparse.ArgumentParser:
                    choices=("none", "blazepose-lite", "blazepose-full", "blazepose-heavy"),
                    help="learned landmark model fused with the flow and the keys; none: Lucas-Kanade "
                         "and the keys alone (default blazepose-full)")
+    p.add_argument("--max-memory", metavar="SIZE", help="refuse footage whose frames would need "
+                   "more than this (8G, 512M; default: what the system has available)")
     p.add_argument("--no-mirror", action="store_true",
                    help="run the model once a frame, not also on the mirrored crop (1.4-1.6 times "
                         "faster with the full model, 0.5-0.9 px more error on the treadmill clips)")

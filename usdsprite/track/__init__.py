@@ -186,9 +186,20 @@ def _check_box(box, size):
                          f"{size[0]}x{size[1]} image")
 
 
+def memory_needed(foot: FootageFile, model: bool) -> int:
+    """Bytes tracking ``foot`` holds: every grey frame (the passes go back over them), and
+    with a model the colour frames decoded ahead (32) and the model's own (about 0.3 GiB)."""
+    w, h = foot.size
+    need = len(foot.frames) * w * h
+    if model:
+        need += 33 * w * h * 3 + (300 << 20)
+    return need
+
+
 def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSettings = TrackSettings(),
                   first_frame: int = 0, fps: float | None = None, init_frame: int | None = None,
-                  progress=None, init_box=None, color_space: str | None = None) -> TrackResult:
+                  progress=None, init_box=None, color_space: str | None = None,
+                  max_memory: str | None = None) -> TrackResult:
     """Track the 15 joints through footage.
 
     ``init`` and each of ``keys`` are (frame or None, path); a None frame takes the one
@@ -196,9 +207,17 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
     first frame (``init_box`` (x, y, w, h) chooses among several) and the landmark model
     gives the joints. ``occluded`` holds ``JOINT:FIRST-LAST`` strings. ``color_space``
     (an OCIO name) is recorded with the footage; by default what its first file declares
-    (a video: sRGB-encoded Rec.709).
+    (a video: sRGB-encoded Rec.709). Footage whose frames would not fit in ``max_memory``
+    (``8G``; by default what the system has available) is refused before any is decoded.
     """
+    from usdsprite.core import memory
+
     foot: FootageFile = open_footage(footage_path, first_frame, fps)
+    w, h = foot.size
+    memory.require(memory_needed(foot, settings.model != "none" or init is None),
+                   f"tracking {len(foot.frames)} frames of {w}x{h}",
+                   "track the footage in parts (an image sequence's frames, or the video cut)",
+                   max_memory, path=footage_path)
     index = {f: i for i, f in enumerate(foot.frames)}
     model = None
     if settings.model != "none" or init is None:
