@@ -58,12 +58,15 @@ def test_manifest_errors_name_the_shot_and_key(tmp_path, cli):
     path.write_text('[[shot]]\nname = "a"\nsource = { stage = "none.usda", colour = 1 }\n'
                     'target = { bvh = "x.bvh" }\noutput = "o"\nspeed = 2\n'
                     '[[shot]]\nname = "b"\nsource = { stage = "s.usda" }\ntarget = {}\noutput = "o"\n'
-                    'match = { freeze_penalty = -1 }\n')
+                    'match = { freeze_penalty = -1 }\n'
+                    '[[shot]]\nname = "c"\nsource = { stage = "s.usda", mirror = "no" }\n'
+                    'target = { bvh = "x.bvh" }\noutput = "o3"\n')
     code, _, err = cli("batch", path)
     assert code == errors.EXIT_CHECK
     for text in ("shot 'a': unknown key 'speed'", "shot 'a': source: unknown key 'colour'",
                  "shot 'a': source.stage: no such file", "shot 'b': target needs exactly one of",
-                 "shot 'b': match: bad match settings: freeze_penalty"):
+                 "shot 'b': match: bad match settings: freeze_penalty",
+                 "shot 'c': source.mirror: must be true or false, got 'no'"):
         assert text in err, err
     path.write_text("not = [toml")
     code, _, err = cli("batch", path)
@@ -337,3 +340,18 @@ def test_dasks_pages_only_when_asked():
     finally:
         client.close()
         cluster.close()
+
+
+def test_a_shots_tracking_settings_reach_the_tracker_and_its_stage(tmp_path):
+    """``source.model`` and ``source.mirror`` are the tracker's settings, saved with the stage
+    as `track` saves them."""
+    from pxr import Sdf
+
+    from usdsprite.batch.manifest import load_manifest
+    from usdsprite.batch.tasks import source_task
+    path = _manifest(tmp_path)
+    path.write_text(path.read_text().replace('init = "init.json" }', 'init = "init.json", mirror = false }'))
+    shot = load_manifest(path)[0]
+    stage = source_task(shot)
+    saved = Sdf.Layer.FindOrOpen(stage).customLayerData["usdsprite"]["track"]
+    assert saved["mirror"] is False and saved["model"] == "blazepose-full"

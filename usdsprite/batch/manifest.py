@@ -23,7 +23,7 @@ from pathlib import Path
 from usdsprite.errors import CheckFailed, InputError, UsdSpriteError
 
 SOURCE_KEYS = {"stage", "footage", "init", "keys", "occluded", "first_frame", "fps", "matte", "model",
-               "colorspace"}
+               "mirror", "colorspace"}
 TARGET_KINDS = {"bvh", "keypoints", "usdskel", "stage"}
 TARGET_KEYS = TARGET_KINDS | {"fps", "view", "azimuth", "elevation", "projection", "image_size",
                               "joint_map", "format", "first_frame", "camera", "person", "video"}
@@ -116,6 +116,8 @@ def load_manifest(path) -> list[Shot]:
                 TrackSettings(model=src["model"])
             except UsdSpriteError as exc:
                 problems.append(f"{label}: source.model: {exc}")
+        if "mirror" in src and not isinstance(src["mirror"], bool):
+            problems.append(f"{label}: source.mirror: must be true or false, got {str(src['mirror'])[:40]!r}")
         if not isinstance(tgt, dict):
             problems.append(f"{label}: 'target' must be a table")
             tgt = {}

@@ -114,7 +114,7 @@ def source_task(shot: Shot) -> str:
     out.parent.mkdir(parents=True, exist_ok=True)
     keys = [(int(f), str(Path(src["init"]).parent / p)) for f, p in src.get("keys", [])]
     from usdsprite.track import TrackSettings
-    settings = TrackSettings(model=src.get("model", TrackSettings().model))
+    settings = TrackSettings(model=src.get("model", TrackSettings().model), mirror=src.get("mirror", True))
     result = track_footage(src["footage"], src["init"], keys, src.get("occluded", ()), settings,
                            first_frame=src.get("first_frame", 0), fps=src.get("fps"),
                            color_space=src.get("colorspace"))
@@ -123,7 +123,8 @@ def source_task(shot: Shot) -> str:
         pattern = write_mattes(src["footage"], result.sequence, shot.output / "matte",
                                src.get("first_frame", 0), src.get("fps"))
         footage = dataclasses.replace(footage, matte_path=os.path.relpath(pattern, out.parent))
-    write_skeleton_stage(result.sequence, out, footage=footage, provenance={"command": f"batch {shot.name}"})
+    write_skeleton_stage(result.sequence, out, footage=footage,
+                         provenance={"command": f"batch {shot.name}", "track": settings.as_dict()})
     _stamp(out, key)
     return str(out)
 
