@@ -109,7 +109,7 @@ def main() -> int:
     settings = MatchSettings()
     cases = [c for c in standard_cases(MOCAP, ROOT / "samples" / "jointmaps") if not c.retimed]
     print(f"{'case':14} {'price':17} {'dir_err':>8} {'jumps':>6} {'stutters':>8}  goal")
-    floors = {}
+    floors = {}  # per case: the matcher's kind of price, the source's frames, the jump budget
     for case in cases:
         frames = case.source.frames.astype(np.int64)
         res = compare(case, settings)
@@ -120,18 +120,19 @@ def main() -> int:
               f"{m['stutters']:8d}  {goal}")
         for kind, seen, name in (("2-2cos", case.target, "target"), ("angle", case.target, "target"),
                                  ("angle", case.truth, "clean")):
-            path = best_path(prices(case.source, seen, kind), frames, settings.max_skip, budget,
-                             settings.max_freeze, settings.stutter_window)
+            price = prices(case.source, seen, kind)
+            if kind == "2-2cos":
+                floors[case.name] = price, frames, budget
+            path = best_path(price, frames, settings.max_skip, budget, settings.max_freeze,
+                             settings.stutter_window)
             sc = score(case, path)
             print(f"{case.name:14} {kind + ', ' + name:17} {sc['limb_dir_error']:8.3f} "
                   f"{sc['jumps']:6d} {sc['stutters']:8d}")
-        floors[case.name] = budget
     print("\nfloor by jumps allowed (2-2cos, target):")
     for case in cases:
-        price = prices(case.source, case.target, "2-2cos")
-        frames = case.source.frames.astype(np.int64)
+        price, frames, most = floors[case.name]
         row = []
-        for budget in range(2, floors[case.name] + 1, 2):
+        for budget in range(2, most + 1, 2):
             path = best_path(price, frames, settings.max_skip, budget, settings.max_freeze,
                              settings.stutter_window)
             row.append(f"{budget}: {score(case, path)['limb_dir_error']:.3f}")

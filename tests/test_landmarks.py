@@ -212,7 +212,7 @@ def test_treadmill_with_one_key_in_the_middle(lags, clip, tmp_path):
 @pytest.mark.shared
 @pytest.mark.slow
 @pytest.mark.parametrize("clip", sorted(TREADMILL))
-def test_the_mirror_halves_the_treadmill_error_it_adds(lags, clip, tmp_path):
+def test_the_mirrored_look_lowers_the_treadmill_error(lags, clip, tmp_path):
     """Averaging the model's answers on a crop and on its mirror is what brings the one-key
     case under 6 px (clip 95 was at 6.44 with one look); it must lower the error on every clip."""
     det, lag = _detections(clip), lags[0][clip]

@@ -2,17 +2,19 @@
 
 from __future__ import annotations
 
-import importlib.util
+import importlib
 import itertools
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-spec = importlib.util.spec_from_file_location(
-    "match_bound", Path(__file__).resolve().parent.parent / "benchmarks" / "match_bound.py")
-match_bound = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(match_bound)
+# imported by its name from the benchmarks folder, as the script itself sees it: numba's cache
+# records the module of a compiled function, and one loaded under no importable name
+# ("<dynamic>") would leave the benchmark a cache entry it cannot load
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+match_bound = importlib.import_module("match_bound")
 
 
 def legal(path, frames, max_skip, budget, max_freeze, window) -> bool:

@@ -363,6 +363,10 @@ def _luma_mapping(path: str, raw: np.ndarray):
     return float(scale), float(offset)
 
 
+#: Colour frames :class:`DecodedFrames` decodes ahead of the reader.
+AHEAD = 32
+
+
 class DecodedFrames:
     """The grey frames of footage as a sequence, decoded by a background thread.
 
@@ -372,7 +376,7 @@ class DecodedFrames:
     """
 
     def __init__(self, footage: FootageFile, colour: bool = False, keep_before: int = 0,
-                 ahead: int = 32):
+                 ahead: int = AHEAD):
         import threading
 
         self._n = len(footage.frames)

@@ -16,7 +16,7 @@ import numpy as np
 from usdsprite.core.footage import Footage
 from usdsprite.core.skeleton import FLAGGED_CONFIDENCE, HUMAN15, SkeletonSequence
 from usdsprite.errors import InputError
-from usdsprite.formats.footage import DecodedFrames, FootageFile, open_footage
+from usdsprite.formats.footage import AHEAD, DecodedFrames, FootageFile, open_footage
 from usdsprite.track.lk import TrackSettings, fill_occlusion, track
 
 __all__ = ["TrackSettings", "TrackResult", "track_footage", "read_joints", "parse_occlusion"]
@@ -188,11 +188,12 @@ def _check_box(box, size):
 
 def memory_needed(foot: FootageFile, model: bool) -> int:
     """Bytes tracking ``foot`` holds: every grey frame (the passes go back over them), and
-    with a model the colour frames decoded ahead (32) and the model's own (about 0.3 GiB)."""
+    with a model the colour frames decoded ahead and the one in use, and the model's own
+    (about 0.3 GiB)."""
     w, h = foot.size
     need = len(foot.frames) * w * h
     if model:
-        need += 33 * w * h * 3 + (300 << 20)
+        need += (AHEAD + 1) * w * h * 3 + (300 << 20)
     return need
 
 
@@ -213,14 +214,15 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
     from usdsprite.core import memory
 
     foot: FootageFile = open_footage(footage_path, first_frame, fps)
+    use_model = settings.model != "none" or init is None  # the detector starts with the model
     w, h = foot.size
-    memory.require(memory_needed(foot, settings.model != "none" or init is None),
+    memory.require(memory_needed(foot, use_model),
                    f"tracking {len(foot.frames)} frames of {w}x{h}",
                    "track the footage in parts (an image sequence's frames, or the video cut)",
                    max_memory, path=footage_path)
     index = {f: i for i, f in enumerate(foot.frames)}
     model = None
-    if settings.model != "none" or init is None:
+    if use_model:
         from usdsprite.track.landmarks import LandmarkModel
         name = settings.model if settings.model != "none" else "blazepose-full"
         model = LandmarkModel(name.split("-", 1)[1], threads=2, mirror=settings.mirror)
