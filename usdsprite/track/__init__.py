@@ -225,7 +225,8 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
     if use_model:
         from usdsprite.track.landmarks import LandmarkModel
         name = settings.model if settings.model != "none" else "blazepose-full"
-        model = LandmarkModel(name.split("-", 1)[1], threads=2, mirror=settings.mirror)
+        model = LandmarkModel(name.split("-", 1)[1], threads=2, mirror=settings.mirror,
+                              paired=settings.mirror_threshold == 0)
     if init_box is not None:
         _check_box(init_box, foot.size)
     key_pos: dict[int, np.ndarray] = {}
