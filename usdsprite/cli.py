@@ -398,7 +398,8 @@ def cmd_track(args) -> None:
     if result.stats:
         _say(args, f"landmarks ({settings.model}) used for {100 * result.stats['model_share']:.1f} % "
                    f"of joint-frames, {result.stats['side_swaps']} left/right swaps of the model's "
-                   "put back" if result.stats["model_share"] else
+                   f"put back, the mirrored look on {100 * result.stats['mirrored_share']:.0f} % of "
+                   "frames" if result.stats["model_share"] else
              f"the landmark model ({settings.model}) does not read this figure: tracked by the "
              "flow alone")
     lines = summarise_flags(result.flagged)

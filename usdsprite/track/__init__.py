@@ -27,7 +27,7 @@ class TrackResult:
     sequence: SkeletonSequence
     footage: Footage
     flagged: list[tuple[int, str]]  # (frame, joint) pairs that need a look
-    stats: dict = None  # with a model: model_share, side_swaps
+    stats: dict = None  # with a model: model_share, side_swaps, mirrored_share
 
 
 def read_joints(path, topology=HUMAN15) -> tuple[int | None, np.ndarray]:

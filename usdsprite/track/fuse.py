@@ -119,14 +119,15 @@ class JointBias:
         return lm.joints + mean @ np.array([[c, -s], [s, c]]).T * crop.side
 
 
-def _as_needed(model, settings: TrackSettings) -> bool:
-    """Whether the mirrored look is taken only where the first is in doubt."""
-    return model.mirror and settings.mirror_threshold > 0
+def _as_needed(model) -> bool:
+    """Whether the mirrored look is taken only where the first is in doubt
+    (``mirror_threshold``), not on every frame."""
+    return model.mirror and not model.paired
 
 
-def _learn_key(model, bias: JointBias, image, key, crop, settings: TrackSettings) -> None:
+def _learn_key(model, bias: JointBias, image, key, crop) -> None:
     """Teach ``bias`` at a key, for each kind of landmarks the frames will get."""
-    if _as_needed(model, settings):
+    if _as_needed(model):
         bias.learn(model.look(image, crop), key, crop)
         bias.learn(model.look_again(), key, crop)
     else:
@@ -185,7 +186,7 @@ def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: 
             used[k] = True
             if model is not None and bias is not None and not stored:
                 key_crop = crop_from_joints(x)
-                _learn_key(model, bias, image, x, key_crop, settings)
+                _learn_key(model, bias, image, x, key_crop)
                 crop = key_crop
         elif model is not None:
             def measure(lm):
@@ -199,7 +200,7 @@ def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: 
             if stored:
                 lm, crop = held[k]
                 z, s, conf, r, rho = measure(lm)
-            elif _as_needed(model, settings):
+            elif _as_needed(model):
                 lm = model.look(image, crop)
                 z, s, conf, r, rho = measure(lm)
                 if np.max(rho, where=conf >= SEEN, initial=0.0) > settings.mirror_threshold:
@@ -286,7 +287,7 @@ def track_fused(frames, colour, keys: dict[int, np.ndarray], start: int, model,
     bias = JointBias(n_j) if model is not None else None  # taught by every key, both ways
     if bias is not None and start_image is not None:  # clicked joints at the start
         key_crop = crop_from_joints(keys[start])
-        _learn_key(model, bias, start_image, keys[start], key_crop, settings)
+        _learn_key(model, bias, start_image, keys[start], key_crop)
     orders = (list(range(start, -1, -1)), list(range(start, n)))
     taught = bias.count if bias is not None else 0
     runs = [_filter(frames, colour, order, keys[start], start_var, keys, model, settings,

@@ -172,8 +172,8 @@ class LandmarkModel:
     def __init__(self, model: str = "full", threads: int = 1, mirror: bool = True, paired: bool = True):
         self.name = model
         self.mirror = mirror
-        self._paired = mirror and paired  # both looks in one batch of two
-        self._it = _interpreter(model_file(model), threads, 2 if self._paired else 1)
+        self.paired = mirror and paired  # both looks in one batch of two
+        self._it = _interpreter(model_file(model), threads, 2 if self.paired else 1)
         self._in = self._it.get_input_details()[0]["index"]
         outs = self._it.get_output_details()
         self._lm = next(o["index"] for o in outs if tuple(o["shape"][1:]) == (195,))
@@ -194,7 +194,7 @@ class LandmarkModel:
 
     def __call__(self, image: np.ndarray, crop: Crop) -> Landmarks:
         """The landmarks on ``crop``: with ``mirror`` the mean of both looks."""
-        if self._paired:
+        if self.paired:
             x = self._patch(image, crop)
             raw, flag = self._invoke(np.concatenate([x, x[:, :, ::-1]]))
             return self._read(raw, flag, crop)
