@@ -213,33 +213,14 @@ def test_treadmill_with_one_key_in_the_middle(lags, clip, tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("clip", sorted(TREADMILL))
 def test_the_mirrored_look_lowers_the_treadmill_error(lags, clip, tmp_path):
-    """Averaging the model's answers on a crop and on its mirror lowers the error on every
-    clip: on every frame by >= 0.3 px median (what brought clip 95's one-key case under 6 px),
-    and where the first look is in doubt (the default: half the frames) by >= 0.1, looking
-    again on some frames and not all."""
+    """Averaging the model's answers on a crop and on its mirror is what brings the one-key
+    case under 6 px (clip 95 was at 6.44 with one look); it must lower the error on every clip."""
     det, lag = _detections(clip), lags[0][clip]
     video = shared_path("video", "treadmill") / TREADMILL[clip]
-    runs = [track_footage(video, _init(tmp_path, det, 0, lag), settings=s)
-            for s in (TrackSettings(mirror=False), TrackSettings(mirror_threshold=0), TrackSettings())]
-    never, every, as_needed = (np.median(_errors(r.sequence, det, lag, skip={0})) for r in runs)
-    assert every <= never - 0.3 and as_needed <= never - 0.1, (never, every, as_needed)
-    assert [r.stats["mirrored_share"] for r in runs[:2]] == [0.0, 1.0]
-    assert 0.2 < runs[2].stats["mirrored_share"] < 0.8, runs[2].stats
-
-
-def test_joint_definitions_are_learnt_apart_for_one_look_and_two():
-    """What a key teaches about two-look landmarks does not move one-look landmarks (their
-    joints sit elsewhere), and the other way round."""
-    from usdsprite.track.fuse import JointBias
-    crop = lm.Crop(np.array([100.0, 100.0]), 200.0, 0.0)
-    joints = np.zeros((15, 2))
-    one, two = (lm.Landmarks(joints, np.ones(15), 1.0, crop, looks) for looks in (1, 2))
-    bias = JointBias(15)
-    bias.learn(two, joints + 4.0, crop)
-    assert np.allclose(bias.correct(two, crop), 2.0)  # one key: half its difference
-    assert np.array_equal(bias.correct(one, crop), joints) and bias.count == 1
-    bias.learn(one, joints - 4.0, crop)
-    assert np.allclose(bias.correct(one, crop), -2.0) and np.allclose(bias.correct(two, crop), 2.0)
+    e = [np.median(_errors(track_footage(video, _init(tmp_path, det, 0, lag),
+                                         settings=TrackSettings(mirror=m)).sequence, det, lag, skip={0}))
+         for m in (False, True)]
+    assert e[1] <= e[0] - 0.3, e
 
 
 @pytest.mark.shared
@@ -407,15 +388,6 @@ def test_no_mirror_runs_one_look_and_says_so(tmp_path, cli):
     one = track_footage(str(tmp_path / "f.####.png"), None, fps=24, settings=TrackSettings(mirror=False))
     assert np.allclose(runs["one"], one.sequence.positions, atol=1e-3)
     assert np.abs(runs["one"] - runs["two"]).max() > 0.5
-    out = tmp_path / "every.usda"  # --mirror-threshold 0: both looks on every frame
-    code, said, err = cli("track", tmp_path / "f.####.png", "--fps", "24", "-o", out, "--mirror-threshold", "0")
-    assert code == 0 and "the mirrored look on 100 % of frames" in said, (said, err)
-    assert Sdf.Layer.FindOrOpen(str(out)).customLayerData["usdsprite"]["track"]["mirror_threshold"] == 0
-    every = track_footage(str(tmp_path / "f.####.png"), None, fps=24, settings=TrackSettings(mirror_threshold=0))
-    assert np.allclose(read_skeleton_stage(out)[0].positions, every.sequence.positions, atol=1e-3)
-    code, _, err = cli("track", tmp_path / "f.####.png", "--fps", "24", "-o", out, "--mirror-threshold", "-1")
-    assert code != 0 and "mirror_threshold must be 0 or more" in err and len(err.strip().splitlines()) == 1
-    assert out.exists()  # the good file from before is kept
 
 
 def test_bad_model_and_box_are_one_line(tmp_path, cli):

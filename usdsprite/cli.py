@@ -364,8 +364,7 @@ def cmd_track(args) -> None:
 
     from usdsprite.track import TrackSettings, summarise_flags, track_footage
     settings = TrackSettings(window=args.window, levels=args.levels, fb_threshold=args.fb_threshold,
-                             model=args.model, mirror=not args.no_mirror,
-                             mirror_threshold=args.mirror_threshold)
+                             model=args.model, mirror=not args.no_mirror)
     keys, occluded = list(args.key or ()), list(args.occluded or ())
     if args.annotations:
         from usdsprite.annotate import load_annotations
@@ -398,8 +397,7 @@ def cmd_track(args) -> None:
     if result.stats:
         _say(args, f"landmarks ({settings.model}) used for {100 * result.stats['model_share']:.1f} % "
                    f"of joint-frames, {result.stats['side_swaps']} left/right swaps of the model's "
-                   f"put back, the mirrored look on {100 * result.stats['mirrored_share']:.0f} % of "
-                   "frames" if result.stats["model_share"] else
+                   "put back" if result.stats["model_share"] else
              f"the landmark model ({settings.model}) does not read this figure: tracked by the "
              "flow alone")
     lines = summarise_flags(result.flagged)
@@ -640,13 +638,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-memory", metavar="SIZE", help="refuse footage whose frames would need "
                    "more than this (8G, 512M; default: what the system has available)")
     p.add_argument("--no-mirror", action="store_true",
-                   help="run the model once a frame, never also on the mirrored crop (faster, "
-                        "more error: see the README's treadmill table)")
-    p.add_argument("--mirror-threshold", type=float, default=2.0,
-                   metavar="T", help="the mirrored look is taken on frames where a landmark the "
-                   "model sees lies farther than T from the flow's prediction (squared distance "
-                   "over twice their variances; default %(default)g); 0: on every frame (slower, "
-                   "less error)")
+                   help="run the model once a frame, not also on the mirrored crop (1.4-1.6 times "
+                        "faster with the full model, 0.5-0.9 px more error on the treadmill clips)")
     p.add_argument("--colorspace", metavar="NAME",
                    help="what the footage's pixels are (an OCIO name: sRGB, linear, ACEScg, ...); "
                         "default: what the files declare, sRGB for a video")

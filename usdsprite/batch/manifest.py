@@ -23,7 +23,7 @@ from pathlib import Path
 from usdsprite.errors import CheckFailed, InputError, UsdSpriteError
 
 SOURCE_KEYS = {"stage", "footage", "init", "keys", "occluded", "first_frame", "fps", "matte", "model",
-               "mirror", "mirror_threshold", "colorspace"}
+               "mirror", "colorspace"}
 TARGET_KINDS = {"bvh", "keypoints", "usdskel", "stage"}
 TARGET_KEYS = TARGET_KINDS | {"fps", "view", "azimuth", "elevation", "projection", "image_size",
                               "joint_map", "format", "first_frame", "camera", "person", "video"}
@@ -118,11 +118,6 @@ def load_manifest(path) -> list[Shot]:
                 problems.append(f"{label}: source.model: {exc}")
         if "mirror" in src and not isinstance(src["mirror"], bool):
             problems.append(f"{label}: source.mirror: must be true or false, got {str(src['mirror'])[:40]!r}")
-        if "mirror_threshold" in src:
-            t = src["mirror_threshold"]
-            if isinstance(t, bool) or not isinstance(t, (int, float)) or not t >= 0:
-                problems.append(f"{label}: source.mirror_threshold: must be a number, 0 or more, "
-                                f"got {str(t)[:40]!r}")
         if not isinstance(tgt, dict):
             problems.append(f"{label}: 'target' must be a table")
             tgt = {}

@@ -114,7 +114,7 @@ def source_task(shot: Shot) -> str:
     out.parent.mkdir(parents=True, exist_ok=True)
     keys = [(int(f), str(Path(src["init"]).parent / p)) for f, p in src.get("keys", [])]
     from usdsprite.track import TrackSettings
-    settings = TrackSettings(**{k: src[k] for k in ("model", "mirror", "mirror_threshold") if k in src})
+    settings = TrackSettings(**{k: src[k] for k in ("model", "mirror") if k in src})
     result = track_footage(src["footage"], src["init"], keys, src.get("occluded", ()), settings,
                            first_frame=src.get("first_frame", 0), fps=src.get("fps"),
                            color_space=src.get("colorspace"))

@@ -27,7 +27,7 @@ class TrackResult:
     sequence: SkeletonSequence
     footage: Footage
     flagged: list[tuple[int, str]]  # (frame, joint) pairs that need a look
-    stats: dict = None  # with a model: model_share, side_swaps, mirrored_share
+    stats: dict = None  # with a model: model_share, side_swaps
 
 
 def read_joints(path, topology=HUMAN15) -> tuple[int | None, np.ndarray]:
@@ -225,8 +225,7 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
     if use_model:
         from usdsprite.track.landmarks import LandmarkModel
         name = settings.model if settings.model != "none" else "blazepose-full"
-        model = LandmarkModel(name.split("-", 1)[1], threads=2, mirror=settings.mirror,
-                              paired=settings.mirror_threshold == 0)
+        model = LandmarkModel(name.split("-", 1)[1], threads=2, mirror=settings.mirror)
     if init_box is not None:
         _check_box(init_box, foot.size)
     key_pos: dict[int, np.ndarray] = {}

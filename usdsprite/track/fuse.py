@@ -82,19 +82,12 @@ class JointBias:
     OpenPose's or an artist's hips). At every key the difference per joint is taken in the
     crop's own frame (turned with the body, in crop sides), and landmarks are moved by the
     mean difference of the keys learnt, shrunk by ``n / (n + 1)`` for ``n`` keys (one key is
-    one noisy look at the model's error as well as its definitions). One look's landmarks
-    and the mean of two (with the mirrored look) are learnt apart: their joints sit apart
-    too (one-look frames corrected by what two looks taught: 0.3 px more median error on
-    treadmill clip 27).
+    one noisy look at the model's error as well as its definitions).
     """
 
     def __init__(self, n_joints: int):
-        self.n_joints = n_joints
-        self.kinds: dict[int, list] = {}  # looks a frame -> [total, count]
-
-    @property
-    def count(self) -> int:
-        return max((c for _, c in self.kinds.values()), default=0)
+        self.total = np.zeros((n_joints, 2))
+        self.count = 0
 
     def learn(self, lm: Landmarks, key: np.ndarray, crop: Crop, limit: float = 0.06) -> None:
         """Learn from one key; a joint farther off than ``limit`` crop sides is the model's
@@ -106,32 +99,15 @@ class JointBias:
         c, s = np.cos(-crop.rotation), np.sin(-crop.rotation)
         d = (d @ np.array([[c, -s], [s, c]]).T) / crop.side
         d[np.hypot(d[:, 0], d[:, 1]) > limit] = 0.0
-        kind = self.kinds.setdefault(lm.looks, [np.zeros((self.n_joints, 2)), 0])
-        kind[0] += d
-        kind[1] += 1
+        self.total += d
+        self.count += 1
 
-    def correct(self, lm: Landmarks, crop: Crop) -> np.ndarray:
-        if lm.looks not in self.kinds:
-            return lm.joints
-        total, count = self.kinds[lm.looks]
+    def correct(self, joints: np.ndarray, crop: Crop) -> np.ndarray:
+        if not self.count:
+            return joints
         c, s = np.cos(crop.rotation), np.sin(crop.rotation)
-        mean = total / (count + 1)  # shrunk towards none: one key is one noisy look
-        return lm.joints + mean @ np.array([[c, -s], [s, c]]).T * crop.side
-
-
-def _as_needed(model) -> bool:
-    """Whether the mirrored look is taken only where the first is in doubt
-    (``mirror_threshold``), not on every frame."""
-    return model.mirror and not model.paired
-
-
-def _learn_key(model, bias: JointBias, image, key, crop) -> None:
-    """Teach ``bias`` at a key, for each kind of landmarks the frames will get."""
-    if _as_needed(model):
-        bias.learn(model.look(image, crop), key, crop)
-        bias.learn(model.look_again(), key, crop)
-    else:
-        bias.learn(model(image, crop), key, crop)
+        mean = self.total / (self.count + 1)  # shrunk towards none: one key is one noisy look
+        return joints + mean @ np.array([[c, -s], [s, c]]).T * crop.side
 
 
 def _next_crop(lm: Landmarks, x: np.ndarray) -> Crop:
@@ -186,33 +162,21 @@ def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: 
             used[k] = True
             if model is not None and bias is not None and not stored:
                 key_crop = crop_from_joints(x)
-                _learn_key(model, bias, image, x, key_crop)
+                bias.learn(model(image, key_crop), x, key_crop)
                 crop = key_crop
         elif model is not None:
-            def measure(lm):
-                joints = bias.correct(lm, crop) if bias is not None else lm.joints
-                z, s = fix_sides(joints, pred)
-                conf = lm.confidence
-                r = (settings.model_noise / np.maximum(conf, 0.05)) ** 2
-                e2 = ((z - pred) ** 2).sum(axis=1)
-                return z, s, conf, r, e2 / (2 * (ppred + r))
-
             if stored:
                 lm, crop = held[k]
-                z, s, conf, r, rho = measure(lm)
-            elif _as_needed(model):
-                lm = model.look(image, crop)
-                z, s, conf, r, rho = measure(lm)
-                if np.max(rho, where=conf >= SEEN, initial=0.0) > settings.mirror_threshold:
-                    lm = model.look_again()  # in doubt: the mirrored look too
-                    z, s, conf, r, rho = measure(lm)
-                held[k] = lm, crop
             else:
                 lm = model(image, crop)
                 held[k] = lm, crop
-                z, s, conf, r, rho = measure(lm)
+            joints = bias.correct(lm.joints, crop) if bias is not None else lm.joints
+            z, s = fix_sides(joints, pred)
+            conf = lm.confidence
+            r = (settings.model_noise / np.maximum(conf, 0.05)) ** 2
+            e2 = ((z - pred) ** 2).sum(axis=1)
             ok = np.isfinite(z).all(axis=1)
-            ok &= rho <= settings.gate ** 2
+            ok &= e2 <= settings.gate ** 2 * 2 * (ppred + r)
             if probation:
                 # is there a person the model reads? (its own presence score: on a person it
                 # stays near 1, on a figure it does not read it wanders)
@@ -287,7 +251,7 @@ def track_fused(frames, colour, keys: dict[int, np.ndarray], start: int, model,
     bias = JointBias(n_j) if model is not None else None  # taught by every key, both ways
     if bias is not None and start_image is not None:  # clicked joints at the start
         key_crop = crop_from_joints(keys[start])
-        _learn_key(model, bias, start_image, keys[start], key_crop)
+        bias.learn(model(start_image, key_crop), keys[start], key_crop)
     orders = (list(range(start, -1, -1)), list(range(start, n)))
     taught = bias.count if bias is not None else 0
     runs = [_filter(frames, colour, order, keys[start], start_var, keys, model, settings,
@@ -305,7 +269,5 @@ def track_fused(frames, colour, keys: dict[int, np.ndarray], start: int, model,
         used_all[idx] |= used
         swaps += s
     flagged[start] = False
-    looks = [lm.looks for _, again in runs for lm, _ in again["landmarks"].values()]
-    stats = {"model_share": float(used_all.mean()) if model is not None else 0.0, "side_swaps": swaps,
-             "mirrored_share": float(np.mean(np.array(looks) == 2)) if looks else 0.0}
+    stats = {"model_share": float(used_all.mean()) if model is not None else 0.0, "side_swaps": swaps}
     return Tracks(pos, fb, flagged), stats

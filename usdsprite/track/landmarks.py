@@ -153,71 +153,40 @@ class Landmarks:
     confidence: np.ndarray
     presence: float
     crop: Crop
-    looks: int = 1
 
 
 class LandmarkModel:
     """BlazePose's landmark model on rotated crops of BGR uint8 frames.
 
-    With ``mirror`` the model also sees the crop mirrored left to right and the two answers
-    are averaged (the mirrored one's landmarks put back: x mirrored, left and right
-    exchanged). The model's errors on a crop and on its mirror image are partly
+    With ``mirror`` the model also sees the crop mirrored left to right, in one batch of two,
+    and the two answers are averaged (the mirrored one's landmarks put back: x mirrored, left
+    and right exchanged). The model's errors on a crop and on its mirror image are partly
     independent, so the mean is nearer: on the treadmill clips 0.5-0.9 px less median error
-    against OpenPose. ``paired``: every call looks twice, in one batch of two (1.7-1.9 times
-    one look's time: 22 ms against 13, full model, two threads); otherwise :meth:`look` looks
-    once and :meth:`look_again` adds the mirrored look when the caller asks for it (each
-    look a batch of one). Each result says how many ``looks`` it averages.
+    against OpenPose, for 1.7 times the model's time (a batch of two runs in 22 ms where one
+    crop takes 13, full model, two threads).
     """
 
-    def __init__(self, model: str = "full", threads: int = 1, mirror: bool = True, paired: bool = True):
+    def __init__(self, model: str = "full", threads: int = 1, mirror: bool = True):
         self.name = model
         self.mirror = mirror
-        self.paired = mirror and paired  # both looks in one batch of two
-        self._it = _interpreter(model_file(model), threads, 2 if self.paired else 1)
+        self._it = _interpreter(model_file(model), threads, 2 if mirror else 1)
         self._in = self._it.get_input_details()[0]["index"]
         outs = self._it.get_output_details()
         self._lm = next(o["index"] for o in outs if tuple(o["shape"][1:]) == (195,))
         self._flag = next(o["index"] for o in outs if tuple(o["shape"][1:]) == (1,))
-        self._last = None
 
-    def _invoke(self, x):
-        self._it.set_tensor(self._in, x)
-        self._it.invoke()
-        return (self._it.get_tensor(self._lm).reshape(-1, 39, 5).astype(np.float64),
-                self._it.get_tensor(self._flag).reshape(-1).astype(np.float64))
-
-    def _patch(self, image, crop):
+    def __call__(self, image: np.ndarray, crop: Crop) -> Landmarks:
         m = crop.matrix(CROP)
         patch = cv2.warpAffine(image, m, (CROP, CROP), flags=cv2.INTER_LINEAR,
                                borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))
-        return cv2.cvtColor(patch, cv2.COLOR_BGR2RGB).astype(np.float32)[None] * np.float32(1 / 255)
-
-    def __call__(self, image: np.ndarray, crop: Crop) -> Landmarks:
-        """The landmarks on ``crop``: with ``mirror`` the mean of both looks."""
-        if self.paired:
-            x = self._patch(image, crop)
-            raw, flag = self._invoke(np.concatenate([x, x[:, :, ::-1]]))
-            return self._read(raw, flag, crop)
-        lm = self.look(image, crop)
-        return self.look_again() if self.mirror else lm
-
-    def look(self, image: np.ndarray, crop: Crop) -> Landmarks:
-        """One look at ``crop`` (its crop kept for :meth:`look_again`)."""
-        x = self._patch(image, crop)
-        raw, flag = self._invoke(x)
-        self._last = x, raw, flag, crop
-        return self._read(raw, flag, crop)
-
-    def look_again(self) -> Landmarks:
-        """The last :meth:`look`'s crop seen mirrored too: the mean of both looks."""
-        x, raw0, flag0, crop = self._last
-        raw1, flag1 = self._invoke(x[:, :, ::-1])
-        return self._read(np.concatenate([raw0, raw1]), np.concatenate([flag0, flag1]), crop)
-
-    def _read(self, raw, flag, crop) -> Landmarks:
-        looks = len(raw)
-        flag = float(flag.mean())
-        if looks == 2:  # the mirrored crop's answer, put back, averaged with the crop's
+        x = cv2.cvtColor(patch, cv2.COLOR_BGR2RGB).astype(np.float32)[None] * np.float32(1 / 255)
+        if self.mirror:
+            x = np.concatenate([x, x[:, :, ::-1]])
+        self._it.set_tensor(self._in, x)
+        self._it.invoke()
+        raw = self._it.get_tensor(self._lm).reshape(-1, 39, 5).astype(np.float64)
+        flag = float(self._it.get_tensor(self._flag).mean())
+        if self.mirror:  # the mirrored crop's answer, put back, averaged with the crop's
             back = raw[1, MIRRORED]
             back[:, 0] = CROP - back[:, 0]
             raw = (raw[0] + back) / 2
@@ -229,7 +198,7 @@ class LandmarkModel:
         joints = np.stack([pts[list(i)].mean(axis=0) for i in JOINT_LANDMARKS])
         conf = np.array([vis[list(i)].min() for i in JOINT_LANDMARKS])
         nxt = crop_from_points(pts[HIP_CENTRE], pts[SCALE_POINT])
-        return Landmarks(joints, conf * presence, presence, nxt, looks)
+        return Landmarks(joints, conf * presence, presence, nxt)
 
 
 # --- the person detector -----------------------------------------------------------------------

@@ -45,14 +45,8 @@ class TrackSettings:
         default="blazepose-full", metadata={"doc": "landmark model fused with the flow: none, or "
                                          "blazepose-lite, -full or -heavy"})
     mirror: bool = dataclasses.field(
-        default=True, metadata={"doc": "with a model: it also sees a crop mirrored where its first "
-                                       "answer is in doubt (mirror_threshold), and the two answers "
-                                       "are averaged (less error)"})
-    mirror_threshold: float = dataclasses.field(
-        default=2.0, metadata={"doc": "with mirror: a frame gets the mirrored look when a landmark "
-                                      "the model sees lies farther from the flow's prediction than "
-                                      "this (squared distance over twice their variances: gate's "
-                                      "scale squared); 0: every frame, the two looks in one batch"})
+        default=True, metadata={"doc": "with a model: it also sees each crop mirrored, and the two "
+                                       "answers are averaged (less error, 1.7 times the model's time)"})
     lk_noise: float = dataclasses.field(
         default=3.0, metadata={"doc": "with a model: how far, pixels, the flow may drift in one "
                                       "frame (its standard deviation)"})
@@ -84,8 +78,6 @@ class TrackSettings:
             raise InputError(f"levels must lie in 0..6, got {self.levels}")
         if not self.fb_threshold > 0:
             raise InputError("fb_threshold must be positive")
-        if not self.mirror_threshold >= 0:
-            raise InputError(f"mirror_threshold must be 0 or more, got {self.mirror_threshold}")
         if not self.max_residual > 0:
             raise InputError("max_residual must be positive")
         if not 0 < self.occluded_confidence <= 1:
