@@ -104,17 +104,19 @@ def main() -> None:
         video = long_clip(tmp)
         n = frame_count(video)
         init = init_file(video, tmp)
+
+        def track(out: str, *flags: str) -> list[str]:
+            return [str(CLI), "-q", "track", str(video), "-o", str(tmp / out), *flags]
+
         runs = {
             "decode": [sys.executable, "-c", DECODE, str(video)],
-            "track (flow)": [str(CLI), "-q", "track", str(video), "--init", str(init),
-                             "-o", str(tmp / "flow.usda"), "--model", "none"],
-            "track (model)": [str(CLI), "-q", "track", str(video), "-o", str(tmp / "model.usda")],
+            "track (flow)": track("flow.usda", "--init", str(init), "--model", "none"),
+            "track (model)": track("model.usda"),
         }
         if args.all_models:
             for name in ("lite", "heavy"):
-                runs[f"track ({name})"] = [str(CLI), "-q", "track", str(video), "-o", str(tmp / f"{name}.usda"),
-                                           "--model", f"blazepose-{name}"]
-            runs["track (no mirror)"] = [*runs["track (model)"][:-1], str(tmp / "one.usda"), "--no-mirror"]
+                runs[f"track ({name})"] = track(f"{name}.usda", "--model", f"blazepose-{name}")
+            runs["track (no mirror)"] = track("one.usda", "--no-mirror")
         for cmd in runs.values():  # warm: numba caches, file cache
             timed(cmd)
         rates = {name: [] for name in runs}
