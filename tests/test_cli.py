@@ -405,3 +405,29 @@ def test_progress_on_a_terminal_and_not_elsewhere(tmp_path):
             (tmp_path / "out").rename(tmp_path / f"out_{label}")
         piped = subprocess.run(argv, capture_output=True, text=True)
         assert piped.returncode == 0 and label not in piped.stderr and label not in piped.stdout
+
+
+def test_commands_start_without_the_matchers_kernels():
+    """Building the parser (every command, `--help`) and reading match settings do not load
+    numba (0.15 s of every start-up); asking for ``match`` does."""
+    code = ("import sys; from usdsprite import cli; cli.build_parser(); "
+            "from usdsprite.match import MatchSettings; MatchSettings(); "
+            "assert 'numba' not in sys.modules, 'numba loaded'; "
+            "from usdsprite.match import match; assert 'numba' in sys.modules")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+
+
+def test_the_console_command_prints_everything_through_a_pipe(tmp_path, cli):
+    """The console command leaves the process at once after the command (``cli.run``): what
+    it printed still arrives whole through a pipe, with the exit code, and its outputs are
+    in place."""
+    exe = Path(sys.executable).parent / "usdsprite"
+    stage = tmp_path / "s.usda"
+    made = subprocess.run([exe, "import", "bvh", BVH, "-o", stage], capture_output=True, text=True)
+    assert made.returncode == 0 and stage.is_file() and "wrote" in made.stdout, made.stderr
+    proc = subprocess.run([exe, "inspect", stage], capture_output=True, text=True)
+    code, out, _ = cli("inspect", stage)
+    assert proc.returncode == code == 0 and proc.stdout == out and len(out.splitlines()) > 5
+    bad = subprocess.run([exe, "inspect", tmp_path / "none.usda"], capture_output=True, text=True)
+    assert bad.returncode == errors.EXIT_INPUT and len(bad.stderr.strip().splitlines()) == 1

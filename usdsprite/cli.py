@@ -290,23 +290,44 @@ def _check_outputs(*paths) -> None:
         check_writable_dir(path.parent if str(path.parent) else Path("."), path)
 
 
+def _hold_layer(open_layer, path, into: list) -> None:
+    """``path``'s layer parsed and held in ``into``; a failure is left to the read that
+    follows, which says it in one line."""
+    try:
+        into.append(open_layer(path))
+    except Exception:  # noqa: BLE001 - reading the stage raises it again, properly
+        pass
+
+
+def _warm_matcher() -> None:
+    from usdsprite.match.matcher import warm_up
+    warm_up()
+
+
 def cmd_match(args) -> None:
     import threading
 
     from usdsprite.formats.remap import write_remap_json, write_remap_stage
     from usdsprite.formats.usdskel import open_layer, read_skeleton_stage
-    from usdsprite.match import match
-    from usdsprite.match.matcher import warm_up
     from usdsprite.match.review import review_remap
     settings = _settings_from(args)
     _check_outputs(args.output, args.json)  # before a long match, not after
-    # numba's cached kernels load while the stages are read (0.4 s off a 2 s read)
-    warm = threading.Thread(target=warm_up, daemon=True)
+    # numba and the matcher's cached kernels load (0.15 s and 0.4 s) while USD parses the
+    # stages, which lets go of the interpreter; imported here, after USD's modules, so that
+    # no two threads load libraries at once
+    warm = threading.Thread(target=_warm_matcher, daemon=True)
     warm.start()
-    source_layer = open_layer(args.source)  # held: the remap references it, so it is parsed once
+    # both parsed at once (held: the remap references the source, so it is parsed once)
+    target_layer = []
+    parse = threading.Thread(target=_hold_layer, args=(open_layer, args.target, target_layer),
+                             daemon=True)
+    parse.start()
+    source_layer = open_layer(args.source)
+    parse.join()
     source, source_footage = read_skeleton_stage(args.source)
     target, target_footage = read_skeleton_stage(args.target)
     warm.join()
+    from usdsprite.match import match
     if source_footage is None and target_footage is not None:
         print("usdsprite: warning: the source records no footage and the target does: are "
               "--source and --target swapped? (render assembles the source's footage) "
@@ -748,6 +769,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_demo)
     _finish_parsers(parser)
     return parser
+
+
+#: Commands whose process exits the ordinary way: ``batch`` starts Dask, whose clean-up
+#: (its workers, their scratch folders) runs when the interpreter exits.
+TIDY_EXIT = ("batch",)
+
+
+def run() -> None:
+    """The ``usdsprite`` console command: :func:`main`, then out of the process at once.
+
+    Every output is closed and renamed into place before a command returns; what is left is
+    the interpreter taking apart what the command held (a 30 MB source layer, the match's
+    arrays): 0.2 s after a 54,000 x 9,000 match had written both remaps. So the process ends
+    there (``os._exit``, after flushing what was printed), except for :data:`TIDY_EXIT`."""
+    import os
+    argv = sys.argv[1:]
+    code = main(argv)
+    if any(a in TIDY_EXIT for a in argv):
+        sys.exit(code)
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (BrokenPipeError, ValueError, OSError):  # the reader left, or it is closed
+            pass
+    os._exit(code)
 
 
 def main(argv: list[str] | None = None) -> int:

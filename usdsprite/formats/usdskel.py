@@ -21,7 +21,6 @@ turns that back into NaN.
 
 from __future__ import annotations
 
-import math
 import os
 import re
 import sys
@@ -397,8 +396,9 @@ def read_footage(prim: Usd.Prim) -> Footage | None:
 
 def _stacked(arrays, dtype) -> np.ndarray:
     """Vt arrays of one element type as one flat numpy array, through their buffers (a
-    tenth of the time of converting each array: 0.05 s against 0.3 s for 100,000 frames)."""
-    return np.frombuffer(b"".join(memoryview(a).tobytes() for a in arrays), dtype=dtype)
+    tenth of the time of converting each array: 0.05 s against 0.3 s for 100,000 frames;
+    joined as they are, with no copy of each first: 0.01 s against 0.024 for 54,000)."""
+    return np.frombuffer(b"".join(arrays), dtype=dtype)
 
 
 def _samples(attr: Usd.Attribute, times: list) -> list:
@@ -456,10 +456,11 @@ def _joint_positions(anim: UsdSkel.Animation, query: UsdSkel.SkeletonQuery, topo
             and _unit(anim.GetRotationsAttr(), Gf.Quatf(1.0)) and _unit(anim.GetScalesAttr(), Gf.Vec3h(1.0))):
         return skel_space_positions(query, times, topo.n_joints, path, where)
     values = _samples(translations, times)
-    for t, v in zip(times, values):
-        if v is None or len(v) != width:
-            raise InputError(f"{0 if v is None else len(v)} joint translations at frame {int(t)}, "
-                             f"the animation has {width} joints", path=path, where=where)
+    sizes = np.array([0 if v is None else len(v) for v in values])
+    if (sizes != width).any():
+        i = int(np.argmax(sizes != width))
+        raise InputError(f"{sizes[i]} joint translations at frame {int(times[i])}, "
+                         f"the animation has {width} joints", path=path, where=where)
     local = _stacked(values, np.float32).reshape(len(times), width, 3)
     if order is not None:
         local = local[:, order]
@@ -500,9 +501,10 @@ def read_skeleton_stage(path) -> tuple[SkeletonSequence, Footage | None]:
     times = list(anim.GetTranslationsAttr().GetTimeSamples())
     if not times:
         raise InputError("SkelAnimation has no time samples", path=path, where=awhere)
-    for t in times:
-        if t != math.floor(t):
-            raise InputError(f"time code {t} is not a whole frame number", path=path, where=awhere)
+    fractional = np.flatnonzero(np.mod(times, 1.0) != 0)
+    if len(fractional):
+        raise InputError(f"time code {times[fractional[0]]} is not a whole frame number",
+                         path=path, where=awhere)
     n_j = topo.n_joints
     anim_joints = list(anim.GetJointsAttr().Get() or ())
     order = None
@@ -524,10 +526,11 @@ def read_skeleton_stage(path) -> tuple[SkeletonSequence, Footage | None]:
             continue
         # per joint of the topology, or of the animation's own joint order
         width = len(values[have[0]])
-        for i in have:
-            if len(values[i]) != width or width not in (n_j, len(anim_joints)):
-                raise InputError(f"{name} has {len(values[i])} entries at frame {int(times[i])}, "
-                                 f"topology has {n_j} joints", path=path, where=awhere)
+        sizes = np.array([len(values[i]) for i in have])
+        if (sizes != width).any() or width not in (n_j, len(anim_joints)):
+            i = int(np.argmax(sizes != width))
+            raise InputError(f"{name} has {sizes[i]} entries at frame {int(times[have[i]])}, "
+                             f"topology has {n_j} joints", path=path, where=awhere)
         arr = _stacked([values[i] for i in have], out.dtype).reshape(len(have), width)
         out[have] = arr[:, order] if order is not None and width == len(anim_joints) else arr
     if not np.all(np.isfinite(pos)):
