@@ -11,8 +11,12 @@ them (every frame shown once, in another order). Then, in one run:
 
 Medians of ``--repeat`` runs; prints frames/s, the ratios and the load average, after
 waiting for a quiet machine (see ``quiet.py``: a run that starts loaded is marked LOADED).
+Every step's frames are kept by default, so each step writes into memory the machine has
+not used yet; ``--recycle`` removes them once timed, so that later steps write into memory
+used before (on a virtual machine the first touch of fresh memory is slow, and both the
+figures and their ratios differ between the two: the README shows both).
 
-    .venv/bin/python benchmarks/render_speed.py [--repeat 5] [--frames 48]
+    .venv/bin/python benchmarks/render_speed.py [--repeat 5] [--frames 48] [--recycle]
 """
 
 from __future__ import annotations
@@ -65,17 +69,27 @@ def make_shot(folder: Path, n: int) -> Path:
     return folder / "remap.usda"
 
 
-def timed(fn) -> float:
+def timed(fn, out: Path, recycle: bool) -> float:
+    """Seconds ``fn`` takes to write its frames into the new folder ``out``; with
+    ``recycle`` the folder is then removed (untimed)."""
     os.sync()  # the step before's files written out first: no step pays for another's writes
     t = time.perf_counter()
     fn()
-    return time.perf_counter() - t
+    took = time.perf_counter() - t
+    if recycle:  # their cached pages are freed for the next step's files and buffers
+        shutil.rmtree(out)
+    return took
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeat", type=int, default=5)
     p.add_argument("--frames", type=int, default=48)
+    p.add_argument("--recycle", action="store_true",
+                   help="remove each step's frames once timed: every step then writes into memory "
+                        "the machine has used before (by default each takes fresh memory, which a "
+                        "virtual machine backs at its first touch, a cost that falls on every "
+                        "program here, oiiotool's frame buffers most)")
     quiet.add_arguments(p)
     args = p.parse_args()
     from usdsprite.render import RenderSettings, render
@@ -92,21 +106,27 @@ def main() -> None:
         for r in range(args.repeat):
             out = d / f"copy{r}"
             out.mkdir()
-            copy.append(n / timed(lambda: [shutil.copyfile(f, out / f.name) for f in sorted(plates.glob("*.exr"))]))
-            retime.append(n / timed(lambda: render(remap, str(d / f"retime{r}" / "s.####.exr"))))
+            copy.append(n / timed(lambda: [shutil.copyfile(f, out / f.name)
+                                           for f in sorted(plates.glob("*.exr"))], out, args.recycle))
+            retime.append(n / timed(lambda: render(remap, str(d / f"retime{r}" / "s.####.exr")),
+                                    d / f"retime{r}", args.recycle))
             # oiiotool reads one "#" as four digits: give it printf padding
             cmd = [oiiotool, "--frames", f"1-{n}", str(plates / "plate.%04d.exr"), "--compression", "piz",
                    "-o", str(d / f"tool{r}" / "s.%04d.exr")]
             (d / f"tool{r}").mkdir()
             before = resource.getrusage(resource.RUSAGE_CHILDREN)
-            wall = timed(lambda: subprocess.run(cmd, check=True, capture_output=True))
+            wall = timed(lambda: subprocess.run(cmd, check=True, capture_output=True), d / f"tool{r}",
+                         args.recycle)
             after = resource.getrusage(resource.RUSAGE_CHILDREN)
             tool.append(n / wall)
             tool_cores.append((after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime) / wall)
             convert.append(n / timed(lambda: render(remap, str(d / f"conv{r}" / "s.####.exr"),
-                                                    RenderSettings(compression="piz"))))
+                                                    RenderSettings(compression="piz")), d / f"conv{r}",
+                                     args.recycle))
     med = statistics.median
-    print(f"{n} frames 1920x1080 RGBA half, zip sources, 2 cores; medians of {args.repeat}")
+    print(f"{n} frames 1920x1080 RGBA half, zip sources, 2 cores; medians of {args.repeat}; "
+          + ("each step's frames removed once timed (--recycle)" if args.recycle
+             else "every step's frames kept"))
     print(f"plain file copy        {med(copy):7.1f} frames/s")
     print(f"render, pure retime    {med(retime):7.1f} frames/s   ratio to copy {med(retime) / med(copy):.2f} (goal >= 0.5)")
     print(f"oiiotool --frames piz  {med(tool):7.1f} frames/s   using {med(tool_cores):.2f} cores on average")
