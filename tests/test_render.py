@@ -547,3 +547,114 @@ def test_a_truncated_source_is_one_line_and_nothing_on_stdout(shot):
         assert run.returncode == errors.EXIT_INPUT
         assert run.stdout == "" and len(run.stderr.strip().splitlines()) == 1, run.stdout + run.stderr
         assert victim.name in run.stderr
+
+
+COMPRESSIONS = ["none", "rle", "zips", "zip", "piz", "pxr24", "b44", "b44a", "dwaa", "dwab"]
+
+
+@pytest.mark.parametrize("compression", COMPRESSIONS)
+def test_a_pure_retime_writes_the_source_chunks_behind_the_header_openimageio_would(tmp_path, compression):
+    """The copy path puts a new header before the source's chunks, byte for byte: against
+    OpenImageIO's own ``copy_image`` of the same frame with the same attributes, the same
+    header (read by the OpenEXR package) and the same pixels (read by OpenImageIO), for
+    every compression; 1080 rows so that chunks of 1 to 256 scanlines end unevenly."""
+    from usdsprite.render import exr as exr_mod
+    rng = np.random.default_rng(3)
+    src = tmp_path / f"src.{compression}.exr"
+    spec = oiio.ImageSpec(96, 1080, 4, oiio.HALF)
+    spec.attribute("compression", compression)
+    spec.attribute("studio:shot", "sq010_sh020")
+    spec.attribute("studio:take", 3)
+    out = oiio.ImageOutput.create(str(src))
+    assert out.open(str(src), spec)
+    out.write_image(rng.uniform(0, 1, (1080, 96, 4)).astype(np.float32))
+    out.close()
+    attrs = {"usdsprite:sourceFrame": 12, "usdsprite:cost": 0.25, "usdsprite:renderKey": "k" * 32,
+             "oiio:ColorSpace": "lin_rec709_scene", "framesPerSecond": exr_mod.Rational(24000, 1001),
+             "chromaticities": exr_mod.Floats([0.64, 0.33, 0.3, 0.6, 0.15, 0.06, 0.3127, 0.329]),
+             "DateTime": "2026:12:16 10:00:00"}
+    raw, plain = tmp_path / "raw.exr", tmp_path / "plain.exr"
+    taken = []
+    real = exr_mod._copy_chunks
+    assert exr_mod.copy_frame(str(src), 12, raw, attrs, None)
+    try:
+        exr_mod._copy_chunks = lambda *a: taken.append(real(*a)) or None  # OpenImageIO's copy
+        assert exr_mod.copy_frame(str(src), 12, plain, attrs, None)
+    finally:
+        exr_mod._copy_chunks = real
+    assert taken == [compression]  # the chunk copy takes this file (and was told not to)
+    a, b = OpenEXR.File(str(raw)).header(), OpenEXR.File(str(plain)).header()
+    a.pop("capDate"), b.pop("capDate")
+    assert set(a) == set(b) and all(str(a[k]) == str(b[k]) for k in a), (a, b)
+    assert a["studio:shot"] == "sq010_sh020" and a["colorInteropID"] == "lin_rec709_scene"
+    pa, pb = oiio.ImageBuf(str(raw)), oiio.ImageBuf(str(plain))
+    assert np.array_equal(pa.get_pixels(oiio.HALF), pb.get_pixels(oiio.HALF))
+    assert pa.spec().get_string_attribute("compression").split(":")[0] == compression
+    with open(src, "rb") as f_src, open(raw, "rb") as f_raw:  # the chunks themselves untouched
+        tail = len(f_src.read()) // 2
+        f_src.seek(-tail, 2)
+        f_raw.seek(-tail, 2)
+        assert f_src.read() == f_raw.read()
+
+
+def test_the_chunk_copy_leaves_other_files_to_openimageio(tmp_path):
+    """Tiled, multi-part and cut-short files are not copied chunk by chunk: OpenImageIO's copy
+    takes the first two as before, and a frame cut short is not copied at all."""
+    from usdsprite.render import exr as exr_mod
+    tiled = tmp_path / "tiled.exr"
+    spec = oiio.ImageSpec(64, 48, 3, oiio.HALF)
+    spec.tile_width = spec.tile_height = 16
+    out = oiio.ImageOutput.create(str(tiled))
+    assert out.open(str(tiled), spec)
+    out.write_image(np.full((48, 64, 3), 0.5, np.float32))
+    out.close()
+    parts = tmp_path / "parts.exr"
+    specs = [oiio.ImageSpec(64, 48, 3, oiio.HALF), oiio.ImageSpec(64, 48, 1, oiio.HALF)]
+    specs[0].attribute("name", "beauty")
+    specs[1].attribute("name", "matte")
+    specs[1].channelnames = ("A",)
+    out = oiio.ImageOutput.create(str(parts))
+    assert out.open(str(parts), specs)
+    out.write_image(np.full((48, 64, 3), 0.25, np.float32))
+    assert out.open(str(parts), specs[1], "AppendSubimage")
+    out.write_image(np.ones((48, 64, 1), np.float32))
+    out.close()
+    for path in (tiled, parts):
+        assert exr_mod._copy_chunks(str(path), tmp_path / "x.exr", {}, None) is None
+        assert exr_mod.copy_frame(str(path), 1, tmp_path / f"copy.{path.name}", {"usdsprite:cost": 1.0}, None)
+        assert oiio.ImageBuf(str(tmp_path / f"copy.{path.name}")).spec().get_float_attribute("usdsprite:cost") == 1.0
+    whole = tmp_path / "whole.exr"
+    spec = oiio.ImageSpec(64, 480, 3, oiio.HALF)
+    spec.attribute("compression", "zip")
+    out = oiio.ImageOutput.create(str(whole))
+    assert out.open(str(whole), spec)
+    out.write_image(np.random.default_rng(0).uniform(0, 1, (480, 64, 3)).astype(np.float32))
+    out.close()
+    cut = tmp_path / "cut.exr"
+    cut.write_bytes(whole.read_bytes()[:-100])
+    assert exr_mod._copy_chunks(str(cut), tmp_path / "y.exr", {}, None) is None
+    assert exr_mod._copy_chunks(str(whole), tmp_path / "y.exr", {}, "piz") is False
+
+
+def test_library_lines_are_dropped_and_the_commands_own_arrive(tmp_path):
+    """Inside ``libraries_silenced``: what C code writes on descriptors 1 and 2 is dropped, and
+    what a thread prints inside ``quiet_thread``; the rest of Python's printing arrives where
+    it went before, and afterwards everything is as it was."""
+    import subprocess
+    import sys
+    code = (
+        "import os, sys, threading\n"
+        "from usdsprite.formats.files import libraries_silenced, quiet_thread\n"
+        "print('before')\n"
+        "with libraries_silenced():\n"
+        "    os.write(1, b'C stdout\\n'); os.write(2, b'C stderr\\n')\n"
+        "    print('python stdout'); print('python stderr', file=sys.stderr)\n"
+        "    def worker():\n"
+        "        with quiet_thread():\n"
+        "            print('package warning')\n"
+        "    t = threading.Thread(target=worker); t.start(); t.join()\n"
+        "print('after'); os.write(2, b'C after\\n')\n")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout == "before\npython stdout\nafter\n"
+    assert run.stderr == "python stderr\nC after\n"

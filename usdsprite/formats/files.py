@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
+import threading
 from pathlib import Path
 
 from usdsprite.errors import OutputError
@@ -128,6 +129,76 @@ def _differences(theirs: str, mine: dict) -> str:
     keys = sorted(k for k in set(other) | set(mine) if other.get(k) != mine.get(k))
     return "; ".join(f"{k}: {str(other.get(k))[:60]} there, {str(mine.get(k))[:60]} here"
                      for k in keys[:3]) or "the same record"
+
+
+_QUIET = threading.local()
+
+
+class _UnlessQuiet:
+    """A stream whose writes are dropped in a thread inside :func:`quiet_thread`."""
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def write(self, text):
+        return len(text) if getattr(_QUIET, "on", False) else self._stream.write(text)
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
+@contextlib.contextmanager
+def quiet_thread():
+    """Inside :func:`libraries_silenced`: what this thread prints through Python is dropped
+    too (the OpenEXR package prints its warning about a damaged file to ``sys.stdout``)."""
+    _QUIET.on = True
+    try:
+        yield
+    finally:
+        _QUIET.on = False
+
+
+@contextlib.contextmanager
+def libraries_silenced():
+    """For the length of the block, what C and C++ libraries print on file descriptors 1 and
+    2 is dropped (OpenEXR's own lines on a damaged file, which the caller reports in one line
+    of its own), and so is what a thread prints through Python inside :func:`quiet_thread`;
+    the rest of Python's printing still arrives: ``sys.stdout`` and ``sys.stderr``, when they
+    are those descriptors, are moved onto copies of them (a progress bar, the command's own
+    lines). For a pool of threads decoding files: one redirection for all of them, where one
+    per file (:class:`captured_output`) would have to take turns. Process-wide: not nested,
+    not beside another redirection."""
+    import sys
+    originals, moved, saved = {}, [], {}
+    for name, fd in (("stdout", 1), ("stderr", 2)):
+        stream = getattr(sys, name)
+        stream.flush()
+        saved[fd] = os.dup(fd)
+        try:
+            real = stream.fileno() == fd
+        except (AttributeError, OSError, ValueError):  # pytest's capture, a StringIO
+            real = False
+        inner = stream
+        if real:
+            inner = open(saved[fd], "w", buffering=1, encoding=stream.encoding,
+                         errors=stream.errors, closefd=False)
+            moved.append(inner)
+        originals[name] = stream
+        setattr(sys, name, _UnlessQuiet(inner))
+    sink = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(sink, 1)
+        os.dup2(sink, 2)
+        yield
+    finally:
+        for stream in moved:
+            stream.flush()
+        for name, stream in originals.items():
+            setattr(sys, name, stream)
+        for fd, copy in saved.items():
+            os.dup2(copy, fd)
+            os.close(copy)
+        os.close(sink)
 
 
 class captured_output:

@@ -320,17 +320,26 @@ def _run_in_order(todo, one, foot, space: str | None, threads: int | None = None
     import os
     from concurrent.futures import ThreadPoolExecutor
 
+    from usdsprite.formats.files import libraries_silenced, quiet_thread
+
+    def quietly(item):
+        with quiet_thread():
+            return one(item, src)
+
     workers = max(1, min(threads or os.cpu_count() or 1, len(todo)))
     src = _Sources(foot, space)  # stateless for sequences; a video's reader is used by one thread
     copied = 0
+    # OpenEXR's own lines on a damaged source are dropped (each failure is one line of ours),
+    # with one redirection for every worker: one per frame made the workers take turns
     if workers == 1 or foot.kind != "sequence":
-        for i, item in enumerate(todo):
-            copied += one(item, src)
-            if progress is not None:
-                progress(i + 1)
+        with libraries_silenced():
+            for i, item in enumerate(todo):
+                copied += quietly(item)
+                if progress is not None:
+                    progress(i + 1)
         return copied
-    with ThreadPoolExecutor(workers) as pool:
-        futures = [pool.submit(one, item, src) for item in todo]
+    with libraries_silenced(), ThreadPoolExecutor(workers) as pool:
+        futures = [pool.submit(quietly, item) for item in todo]
         try:
             for i, f in enumerate(futures):
                 copied += f.result()

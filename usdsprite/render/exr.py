@@ -10,9 +10,8 @@ unknown name silently becomes zip.
 
 from __future__ import annotations
 
-import contextlib
 import os
-import threading
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -39,12 +38,12 @@ def _error(obj=None) -> str:
 
 def read_pixels(path: str, frame: int, half: bool = False) -> tuple[np.ndarray, oiio.ImageSpec]:
     """``float32`` (or, with ``half``, ``float16``) ``(H, W, C)`` pixels of the data window,
-    and the spec. An EXR is read quietly: OpenEXR prints what it finds wrong in a damaged
-    file (three lines on stderr for a truncated one, one on stdout from the Python package)
-    before the error this raises, which says it in one line."""
+    and the spec. OpenEXR prints what it finds wrong in a damaged file (three lines on
+    stderr for a truncated one, one on stdout from the Python package) before the error this
+    raises, which says it in one line: the render reads and copies inside
+    :func:`~usdsprite.formats.files.libraries_silenced`, which drops those lines."""
     if path.lower().endswith(".exr"):
-        with _quiet():
-            return _read_openexr(path, half) or _read_oiio(path, frame, half)
+        return _read_openexr(path, half) or _read_oiio(path, frame, half)
     return _read_oiio(path, frame, half)
 
 
@@ -56,18 +55,6 @@ def _read_oiio(path: str, frame: int, half: bool):
     if pixels is None or buf.has_error:
         raise InputError(f"cannot read source frame {frame}: {_error(buf)}", path=path)
     return np.asarray(pixels), oiio.ImageSpec(buf.spec())
-
-
-_QUIET = threading.Lock()
-
-
-@contextlib.contextmanager
-def _quiet():
-    """stdout and stderr held back for a moment, one thread at a time (the capture is
-    process-wide); what was printed is dropped."""
-    from usdsprite.formats.files import captured_output
-    with _QUIET, captured_output(1), captured_output(2):
-        yield
 
 
 def _read_openexr(path: str, half: bool):
@@ -149,12 +136,162 @@ def _finish(tmp: Path, target: Path, compression: str) -> None:
     os.replace(tmp, _real(target))
 
 
+# --- the pixels as they are: a new header before the source's own chunks -------------------
+
+_MAGIC = b"\x76\x2f\x31\x01"
+#: Scanlines per chunk, and the name, of each compression (the header's byte).
+_CHUNKS = {0: (1, "none"), 1: (1, "rle"), 2: (1, "zips"), 3: (16, "zip"), 4: (32, "piz"),
+           5: (16, "pxr24"), 6: (32, "b44"), 7: (32, "b44a"), 8: (32, "dwaa"), 9: (256, "dwab")}
+
+
+def _header_attributes(data: bytes):
+    """``(name, type, value)`` byte strings of a single-part scanline EXR's header attributes
+    and where the header ends; None for any other kind (tiled, deep, multi-part, long
+    names) or a header that does not parse."""
+    if len(data) < 9 or data[:4] != _MAGIC or int.from_bytes(data[4:8], "little") != 2:
+        return None  # version 2 with no flags: a plain single-part scanline file
+    attrs, i = [], 8
+    try:
+        while data[i] != 0:
+            j = data.index(b"\0", i, i + 32)
+            k = data.index(b"\0", j + 1, j + 33)
+            size = int.from_bytes(data[k + 1:k + 5], "little", signed=True)
+            if size < 0 or k + 5 + size > len(data):
+                return None
+            attrs.append((data[i:j], data[j + 1:k], data[k + 5:k + 5 + size]))
+            i = k + 5 + size
+    except (IndexError, ValueError):
+        return None
+    return attrs, i + 1
+
+
+def _encoded(key: str, value):
+    """``(name, type, value)`` of one of the render's attributes as OpenImageIO writes it in an
+    EXR header (the colour space as ``colorInteropID``, the date as ``capDate``); None for
+    one it does not write this way."""
+    if key in ("oiio:ColorSpace", "DateTime"):
+        return (b"colorInteropID" if key == "oiio:ColorSpace" else b"capDate"), b"string", str(value).encode()
+    if isinstance(value, Rational):
+        return key.encode(), b"rational", struct.pack("<iI", *value)
+    if isinstance(value, Floats):
+        return (b"chromaticities", b"chromaticities", struct.pack("<8f", *value)) \
+            if key == "chromaticities" and len(value) == 8 else None
+    if isinstance(value, (bool, int, np.integer)) and -2 ** 31 <= int(value) < 2 ** 31:
+        return key.encode(), b"int", struct.pack("<i", int(value))
+    if isinstance(value, (float, np.floating)):
+        return key.encode(), b"float", struct.pack("<f", float(value))
+    if isinstance(value, str):
+        return key.encode(), b"string", value.encode()
+    return None
+
+
+#: The most of a source read to find its header and offset table; a larger header (rare)
+#: is left to OpenImageIO's copy.
+_HEAD_BYTES = 1 << 20
+
+
+def _copy_range(src: int, dst: int, offset: int, count: int) -> None:
+    """``count`` bytes of ``src`` from ``offset`` onto the end of ``dst``, inside the kernel
+    (no copy through this process's memory, whose fresh pages the kernel gives one thread
+    at a time), else through a buffer."""
+    while count > 0:
+        try:
+            done = os.copy_file_range(src, dst, count, offset)
+        except OSError:  # another file system, an old kernel: in blocks through memory
+            os.lseek(src, offset, os.SEEK_SET)
+            while count > 0:
+                block = os.read(src, min(count, 1 << 22))
+                if not block:
+                    raise OSError("the source ended early")
+                os.write(dst, block)
+                count -= len(block)
+            return
+        if done == 0:
+            raise OSError("the source ended early")
+        offset += done
+        count -= done
+
+
+def _copy_chunks(source: str, tmp: Path, attrs: dict, compression: str | None):
+    """Write ``tmp`` as the single-part scanline EXR ``source`` with ``attrs`` in its header and
+    its chunks as they are (byte for byte, their offsets moved by the header's new length).
+    Returns the compression's name; False when another ``compression`` is wanted; None when
+    the file is not of that plain kind, or its chunks are not each where its offset table
+    says and whole, or an attribute is not one written this way (OpenImageIO's copy then
+    does it, or says what is wrong). The chunks are copied by the kernel and nothing holds
+    the interpreter, where OpenImageIO's ``copy_image`` holds it (two workers copied no
+    faster than one, 0.49 of a plain file copy)."""
+    try:
+        src = os.open(source, os.O_RDONLY)
+    except OSError:
+        return None
+    try:
+        size = os.fstat(src).st_size
+        head = os.pread(src, min(size, _HEAD_BYTES), 0)
+        parsed = _header_attributes(head)
+        if parsed is None:
+            return None
+        items, end = parsed
+        have = {name: (kind, value) for name, kind, value in items}
+        comp, window = have.get(b"compression"), have.get(b"dataWindow")
+        if (comp is None or window is None or len(comp[1]) != 1 or comp[1][0] not in _CHUNKS
+                or window[0] != b"box2i" or len(window[1]) != 16
+                or have.get(b"lineOrder", (b"", b"\0"))[1] != b"\0"):
+            return None
+        lines, name = _CHUNKS[comp[1][0]]
+        if compression not in (None, name):
+            return False
+        _, y0, _, y1 = struct.unpack("<4i", window[1])
+        n = (y1 - y0) // lines + 1
+        table_end = end + 8 * n
+        if y1 < y0 or table_end > len(head):
+            return None
+        offsets = np.frombuffer(head, "<u8", n, end).astype(np.int64)
+        for k, off in enumerate(offsets.tolist()):
+            chunk = os.pread(src, 8, off) if table_end <= off <= size - 8 else b""
+            if len(chunk) != 8:
+                return None
+            y, length = struct.unpack("<ii", chunk)
+            if y != y0 + k * lines or length <= 0 or off + 8 + length > size:
+                return None
+        if "oiio:ColorSpace" in attrs:
+            have.pop(b"oiio:ColorSpace", None)
+        for key, value in attrs.items():
+            found = _encoded(key, value)
+            if found is None or len(found[0]) > 31:
+                return None
+            have[found[0]] = found[1:]
+        header = b"".join(key + b"\0" + kind + b"\0" + struct.pack("<i", len(value)) + value
+                          for key, (kind, value) in sorted(have.items())) + b"\0"
+        shift = len(header) - (end - 8)
+        with open(tmp, "wb") as out:
+            out.write(head[:8] + header + (offsets + shift).astype("<u8").tobytes())
+            out.flush()
+            _copy_range(src, out.fileno(), table_end, size - table_end)
+        return name
+    finally:
+        os.close(src)
+
+
 def copy_frame(source: str, frame: int, target: Path, attrs: dict, compression: str | None) -> bool:
-    """Copy a source EXR into ``target`` with new header attributes, pixels untouched.
+    """Copy a source EXR into ``target`` with new header attributes, pixels untouched: the
+    chunks as they are behind a new header (:func:`_copy_chunks`), else through
+    OpenImageIO's ``copy_image``.
 
     Returns False (and leaves nothing) when the fast path cannot be used: another
     ``compression`` is wanted, or OpenImageIO refuses the copy.
     """
+    tmp = _temporary(target)
+    try:
+        copied = _copy_chunks(source, tmp, attrs, compression)
+        if copied is False:
+            return False
+        if copied and is_whole(tmp):  # the last chunk decodes where the new table says
+            _finish(tmp, target, copied)
+            return True
+    finally:
+        if tmp.exists():
+            tmp.unlink()
     inp = oiio.ImageInput.open(source)
     if inp is None:
         raise InputError(f"cannot open source frame {frame}: {_error()}", path=source)
@@ -169,8 +306,7 @@ def copy_frame(source: str, frame: int, target: Path, attrs: dict, compression: 
         out = oiio.ImageOutput.create(str(tmp))
         if out is None or not out.open(str(tmp), spec):
             raise OutputError(f"cannot write: {_error(out)}", path=target)
-        with _quiet():  # a damaged source: OpenEXR's own lines held back (the decode says it)
-            ok = out.copy_image(inp)
+        ok = out.copy_image(inp)  # a damaged source fails here (its lines: see read_pixels)
         closed = out.close()
         if not (ok and closed):
             return False
