@@ -653,8 +653,22 @@ def test_library_lines_are_dropped_and_the_commands_own_arrive(tmp_path):
         "        with quiet_thread():\n"
         "            print('package warning')\n"
         "    t = threading.Thread(target=worker); t.start(); t.join()\n"
-        "print('after'); os.write(2, b'C after\\n')\n")
+        "print('after'); os.write(2, b'C after\\n')\n"
+        # two threads in overlapping scopes (two renders in one Dask worker): shared, and
+        # put back by the last to leave
+        "a_in, a_out, b_in = threading.Event(), threading.Event(), threading.Event()\n"
+        "def a():\n"
+        "    with libraries_silenced():\n"
+        "        a_in.set(); b_in.wait(); os.write(1, b'C from a\\n')\n"
+        "    a_out.set()\n"
+        "def b():\n"
+        "    a_in.wait()\n"
+        "    with libraries_silenced():\n"
+        "        b_in.set(); a_out.wait(); os.write(1, b'C from b\\n'); print('b python')\n"
+        "ts = [threading.Thread(target=a), threading.Thread(target=b)]\n"
+        "[t.start() for t in ts]; [t.join() for t in ts]\n"
+        "print('end', flush=True); os.write(1, b'C end\\n')\n")
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert run.returncode == 0, run.stderr
-    assert run.stdout == "before\npython stdout\nafter\n"
+    assert run.stdout == "before\npython stdout\nafter\nb python\nend\nC end\n"
     assert run.stderr == "python stderr\nC after\n"

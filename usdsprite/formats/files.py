@@ -158,6 +158,10 @@ def quiet_thread():
         _QUIET.on = False
 
 
+_SILENCED = threading.Lock()
+_silenced: dict = {"depth": 0, "undo": None}  # the scope shared by every thread inside it
+
+
 @contextlib.contextmanager
 def libraries_silenced():
     """For the length of the block, what C and C++ libraries print on file descriptors 1 and
@@ -166,8 +170,24 @@ def libraries_silenced():
     the rest of Python's printing still arrives: ``sys.stdout`` and ``sys.stderr``, when they
     are those descriptors, are moved onto copies of them (a progress bar, the command's own
     lines). For a pool of threads decoding files: one redirection for all of them, where one
-    per file (:class:`captured_output`) would have to take turns. Process-wide: not nested,
-    not beside another redirection."""
+    per file (:class:`captured_output`) would have to take turns. Threads that enter it
+    while it is on share it (two renders in one Dask worker); the last to leave puts things
+    back. Not beside a :class:`captured_output` of another thread."""
+    with _SILENCED:
+        if _silenced["depth"] == 0:
+            _silenced["undo"] = _silence()
+        _silenced["depth"] += 1
+    try:
+        yield
+    finally:
+        with _SILENCED:
+            _silenced["depth"] -= 1
+            if _silenced["depth"] == 0:
+                _silenced.pop("undo")()
+
+
+def _silence():
+    """Turn :func:`libraries_silenced` on; returns what turns it off."""
     import sys
     originals, moved, saved = {}, [], {}
     for name, fd in (("stdout", 1), ("stderr", 2)):
@@ -186,11 +206,10 @@ def libraries_silenced():
         originals[name] = stream
         setattr(sys, name, _UnlessQuiet(inner))
     sink = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(sink, 1)
-        os.dup2(sink, 2)
-        yield
-    finally:
+    os.dup2(sink, 1)
+    os.dup2(sink, 2)
+
+    def undo():
         for stream in moved:
             stream.flush()
         for name, stream in originals.items():
@@ -199,6 +218,7 @@ def libraries_silenced():
             os.dup2(copy, fd)
             os.close(copy)
         os.close(sink)
+    return undo
 
 
 class captured_output:
