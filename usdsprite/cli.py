@@ -290,9 +290,10 @@ def _check_outputs(*paths) -> None:
         check_writable_dir(path.parent if str(path.parent) else Path("."), path)
 
 
-def _hold_layer(open_layer, path, into: list) -> None:
+def _hold_layer(path, into: list) -> None:
     """``path``'s layer parsed and held in ``into``; a failure is left to the read that
     follows, which says it in one line."""
+    from usdsprite.formats.usdskel import open_layer
     try:
         into.append(open_layer(path))
     except Exception:  # noqa: BLE001 - reading the stage raises it again, properly
@@ -319,8 +320,7 @@ def cmd_match(args) -> None:
     warm.start()
     # both parsed at once (held: the remap references the source, so it is parsed once)
     target_layer = []
-    parse = threading.Thread(target=_hold_layer, args=(open_layer, args.target, target_layer),
-                             daemon=True)
+    parse = threading.Thread(target=_hold_layer, args=(args.target, target_layer), daemon=True)
     parse.start()
     source_layer = open_layer(args.source)
     parse.join()

@@ -322,13 +322,14 @@ def _run_in_order(todo, one, foot, space: str | None, threads: int | None = None
 
     from usdsprite.formats.files import libraries_silenced, quiet_thread
 
+    workers = max(1, min(threads or os.cpu_count() or 1, len(todo)))
+    src = _Sources(foot, space)  # stateless for sequences; a video's reader is used by one thread
+    copied = 0
+
     def quietly(item):
         with quiet_thread():
             return one(item, src)
 
-    workers = max(1, min(threads or os.cpu_count() or 1, len(todo)))
-    src = _Sources(foot, space)  # stateless for sequences; a video's reader is used by one thread
-    copied = 0
     # OpenEXR's own lines on a damaged source are dropped (each failure is one line of ours),
     # with one redirection for every worker: one per frame made the workers take turns
     if workers == 1 or foot.kind != "sequence":

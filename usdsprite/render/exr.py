@@ -165,12 +165,15 @@ def _header_attributes(data: bytes):
     return attrs, i + 1
 
 
+#: The render's attributes that OpenImageIO writes in an EXR header under another name.
+_EXR_NAMES = {"oiio:ColorSpace": "colorInteropID", "DateTime": "capDate"}
+
+
 def _encoded(key: str, value):
     """``(name, type, value)`` of one of the render's attributes as OpenImageIO writes it in an
-    EXR header (the colour space as ``colorInteropID``, the date as ``capDate``); None for
-    one it does not write this way."""
-    if key in ("oiio:ColorSpace", "DateTime"):
-        return (b"colorInteropID" if key == "oiio:ColorSpace" else b"capDate"), b"string", str(value).encode()
+    EXR header (:data:`_EXR_NAMES`); None for one it does not write this way."""
+    if key in _EXR_NAMES:
+        return _EXR_NAMES[key].encode(), b"string", str(value).encode()
     if isinstance(value, Rational):
         return key.encode(), b"rational", struct.pack("<iI", *value)
     if isinstance(value, Floats):
@@ -408,10 +411,8 @@ def _write_openexr(tmp: Path, pixels: np.ndarray, spec: oiio.ImageSpec, attrs: d
         "capDate": time.strftime("%Y:%m:%d %H:%M:%S"),
     })
     for key, value in attrs.items():
-        if key == "oiio:ColorSpace":
-            header["colorInteropID"] = str(value)
-        elif key == "DateTime":
-            header["capDate"] = str(value)
+        if key in _EXR_NAMES:
+            header[_EXR_NAMES[key]] = str(value)
         elif isinstance(value, Rational):
             header[key] = fractions.Fraction(*value)
         elif isinstance(value, Floats):
