@@ -384,9 +384,8 @@ def _plain_spec(spec: oiio.ImageSpec, attrs: dict) -> bool:
                if not a.name.startswith(_SPEC_OWN) and a.name not in attrs)
 
 
-def _write_openexr(tmp: Path, pixels: np.ndarray, spec: oiio.ImageSpec, attrs: dict,
-                   compression: str, half: bool, target: Path) -> None:
-    """One scanline part through the OpenEXR package, with the header OpenImageIO would write
+def _openexr_header(spec: oiio.ImageSpec, attrs: dict, compression: str) -> dict:
+    """The OpenEXR package's header dict for one scanline part, as OpenImageIO would write it
     (the windows, the source's plain metadata, ``attrs``, colorInteropID, capDate)."""
     import fractions
     import time
@@ -425,9 +424,89 @@ def _write_openexr(tmp: Path, pixels: np.ndarray, spec: oiio.ImageSpec, attrs: d
             header[key] = float(value)
         else:
             header[key] = str(value)
+    return header
+
+
+def _header_bytes(header: dict, channels: list[str]) -> bytes | None:
+    """The header OpenEXR writes for ``header`` (an :func:`_openexr_header` dict) and half
+    ``channels``, after the magic number and version: attributes sorted by name, the
+    channel list, the closing zero byte. None when a value is of a kind not written here
+    (the OpenEXR package then writes the file) or a name is too long for a plain file."""
+    import fractions
+
+    import OpenEXR
+    names = sorted(n.encode() for n in channels)
+    items = {b"channels": (b"chlist", b"".join(n + b"\0" + struct.pack("<iB3xii", 1, 0, 1, 1)
+                                               for n in names) + b"\0")}
+    for key, value in header.items():
+        if isinstance(value, OpenEXR.Storage):
+            if value != OpenEXR.scanlineimage:
+                return None
+            item = b"string", b"scanlineimage"
+        elif isinstance(value, OpenEXR.Compression):
+            item = b"compression", bytes([int(value)])
+        elif isinstance(value, OpenEXR.LineOrder):
+            item = b"lineOrder", bytes([int(value)])
+        elif isinstance(value, tuple) and len(value) == 2 and all(
+                isinstance(v, np.ndarray) and v.dtype == np.int32 and v.shape == (2,) for v in value):
+            item = b"box2i", np.concatenate(value).astype("<i4").tobytes()
+        elif isinstance(value, np.ndarray) and value.dtype == np.float32 and value.shape == (2,):
+            item = b"v2f", value.astype("<f4").tobytes()
+        elif isinstance(value, fractions.Fraction) and -2 ** 31 <= value.numerator < 2 ** 31 \
+                and value.denominator < 2 ** 32:
+            item = b"rational", struct.pack("<iI", value.numerator, value.denominator)
+        elif key == "chromaticities" and isinstance(value, tuple) and len(value) == 8:
+            item = b"chromaticities", struct.pack("<8f", *value)
+        elif isinstance(value, bool) or not isinstance(value, (str, int, float)):
+            return None
+        else:
+            found = _encoded(key, value)
+            if found is None:
+                return None
+            item = found[1:]
+        items[key.encode()] = item
+    if any(len(n) > 31 for n in items) or any(len(n) > 31 for n in names):
+        return None
+    return b"".join(key + b"\0" + kind + b"\0" + struct.pack("<i", len(value)) + value
+                    for key, (kind, value) in sorted(items.items())) + b"\0"
+
+
+def _write_piz(tmp: Path, data: np.ndarray, spec: oiio.ImageSpec, header: dict) -> bool:
+    """Half pixels ``data`` (H, W, C) as a PIZ file with :mod:`usdsprite.render.piz`'s
+    encoder (the bytes OpenEXR writes, in less than half its time); False when the header
+    is not one written here."""
+    names = list(spec.channelnames)
+    head = _header_bytes(header, names)
+    if head is None:
+        return False
+    from usdsprite.render import piz
+
+    h, w, c = data.shape
+    order = np.array(sorted(range(c), key=lambda i: names[i].encode()), np.int64)
+    n = -(-h // piz.LINES)
+    out = np.empty(data.nbytes + 8 * n, np.uint8)
+    sizes = np.empty(n, np.int64)
+    used = piz.encode_image(data.view(np.uint16), order, spec.y, out, sizes)
+    first = 8 + len(head) + 8 * n
+    offsets = first + np.concatenate([[0], np.cumsum(sizes[:-1] + 8)])
+    with open(tmp, "wb") as f:
+        f.write(_MAGIC + struct.pack("<i", 2) + head + offsets.astype("<u8").tobytes())
+        f.write(memoryview(out)[:used])
+    return True
+
+
+def _write_openexr(tmp: Path, pixels: np.ndarray, spec: oiio.ImageSpec, attrs: dict,
+                   compression: str, half: bool, target: Path) -> None:
+    """One scanline part through the OpenEXR package (or, for half piz, the same bytes by
+    :func:`_write_piz`), with the header OpenImageIO would write."""
+    import OpenEXR
+
+    header = _openexr_header(spec, attrs, compression)
     dtype = np.float16 if half else np.float32
     names = list(spec.channelnames)
     data = pixels.reshape(spec.height, spec.width, len(names))
+    if half and compression == "piz" and _write_piz(tmp, np.ascontiguousarray(data, dtype=dtype), spec, header):
+        return
     if names in (["R", "G", "B"], ["R", "G", "B", "A"]):
         # one interleaved group: the package splits it as it encodes (no copy per channel:
         # 20 ms of CPU less a 1080p frame, 7 % of a piz conversion)

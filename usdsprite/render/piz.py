@@ -1,0 +1,413 @@
+"""PIZ compression of half-float scanline images, byte for byte what OpenEXR writes.
+
+A zip-to-piz render spent 80 % of its CPU in the OpenEXR package's PIZ encoder, and most
+of that in building each chunk's Huffman code (``hufBuildEncTable``: a binary heap over
+the chunk's distinct values, 13,600 of them in a chunk of a noisy plate, popped twice a
+merge). This encoder makes the same code in linear time: the leaves sorted by (frequency,
+value) with a counting sort, then the classic two-queue Huffman construction (merged
+nodes come out in order of weight; ties are placed by value, as OpenEXR's heap orders
+them), so the tree, the code lengths and the bytes written are OpenEXR's own.
+
+A chunk (32 scanlines) is encoded as OpenEXR's ``ImfPizCompressor`` / ``internal_piz.c``
+do it: the chunk's values gathered channel by channel, the values that occur mapped to
+0..n-1 through a bitmap, a 2D Haar-like wavelet per channel (14-bit arithmetic when the
+values fit, else modulo 16-bit), then Huffman coding with run-lengths (a pseudo-symbol
+after the largest value). A chunk that does not get smaller is stored raw, as OpenEXR
+does. The format is OpenEXR's (BSD-3-Clause); the code is written from its description.
+
+Pure numpy and numba; every kernel releases the interpreter, so the render's worker
+threads encode frames side by side. Tests compare every chunk with the OpenEXR package's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+ENCSIZE = (1 << 16) + 1  # every 16-bit value, and the run-length pseudo-symbol after them
+LINES = 32  # scanlines a PIZ chunk holds
+_SMALL = 4096  # frequencies below this are counting-sorted; the few above, sorted directly
+_INF = np.int64(1) << 62
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _wenc(buf, a, b, w14):
+    """One wavelet step on ``buf[a]``, ``buf[b]``: their mean and difference, in place."""
+    x = np.int32(buf[a])
+    y = np.int32(buf[b])
+    if w14:  # signed 16-bit arithmetic, for values under 2**14
+        if x >= 32768:
+            x -= 65536
+        if y >= 32768:
+            y -= 65536
+        buf[a] = ((x + y) >> 1) & 0xFFFF
+        buf[b] = (x - y) & 0xFFFF
+    else:  # modulo 2**16
+        ao = (x + 32768) & 0xFFFF
+        m = (ao + y) >> 1
+        d = ao - y
+        if d < 0:
+            m = (m + 32768) & 0xFFFF
+        buf[a] = m
+        buf[b] = d & 0xFFFF
+
+
+@njit(cache=True, nogil=True)
+def _wavelet(buf, s0, nx, ny, mx):
+    """OpenEXR's ``wav2Encode`` on the ``ny`` x ``nx`` plane at ``buf[s0:]``."""
+    w14 = mx < (1 << 14)
+    n = min(nx, ny)
+    p, p2 = 1, 2
+    while p2 <= n:
+        py = s0
+        ey = s0 + nx * (ny - p2)
+        oy1, oy2 = nx * p, nx * p2
+        while py <= ey:
+            px = py
+            ex = py + (nx - p2)
+            while px <= ex:
+                p01, p10 = px + p, px + oy1
+                p11 = p10 + p
+                _wenc(buf, px, p01, w14)
+                _wenc(buf, p10, p11, w14)
+                _wenc(buf, px, p10, w14)
+                _wenc(buf, p01, p11, w14)
+                px += p2
+            if nx & p:  # the odd column
+                _wenc(buf, px, px + oy1, w14)
+            py += oy2
+        if ny & p:  # the odd line
+            px = py
+            ex = py + (nx - p2)
+            while px <= ex:
+                _wenc(buf, px, px + p, w14)
+                px += p2
+        p, p2 = p2, p2 << 1
+
+
+@njit(cache=True, nogil=True)
+def code_lengths(freq, lengths):
+    """Huffman code lengths of ``freq`` (``ENCSIZE``; changed: the pseudo-symbol's count set)
+    into ``lengths``, the tree OpenEXR's ``hufBuildEncTable`` builds; returns the smallest
+    and largest symbol (the largest is the run-length pseudo-symbol)."""
+    im = 0
+    while freq[im] == 0:
+        im += 1
+    iM = im
+    for i in range(ENCSIZE - 2, im - 1, -1):
+        if freq[i]:
+            iM = i
+            break
+    iM += 1
+    freq[iM] = 1
+    # leaves sorted by the key (frequency << 17 | symbol): counting sort on small frequencies
+    counts = np.zeros(_SMALL + 1, np.int64)
+    nbig = 0
+    for i in range(im, iM + 1):
+        f = freq[i]
+        if f >= _SMALL:
+            nbig += 1
+        elif f:
+            counts[f + 1] += 1
+    for f in range(1, _SMALL + 1):
+        counts[f] += counts[f - 1]
+    nsmall = counts[_SMALL]
+    nf = nsmall + nbig
+    leaves = np.empty(nf, np.int64)
+    big = np.empty(nbig, np.int64)
+    nb = 0
+    for i in range(im, iM + 1):
+        f = freq[i]
+        if f:
+            key = (np.int64(f) << 17) | i
+            if f < _SMALL:
+                leaves[counts[f]] = key
+                counts[f] += 1
+            else:
+                big[nb] = key
+                nb += 1
+    leaves[nsmall:] = np.sort(big)
+    # two queues: the leaves, and the merged nodes in key order (weights come out in order;
+    # equal weights are put in order of symbol by a short insertion at the tail)
+    merged = np.empty(nf, np.int64)
+    merged_node = np.empty(nf, np.int32)
+    parent = np.empty(2 * nf, np.int32)  # nodes: leaf q is q, inner node k is nf + k
+    q1 = q2 = q2_end = 0
+    for k in range(nf - 1):
+        a1 = leaves[q1] if q1 < nf else _INF
+        a2 = merged[q2] if q2 < q2_end else _INF
+        if a1 < a2:
+            a, na = a1, q1
+            q1 += 1
+        else:
+            a, na = a2, merged_node[q2]
+            q2 += 1
+        b1 = leaves[q1] if q1 < nf else _INF
+        b2 = merged[q2] if q2 < q2_end else _INF
+        if b1 < b2:
+            b, nb = b1, q1
+            q1 += 1
+        else:
+            b, nb = b2, merged_node[q2]
+            q2 += 1
+        parent[na] = parent[nb] = nf + k
+        key = (((a >> 17) + (b >> 17)) << 17) | (b & 0x1FFFF)  # it keeps the second's symbol
+        j = q2_end
+        while j > q2 and merged[j - 1] > key:
+            merged[j] = merged[j - 1]
+            merged_node[j] = merged_node[j - 1]
+            j -= 1
+        merged[j] = key
+        merged_node[j] = nf + k
+        q2_end += 1
+    depth = np.empty(max(nf - 1, 1), np.int32)
+    depth[nf - 2] = 0  # the root, the last node made
+    for k in range(nf - 3, -1, -1):
+        depth[k] = depth[parent[nf + k] - nf] + 1
+    lengths[:] = 0
+    for q in range(nf):
+        lengths[leaves[q] & 0x1FFFF] = depth[parent[q] - nf] + 1
+    return im, iM
+
+
+def reference_code_lengths(freq: np.ndarray) -> tuple[np.ndarray, int, int]:
+    """:func:`code_lengths` as OpenEXR's ``hufBuildEncTable`` computes it (a heap of
+    (frequency, symbol), each merge adding a bit to every symbol below it): the slow
+    reference the tests hold the kernel to."""
+    import heapq
+
+    freq = [int(f) for f in freq]
+    im = next(i for i, f in enumerate(freq) if f)
+    iM = max(i for i, f in enumerate(freq[:ENCSIZE - 1]) if f) + 1
+    freq[iM] = 1
+    heap = [(f, i) for i, f in enumerate(freq) if f and im <= i <= iM]
+    heapq.heapify(heap)
+    below = {i: [i] for _, i in heap}
+    lengths = np.zeros(ENCSIZE, np.int64)
+    while len(heap) > 1:
+        fa, a = heapq.heappop(heap)
+        fb, b = heapq.heappop(heap)
+        for s in below[a] + below[b]:
+            lengths[s] += 1
+        below[b] += below.pop(a)
+        heapq.heappush(heap, (fa + fb, b))
+    return lengths, im, iM
+
+
+@njit(cache=True, nogil=True)
+def canonical_codes(lengths, codes):
+    """OpenEXR's canonical code of each symbol from its length (``hufCanonicalCodeTable``:
+    the longest codes numbered first)."""
+    first = np.zeros(59, np.int64)
+    for i in range(ENCSIZE):
+        first[lengths[i]] += 1
+    c = 0
+    for n in range(58, 0, -1):
+        c, first[n] = (c + first[n]) >> 1, c
+    for i in range(ENCSIZE):
+        n = lengths[i]
+        codes[i] = 0
+        if n > 0:
+            codes[i] = first[n]
+            first[n] += 1
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _put(out, p, c, lc, bits, n):
+    """Append the ``n`` low bits of ``bits`` to the stream (``c``: pending bits, ``lc``
+    of them, fewer than 32), most significant first; whole 32-bit words are written."""
+    while n > 0:
+        m = min(n, 32)  # a code of up to 58 bits goes in two parts
+        n -= m
+        c = (c << np.uint64(m)) | ((bits >> np.uint64(n)) & np.uint64((1 << m) - 1))
+        lc += m
+        if lc >= 32:
+            lc -= 32
+            w = c >> np.uint64(lc)
+            out[p] = (w >> np.uint64(24)) & np.uint64(255)
+            out[p + 1] = (w >> np.uint64(16)) & np.uint64(255)
+            out[p + 2] = (w >> np.uint64(8)) & np.uint64(255)
+            out[p + 3] = w & np.uint64(255)
+            p += 4
+    return p, c, lc
+
+
+@njit(cache=True, nogil=True)
+def _flush(out, p, c, lc):
+    """The pending bits as bytes, the last one padded with zeros; returns the end."""
+    while lc >= 8:
+        lc -= 8
+        out[p] = (c >> np.uint64(lc)) & np.uint64(255)
+        p += 1
+    if lc:
+        out[p] = (c << np.uint64(8 - lc)) & np.uint64(255)
+        p += 1
+    return p
+
+
+@njit(cache=True, nogil=True)
+def _write_u32(out, p, v):
+    for b in range(4):
+        out[p + b] = (v >> (8 * b)) & 255
+
+
+@njit(cache=True, nogil=True)
+def huffman(raw, out, o0, freq, lengths, codes):
+    """OpenEXR's ``hufCompress`` of ``raw`` into ``out[o0:]``: returns where it ends, or -1
+    for a code longer than OpenEXR allows (58 bits; not seen in any chunk one could write)."""
+    freq[:] = 0
+    for v in raw:
+        freq[v] += 1
+    im, iM = code_lengths(freq, lengths)
+    for i in range(im, iM + 1):
+        if lengths[i] > 58:
+            return -1
+    canonical_codes(lengths, codes)
+    # the table: code lengths in 6 bits, runs of unused symbols shortened
+    p, c, lc = o0 + 20, np.uint64(0), 0
+    i = im
+    while i <= iM:
+        n = lengths[i]
+        if n == 0:
+            run = 1
+            while i < iM and run < 261 and lengths[i + 1] == 0:
+                i += 1
+                run += 1
+            if run >= 6:
+                p, c, lc = _put(out, p, c, lc, np.uint64(63), 6)
+                p, c, lc = _put(out, p, c, lc, np.uint64(run - 6), 8)
+                i += 1
+                continue
+            if run >= 2:
+                p, c, lc = _put(out, p, c, lc, np.uint64(59 + run - 2), 6)
+                i += 1
+                continue
+        p, c, lc = _put(out, p, c, lc, np.uint64(n), 6)
+        i += 1
+    p = _flush(out, p, c, lc)
+    table_end = p
+    # the data: each symbol's code; a run of up to 255 repeats as the symbol, the run code
+    # and the count, where that is shorter
+    c, lc = np.uint64(0), 0
+    rl, rc = lengths[iM], codes[iM]
+    s = raw[0]
+    run = 0
+    total = raw.shape[0]
+    for k in range(1, total + 1):
+        if k < total:
+            v = raw[k]
+            if run < 255 and v == s:
+                run += 1
+                continue
+        n, code = lengths[s], codes[s]
+        if run == 0 and n <= 32:  # the common case, inline
+            c = (c << np.uint64(n)) | code
+            lc += n
+            if lc >= 32:
+                lc -= 32
+                w = c >> np.uint64(lc)
+                out[p] = (w >> np.uint64(24)) & np.uint64(255)
+                out[p + 1] = (w >> np.uint64(16)) & np.uint64(255)
+                out[p + 2] = (w >> np.uint64(8)) & np.uint64(255)
+                out[p + 3] = w & np.uint64(255)
+                p += 4
+        elif n + rl + 8 < n * run:
+            p, c, lc = _put(out, p, c, lc, code, n)
+            p, c, lc = _put(out, p, c, lc, rc, rl)
+            p, c, lc = _put(out, p, c, lc, np.uint64(run), 8)
+        else:
+            for _ in range(run + 1):
+                p, c, lc = _put(out, p, c, lc, code, n)
+        if k < total:
+            s = raw[k]
+            run = 0
+    bits = (p - table_end) * 8 + lc
+    p = _flush(out, p, c, lc)
+    _write_u32(out, o0, im)
+    _write_u32(out, o0 + 4, iM)
+    _write_u32(out, o0 + 8, table_end - o0 - 20)
+    _write_u32(out, o0 + 12, bits)
+    _write_u32(out, o0 + 16, 0)
+    return p
+
+
+@njit(cache=True, nogil=True)
+def encode_chunk(buf, nx, ny, nch, out, freq, lengths, codes):
+    """One chunk: ``buf`` the chunk's values channel by channel (``nch`` planes of ``ny`` x
+    ``nx``; changed), the compressed bytes into ``out``; returns their number, -1 when
+    OpenEXR's encoder would give up (the chunk is then stored raw, as there)."""
+    nd = buf.shape[0]
+    bitmap = np.zeros(8192, np.uint8)
+    for i in range(nd):
+        v = buf[i]
+        bitmap[v >> 3] |= np.uint8(1 << (v & 7))
+    bitmap[0] &= np.uint8(0xFE)  # zero is taken to be there
+    lo, hi = 8191, 0
+    for i in range(8192):
+        if bitmap[i]:
+            lo = min(lo, i)
+            hi = max(hi, i)
+    lut = np.zeros(65536, np.uint16)
+    k = 0
+    for i in range(65536):
+        if i == 0 or bitmap[i >> 3] & (1 << (i & 7)):
+            lut[i] = k
+            k += 1
+    for i in range(nd):
+        buf[i] = lut[buf[i]]
+    out[0], out[1], out[2], out[3] = lo & 255, lo >> 8, hi & 255, hi >> 8
+    p = 4
+    for i in range(lo, hi + 1):
+        out[p] = bitmap[i]
+        p += 1
+    for ch in range(nch):
+        _wavelet(buf, ch * nx * ny, nx, ny, k - 1)
+    end = huffman(buf, out, p + 4, freq, lengths, codes)
+    if end < 0:
+        return -1
+    _write_u32(out, p, end - p - 4)
+    return end
+
+
+@njit(cache=True, nogil=True)
+def encode_image(pixels, order, y0, out, sizes):
+    """Every chunk of ``pixels`` (H, W, C uint16: half floats' bits) with channels ``order``
+    (the file's, sorted by name), each as ``y, size, bytes`` one after another in ``out``
+    (at least H * W * C * 2 + 8 bytes a chunk); a chunk's size in ``sizes``. Returns the
+    bytes used, -1 if a code was too long."""
+    h, w, nch = pixels.shape
+    buf = np.empty(LINES * w * nch, np.uint16)
+    scratch = np.empty(8 * LINES * w * nch + 65536, np.uint8)
+    freq = np.empty(ENCSIZE, np.int64)
+    lengths = np.empty(ENCSIZE, np.int64)
+    codes = np.empty(ENCSIZE, np.uint64)
+    p = 0
+    for ci in range((h + LINES - 1) // LINES):
+        r0 = ci * LINES
+        ny = min(LINES, h - r0)
+        nd = ny * w * nch
+        q = 0
+        for c in range(nch):
+            for y in range(r0, r0 + ny):
+                for x in range(w):
+                    buf[q] = pixels[y, x, order[c]]
+                    q += 1
+        n = encode_chunk(buf[:nd], w, ny, nch, scratch, freq, lengths, codes)
+        raw = nd * 2
+        if n < 0 or n >= raw:  # stored as it is: each line's channels one after another
+            n = raw
+            q = p + 8
+            for y in range(r0, r0 + ny):
+                for c in range(nch):
+                    for x in range(w):
+                        v = pixels[y, x, order[c]]
+                        out[q] = v & 255
+                        out[q + 1] = v >> 8
+                        q += 2
+        else:
+            out[p + 8:p + 8 + n] = scratch[:n]
+        _write_u32(out, p, y0 + r0)
+        _write_u32(out, p + 4, n)
+        sizes[ci] = n
+        p += 8 + n
+    return p
