@@ -369,15 +369,22 @@ def encode_chunk(buf, nx, ny, nch, out, freq, lengths, codes):
     return end
 
 
+def scratch_bytes(width: int, channels: int) -> int:
+    """The scratch :func:`encode_image` needs for one chunk: its values, and room for the
+    longest codes OpenEXR allows (58 bits, under 8 bytes a value)."""
+    return 10 * LINES * width * channels + 65536
+
+
 @njit(cache=True, nogil=True)
-def encode_image(pixels, order, y0, out, sizes):
+def encode_image(pixels, order, y0, out, sizes, scratch):
     """Every chunk of ``pixels`` (H, W, C uint16: half floats' bits) with channels ``order``
     (the file's, sorted by name), each as ``y, size, bytes`` one after another in ``out``
-    (at least H * W * C * 2 + 8 bytes a chunk); a chunk's size in ``sizes``. Returns the
-    bytes used, -1 if a code was too long."""
+    (at least H * W * C * 2 + 8 bytes a chunk); a chunk's size in ``sizes``; ``scratch``
+    bytes as :func:`scratch_bytes` says. Returns the bytes used in ``out``."""
     h, w, nch = pixels.shape
-    buf = np.empty(LINES * w * nch, np.uint16)
-    scratch = np.empty(8 * LINES * w * nch + 65536, np.uint8)
+    nbuf = LINES * w * nch
+    buf = scratch[:2 * nbuf].view(np.uint16)
+    work = scratch[2 * nbuf:]
     freq = np.empty(ENCSIZE, np.int64)
     lengths = np.empty(ENCSIZE, np.int64)
     codes = np.empty(ENCSIZE, np.uint64)
@@ -392,7 +399,7 @@ def encode_image(pixels, order, y0, out, sizes):
                 for x in range(w):
                     buf[q] = pixels[y, x, order[c]]
                     q += 1
-        n = encode_chunk(buf[:nd], w, ny, nch, scratch, freq, lengths, codes)
+        n = encode_chunk(buf[:nd], w, ny, nch, work, freq, lengths, codes)
         raw = nd * 2
         if n < 0 or n >= raw:  # stored as it is: each line's channels one after another
             n = raw
@@ -405,7 +412,7 @@ def encode_image(pixels, order, y0, out, sizes):
                         out[q + 1] = v >> 8
                         q += 2
         else:
-            out[p + 8:p + 8 + n] = scratch[:n]
+            out[p + 8:p + 8 + n] = work[:n]
         _write_u32(out, p, y0 + r0)
         _write_u32(out, p + 4, n)
         sizes[ci] = n
