@@ -6,6 +6,12 @@ frame (FIELD-NOTES: a truncated source otherwise becomes a half-black frame).
 Header attributes are ints, floats and strings only (doubles, matrices and arrays
 are dropped silently); the compression is read back after writing, since an
 unknown name silently becomes zip.
+
+Writers: a pure retime copies the source's chunks behind a new header
+(:func:`_copy_chunks`); a single scanline part is written by the OpenEXR package with the
+header OpenImageIO would write (:func:`_openexr_header`), half-float PIZ by
+:mod:`usdsprite.render.piz` with that header serialised as the package writes it; other
+kinds (multi-part, tiled, other metadata) by OpenImageIO.
 """
 
 from __future__ import annotations

@@ -1,12 +1,14 @@
 """PIZ compression of half-float scanline images, byte for byte what OpenEXR writes.
 
-A zip-to-piz render spent 80 % of its CPU in the OpenEXR package's PIZ encoder, and most
-of that in building each chunk's Huffman code (``hufBuildEncTable``: a binary heap over
-the chunk's distinct values, 13,600 of them in a chunk of a noisy plate, popped twice a
-merge). This encoder makes the same code in linear time: the leaves sorted by (frequency,
-value) with a counting sort, then the classic two-queue Huffman construction (merged
-nodes come out in order of weight; ties are placed by value, as OpenEXR's heap orders
-them), so the tree, the code lengths and the bytes written are OpenEXR's own.
+A zip-to-piz render spent most of its CPU in the OpenEXR package's PIZ encoder (0.19
+CPU-seconds a 1080p RGBA half frame of noisy plates; the zip decode 0.04). The package
+builds each chunk's Huffman code (``hufBuildEncTable``) with a binary heap over the chunk's
+distinct values (13,600 in a chunk of those plates), two pops and a push a merge; here the
+same tree is made in linear time: the leaves put in order of (frequency, value) by a
+counting sort, then the classic two-queue construction (merged nodes come out in order of
+weight; among equal weights they are put in order of value, as the heap breaks ties), so
+the code lengths and the bytes written are the package's own. In numba the heap took 0.047
+s a frame, the two queues 0.008; the whole encoder 0.096 CPU-seconds against 0.192.
 
 A chunk (32 scanlines) is encoded as OpenEXR's ``ImfPizCompressor`` / ``internal_piz.c``
 do it: the chunk's values gathered channel by channel, the values that occur mapped to
