@@ -304,3 +304,42 @@ def test_footage_too_large_for_memory_is_refused_before_decoding(tmp_path, cli, 
     monkeypatch.setenv("USDSPRITE_MAX_MEMORY", "200M")  # with the model: its frames and itself
     code, _, err = cli("track", pattern, "-o", out)
     assert code == 3 and "needs about 502 MiB, more than the 200 MiB --max-memory" in err, err
+
+
+def test_the_model_path_decodes_a_frame_only_when_it_is_asked_for(tmp_path, monkeypatch):
+    """With the landmark model the decoder does not run beside it: a frame is decoded when
+    the tracker asks for it (``on_demand``); without, it runs ahead; ``join`` finishes a
+    decoder whose last frames were never asked for."""
+    import time
+
+    from usdsprite import track as track_mod
+    from usdsprite.formats import footage as footage_io
+    frames = [np.full((64, 96, 3), 10 * i, np.uint8) for i in range(12)]
+    _write_sequence(tmp_path / "plates", frames)
+    foot = footage_io.open_footage(str(tmp_path / "plates" / "plate.####.png"))
+
+    def decoded_after_asking_for(n, **kw):
+        dec = footage_io.DecodedFrames(foot, colour=True, **kw)
+        for i in range(n):
+            assert dec.colour(i).mean() == pytest.approx(10 * i)
+        time.sleep(0.3)  # room for a decoder running ahead
+        have = len(dec._frames)
+        dec.join()
+        assert len(dec._frames) == 12
+        return have
+
+    assert decoded_after_asking_for(3, on_demand=True) == 3
+    assert decoded_after_asking_for(3) == 12
+    seen = []
+    real = footage_io.DecodedFrames
+
+    class Spy(real):
+        def __init__(self, *a, **kw):
+            seen.append(kw.get("on_demand", False))
+            super().__init__(*a, **kw)
+    monkeypatch.setattr(track_mod, "DecodedFrames", Spy)
+    init = _joints_json(tmp_path / "init.json", 1001, np.tile([[48.0, 32.0]], (15, 1)) + np.arange(15)[:, None])
+    pattern = tmp_path / "plates" / "plate.####.png"
+    track_footage(pattern, init, settings=TrackSettings(model="blazepose-full"))
+    track_footage(pattern, init, settings=TrackSettings(model="none"))
+    assert seen == [True, False]

@@ -253,7 +253,7 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
     else:
         from usdsprite.track.fuse import track_fused
         start = min(key_pos) if init is not None else 0
-        frames = DecodedFrames(foot, colour=True, keep_before=start)
+        frames = DecodedFrames(foot, colour=True, keep_before=start, on_demand=settings.model != "none")
         first = frames.colour(start)
         start_var, start_crop = 0.0, None
         if init is None:
