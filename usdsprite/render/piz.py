@@ -32,7 +32,7 @@ _SMALL = 4096  # frequencies below this are counting-sorted; the few above, sort
 _INF = np.int64(1) << 62
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _wenc(buf, a, b, w14):
     """One wavelet step on ``buf[a]``, ``buf[b]``: their mean and difference, in place."""
     x = np.int32(buf[a])
@@ -128,7 +128,14 @@ def code_lengths(freq, lengths):
             else:
                 big[nb] = key
                 nb += 1
-    leaves[nsmall:] = np.sort(big)
+    for j in range(1, nbig):  # insertion sort: at most values / _SMALL of them (60 at 1080p)
+        key = big[j]
+        k = j
+        while k > 0 and big[k - 1] > key:
+            big[k] = big[k - 1]
+            k -= 1
+        big[k] = key
+    leaves[nsmall:] = big
     # two queues: the leaves, and the merged nodes in key order (weights come out in order;
     # equal weights are put in order of symbol by a short insertion at the tail)
     merged = np.empty(nf, np.int64)
@@ -214,7 +221,7 @@ def canonical_codes(lengths, codes):
             first[n] += 1
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _put(out, p, c, lc, bits, n):
     """Append the ``n`` low bits of ``bits`` to the stream (``c``: pending bits, ``lc``
     of them, fewer than 32), most significant first; whole 32-bit words are written."""
