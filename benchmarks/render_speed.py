@@ -9,6 +9,9 @@ them (every frame shown once, in another order). Then, in one run:
    conversion on the same frames; goal >= 2 times oiiotool's throughput, both cores
    (it was 1.5; oiiotool itself keeps about 1.5 of the 2 cores busy, printed below).
 
+Both renders are ``usdsprite render`` run as a fresh process, as a user or a farm task runs
+it (start-up, reading the remap and the source stage included), like ``oiiotool``.
+
 Medians of ``--repeat`` runs; prints frames/s, the ratios and the load average, after
 waiting for a quiet machine (see ``quiet.py``: a run that starts loaded is marked LOADED).
 Every step's frames are kept by default, so each step writes into memory the machine has
@@ -69,6 +72,12 @@ def make_shot(folder: Path, n: int) -> Path:
     return folder / "remap.usda"
 
 
+def cli(remap: Path, out: Path, *options: str) -> None:
+    """``usdsprite render REMAP -o OUT [options]`` as a fresh process."""
+    subprocess.run([str(Path(sys.executable).with_name("usdsprite")), "-q", "render", str(remap), "-o",
+                    str(out), *options], check=True, capture_output=True)
+
+
 def timed(fn, out: Path, recycle: bool) -> float:
     """Seconds ``fn`` takes to write its frames into the new folder ``out``; with
     ``recycle`` the folder is then removed (untimed)."""
@@ -92,7 +101,6 @@ def main() -> None:
                         "program here, oiiotool's frame buffers most)")
     quiet.add_arguments(p)
     args = p.parse_args()
-    from usdsprite.render import RenderSettings, render
     oiiotool = shutil.which("oiiotool", path=str(Path(sys.executable).parent)) or shutil.which("oiiotool")
     if not oiiotool:
         sys.exit("needs oiiotool (it comes with the OpenImageIO wheel)")
@@ -108,7 +116,7 @@ def main() -> None:
             out.mkdir()
             copy.append(n / timed(lambda: [shutil.copyfile(f, out / f.name)
                                            for f in sorted(plates.glob("*.exr"))], out, args.recycle))
-            retime.append(n / timed(lambda: render(remap, str(d / f"retime{r}" / "s.####.exr")),
+            retime.append(n / timed(lambda: cli(remap, d / f"retime{r}" / "s.####.exr"),
                                     d / f"retime{r}", args.recycle))
             # oiiotool reads one "#" as four digits: give it printf padding
             cmd = [oiiotool, "--frames", f"1-{n}", str(plates / "plate.%04d.exr"), "--compression", "piz",
@@ -120,11 +128,10 @@ def main() -> None:
             after = resource.getrusage(resource.RUSAGE_CHILDREN)
             tool.append(n / wall)
             tool_cores.append((after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime) / wall)
-            convert.append(n / timed(lambda: render(remap, str(d / f"conv{r}" / "s.####.exr"),
-                                                    RenderSettings(compression="piz")), d / f"conv{r}",
-                                     args.recycle))
+            convert.append(n / timed(lambda: cli(remap, d / f"conv{r}" / "s.####.exr", "--compression", "piz"),
+                                     d / f"conv{r}", args.recycle))
     med = statistics.median
-    print(f"{n} frames 1920x1080 RGBA half, zip sources, 2 cores; medians of {args.repeat}; "
+    print(f"{n} frames 1920x1080 RGBA half, zip sources, 2 cores; renders as fresh processes; medians of {args.repeat}; "
           + ("each step's frames removed once timed (--recycle)" if args.recycle
              else "every step's frames kept"))
     print(f"plain file copy        {med(copy):7.1f} frames/s")
