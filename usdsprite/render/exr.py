@@ -195,6 +195,13 @@ def _encoded(key: str, value):
     return None
 
 
+def _serialised(attrs: dict) -> bytes:
+    """An EXR header from ``{name: (type, value)}`` byte strings: the attributes in name
+    order, as OpenEXR writes them, and the closing zero byte."""
+    return b"".join(key + b"\0" + kind + b"\0" + struct.pack("<i", len(value)) + value
+                    for key, (kind, value) in sorted(attrs.items())) + b"\0"
+
+
 #: The most of a source read to find its header and offset table; a larger header (rare)
 #: is left to OpenImageIO's copy.
 _HEAD_BYTES = 1 << 20
@@ -271,8 +278,7 @@ def _copy_chunks(source: str, tmp: Path, attrs: dict, compression: str | None):
             if found is None or len(found[0]) > 31:
                 return None
             have[found[0]] = found[1:]
-        header = b"".join(key + b"\0" + kind + b"\0" + struct.pack("<i", len(value)) + value
-                          for key, (kind, value) in sorted(have.items())) + b"\0"
+        header = _serialised(have)
         shift = len(header) - (end - 8)
         with open(tmp, "wb") as out:
             out.write(head[:8] + header + (offsets + shift).astype("<u8").tobytes())
@@ -474,8 +480,7 @@ def _header_bytes(header: dict, channels: list[str]) -> bytes | None:
         items[key.encode()] = item
     if any(len(n) > 31 for n in items) or any(len(n) > 31 for n in names):
         return None
-    return b"".join(key + b"\0" + kind + b"\0" + struct.pack("<i", len(value)) + value
-                    for key, (kind, value) in sorted(items.items())) + b"\0"
+    return _serialised(items)
 
 
 _BUFFERS = threading.local()

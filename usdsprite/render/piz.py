@@ -222,6 +222,15 @@ def canonical_codes(lengths, codes):
 
 
 @njit(cache=True, nogil=True)
+def _word(out, p, w):
+    """The low 32 bits of ``w`` at ``out[p:p + 4]``, most significant byte first."""
+    out[p] = (w >> np.uint64(24)) & np.uint64(255)
+    out[p + 1] = (w >> np.uint64(16)) & np.uint64(255)
+    out[p + 2] = (w >> np.uint64(8)) & np.uint64(255)
+    out[p + 3] = w & np.uint64(255)
+
+
+@njit(cache=True, nogil=True)
 def _put(out, p, c, lc, bits, n):
     """Append the ``n`` low bits of ``bits`` to the stream (``c``: pending bits, ``lc``
     of them, fewer than 32), most significant first; whole 32-bit words are written."""
@@ -232,11 +241,7 @@ def _put(out, p, c, lc, bits, n):
         lc += m
         if lc >= 32:
             lc -= 32
-            w = c >> np.uint64(lc)
-            out[p] = (w >> np.uint64(24)) & np.uint64(255)
-            out[p + 1] = (w >> np.uint64(16)) & np.uint64(255)
-            out[p + 2] = (w >> np.uint64(8)) & np.uint64(255)
-            out[p + 3] = w & np.uint64(255)
+            _word(out, p, c >> np.uint64(lc))
             p += 4
     return p, c, lc
 
@@ -314,11 +319,7 @@ def huffman(raw, out, o0, freq, lengths, codes):
             lc += n
             if lc >= 32:
                 lc -= 32
-                w = c >> np.uint64(lc)
-                out[p] = (w >> np.uint64(24)) & np.uint64(255)
-                out[p + 1] = (w >> np.uint64(16)) & np.uint64(255)
-                out[p + 2] = (w >> np.uint64(8)) & np.uint64(255)
-                out[p + 3] = w & np.uint64(255)
+                _word(out, p, c >> np.uint64(lc))
                 p += 4
         elif n + rl + 8 < n * run:
             p, c, lc = _put(out, p, c, lc, code, n)
