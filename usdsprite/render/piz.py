@@ -35,16 +35,15 @@ _INF = np.int64(1) << 62
 @njit(cache=True, nogil=True)
 def _wenc(buf, a, b, w14):
     """One wavelet step on ``buf[a]``, ``buf[b]``: their mean and difference, in place."""
-    x = np.int32(buf[a])
-    y = np.int32(buf[b])
-    if w14:  # signed 16-bit arithmetic, for values under 2**14
-        if x >= 32768:
-            x -= 65536
-        if y >= 32768:
-            y -= 65536
-        buf[a] = ((x + y) >> 1) & 0xFFFF
-        buf[b] = (x - y) & 0xFFFF
+    if w14:  # signed 16-bit arithmetic, for values under 2**14 (the bits read as int16:
+        # 9 ms a 1080p RGBA frame against 14 with a test of the sign)
+        x = np.int32(np.int16(buf[a]))
+        y = np.int32(np.int16(buf[b]))
+        buf[a] = np.uint16(np.int16((x + y) >> 1))
+        buf[b] = np.uint16(np.int16(x - y))
     else:  # modulo 2**16
+        x = np.int32(buf[a])
+        y = np.int32(buf[b])
         ao = (x + 32768) & 0xFFFF
         m = (ao + y) >> 1
         d = ao - y
@@ -206,10 +205,14 @@ def reference_code_lengths(freq: np.ndarray) -> tuple[np.ndarray, int, int]:
 @njit(cache=True, nogil=True)
 def canonical_codes(lengths, codes):
     """OpenEXR's canonical code of each symbol from its length (``hufCanonicalCodeTable``:
-    the longest codes numbered first)."""
-    first = np.zeros(59, np.int64)
+    the longest codes numbered first), as ``code << 6 | length`` (a code has at most 58 bits:
+    one load a symbol where the encoder looks both up)."""
+    # counted in four histograms, so that a run of equal lengths is not one chain of
+    # increments of one counter (5.0 ms a frame against 3.8)
+    counts = np.zeros((4, 59), np.int64)
     for i in range(ENCSIZE):
-        first[lengths[i]] += 1
+        counts[i & 3, lengths[i]] += 1
+    first = counts[0] + counts[1] + counts[2] + counts[3]
     c = 0
     for n in range(58, 0, -1):
         c, first[n] = (c + first[n]) >> 1, c
@@ -217,7 +220,7 @@ def canonical_codes(lengths, codes):
         n = lengths[i]
         codes[i] = 0
         if n > 0:
-            codes[i] = first[n]
+            codes[i] = (np.uint64(first[n]) << np.uint64(6)) | np.uint64(n)
             first[n] += 1
 
 
@@ -266,6 +269,59 @@ def _write_u32(out, p, v):
 
 
 @njit(cache=True, nogil=True)
+def _data(raw, out, p0, codes, run_code):
+    """The symbols of ``raw`` coded into ``out[p0:]``; returns the end and the pending bits.
+    The common case (a symbol not repeated, a code of up to 32 bits) is the loop's own, its
+    position unsigned (no test for a negative index) and the rest in :func:`_repeat`, which
+    keeps the loop's variables in registers (24.5 ms a frame against 30)."""
+    p = np.uint64(p0)
+    c, lc = np.uint64(0), np.uint64(0)
+    total = raw.shape[0]
+    run = 0
+    s = raw[0]
+    for k in range(1, total + 1):
+        if k < total:
+            v = raw[k]
+            if run < 255 and v == s:
+                run += 1
+                continue
+        e = codes[s]
+        n = e & np.uint64(63)
+        if run == 0 and n <= np.uint64(32):
+            c = (c << n) | (e >> np.uint64(6))
+            lc += n
+            if lc >= np.uint64(32):
+                lc -= np.uint64(32)
+                w = c >> lc
+                out[p] = (w >> np.uint64(24)) & np.uint64(255)
+                out[p + np.uint64(1)] = (w >> np.uint64(16)) & np.uint64(255)
+                out[p + np.uint64(2)] = (w >> np.uint64(8)) & np.uint64(255)
+                out[p + np.uint64(3)] = w & np.uint64(255)
+                p += np.uint64(4)
+        else:
+            q, c, m = _repeat(out, np.int64(p), c, np.int64(lc), e, run, run_code)
+            p, lc = np.uint64(q), np.uint64(m)
+        if k < total:
+            s = raw[k]
+            run = 0
+    return np.int64(p), c, np.int64(lc)
+
+
+@njit(cache=True, nogil=True)
+def _repeat(out, p, c, lc, e, run, run_code):
+    """A symbol (packed code ``e``) followed by ``run`` repeats, or with a code over 32 bits."""
+    n, code = np.int64(e & np.uint64(63)), e >> np.uint64(6)
+    rl, rc = np.int64(run_code & np.uint64(63)), run_code >> np.uint64(6)
+    if n + rl + 8 < n * run:
+        p, c, lc = _put(out, p, c, lc, code, n)
+        p, c, lc = _put(out, p, c, lc, rc, rl)
+        return _put(out, p, c, lc, np.uint64(run), 8)
+    for _ in range(run + 1):
+        p, c, lc = _put(out, p, c, lc, code, n)
+    return p, c, lc
+
+
+@njit(cache=True, nogil=True)
 def huffman(raw, out, o0, freq, lengths, codes):
     """OpenEXR's ``hufCompress`` of ``raw`` into ``out[o0:]``: returns where it ends, or -1
     for a code longer than OpenEXR allows (58 bits; not seen in any chunk one could write)."""
@@ -302,35 +358,7 @@ def huffman(raw, out, o0, freq, lengths, codes):
     table_end = p
     # the data: each symbol's code; a run of up to 255 repeats as the symbol, the run code
     # and the count, where that is shorter
-    c, lc = np.uint64(0), 0
-    rl, rc = lengths[iM], codes[iM]
-    s = raw[0]
-    run = 0
-    total = raw.shape[0]
-    for k in range(1, total + 1):
-        if k < total:
-            v = raw[k]
-            if run < 255 and v == s:
-                run += 1
-                continue
-        n, code = lengths[s], codes[s]
-        if run == 0 and n <= 32:  # the common case, inline
-            c = (c << np.uint64(n)) | code
-            lc += n
-            if lc >= 32:
-                lc -= 32
-                _word(out, p, c >> np.uint64(lc))
-                p += 4
-        elif n + rl + 8 < n * run:
-            p, c, lc = _put(out, p, c, lc, code, n)
-            p, c, lc = _put(out, p, c, lc, rc, rl)
-            p, c, lc = _put(out, p, c, lc, np.uint64(run), 8)
-        else:
-            for _ in range(run + 1):
-                p, c, lc = _put(out, p, c, lc, code, n)
-        if k < total:
-            s = raw[k]
-            run = 0
+    p, c, lc = _data(raw, out, table_end, codes, codes[iM])
     bits = (p - table_end) * 8 + lc
     p = _flush(out, p, c, lc)
     _write_u32(out, o0, im)
@@ -357,12 +385,15 @@ def encode_chunk(buf, nx, ny, nch, out, freq, lengths, codes):
         if bitmap[i]:
             lo = min(lo, i)
             hi = max(hi, i)
-    lut = np.zeros(65536, np.uint16)
+    lut = np.empty(65536, np.uint16)  # set for the values there are, the only ones looked up
     k = 0
-    for i in range(65536):
-        if i == 0 or bitmap[i >> 3] & (1 << (i & 7)):
-            lut[i] = k
-            k += 1
+    for i in range(8192):
+        bits = bitmap[i] | (1 if i == 0 else 0)
+        if bits:
+            for j in range(8):
+                if bits & (1 << j):
+                    lut[8 * i + j] = k
+                    k += 1
     for i in range(nd):
         buf[i] = lut[buf[i]]
     out[0], out[1], out[2], out[3] = lo & 255, lo >> 8, hi & 255, hi >> 8
@@ -403,12 +434,13 @@ def encode_image(pixels, order, y0, out, sizes, scratch):
         r0 = ci * LINES
         ny = min(LINES, h - r0)
         nd = ny * w * nch
-        q = 0
-        for c in range(nch):
-            for y in range(r0, r0 + ny):
+        for c in range(nch):  # a line's channel read with its row taken first: 3 ms a frame, not 7
+            oc = order[c]
+            for y in range(ny):
+                row = pixels[r0 + y]
+                q = (c * ny + y) * w
                 for x in range(w):
-                    buf[q] = pixels[y, x, order[c]]
-                    q += 1
+                    buf[q + x] = row[x, oc]
         n = encode_chunk(buf[:nd], w, ny, nch, work, freq, lengths, codes)
         raw = nd * 2
         if n < 0 or n >= raw:  # stored as it is: each line's channels one after another
