@@ -500,7 +500,7 @@ def _buffer(name: str, size: int) -> np.ndarray:
 
 def _write_piz(tmp: Path, data: np.ndarray, spec: oiio.ImageSpec, header: dict) -> bool:
     """Half pixels ``data`` (H, W, C) as a PIZ file with :mod:`usdsprite.render.piz`'s
-    encoder (the bytes OpenEXR writes, in less than half its time); False when the header
+    encoder (the bytes OpenEXR writes, in a third of its time); False when the header
     is not one written here."""
     names = list(spec.channelnames)
     head = _header_bytes(header, names)

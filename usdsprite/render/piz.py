@@ -8,7 +8,8 @@ same tree is made in linear time: the leaves put in order of (frequency, value) 
 counting sort, then the classic two-queue construction (merged nodes come out in order of
 weight; among equal weights they are put in order of value, as the heap breaks ties), so
 the code lengths and the bytes written are the package's own. In numba the heap took 0.047
-s a frame, the two queues 0.008; the whole encoder 0.096 CPU-seconds against 0.192.
+s a frame, the two queues 0.008; the whole encoder 0.064 CPU-seconds against 0.19 (one
+thread, medians of 9; the loops are written for what LLVM makes fast: see each kernel).
 
 A chunk (32 scanlines) is encoded as OpenEXR's ``ImfPizCompressor`` / ``internal_piz.c``
 do it: the chunk's values gathered channel by channel, the values that occur mapped to
@@ -101,14 +102,21 @@ def code_lengths(freq, lengths):
             break
     iM += 1
     freq[iM] = 1
+    # the symbols that occur, in order, gathered without a branch (a fifth of the range
+    # occurs in a noisy chunk, at random: 6.6 ms a frame against 8.5 testing each twice)
+    syms = np.empty(iM - im + 1, np.int64)
+    nz = 0
+    for i in range(im, iM + 1):
+        syms[nz] = i
+        nz += freq[i] != 0
     # leaves sorted by the key (frequency << 17 | symbol): counting sort on small frequencies
     counts = np.zeros(_SMALL + 1, np.int64)
     nbig = 0
-    for i in range(im, iM + 1):
-        f = freq[i]
+    for j in range(nz):
+        f = freq[syms[j]]
         if f >= _SMALL:
             nbig += 1
-        elif f:
+        else:
             counts[f + 1] += 1
     for f in range(1, _SMALL + 1):
         counts[f] += counts[f - 1]
@@ -117,16 +125,16 @@ def code_lengths(freq, lengths):
     leaves = np.empty(nf, np.int64)
     big = np.empty(nbig, np.int64)
     nb = 0
-    for i in range(im, iM + 1):
+    for j in range(nz):
+        i = syms[j]
         f = freq[i]
-        if f:
-            key = (np.int64(f) << 17) | i
-            if f < _SMALL:
-                leaves[counts[f]] = key
-                counts[f] += 1
-            else:
-                big[nb] = key
-                nb += 1
+        key = (np.int64(f) << 17) | i
+        if f < _SMALL:
+            leaves[counts[f]] = key
+            counts[f] += 1
+        else:
+            big[nb] = key
+            nb += 1
     for j in range(1, nbig):  # insertion sort: at most values / _SMALL of them (60 at 1080p)
         key = big[j]
         k = j
