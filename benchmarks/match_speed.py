@@ -222,7 +222,7 @@ def main() -> None:
             print("240-frame source, CLI time per 5,000 target frames: " + ", ".join(
                 f"{SIZES[s][1]:,}: {medians[(s, 'cli')] / (SIZES[s][1] / 5000):.2f} s"
                 for s in ("t5k", "t20k", "t100k")) + f" (5,000: {base:.2f} s in all)")
-    print(f"load average after: {quiet.load()}")
+    print(quiet.after())
 
 
 if __name__ == "__main__":

@@ -138,7 +138,7 @@ def main() -> None:
     print(f"render, pure retime    {med(retime):7.1f} frames/s   ratio to copy {med(retime) / med(copy):.2f} (goal >= 0.5)")
     print(f"oiiotool --frames piz  {med(tool):7.1f} frames/s   using {med(tool_cores):.2f} cores on average")
     print(f"render, zip to piz     {med(convert):7.1f} frames/s   ratio to oiiotool {med(convert) / med(tool):.2f} (goal >= 2)")
-    print(f"load average after: {quiet.load()}")
+    print(quiet.after())
 
 
 if __name__ == "__main__":

@@ -130,7 +130,7 @@ def main() -> None:
         print(f"{name:17} median {med[name]:6.1f} frames/s  (runs {', '.join(f'{x:.1f}' for x in r)})")
     print(f"track (flow) / decode = {med['track (flow)'] / med['decode']:.2f}  (goal >= 0.5)")
     print(f"track (model) = {med['track (model)']:.1f} frames/s  (goal >= 25)")
-    print(f"load average after: {quiet.load()}")
+    print(quiet.after())
 
 
 if __name__ == "__main__":
