@@ -110,6 +110,51 @@ def test_the_code_lengths_are_those_of_openexrs_heap(seed):
     assert sum(2.0 ** -float(n) for n in lengths) == pytest.approx(1.0, abs=1e-12)
 
 
+def _kernel_huffman(raw: np.ndarray) -> bytes:
+    out = np.zeros(10 * raw.size + 65536, np.uint8)
+    freq, lengths = np.empty(piz.ENCSIZE, np.int64), np.empty(piz.ENCSIZE, np.int64)
+    end = piz.huffman(raw, out, 0, freq, lengths, np.empty(piz.ENCSIZE, np.uint64))
+    return out[:end].tobytes()
+
+
+@pytest.mark.parametrize("kind", ["runs", "grain"])
+def test_the_huffman_reference_is_openexrs_coder(tmp_path, kind):
+    # each chunk the package wrote is the bitmap, the coded length and the Huffman bytes of the
+    # values mapped and transformed, which encode_chunk leaves in its buffer (its bytes are
+    # the package's: the test above); "runs" has runs over 255 values, and of a few
+    px = _images()[kind].astype(np.float16)
+    spec = oiio.ImageSpec(301, 77, 4, oiio.HALF)
+    ref = _reference_file(tmp_path, px, ["R", "G", "B", "A"], spec, exr._openexr_header(spec, {}, "piz"))
+    values = px.view(np.uint16)
+    for (y, chunk) in _chunks(ref):
+        rows = values[y:y + piz.LINES]
+        buf = np.ascontiguousarray(rows.transpose(2, 0, 1)[::-1]).ravel()  # A, B, G, R planes
+        piz.encode_chunk(buf, 301, rows.shape[0], 4, np.empty(piz.scratch_bytes(301, 4), np.uint8),
+                         np.empty(piz.ENCSIZE, np.int64), np.empty(piz.ENCSIZE, np.int64),
+                         np.empty(piz.ENCSIZE, np.uint64))
+        lo, hi = struct.unpack("<HH", chunk[:4])
+        start = 4 + (hi - lo + 1 if lo <= hi else 0) + 4
+        assert piz.reference_huffman(buf) == chunk[start:] == _kernel_huffman(buf)
+
+
+def test_codes_longer_than_32_bits_are_written_as_openexr_writes_them():
+    # counts of a Fibonacci sequence make the deepest Huffman tree there is: 35 symbols, the
+    # rarest with 33- and 34-bit codes (the kernel's loop keeps codes of up to 32 bits in its
+    # common case); each common symbol's values in runs, the rarest seven's single values put
+    # among them at random, so that their codes fall at every place in a 32-bit word
+    fib = [1, 1]
+    while len(fib) < 35:
+        fib.append(fib[-1] + fib[-2])
+    symbols = np.arange(35, dtype=np.uint16) * 3
+    rare = np.repeat(symbols[:7], fib[:7])
+    raw = np.repeat(symbols[7:], fib[7:])
+    rng = np.random.default_rng(5)
+    raw = np.insert(raw, np.sort(rng.integers(0, raw.size, rare.size)), rng.permutation(rare))
+    lengths, _, _ = piz.reference_code_lengths(np.bincount(raw, minlength=piz.ENCSIZE))
+    assert lengths.max() > 32
+    assert piz.reference_huffman(raw) == _kernel_huffman(raw)
+
+
 def test_one_value_alone_makes_a_two_symbol_code():
     freq = np.zeros(piz.ENCSIZE, np.int64)
     freq[0] = 1000

@@ -24,6 +24,8 @@ threads encode frames side by side. Tests compare every chunk with the OpenEXR p
 
 from __future__ import annotations
 
+import struct
+
 import numpy as np
 from numba import njit
 
@@ -208,6 +210,55 @@ def reference_code_lengths(freq: np.ndarray) -> tuple[np.ndarray, int, int]:
         below[b] += below.pop(a)
         heapq.heappush(heap, (fa + fb, b))
     return lengths, im, iM
+
+
+def reference_huffman(raw: np.ndarray) -> bytes:
+    """:func:`huffman` as OpenEXR's ``hufCompress`` writes it (its table packing and
+    ``sendCode``, bits gathered as text), built on :func:`reference_code_lengths`: the slow
+    reference the tests hold the kernel to, long codes and runs included."""
+    lengths, im, iM = reference_code_lengths(np.bincount(raw, minlength=ENCSIZE))
+    lengths = lengths.tolist()
+    count = [0] * 59
+    for n in lengths:
+        count[n] += 1
+    start, c = [0] * 59, 0
+    for n in range(58, 0, -1):
+        start[n], c = c, (c + count[n]) >> 1
+    code = {}
+    for i, n in enumerate(lengths):
+        if n:
+            code[i], start[n] = format(start[n], f"0{n}b"), start[n] + 1
+
+    def packed(bits: list[str]) -> bytes:
+        text = "".join(bits)
+        text += "0" * (-len(text) % 8)
+        return int(text, 2).to_bytes(len(text) // 8, "big") if text else b""
+
+    table, i = [], im
+    while i <= iM:
+        if lengths[i] == 0:
+            run = 1
+            while i < iM and run < 261 and lengths[i + 1] == 0:
+                i, run = i + 1, run + 1
+            if run >= 2:
+                table += [format(63, "06b"), format(run - 6, "08b")] if run >= 6 else [format(59 + run - 2, "06b")]
+                i += 1
+                continue
+        table.append(format(lengths[i], "06b"))
+        i += 1
+    data = []
+    bounds = np.flatnonzero(np.diff(raw.astype(np.int64))) + 1
+    for a, b in zip(np.r_[0, bounds].tolist(), np.r_[bounds, raw.size].tolist()):
+        s = int(raw[a])
+        for r0 in range(a, b, 256):  # a run of at most 255 repeats at a time
+            repeats = min(b - r0, 256) - 1
+            n = len(code[s])
+            if n + len(code[iM]) + 8 < n * repeats:
+                data += [code[s], code[iM], format(repeats, "08b")]
+            else:
+                data += [code[s]] * (repeats + 1)
+    table_bytes, nbits = packed(table), sum(map(len, data))
+    return struct.pack("<5i", im, iM, len(table_bytes), nbits, 0) + table_bytes + packed(data)
 
 
 @njit(cache=True, nogil=True)
