@@ -256,6 +256,39 @@ def test_two_people_with_a_cut_follows_the_same_one(tmp_path):
     np.testing.assert_allclose(seq_b.positions, np.array(b), atol=1e-6)
 
 
+def test_at_a_cut_between_two_alike_in_size_the_more_prominent_is_followed(tmp_path):
+    """After the cut the person is a third larger and in another moment of the shot (arms
+    up), a bystander a quarter smaller stands as the person stood before: size does not
+    tell them apart (as far off either way), shape points to the bystander, and the shot is
+    about the person (found in the benchmark's edited case with its jitter taken out, where
+    the bystander was followed for the whole last shot: 18 degrees off, a fifth of the
+    frames from the wrong clip)."""
+    a = [_walk(t, 200, 300) for t in range(10)]
+    arms_up = [pose(800, 300, 1.35) for _ in range(10, 20)]
+    for p in arms_up:
+        p[[3, 4, 6, 7], 1] -= 50 * 1.35  # elbows and wrists raised
+    bystander = [_walk(t, 300, 330, 0.74) for t in range(10, 20)]
+    frames = {t: [body25(p)] for t, p in enumerate(a)}
+    frames.update({t: ([body25(bystander[t - 10]), body25(arms_up[t - 10])] if t % 2 else
+                       [body25(arms_up[t - 10]), body25(bystander[t - 10])]) for t in range(10, 20)})
+    seq = import_openpose(write_frames(tmp_path / "op", frames))
+    np.testing.assert_allclose(seq.positions, np.array(a + arms_up), atol=1e-6)
+
+
+def test_a_bystander_where_the_person_stood_at_a_cut_is_not_taken_for_the_person(tmp_path):
+    """At the cut a bystander a fifth smaller, walking too, stands a third of a body size
+    from where the person was, and the person is elsewhere, framed larger: no person moves
+    that far or shrinks that much in a frame, so the tracklet ends there and the person is
+    re-acquired (the benchmark's edits did this in 2 of 40 shots with a bystander)."""
+    a = [_walk(t, 200, 300) for t in range(10)]
+    person = [_walk(t, 900, 280, 1.5) for t in range(10, 20)]
+    bystander = [_walk(t, 200 + 0.33 * SIZE - 2 * t, 300, 0.8) for t in range(10, 20)]
+    frames = {t: [body25(p)] for t, p in enumerate(a)}
+    frames.update({t: [body25(bystander[t - 10]), body25(person[t - 10])] for t in range(10, 20)})
+    seq = import_openpose(write_frames(tmp_path / "op", frames))
+    np.testing.assert_allclose(seq.positions, np.array(a + person), atol=1e-6)
+
+
 def test_a_person_leaving_and_coming_back_elsewhere(tmp_path):
     frames = {t: [body25(_walk(t, 200, 300))] for t in range(10)}
     frames.update({t: [] for t in range(10, 30)})

@@ -124,3 +124,20 @@ def test_real_footage_tracked_against_its_own_detections():
         assert err <= true + 0.05, (clip, err, true)  # as close on screen as the frames filmed then
         off = np.abs(picked - 1000 * k - (target.frames + lag))
         assert np.median(off) <= 1 and np.mean(off <= 1) >= 0.8, (clip, np.mean(off <= 1))
+
+
+@pytest.mark.parametrize("seed", range(10, 16))
+def test_edited_targets_follow_the_person_through_every_shot(seed):
+    """The CMU segments edited into shots with a bystander in every other one, through
+    OpenPose files and the importer, with no detector jitter: the person is followed in
+    every shot (with seed 13 the importer once took the bystander, a quarter smaller, for
+    the whole last shot: 18 degrees off, a fifth of the frames from the wrong clip)."""
+    from usdsprite.match.evaluation import _clip, retimed_case, score
+    from usdsprite.match.matcher import match
+    mocap = shared_path("mocap")
+    cmu = [_clip(mocap, "cmu_131/131_01.bvh"), _clip(mocap, "cmu_131/131_03.bvh"),
+           _clip(mocap, "cmu_01/01_01.bvh")[1:]]
+    segments = [(1, 1.0, 90, 1.3), (0, 2.0, 120, 0.6), (2, 10.0, 100, 1.6), (0, 6.0, 80, 0.8)]
+    case = retimed_case("cmu-edited", cmu, segments, seed=seed, edited=True)
+    sc = score(case, match(case.source, case.target).source_index)
+    assert sc["right_clip"] == 1.0 and sc["limb_dir_error"] < 3.0, sc

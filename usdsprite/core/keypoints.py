@@ -132,7 +132,7 @@ def _size_ratio(a: np.ndarray, b: np.ndarray) -> float:
     return _scale(a[both]) / _scale(b[both])
 
 
-def _tracklets(people, ids, gate: float, max_gap: int, link_size: float = 1.3,
+def _tracklets(people, ids, gate: float, max_gap: int, link_size: float = 1.2,
                link_shape: float = 0.4) -> list[_Tracklet]:
     """Link each frame's candidates to the people of the frames before.
 
@@ -188,7 +188,7 @@ def _tracklets(people, ids, gate: float, max_gap: int, link_size: float = 1.3,
 
 def follow_person(people: list[np.ndarray], confidences: list[np.ndarray],
                   ids: list[list[int | None]] | None = None, person: int | None = None,
-                  gate: float = 0.5, max_gap: int = 12, min_joints: int = 5,
+                  gate: float = 0.25, max_gap: int = 12, min_joints: int = 5,
                   min_confidence: float = 0.15, size_range: tuple[float, float] = (0.5, 2.0)
                   ) -> np.ndarray:
     """Pick one person per frame, following the same individual throughout, across cuts.
@@ -201,8 +201,9 @@ def follow_person(people: list[np.ndarray], confidences: list[np.ndarray],
     cut, the person leaving the frame, a detector's jump - the person is re-acquired at
     the first later frame with a *plausible* candidate: at least ``min_joints`` joints,
     mean confidence of ``min_confidence`` or more and a body size within ``size_range`` of
-    the person's. Of several, the one most alike in size and shape is taken; a lone one is
-    taken wherever it stands.
+    the person's. Of several, the one most alike in size and shape is taken, the more
+    prominent (size times confidence) where those leave two close; a lone one is taken
+    wherever it stands.
 
     Parameters
     ----------
@@ -258,7 +259,7 @@ def follow_person(people: list[np.ndarray], confidences: list[np.ndarray],
             if ff >= f:
                 chosen[ff] = kk
         end = current.frames[-1]
-        size = _scale(current.last)
+        size, _ = _track_size(current, people, confidences, last=True)
         shape = current.last
         nxt = None
         for f in range(end + 1, n_f):
@@ -268,18 +269,47 @@ def follow_person(people: list[np.ndarray], confidences: list[np.ndarray],
                 seen = ~np.isnan(c[:, 0])
                 if seen.sum() < min_joints or float(cf[seen].mean()) < min_confidence:
                     continue
-                ratio = _scale(c) / size
+                # each candidate by its first frames from here (one frame's pose, with a
+                # leg out or a joint missing, is not the person's size)
+                own, prominence = _track_size(where[(f, kk)], people, confidences, since=f)
+                ratio = own / size
                 if not size_range[0] <= ratio <= size_range[1]:
                     continue
                 # after a cut the pose is another moment's: size says more than shape
-                options.append((2 * abs(np.log(ratio)) + 0.5 * _shape_distance(c, shape), kk))
+                options.append((2 * abs(np.log(ratio)) + 0.5 * _shape_distance(c, shape), prominence, kk))
             if options:
-                nxt = (f, min(options)[1])
+                # and when following the main subject, the more prominent (larger, more
+                # confidently seen) of two alike: the one the shot is about, as in the first
+                # frame (a bystander a quarter smaller is as near in size as the person
+                # framed a third larger)
+                top = max(o[1] for o in options)
+                nxt = (f, min((d + (PROMINENCE * np.log(top / max(prom, 1e-9)) if person is None else 0.0), kk)
+                              for d, prom, kk in options)[1])
                 break
         if nxt is None:
             return chosen
         f = nxt[0]
         current = where[nxt]
+
+
+#: How much a candidate's prominence counts at re-acquisition, against twice the log of its
+#: size ratio to the person (see :func:`follow_person`).
+PROMINENCE = 1.0
+
+
+def _track_size(tr: _Tracklet, people, confidences, since: int = 0, last: bool = False,
+                n: int = 12) -> tuple[float, float]:
+    """The median body size and prominence (size times the confidences summed) of a
+    tracklet's first ``n`` frames from ``since`` on (its last ``n`` with ``last``)."""
+    at = [(f, k) for f, k in zip(tr.frames, tr.picks) if f >= since]
+    at = at[-n:] if last else at[:n]
+    sizes, prom = [], []
+    for f, k in at:
+        c = people[f][k]
+        seen = ~np.isnan(c[:, 0])
+        sizes.append(_scale(c))
+        prom.append(sizes[-1] * float(confidences[f][k][seen].sum()))
+    return float(np.median(sizes)), float(np.median(prom))
 
 
 def gather(per_frame: list[np.ndarray], chosen: np.ndarray, fill) -> np.ndarray:
