@@ -23,7 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from usdsprite.match import MatchSettings
-from usdsprite.match.evaluation import UNSEEN_JUMP_RATIO, compare, goals_missed, score, standard_cases
+from usdsprite.match.evaluation import (UNSEEN_JUMP_RATIO, compare, edited_cases, goals_missed, score,
+                                        standard_cases)
 
 ROOT = Path(__file__).resolve().parent.parent
 MOCAP = ROOT.parent / "shared" / "data" / "mocap"
@@ -89,12 +90,36 @@ def tune(cases) -> None:
               + f" (mean {best[0]:.3f})")
 
 
+def edits(seeds) -> None:
+    """Per kind of edit: targets, how many have under 99 % of their frames from the right
+    clip (a shot's person lost shows as a fifth or more from the wrong clip), the mean and
+    worst limb-direction error."""
+    from usdsprite.match.matcher import match
+    rows: dict = {}
+    for case in edited_cases(MOCAP, seeds):
+        sc = score(case, match(case.source, case.target).source_index)
+        kind = case.name.split("-")[0] + (" detector" if case.name.endswith("detector") else " clean")
+        rows.setdefault(kind, []).append((sc["right_clip"], sc["limb_dir_error"]))
+    print(f"edited targets, seeds {seeds.start}-{seeds.stop - 1}")
+    print(f"{'kind':15} {'targets':>8} {'right<99%':>10} {'mean_err':>9} {'worst_err':>9}")
+    for kind, vals in rows.items():
+        right, err = np.array(vals).T
+        print(f"{kind:15} {len(vals):8d} {int((right < 0.99).sum()):10d} {err.mean():9.3f} {err.max():9.2f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tune", action="store_true", help="print the tuning grid instead")
+    ap.add_argument("--edits", metavar="A-B", help="the matcher on edited targets of seeds A to B "
+                    "(CMU and Xia, with and without detector noise) instead: how often an edit's "
+                    "person is lost")
     args = ap.parse_args()
     if not MOCAP.exists():
         sys.exit(f"needs the shared motion capture at {MOCAP}")
+    if args.edits:
+        a, b = (int(v) for v in args.edits.split("-"))
+        edits(range(a, b + 1))
+        return
     cases = standard_cases(MOCAP, ROOT / "samples" / "jointmaps")
     if args.tune:
         tune(cases)

@@ -132,12 +132,8 @@ def test_edited_targets_follow_the_person_through_every_shot(seed):
     OpenPose files and the importer, with no detector jitter: the person is followed in
     every shot (with seed 13 the importer once took the bystander, a quarter smaller, for
     the whole last shot: 18 degrees off, a fifth of the frames from the wrong clip)."""
-    from usdsprite.match.evaluation import _clip, retimed_case, score
+    from usdsprite.match.evaluation import edited_cases, score
     from usdsprite.match.matcher import match
-    mocap = shared_path("mocap")
-    cmu = [_clip(mocap, "cmu_131/131_01.bvh"), _clip(mocap, "cmu_131/131_03.bvh"),
-           _clip(mocap, "cmu_01/01_01.bvh")[1:]]
-    segments = [(1, 1.0, 90, 1.3), (0, 2.0, 120, 0.6), (2, 10.0, 100, 1.6), (0, 6.0, 80, 0.8)]
-    case = retimed_case("cmu-edited", cmu, segments, seed=seed, edited=True)
+    case, = edited_cases(shared_path("mocap"), [seed], kinds=("cmu",), detector=(False,))
     sc = score(case, match(case.source, case.target).source_index)
     assert sc["right_clip"] == 1.0 and sc["limb_dir_error"] < 3.0, sc

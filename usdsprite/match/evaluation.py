@@ -337,6 +337,33 @@ def _clip(mocap, rel, jmap=None):
     return joints15(read_bvh(mocap / rel).resampled(FPS), jmap)
 
 
+CMU_CLIPS = ("cmu_131/131_01.bvh", "cmu_131/131_03.bvh", "cmu_01/01_01.bvh")
+CMU_SEGMENTS = [(1, 1.0, 90, 1.3), (0, 2.0, 120, 0.6), (2, 10.0, 100, 1.6), (0, 6.0, 80, 0.8)]
+XIA_CLIPS = tuple(f"xia_styles/{n}.bvh" for n in
+                  ("neutral_01_000", "angry_13_000", "old_13_000", "strutting_01_000", "depressed_18_000"))
+XIA_SEGMENTS = [(0, 0.5, 60, 0.7), (3, 0.3, 70, 1.5), (1, 0.2, 60, 1.2), (2, 0.5, 60, 0.6)]
+
+
+def _clips(mocap: Path) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    cmu = [_clip(mocap, n) for n in CMU_CLIPS]
+    cmu[2] = cmu[2][1:]  # 01_01 frame 0 is an added T-pose
+    return cmu, [_clip(mocap, n) for n in XIA_CLIPS]
+
+
+def edited_cases(mocap, seeds, kinds=("cmu", "xia"), detector=(False, True)):
+    """Edited retimed targets (shots placed elsewhere, a bystander in every other one,
+    through OpenPose files and the importer), one per seed, clip set and noise: how often
+    an edit's person is lost, over many edits rather than the two of the table."""
+    cmu, xia = _clips(Path(mocap))
+    for seed in seeds:
+        for kind in kinds:
+            clips, segments = (cmu, CMU_SEGMENTS) if kind == "cmu" else (xia, XIA_SEGMENTS)
+            for noisy in detector:
+                yield retimed_case(f"{kind}-edited-{seed}{'-detector' if noisy else ''}", clips,
+                                   segments, seed=seed, edited=True,
+                                   detector=DetectorNoise() if noisy else None)
+
+
 def standard_cases(mocap, jointmaps) -> list[Case]:
     """The quality cases of the test suite and the benchmark.
 
@@ -350,17 +377,13 @@ def standard_cases(mocap, jointmaps) -> list[Case]:
     """
     from usdsprite.core.rigs import load_joint_map
     mocap, jointmaps = Path(mocap), Path(jointmaps)
-    cmu = [_clip(mocap, "cmu_131/131_01.bvh"), _clip(mocap, "cmu_131/131_03.bvh"),
-           _clip(mocap, "cmu_01/01_01.bvh")[1:]]  # 01_01 frame 0 is an added T-pose
-    xia = [_clip(mocap, f"xia_styles/{n}.bvh") for n in
-           ("neutral_01_000", "angry_13_000", "old_13_000", "strutting_01_000", "depressed_18_000")]
+    cmu, xia = _clips(mocap)
     bandai = [_clip(mocap, f"bandai_namco/dataset-1_{n}_normal_001.bvh") for n in
               ("bye", "byebye", "punch", "kick")]
     pymo = _clip(mocap, "pymo_walk/AV_8Walk_Meredith_HVHA_Rep1.bvh",
                  load_joint_map(jointmaps / "pymo_walk.json"))
     wave = _clip(mocap, "bandai_namco/dataset-2_wave-right-hand_normal_001.bvh")
-    cmu_seg = [(1, 1.0, 90, 1.3), (0, 2.0, 120, 0.6), (2, 10.0, 100, 1.6), (0, 6.0, 80, 0.8)]
-    xia_seg = [(0, 0.5, 60, 0.7), (3, 0.3, 70, 1.5), (1, 0.2, 60, 1.2), (2, 0.5, 60, 0.6)]
+    cmu_seg, xia_seg = CMU_SEGMENTS, XIA_SEGMENTS
     noisy = DetectorNoise()
     return [
         retimed_case("cmu-retimed", cmu, cmu_seg, seed=1, tuned=True),
