@@ -24,7 +24,7 @@ import numpy as np
 
 from usdsprite.match import MatchSettings
 from usdsprite.match.evaluation import (UNSEEN_JUMP_RATIO, compare, edited_cases, goals_missed, score,
-                                        standard_cases)
+                                        seeded_cases, standard_cases)
 
 ROOT = Path(__file__).resolve().parent.parent
 MOCAP = ROOT.parent / "shared" / "data" / "mocap"
@@ -107,18 +107,43 @@ def edits(seeds) -> None:
         print(f"{kind:15} {len(vals):8d} {int((right < 0.99).sum()):10d} {err.mean():9.3f} {err.max():9.2f}")
 
 
+def variants(seeds) -> None:
+    """Per retimed variant: targets, and how many miss each goal the tests hold the table's
+    cases to (right clip >= 99 %, jumps <= true cuts + 1, no stutter, freeze <= 2, error <=
+    1.1 x the true frames'), with the mean error and the true frames' mean."""
+    from usdsprite.match.matcher import match
+    rows: dict = {}
+    for case in seeded_cases(MOCAP, seeds):
+        sc = score(case, match(case.source, case.target).source_index)
+        true = score(case, np.searchsorted(case.source.frames, case.true_frames))
+        rows.setdefault(case.name, []).append((
+            sc["right_clip"] < 0.99, sc["jumps"] > sc["true_cuts"] + 1, sc["stutters"] > 0,
+            sc["longest_freeze"] > 2, sc["limb_dir_error"] > 1.1 * true["limb_dir_error"],
+            sc["limb_dir_error"], true["limb_dir_error"]))
+    print(f"retimed variants, seeds {seeds.start}-{seeds.stop - 1}: targets missing each goal")
+    print(f"{'variant':13} {'targets':>7} {'right':>6} {'jumps':>6} {'stutter':>8} {'freeze':>7} "
+          f"{'error':>6} {'mean_err':>9} {'true_err':>9}")
+    for name, vals in rows.items():
+        v = np.array(vals, dtype=float)
+        print(f"{name:13} {len(vals):7d} " + " ".join(f"{int(v[:, i].sum()):{w}d}" for i, w in
+                                                       zip(range(5), (6, 6, 8, 7, 6)))
+              + f" {v[:, 5].mean():9.3f} {v[:, 6].mean():9.3f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tune", action="store_true", help="print the tuning grid instead")
     ap.add_argument("--edits", metavar="A-B", help="the matcher on edited targets of seeds A to B "
                     "(CMU and Xia, with and without detector noise) instead: how often an edit's "
                     "person is lost")
+    ap.add_argument("--variants", metavar="A-B", help="the retimed variants (CMU and Xia) of seeds A "
+                    "to B instead: how many miss each of the retimed cases' goals")
     args = ap.parse_args()
     if not MOCAP.exists():
         sys.exit(f"needs the shared motion capture at {MOCAP}")
-    if args.edits:
-        a, b = (int(v) for v in args.edits.split("-"))
-        edits(range(a, b + 1))
+    if args.edits or args.variants:
+        a, b = (int(v) for v in (args.edits or args.variants).split("-"))
+        (edits if args.edits else variants)(range(a, b + 1))
         return
     cases = standard_cases(MOCAP, ROOT / "samples" / "jointmaps")
     if args.tune:

@@ -364,6 +364,22 @@ def edited_cases(mocap, seeds, kinds=("cmu", "xia"), detector=(False, True)):
                                    detector=DetectorNoise() if noisy else None)
 
 
+#: The retimed variants of the table, as keyword arguments of :func:`retimed_case`.
+VARIANTS = {"retimed": {}, "rolled": dict(roll_deg=10.0), "body": dict(body=0.2),
+            "detector": dict(detector=DetectorNoise()),
+            "all": dict(body=0.2, roll_deg=6.0, detector=DetectorNoise(), edited=True)}
+
+
+def seeded_cases(mocap, seeds, variants=VARIANTS):
+    """The retimed variants (CMU and Xia) for each of ``seeds``: other draws of the speeds'
+    noise, the body, the camera and the detector's noise than the table's one each."""
+    cmu, xia = _clips(Path(mocap))
+    for seed in seeds:
+        for kind, clips, segments in (("cmu", cmu, CMU_SEGMENTS), ("xia", xia, XIA_SEGMENTS)):
+            for name, kw in variants.items():
+                yield retimed_case(f"{kind}-{name}", clips, segments, seed=seed, **kw)
+
+
 def standard_cases(mocap, jointmaps) -> list[Case]:
     """The quality cases of the test suite and the benchmark.
 
