@@ -90,14 +90,14 @@ def tune(cases) -> None:
               + f" (mean {best[0]:.3f})")
 
 
-def edits(seeds) -> None:
+def edits(seeds, settings: MatchSettings) -> None:
     """Per kind of edit: targets, how many have under 99 % of their frames from the right
     clip (a shot's person lost shows as a fifth or more from the wrong clip), the mean and
     worst limb-direction error."""
     from usdsprite.match.matcher import match
     rows: dict = {}
     for case in edited_cases(MOCAP, seeds):
-        sc = score(case, match(case.source, case.target).source_index)
+        sc = score(case, match(case.source, case.target, settings).source_index)
         kind = case.name.split("-")[0] + (" detector" if case.name.endswith("detector") else " clean")
         rows.setdefault(kind, []).append((sc["right_clip"], sc["limb_dir_error"]))
     print(f"edited targets, seeds {seeds.start}-{seeds.stop - 1}")
@@ -107,14 +107,14 @@ def edits(seeds) -> None:
         print(f"{kind:15} {len(vals):8d} {int((right < 0.99).sum()):10d} {err.mean():9.3f} {err.max():9.2f}")
 
 
-def variants(seeds) -> None:
+def variants(seeds, settings: MatchSettings) -> None:
     """Per retimed variant: targets, and how many miss each goal the tests hold the table's
     cases to (right clip >= 99 %, jumps <= true cuts + 1, no stutter, freeze <= 2, error <=
     1.1 x the true frames'), with the mean error and the true frames' mean."""
     from usdsprite.match.matcher import match
     rows: dict = {}
     for case in seeded_cases(MOCAP, seeds):
-        sc = score(case, match(case.source, case.target).source_index)
+        sc = score(case, match(case.source, case.target, settings).source_index)
         true = score(case, np.searchsorted(case.source.frames, case.true_frames))
         rows.setdefault(case.name, []).append((
             sc["right_clip"] < 0.99, sc["jumps"] > sc["true_cuts"] + 1, sc["stutters"] > 0,
@@ -138,18 +138,25 @@ def main() -> None:
                     "person is lost")
     ap.add_argument("--variants", metavar="A-B", help="the retimed variants (CMU and Xia) of seeds A "
                     "to B instead: how many miss each of the retimed cases' goals")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="a matcher setting other than its default (e.g. --set cost_cap=0.3); "
+                         "not with --tune")
     args = ap.parse_args()
     if not MOCAP.exists():
         sys.exit(f"needs the shared motion capture at {MOCAP}")
+    changes = {k: float(v) for k, v in (item.split("=", 1) for item in args.set)}
+    settings = MatchSettings().replace(**changes)
+    if changes:
+        print("settings: " + ", ".join(f"{k} {v:g}" for k, v in changes.items()))
     if args.edits or args.variants:
         a, b = (int(v) for v in (args.edits or args.variants).split("-"))
-        (edits if args.edits else variants)(range(a, b + 1))
+        (edits if args.edits else variants)(range(a, b + 1), settings)
         return
     cases = standard_cases(MOCAP, ROOT / "samples" / "jointmaps")
     if args.tune:
         tune(cases)
     else:
-        table(cases, MatchSettings())
+        table(cases, settings)
 
 
 if __name__ == "__main__":

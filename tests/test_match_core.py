@@ -175,7 +175,8 @@ def _fast(costs, graph, s):
 
 # the default moves (no graph jumps, max_skip 3, max_freeze 2), graph jumps, other limits
 KERNELS = [dict(jump_candidates=0, max_freeze=2), dict(jump_candidates=3, max_freeze=2),
-           dict(jump_candidates=0, max_freeze=3, max_skip=2)]
+           dict(jump_candidates=0, max_freeze=3, max_skip=2),
+           dict(jump_candidates=3, max_freeze=2, cost_cap=0.3, cost_cap_slope=0.1)]
 
 
 @pytest.mark.parametrize("kernel", KERNELS)
@@ -235,6 +236,29 @@ def test_backpointers_take_half_a_byte_when_the_codes_fit(kernel, monkeypatch):
     n_codes = (s.max_freeze + 1) * (s.max_skip + 1 + int(np.diff(graph.in_ptr).max()))
     assert (n_codes <= 16) == (s.jump_candidates == 0)
     assert sizes == [30 * (31 if n_codes <= 16 else 61)] * 3
+
+
+@pytest.mark.parametrize("cap", [0.0, 0.3])
+def test_a_capped_cost_keeps_one_spoiled_frame_from_paying_for_two_jumps(cap):
+    """Target frame t is source frame t (cost 1 off the diagonal), except that frame 5 is
+    spoiled (cost 3 against every source frame) and source frame 15 happens to fit it:
+    uncapped, the search jumps there and back (2.2 against 3); with the cap the spoiled frame
+    costs 0.57 against every frame, and it plays on (the two jumps would cost 1.28)."""
+    s, _, _, graph, _ = _setup(20, 10, 0, jump_candidates=0, jump_penalty=0.5,
+                               jump_distance_weight=0.3, cost_cap=cap)
+    costs = np.ones((10, 20))
+    costs[np.arange(10), np.arange(10)] = 0.0
+    costs[5], costs[5, 15] = 3.0, 0.0
+    path, total = _fast(costs, graph, s)
+    ref_path, ref_total = reference_path(costs, graph, s)
+    assert list(path) == ref_path and total == pytest.approx(ref_total, rel=1e-5)
+    assert path_cost(path, costs, graph, s) == pytest.approx(total, rel=1e-5)
+    assert list(path) == (list(range(10)) if cap else [0, 1, 2, 3, 4, 15, 6, 7, 8, 9])
+
+
+def test_a_cost_cap_slope_of_zero_is_refused():
+    with pytest.raises(MatchError, match="cost_cap_slope"):
+        MatchSettings(cost_cap=0.3, cost_cap_slope=0.0)
 
 
 def test_freeze_penalty_grows_with_the_run():

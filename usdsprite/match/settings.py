@@ -42,6 +42,13 @@ class MatchSettings:
         "missing joints neither attract nor repel a match", default=0.5)
     min_confidence: float = _doc(
         "joints below this confidence, or not visible, count as missing", default=0.1)
+    cost_cap: float = _doc(
+        "pose costs above this count only cost_cap_slope of what exceeds it in the search, so "
+        "that one frame a detector spoiled (legs swapped, joints gone) cannot pay for jumps "
+        "away and back (0: off; 0.3 with a jump penalty of 0.25 for detector targets, see the "
+        "README)", default=0.0)
+    cost_cap_slope: float = _doc(
+        "share of a pose cost above cost_cap that still counts (over 0, at most 1)", default=0.1)
     min_terms: int = _doc(
         "a frame needs this many usable limb pairs; source frames with fewer are not used, "
         "target frames with fewer are bridged by the time model (reported as fallback frames)",
@@ -111,13 +118,15 @@ class MatchSettings:
         problems = []
         for name in ("angle_weight", "ratio_weight", "direction_weight", "missing_cost", "skip_penalty", "hold_penalty", "freeze_penalty",
                      "jump_penalty", "jump_distance_weight", "stutter_penalty",
-                     "large_jump_penalty"):
+                     "large_jump_penalty", "cost_cap"):
             if not getattr(self, name) >= 0:
                 problems.append(f"{name} must be >= 0")
         if not 0 <= self.max_roll <= 45:
             problems.append("max_roll must lie in 0..45 degrees")
         if not 0 <= self.min_confidence <= 1:
             problems.append("min_confidence must lie in [0, 1]")
+        if not 0 < self.cost_cap_slope <= 1:
+            problems.append("cost_cap_slope must lie in (0, 1]")
         if not 1 <= self.max_skip <= 8:
             problems.append("max_skip must lie in 1..8")
         if not 1 <= self.max_freeze <= 7:
