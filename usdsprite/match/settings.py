@@ -45,8 +45,8 @@ class MatchSettings:
     cost_cap: float = _doc(
         "pose costs above this count only cost_cap_slope of what exceeds it in the search, so "
         "that one frame a detector spoiled (legs swapped, joints gone) cannot pay for jumps "
-        "away and back (0: off; 0.3 with a jump penalty of 0.25 for detector targets, see the "
-        "README)", default=0.0)
+        "away and back (0: off; the README measures 0.3 with a jump penalty of 0.25 on "
+        "detector targets: better on some, worse on others and on unseen motions)", default=0.0)
     cost_cap_slope: float = _doc(
         "share of a pose cost above cost_cap that still counts (over 0, at most 1)", default=0.1)
     min_terms: int = _doc(
