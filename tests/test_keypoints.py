@@ -289,6 +289,23 @@ def test_a_bystander_where_the_person_stood_at_a_cut_is_not_taken_for_the_person
     np.testing.assert_allclose(seq.positions, np.array(a + person), atol=1e-6)
 
 
+def test_a_cut_to_a_closer_framing_beside_a_bystander_of_the_old_size(tmp_path):
+    """After the cut the person is framed half as large again, in another moment (arms up),
+    and a bystander of nearly the person's old size walks as the person walked, far from
+    where the person stood: by size and shape the bystander is nearer, and the shot is
+    about the larger one (the benchmark's edit, Xia clips with everything at once, seed
+    115: the bystander followed for 44 frames)."""
+    a = [_walk(t, 200, 300) for t in range(10)]
+    person = [pose(900, 280, 1.5) for _ in range(10, 20)]
+    for p in person:
+        p[[3, 4, 6, 7], 1] -= 50 * 1.5  # elbows and wrists raised
+    bystander = [_walk(t, 550, 330, 0.9) for t in range(10, 20)]
+    frames = {t: [body25(p)] for t, p in enumerate(a)}
+    frames.update({t: [body25(bystander[t - 10]), body25(person[t - 10])] for t in range(10, 20)})
+    seq = import_openpose(write_frames(tmp_path / "op", frames))
+    np.testing.assert_allclose(seq.positions, np.array(a + person), atol=1e-6)
+
+
 def test_a_person_leaving_and_coming_back_elsewhere(tmp_path):
     frames = {t: [body25(_walk(t, 200, 300))] for t in range(10)}
     frames.update({t: [] for t in range(10, 30)})

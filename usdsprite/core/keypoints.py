@@ -292,9 +292,11 @@ def follow_person(people: list[np.ndarray], confidences: list[np.ndarray],
         current = where[nxt]
 
 
-#: How much a candidate's prominence counts at re-acquisition, against twice the log of its
-#: size ratio to the person (see :func:`follow_person`).
-PROMINENCE = 1.0
+#: How much a candidate's prominence counts at re-acquisition (times the log of its ratio to
+#: the most prominent), against twice the log of its size ratio to the person (see
+#: :func:`follow_person`): as much as size; with 1, a cut to a closer framing beside a
+#: bystander of the person's old size went to the bystander.
+PROMINENCE = 2.0
 
 
 def _track_size(tr: _Tracklet, people, confidences, since: int = 0, last: bool = False,
