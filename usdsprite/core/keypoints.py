@@ -282,9 +282,9 @@ def follow_person(people: list[np.ndarray], confidences: list[np.ndarray],
                 # confidently seen) of two alike: the one the shot is about, as in the first
                 # frame (a bystander a quarter smaller is as near in size as the person
                 # framed a third larger)
-                top = max(o[1] for o in options)
-                nxt = (f, min((d + (PROMINENCE * np.log(top / max(prom, 1e-9)) if person is None else 0.0), kk)
-                              for d, prom, kk in options)[1])
+                top = max(prom for _, prom, _ in options)
+                weight = PROMINENCE if person is None else 0.0
+                nxt = (f, min((d + weight * np.log(top / max(prom, 1e-9)), kk) for d, prom, kk in options)[1])
                 break
         if nxt is None:
             return chosen
