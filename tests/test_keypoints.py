@@ -256,6 +256,24 @@ def test_two_people_with_a_cut_follows_the_same_one(tmp_path):
     np.testing.assert_allclose(seq_b.positions, np.array(b), atol=1e-6)
 
 
+def _arms_up(cx, cy, s):
+    """Ten frames of pose() with elbows and wrists raised: another moment of a shot."""
+    out = [pose(cx, cy, s) for _ in range(10)]
+    for p in out:
+        p[[3, 4, 6, 7], 1] -= 50 * s
+    return out
+
+
+def _imported_across_a_cut(tmp_path, person, bystander, alternate=False):
+    """Ten frames of a walk, then a cut to ``person`` and ``bystander`` (ten frames each; in
+    alternating order with ``alternate``), imported; returns the walk and the joints."""
+    a = [_walk(t, 200, 300) for t in range(10)]
+    frames = {t: [body25(p)] for t, p in enumerate(a)}
+    for t, (p, b) in enumerate(zip(person, bystander), start=10):
+        frames[t] = [body25(b), body25(p)] if t % 2 or not alternate else [body25(p), body25(b)]
+    return a, import_openpose(write_frames(tmp_path / "op", frames)).positions
+
+
 def test_at_a_cut_between_two_alike_in_size_the_more_prominent_is_followed(tmp_path):
     """After the cut the person is a third larger and in another moment of the shot (arms
     up), a bystander a quarter smaller stands as the person stood before: size does not
@@ -263,16 +281,10 @@ def test_at_a_cut_between_two_alike_in_size_the_more_prominent_is_followed(tmp_p
     about the person (found in the benchmark's edited case with its jitter taken out, where
     the bystander was followed for the whole last shot: 18 degrees off, a fifth of the
     frames from the wrong clip)."""
-    a = [_walk(t, 200, 300) for t in range(10)]
-    arms_up = [pose(800, 300, 1.35) for _ in range(10, 20)]
-    for p in arms_up:
-        p[[3, 4, 6, 7], 1] -= 50 * 1.35  # elbows and wrists raised
+    person = _arms_up(800, 300, 1.35)
     bystander = [_walk(t, 300, 330, 0.74) for t in range(10, 20)]
-    frames = {t: [body25(p)] for t, p in enumerate(a)}
-    frames.update({t: ([body25(bystander[t - 10]), body25(arms_up[t - 10])] if t % 2 else
-                       [body25(arms_up[t - 10]), body25(bystander[t - 10])]) for t in range(10, 20)})
-    seq = import_openpose(write_frames(tmp_path / "op", frames))
-    np.testing.assert_allclose(seq.positions, np.array(a + arms_up), atol=1e-6)
+    a, got = _imported_across_a_cut(tmp_path, person, bystander, alternate=True)
+    np.testing.assert_allclose(got, np.array(a + person), atol=1e-6)
 
 
 def test_a_bystander_where_the_person_stood_at_a_cut_is_not_taken_for_the_person(tmp_path):
@@ -280,13 +292,10 @@ def test_a_bystander_where_the_person_stood_at_a_cut_is_not_taken_for_the_person
     from where the person was, and the person is elsewhere, framed larger: no person moves
     that far or shrinks that much in a frame, so the tracklet ends there and the person is
     re-acquired (the benchmark's edits did this in 2 of 40 shots with a bystander)."""
-    a = [_walk(t, 200, 300) for t in range(10)]
     person = [_walk(t, 900, 280, 1.5) for t in range(10, 20)]
     bystander = [_walk(t, 200 + 0.33 * SIZE - 2 * t, 300, 0.8) for t in range(10, 20)]
-    frames = {t: [body25(p)] for t, p in enumerate(a)}
-    frames.update({t: [body25(bystander[t - 10]), body25(person[t - 10])] for t in range(10, 20)})
-    seq = import_openpose(write_frames(tmp_path / "op", frames))
-    np.testing.assert_allclose(seq.positions, np.array(a + person), atol=1e-6)
+    a, got = _imported_across_a_cut(tmp_path, person, bystander)
+    np.testing.assert_allclose(got, np.array(a + person), atol=1e-6)
 
 
 def test_a_cut_to_a_closer_framing_beside_a_bystander_of_the_old_size(tmp_path):
@@ -295,15 +304,10 @@ def test_a_cut_to_a_closer_framing_beside_a_bystander_of_the_old_size(tmp_path):
     where the person stood: by size and shape the bystander is nearer, and the shot is
     about the larger one (the benchmark's edit, Xia clips with everything at once, seed
     115: the bystander followed for 44 frames)."""
-    a = [_walk(t, 200, 300) for t in range(10)]
-    person = [pose(900, 280, 1.5) for _ in range(10, 20)]
-    for p in person:
-        p[[3, 4, 6, 7], 1] -= 50 * 1.5  # elbows and wrists raised
+    person = _arms_up(900, 280, 1.5)
     bystander = [_walk(t, 550, 330, 0.9) for t in range(10, 20)]
-    frames = {t: [body25(p)] for t, p in enumerate(a)}
-    frames.update({t: [body25(bystander[t - 10]), body25(person[t - 10])] for t in range(10, 20)})
-    seq = import_openpose(write_frames(tmp_path / "op", frames))
-    np.testing.assert_allclose(seq.positions, np.array(a + person), atol=1e-6)
+    a, got = _imported_across_a_cut(tmp_path, person, bystander)
+    np.testing.assert_allclose(got, np.array(a + person), atol=1e-6)
 
 
 def test_a_person_leaving_and_coming_back_elsewhere(tmp_path):

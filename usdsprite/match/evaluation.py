@@ -399,17 +399,16 @@ def standard_cases(mocap, jointmaps) -> list[Case]:
     pymo = _clip(mocap, "pymo_walk/AV_8Walk_Meredith_HVHA_Rep1.bvh",
                  load_joint_map(jointmaps / "pymo_walk.json"))
     wave = _clip(mocap, "bandai_namco/dataset-2_wave-right-hand_normal_001.bvh")
-    cmu_seg, xia_seg = CMU_SEGMENTS, XIA_SEGMENTS
     noisy = DetectorNoise()
     return [
-        retimed_case("cmu-retimed", cmu, cmu_seg, seed=1, tuned=True),
-        retimed_case("cmu-detector", cmu, cmu_seg, seed=5, body=0.2, roll_deg=6.0,
+        retimed_case("cmu-retimed", cmu, CMU_SEGMENTS, seed=1, tuned=True),
+        retimed_case("cmu-detector", cmu, CMU_SEGMENTS, seed=5, body=0.2, roll_deg=6.0,
                      detector=noisy, edited=True, tuned=True),
-        retimed_case("xia-retimed", xia, xia_seg, seed=2),
-        retimed_case("xia-edited", xia, xia_seg, seed=6, edited=True),
-        retimed_case("xia-rolled", xia, xia_seg, seed=7, roll_deg=10.0),
-        retimed_case("xia-body", xia, xia_seg, seed=8, body=0.2),
-        retimed_case("xia-detector", xia, xia_seg, seed=9, detector=noisy),
+        retimed_case("xia-retimed", xia, XIA_SEGMENTS, seed=2),
+        retimed_case("xia-edited", xia, XIA_SEGMENTS, seed=6, edited=True),
+        retimed_case("xia-rolled", xia, XIA_SEGMENTS, seed=7, roll_deg=10.0),
+        retimed_case("xia-body", xia, XIA_SEGMENTS, seed=8, body=0.2),
+        retimed_case("xia-detector", xia, XIA_SEGMENTS, seed=9, detector=noisy),
         unseen_case("unseen-walk", cmu[:2] + xia, pymo[:200], seed=3, tuned=True),
         unseen_case("unseen-wave", bandai, wave, seed=4),
     ]
