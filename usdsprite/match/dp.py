@@ -55,8 +55,11 @@ CHUNK = 2048  # states per chunk of a row: each pass over a chunk stays in the c
 
 # The row kernel is made of small passes, each over zero-based slices of a few arrays: in
 # that form LLVM vectorises them (a loop indexing ``a[s - k]`` carries numba's negative-index
-# check, and a loop over a dozen arrays exceeds LLVM's alias checks; both stay scalar, about
-# 8 ns per state against well under 1 ns for the passes below).
+# check, and a loop over a dozen arrays exceeds LLVM's alias checks; both stay scalar). Each
+# pass that keeps the better of two values writes it to another buffer than the one it read
+# (the buffers alternate), every value loaded before the choice: an update in place
+# (``x[i] = v if v < x[i] else x[i]``) becomes a masked store, or stays scalar, and masked
+# stores are microcoded on AMD's cores (the row took 6.6 ns a state there, 2.5 ns now).
 _KERNEL = dict(cache=True, fastmath={"nsz", "contract"}, error_model="numpy")
 
 
@@ -68,51 +71,62 @@ def _pass_cut(arrive, move, cp, cut_penalty, cut_weight, code):
 
 
 @njit(**_KERNEL)
-def _pass_advance(arrive, move, vo, ho, run, pen, base, km1):
-    """Advances by k (``km1`` = k - 1) at price ``pen``: ``vo``/``ho`` are the previous row
-    shifted by k; ``run`` says how many frames before each state are consecutive (an
-    advance must not cross a clip's start)."""
+def _pass_advance(arrive, move, arrive_out, move_out, vo, ho, run, pen, base, km1):
+    """Advances by k (``km1`` = k - 1) at price ``pen``, from ``arrive``/``move`` into
+    ``arrive_out``/``move_out``: ``vo``/``ho`` are the previous row shifted by k; ``run``
+    says how many frames before each state are consecutive (an advance must not cross a
+    clip's start)."""
     for i in range(len(arrive)):
         v = (vo[i] - base) + pen
-        take = (v < arrive[i]) & (run[i] > km1)
-        arrive[i] = v if take else arrive[i]
-        move[i] = (ho[i] + km1) if take else move[i]
+        a, m, h = arrive[i], move[i], ho[i] + km1
+        take = (v < a) & (run[i] > km1)
+        arrive_out[i] = v if take else a
+        move_out[i] = h if take else m
 
 
 @njit(**_KERNEL)
-def _pass_arrive(V0, vn, hn, cr):
+def _pass_arrive(V0, vn, hn, arrive, cr):
     for i in range(len(V0)):
-        v = V0[i] + cr[i]
+        v = arrive[i] + cr[i]
         V0[i] = v
         vn[i] = v
         hn[i] = 0
 
 
 @njit(**_KERNEL)
-def _pass_hold(Vh, vn, hn, Vprev, cr, base, f, h32):
+def _pass_hold(Vh, vn, hn, vn_out, hn_out, Vprev, cr, base, f, h32):
+    """The h-th repeat (``h32`` = hmul * h): into ``Vh``, and the better of it and the best
+    so far (``vn``/``hn``) into ``vn_out``/``hn_out``."""
     for i in range(len(Vh)):
         v = (Vprev[i] - base) + f + cr[i]
         Vh[i] = v
-        take = v < vn[i]
-        vn[i] = v if take else vn[i]
-        hn[i] = h32 if take else hn[i]
+        o, p = vn[i], hn[i]
+        take = v < o
+        vn_out[i] = v if take else o
+        hn_out[i] = h32 if take else p
 
 
 @njit(**_KERNEL)
 def _lowest(x, skip):
-    """The lowest value of ``x`` other than at index ``skip`` (16 lanes, so that it vectorises)."""
-    acc = np.full(16, F32_INF, dtype=np.float32)
+    """The lowest value of ``x`` other than at index ``skip`` (eight running minima, which
+    LLVM packs into one vector register)."""
     n = len(x)
-    n16 = n - n % 16
-    for i in range(0, n16, 16):
-        for j in range(16):
-            v = x[i + j]
-            acc[j] = v if v < acc[j] else acc[j]
-    m = F32_INF
-    for i in range(n16, n):
+    n8 = n - n % 8
+    m0 = m1 = m2 = m3 = m4 = m5 = m6 = m7 = F32_INF
+    for i in range(0, n8, 8):
+        v0, v1, v2, v3 = x[i], x[i + 1], x[i + 2], x[i + 3]
+        v4, v5, v6, v7 = x[i + 4], x[i + 5], x[i + 6], x[i + 7]
+        m0 = v0 if v0 < m0 else m0
+        m1 = v1 if v1 < m1 else m1
+        m2 = v2 if v2 < m2 else m2
+        m3 = v3 if v3 < m3 else m3
+        m4 = v4 if v4 < m4 else m4
+        m5 = v5 if v5 < m5 else m5
+        m6 = v6 if v6 < m6 else m6
+        m7 = v7 if v7 < m7 else m7
+    m = min(min(min(m0, m1), min(m2, m3)), min(min(m4, m5), min(m6, m7)))
+    for i in range(n8, n):
         m = min(m, x[i])
-    for j in range(16):
-        m = min(m, acc[j])
     if 0 <= skip < n and x[skip] == m:  # the lowest is at skip: look again without it
         m = F32_INF
         for i in range(n):
@@ -175,35 +189,42 @@ def _two_best(vn, a, span, chunks, low, best2):
 
 @njit(cache=True)
 def _row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut_penalty, cut_weight, adv_pen, run,
-         in_ptr, in_src, in_cost, seg_id, seg_len, large_jump, nxt, Vo, Vn, vn, hn,
-         freeze_cost, rowcodes, plain, hmul, cut_code):
+         in_ptr, in_src, in_cost, seg_id, seg_len, large_jump, nxt, Vo, Vn, vn, hn, vt, ht,
+         freeze_cost, arrive2, move2, plain, hmul, cut_code):
     """States c0..c1-1 of a row: arrivals at h = 0 (a cut, the advances, then the graph's
     jumps, compared in that order, strictly, so ties keep the earlier move), then the holds.
-    The best arrival and its move are built in place: in ``Vn[0]`` and in ``rowcodes``."""
+    The best arrival and its move are built in ``arrive2`` / ``move2``, the k-th advance
+    reading buffer ``(k - 1) % 2`` and writing the other: the codes end in ``move2[K % 2]``
+    for K advances. The holds alternate between ``vn``/``hn`` and ``vt``/``ht`` so that the
+    last writes ``vn``/``hn``."""
     n_h = Vn.shape[0]
-    arrive = Vn[0]
-    move = rowcodes[c0:c1]  # move[s - c0]: the code of state s
+    n_adv = adv_pen.shape[0]
+    arrive, move = arrive2[0], move2[0]
     h1 = ho[b1] if b1 >= 0 else np.uint8(0)
     h2 = ho[b2] if b2 >= 0 else np.uint8(0)
     # a cut leaves from the best state of the row before (the second best when that is s);
     # its code keeps that state's h, as an advance's does
-    _pass_cut(arrive[c0:c1], move, cp[c0:c1], cut_penalty, cut_weight,
-              cut_code + h1)
+    _pass_cut(arrive[c0:c1], move[c0:c1], cp[c0:c1], cut_penalty, cut_weight, cut_code + h1)
     if c0 <= b1 < c1:
         arrive[b1] = (alt + cut_penalty) + cut_weight * cp[b1]
-        move[b1 - c0] = cut_code + h2
+        move[b1] = cut_code + h2
     if large_jump > 0:
         for s in range(c0, c1):
             sp = b1 if s != b1 else b2
             if sp >= 0 and seg_id[sp] == seg_id[s] and seg_id[s] >= 0:
                 arrive[s] += large_jump * abs(s - nxt[sp]) / seg_len[s]
-    for k in range(1, adv_pen.shape[0] + 1):
-        a = max(c0, k)
+    for k in range(1, n_adv + 1):
+        src, dst = (k - 1) % 2, k % 2
+        a = min(max(c0, k), c1)
+        for s in range(c0, a):  # no frame k before: nothing to advance from
+            arrive2[dst, s] = arrive2[src, s]
+            move2[dst, s] = move2[src, s]
         if a < c1:
-            _pass_advance(arrive[a:c1], move[a - c0:], vo[a - k:c1 - k], ho[a - k:c1 - k],
-                          run[a:c1], adv_pen[k - 1], base, np.uint8(k - 1))
+            _pass_advance(arrive2[src, a:c1], move2[src, a:c1], arrive2[dst, a:c1],
+                          move2[dst, a:c1], vo[a - k:c1 - k], ho[a - k:c1 - k], run[a:c1],
+                          adv_pen[k - 1], base, np.uint8(k - 1))
+    arrive, move = arrive2[n_adv % 2], move2[n_adv % 2]
     if not plain:
-        n_adv = adv_pen.shape[0]
         for s in range(c0, c1):
             e0 = in_ptr[s]
             for e in range(e0, in_ptr[s + 1]):
@@ -213,18 +234,25 @@ def _row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut_penalty, cut_weight, adv
                     v += large_jump * abs(s - nxt[sp]) / seg_len[s]
                 if v < arrive[s]:
                     arrive[s] = v
-                    move[s - c0] = np.uint8(ho[sp] + n_adv + e - e0)
-    _pass_arrive(Vn[0, c0:c1], vn[c0:c1], hn[c0:c1], cr[c0:c1])
+                    move[s] = np.uint8(ho[sp] + n_adv + e - e0)
+    # hold h reads the buffer hold h - 1 wrote: the arrivals go where the last hold lands
+    # after n_h - 1 alternations
+    first = (n_h - 1) % 2 == 0
+    _pass_arrive(Vn[0, c0:c1], (vn if first else vt)[c0:c1], (hn if first else ht)[c0:c1],
+                 arrive[c0:c1], cr[c0:c1])
     for h in range(1, n_h):
-        _pass_hold(Vn[h, c0:c1], vn[c0:c1], hn[c0:c1], Vo[h - 1, c0:c1], cr[c0:c1], base,
-                   freeze_cost[h], np.uint8(hmul * h))
+        into = (n_h - 1 - h) % 2 == 0  # this hold writes vn / hn
+        rv, rh = (vt, ht) if into else (vn, hn)
+        wv, wh = (vn, hn) if into else (vt, ht)
+        _pass_hold(Vn[h, c0:c1], rv[c0:c1], rh[c0:c1], wv[c0:c1], wh[c0:c1],
+                   Vo[h - 1, c0:c1], cr[c0:c1], base, freeze_cost[h], np.uint8(hmul * h))
 
 
 @njit(parallel=True, cache=True)
 def _dp_rows(costs, prev_row, t0, lo, hi, offsets, adv_pen, run, in_ptr, in_src, in_cost,
              freeze_cost, cut_penalty, cut_weight, seg_id, seg_len, large_jump, nxt,
-             V, vmin, hmin, best2, par, codes, rowcodes, packed, hmul, cut_code,
-             cut_src, shift, n_chunks, chunk):
+             V, vmin, hmin, best2, par, codes, arrive2, move2, vt, ht, packed, hmul,
+             cut_code, cut_src, shift, n_chunks, chunk):
     """Rows t0 .. t0 + len(costs) - 1. ``V[par]`` holds row t0 - 1; returns the new parity.
 
     Values are float32 and kept small: each row is stored minus the best value of the
@@ -242,6 +270,7 @@ def _dp_rows(costs, prev_row, t0, lo, hi, offsets, adv_pen, run, in_ptr, in_src,
     n_h = V.shape[1]
     plain = large_jump == 0 and in_ptr[len(in_ptr) - 1] == 0
     low = np.empty(n_chunks, dtype=np.float32)
+    codes_row = move2[adv_pen.shape[0] % 2]  # where the row kernel leaves the codes
     for r in range(costs.shape[0]):
         t = t0 + r
         old, new = par, 1 - par
@@ -269,17 +298,17 @@ def _dp_rows(costs, prev_row, t0, lo, hi, offsets, adv_pen, run, in_ptr, in_src,
         if chunks == 1:
             _row(a, b + 1, cr, cp, vo, ho, base, alt, b1, b2, cut, cut_weight, adv_pen, run,
                  in_ptr, in_src, in_cost, seg_id, seg_len, large_jump, nxt, Vo, Vn, vn, hn,
-                 freeze_cost, rowcodes, plain, hmul, cut_code)
-            _store(rowcodes[a:b + 1], codes[offsets[t]:offsets[t + 1]], packed)
+                 vt, ht, freeze_cost, arrive2, move2, plain, hmul, cut_code)
+            _store(codes_row[a:b + 1], codes[offsets[t]:offsets[t + 1]], packed)
             low[0] = _lowest(vn[a:b + 1], -1)
         else:
             for ch in prange(chunks):
                 c0, c1 = _edge(a, span, chunks, ch), _edge(a, span, chunks, ch + 1)
                 _row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut, cut_weight, adv_pen, run,
                      in_ptr, in_src, in_cost, seg_id, seg_len, large_jump, nxt, Vo, Vn, vn,
-                     hn, freeze_cost, rowcodes, plain, hmul, cut_code)
+                     hn, vt, ht, freeze_cost, arrive2, move2, plain, hmul, cut_code)
                 o = offsets[t] + ((c0 - a) // 2 if packed else c0 - a)
-                _store(rowcodes[c0:c1], codes[o:offsets[t + 1]], packed)
+                _store(codes_row[c0:c1], codes[o:offsets[t + 1]], packed)
                 low[ch] = _lowest(vn[c0:c1], -1)
         _two_best(vn, a, span, chunks, low, best2)
         par = new
@@ -420,7 +449,10 @@ def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSetting
     span = hi - lo + 1
     offsets = np.concatenate([[0], np.cumsum((span + 1) // 2 if packed else span)]).astype(np.int64)
     codes = memory.table(int(offsets[-1]), np.uint8)  # every visited state writes its code
-    rowcodes = np.empty(n_src, dtype=np.uint8)
+    arrive2 = np.empty((2, n_src), dtype=np.float32)  # the row kernel's own buffers
+    move2 = np.empty((2, n_src), dtype=np.uint8)
+    vt = np.empty(n_src, dtype=np.float32)
+    ht = np.empty(n_src, dtype=np.uint8)
     cut_src = np.full((n_target, 2), -1, dtype=np.int64)
     shift = np.zeros(n_target, dtype=np.float64)
     freeze = freeze_costs(settings).astype(np.float32)
@@ -455,8 +487,8 @@ def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSetting
                            graph.in_cost, freeze, np.float32(settings.jump_penalty),
                            np.float32(settings.jump_distance_weight), moves.seg_id,
                            moves.seg_len.astype(np.float32), np.float32(moves.large_jump),
-                           graph.nxt, V, vmin, hmin, best2, par, codes, rowcodes, packed,
-                           hmul, cut_code, cut_src, shift, chunks, CHUNK)
+                           graph.nxt, V, vmin, hmin, best2, par, codes, arrive2, move2,
+                           vt, ht, packed, hmul, cut_code, cut_src, shift, chunks, CHUNK)
         prev_row = block[-1].copy()  # not a view: the block's memory can go
     path, last = _backtrack(codes, offsets, lo, hi, V[par], graph.in_ptr, graph.in_src,
                             len(adv_pen), cut_src, packed, hmul, cut_code)
