@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit, prange
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 import usdsprite
 from usdsprite.core import memory
@@ -38,6 +38,14 @@ def block_rows(n_source: int) -> int:
     return int(np.clip(BLOCK_BYTES // (4 * max(n_source, 1)), 16, 1024))
 
 BLAS_THREADS = os.cpu_count() or 1
+_POOLS: list = []  # one controller: each new one reads the process's maps (2 ms a block)
+
+
+def _blas_threads(n: int):
+    if not _POOLS:
+        _POOLS.append(ThreadpoolController())
+    return _POOLS[0].limit(limits=n)
+
 #: Blocks of target rows are at most a twentieth of the target (so progress moves), and at
 #: least this many rows.
 PROGRESS_ROWS = 256
@@ -136,7 +144,7 @@ class _Costs:
         """``float32 (t1 - t0, S)`` pose costs (may dip a rounding error below 0), into
         ``out`` when given (its first ``t1 - t0`` rows)."""
         out = np.empty((t1 - t0, len(self.right_one)), np.float32) if out is None else out[:t1 - t0]
-        with threadpool_limits(BLAS_THREADS):  # only for the product itself (see match)
+        with _blas_threads(BLAS_THREADS):  # only for the product itself (see match)
             np.matmul(self.left_one[t0:t1], self.right_one_t, out=out)
         flat = self.flat[t0:t1]
         if flat.any():
@@ -238,7 +246,7 @@ def match(source: SkeletonSequence, target: SkeletonSequence,
     # The pose costs come from BLAS and the search from numba's threads: BLAS threads left
     # spinning after a product would take the cores from the search, so BLAS gets its
     # threads only while it multiplies.
-    with threadpool_limits(1):
+    with _blas_threads(1):
         return _match(source, target, settings, progress)
 
 
