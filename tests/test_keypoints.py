@@ -333,3 +333,122 @@ def test_import_and_inspect_say_how_many_frames_have_no_person(tmp_path, capsys)
     assert "2 of 9 frames have no person (22.2 %), longest gap 2 frames (6-7)" in out
     assert main(["inspect", str(tmp_path / "t.usda")]) == 0
     assert "people      2 of 9 frames have no person" in capsys.readouterr().out
+
+
+# --- left and right given the wrong way round for single frames (repair_side_swaps) --------
+
+LEGS = [HUMAN_JOINTS.index(f"{s}_{p}") for s in ("r", "l") for p in ("hip", "knee", "ankle")]
+ARMS = [HUMAN_JOINTS.index(f"{s}_{p}") for s in ("r", "l") for p in ("shoulder", "elbow", "wrist")]
+
+
+def _striding(n, jitter=0.0, seed=0, period=30.0):
+    """A figure walking on the spot, seen from the side: legs and arms swing against each
+    other (the legs pass each other twice a stride), 2D pixels, with optional jitter."""
+    t = np.arange(n)[:, None]
+    swing = 0.5 * np.sin(2 * np.pi * t / period)
+    out = np.broadcast_to(pose(300, 300, 2.0), (n, 15, 2)).copy()
+    for side, sign in (("r", 1), ("l", -1)):
+        hip = out[:, HUMAN_JOINTS.index(f"{side}_hip")]
+        hip[:, 0] = 300 + 8 * sign  # seen from nearly the side
+        knee = hip + 60 * np.hstack([np.sin(sign * swing), np.cos(sign * swing)])
+        ankle = knee + 60 * np.hstack([np.sin(sign * swing - 0.3), np.cos(sign * swing - 0.3)])
+        out[:, HUMAN_JOINTS.index(f"{side}_knee")] = knee
+        out[:, HUMAN_JOINTS.index(f"{side}_ankle")] = ankle
+        sh = out[:, HUMAN_JOINTS.index(f"{side}_shoulder")]
+        sh[:, 0] = 300
+        elbow = sh + 50 * np.hstack([np.sin(-sign * swing), np.cos(-sign * swing)])
+        out[:, HUMAN_JOINTS.index(f"{side}_elbow")] = elbow
+        out[:, HUMAN_JOINTS.index(f"{side}_wrist")] = elbow + 45 * np.hstack(
+            [np.sin(-sign * swing + 0.4), np.cos(-sign * swing + 0.4)])
+    return out + np.random.default_rng(seed).normal(0, jitter, out.shape)
+
+
+def _exchanged(pos, t, joints):
+    half = len(joints) // 2
+    pos[t, joints] = pos[t, joints[half:] + joints[:half]]
+
+
+def test_single_frames_with_left_and_right_exchanged_are_put_back():
+    from usdsprite.core.keypoints import repair_side_swaps
+    clean = _striding(120, jitter=2.0)
+    conf = np.random.default_rng(1).uniform(0.4, 0.9, (120, 15))
+    noisy, noisy_conf = clean.copy(), conf.copy()
+    legs_at, arms_at = [7, 22, 38, 68, 99], [52, 83]  # strides where the limbs are apart
+    for t in legs_at:
+        _exchanged(noisy, t, LEGS)
+        _exchanged(noisy_conf, t, LEGS)
+    for t in arms_at:
+        _exchanged(noisy, t, ARMS)
+        _exchanged(noisy_conf, t, ARMS)
+    fixed, (fixed_conf,), repaired = repair_side_swaps(np.arange(1001, 1121), noisy, noisy_conf)
+    np.testing.assert_array_equal(fixed, clean)
+    np.testing.assert_array_equal(fixed_conf, conf)
+    assert repaired["legs"].tolist() == legs_at and repaired["arms"].tolist() == arms_at
+    # the input is left as it was
+    assert not np.array_equal(noisy, clean)
+
+
+def test_limbs_passing_each_other_or_moving_fast_are_not_taken_for_a_swap():
+    from usdsprite.core.keypoints import repair_side_swaps
+    for seed in range(5):  # the legs pass each other 8 times in 120 frames, with 3 px jitter
+        walk = _striding(120, jitter=3.0, seed=seed)
+        fixed, _, repaired = repair_side_swaps(np.arange(120), walk)
+        assert all(len(v) == 0 for v in repaired.values()), (seed, repaired)
+        np.testing.assert_array_equal(fixed, walk)
+    # a kick: the right leg thrown across the left and back within three frames
+    kick = _striding(40, jitter=1.0, period=400.0)
+    for t, dx in ((19, 40.0), (20, 80.0), (21, 40.0)):
+        kick[t, LEGS[1:3]] += [dx, -dx / 2]
+    _, _, repaired = repair_side_swaps(np.arange(40), kick)
+    assert len(repaired["legs"]) == 0
+
+
+def test_a_swap_is_judged_only_between_seen_neighbours():
+    from usdsprite.core.keypoints import repair_side_swaps
+    walk = _striding(60, jitter=1.0)
+    for t in (7, 22, 37):
+        _exchanged(walk, t, LEGS)
+    walk[21, LEGS[1:3]] = np.nan  # the right knee and ankle unseen just before 22: one pair left
+    frames = np.r_[0:37, 38:61]  # the frame at 37 follows a gap in the numbers
+    _, _, repaired = repair_side_swaps(frames, walk)
+    assert repaired["legs"].tolist() == [7]
+    _, _, repaired = repair_side_swaps(np.arange(60), walk)
+    assert repaired["legs"].tolist() == [7, 37]
+
+
+@pytest.mark.shared
+def test_the_treadmill_detections_swaps_are_put_back(tmp_path, capsys):
+    from usdsprite.cli import main
+    from usdsprite.core.keypoints import repair_side_swaps
+    from usdsprite.match import evaluation as ev
+    from usdsprite.formats.bvh import read_bvh
+    from usdsprite.core.projection import OrbitCamera
+    # OpenPose on clip 32 gives both legs the wrong way round at frames 12 and 66 (the knees
+    # and ankles jump 150 px and back); clips 27 and 95 have none
+    for clip, expected in (("27", []), ("32", [12, 66]), ("95", [])):
+        folder = shared_path("video", "treadmill", f"openpose_json_{clip}")
+        notes = {}
+        seq = import_openpose(folder, fps=23.976, notes=notes)
+        raw = import_openpose(folder, fps=23.976, repair_swaps=False)
+        assert notes["side_swaps"]["legs"].tolist() == expected and len(notes["side_swaps"]["arms"]) == 0
+        changed = np.flatnonzero((np.nan_to_num(seq.positions) != np.nan_to_num(raw.positions)).any(axis=(1, 2)))
+        assert (seq.frames[changed]).tolist() == expected
+    out, folder = tmp_path / "t.usda", shared_path("video", "treadmill", "openpose_json_32")
+    raw = import_openpose(folder, fps=23.976, repair_swaps=False)
+    assert main(["import", "keypoints", str(folder), "--fps", "23.976",
+                 "--first-frame", "1001", "-o", str(out)]) == 0
+    assert "legs at 2 frames (1013, 1067)" in capsys.readouterr().out
+    assert main(["import", "keypoints", str(folder), "--fps", "23.976", "--keep-swaps", "-o", str(out)]) == 0
+    assert "put back" not in capsys.readouterr().out
+    kept, _ = read_skeleton_stage(out)
+    np.testing.assert_allclose(kept.positions, raw.positions, atol=0.01)  # the stage keeps 1/256 px
+    # no real motion in the shared motion capture is taken for a swap: every clip, three views
+    for path in sorted(shared_path("mocap").glob("*/*.bvh")):
+        if "pymo" in path.name:
+            continue
+        pts = ev.joints15(read_bvh(path).resampled(ev.FPS))
+        for azimuth in (0, 45, 90):
+            px = ev.project(pts, OrbitCamera(azimuth=azimuth, image_size=(1280, 720)), noise_px=3.0,
+                            rng=np.random.default_rng(0))
+            _, _, repaired = repair_side_swaps(np.arange(len(px)), px)
+            assert all(len(v) == 0 for v in repaired.values()), (path.name, azimuth)

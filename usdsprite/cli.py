@@ -165,17 +165,27 @@ def cmd_import_keypoints(args) -> None:
     if assumed:
         fps = 30.0
     kind = args.format or ("openpose" if Path(args.path).is_dir() else "coco")
+    notes: dict = {}
     if kind == "openpose":
         if args.video:
             raise errors.UsageError("--video applies to --format coco only")
-        seq = import_openpose(args.path, fps=fps, image_size=size, person=args.person)
+        seq = import_openpose(args.path, fps=fps, image_size=size, person=args.person,
+                              repair_swaps=not args.keep_swaps, notes=notes)
     else:
         seq = import_coco(args.path, fps=fps, image_size=size, person=args.person,
-                          video=args.video)
+                          video=args.video, repair_swaps=not args.keep_swaps, notes=notes)
+    shift = 0
     if args.first_frame is not None:
+        shift = args.first_frame - int(seq.frames[0])
         seq = seq.renumbered(args.first_frame)
     _write(seq, args)
     _say(args, f"  {seq.empty_summary()}")
+    swaps = {g: f for g, f in notes.get("side_swaps", {}).items() if len(f)}
+    if swaps:
+        from usdsprite.core.skeleton import format_ranges, ranges_of
+        _say(args, "  left and right put back (the detector's swaps; --keep-swaps to keep them): "
+             + "; ".join(f"{g} at {len(f)} frames ({format_ranges(ranges_of(f + shift))})"
+                         for g, f in swaps.items()))
     if assumed:
         _say(args, "  assumed 30 fps (keypoint files carry no rate; most plates are 24 or 23.976): "
                    "give --fps, or --footage VIDEO to take the video's")
@@ -613,6 +623,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--person", type=int, help="track id, or index in the first frame, of the person to follow")
     p.add_argument("--video", help="COCO files with several videos: which one")
     p.add_argument("--first-frame", type=int, help="renumber frames to start here")
+    p.add_argument("--keep-swaps", action="store_true",
+                   help="keep single frames whose legs or arms the detector gave left for right "
+                        "(default: put them back)")
     p.set_defaults(func=cmd_import_keypoints)
 
     p = isub.add_parser("usdskel", help="a 3D UsdSkel animation from a DCC, projected to 2D")

@@ -11,7 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from usdsprite.core.keypoints import follow_person, gather, keypoints_to_joints, layout_spec
+from usdsprite.core.keypoints import (follow_person, gather, keypoints_to_joints, layout_spec,
+                                      repair_side_swaps)
 from usdsprite.core.motion3d import Motion3D
 from usdsprite.core.projection import OrbitCamera, project_orbit, project_pinhole
 from usdsprite.core.rigs import JointMap, detect_joint_map, mapped_positions
@@ -99,11 +100,16 @@ def import_usdskel(path, *, camera: OrbitCamera | str = OrbitCamera(), image_siz
 
 
 def _keypoint_sequence(frames, pos, conf, hidden, person, ids, fps, image_size, origin,
-                       source) -> SkeletonSequence:
+                       source, repair_swaps: bool, notes: dict | None) -> SkeletonSequence:
     chosen = follow_person(pos, conf, ids, person)
     positions = gather(pos, chosen, np.nan)
     confidence = gather(conf, chosen, 0.0)
-    visible = (confidence > 0) & ~gather(hidden, chosen, False)
+    hid = gather(hidden, chosen, False)
+    if repair_swaps:
+        positions, (confidence, hid), swaps = repair_side_swaps(frames, positions, confidence, hid)
+        if notes is not None:  # frame numbers
+            notes["side_swaps"] = {group: np.asarray(frames)[i] for group, i in swaps.items()}
+    visible = (confidence > 0) & ~hid
     if not visible.any():
         raise InputError("no joint of the followed person is ever detected", path=source)
     if image_size is None or min(image_size) <= 0:
@@ -118,11 +124,15 @@ def _keypoint_sequence(frames, pos, conf, hidden, person, ids, fps, image_size, 
 
 
 def import_openpose(folder, *, fps: float = 30.0, image_size=None,
-                    person: int | None = None) -> SkeletonSequence:
+                    person: int | None = None, repair_swaps: bool = True,
+                    notes: dict | None = None) -> SkeletonSequence:
     """A folder of OpenPose JSON files, following one person throughout.
 
     OpenPose files carry neither the frame rate nor the image size: pass
-    them (``image_size`` defaults to the extent of the keypoints).
+    them (``image_size`` defaults to the extent of the keypoints). Single frames with the
+    legs (or arms) given left for right are put back unless ``repair_swaps`` is False
+    (:func:`~usdsprite.core.keypoints.repair_side_swaps`); their frame numbers, per group
+    (``legs``, ``arms``), go into ``notes["side_swaps"]`` when ``notes`` is given.
     """
     from usdsprite.formats.openpose import read_folder
 
@@ -131,15 +141,17 @@ def import_openpose(folder, *, fps: float = 30.0, image_size=None,
     mapped = [keypoints_to_joints(p, spec) for p in people]
     hidden = [np.zeros(m[1].shape, dtype=bool) for m in mapped]
     return _keypoint_sequence(frames, [m[0] for m in mapped], [m[1] for m in mapped], hidden,
-                              person, ids, fps, image_size, f"openpose:{Path(folder).name}", folder)
+                              person, ids, fps, image_size, f"openpose:{Path(folder).name}", folder,
+                              repair_swaps, notes)
 
 
 def import_coco(path, *, fps: float = 30.0, image_size=None, person: int | None = None,
-                video: str | None = None) -> SkeletonSequence:
+                video: str | None = None, repair_swaps: bool = True,
+                notes: dict | None = None) -> SkeletonSequence:
     """One video of a COCO keypoint file (COCO-17, PoseTrack or JHMDB names).
 
     Keypoints labelled as hidden (flag 1) keep their position and are marked
-    not visible.
+    not visible. ``repair_swaps`` and ``notes`` as for :func:`import_openpose`.
     """
     from usdsprite.formats.coco import read_coco
 
@@ -148,4 +160,5 @@ def import_coco(path, *, fps: float = 30.0, image_size=None, person: int | None 
     mapped = [keypoints_to_joints(p, spec) for p in people]
     hid = [np.stack([h[:, list(idx)].any(axis=1) for idx in spec], axis=1) for h in hidden]
     return _keypoint_sequence(frames, [m[0] for m in mapped], [m[1] for m in mapped], hid,
-                              person, ids, fps, image_size or size, f"coco:{Path(path).name}", path)
+                              person, ids, fps, image_size or size, f"coco:{Path(path).name}", path,
+                              repair_swaps, notes)

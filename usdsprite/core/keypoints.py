@@ -321,3 +321,61 @@ def gather(per_frame: list[np.ndarray], chosen: np.ndarray, fill) -> np.ndarray:
     for a, k in zip(per_frame, chosen):
         out.append(a[k] if k >= 0 else np.full(shape, fill, dtype=a.dtype))
     return np.stack(out)
+
+
+#: Limbs a detector confuses left for right, as (right joints, left joints) of HUMAN_JOINTS.
+SIDE_GROUPS = {
+    "legs": (("r_hip", "r_knee", "r_ankle"), ("l_hip", "l_knee", "l_ankle")),
+    "arms": (("r_shoulder", "r_elbow", "r_wrist"), ("l_shoulder", "l_elbow", "l_wrist")),
+}
+#: A frame's sides are exchanged back when, exchanged, its joints lie at most this share of
+#: their distance as detected from the mean of the frames either side.
+SWAP_RATIO = 0.5
+
+
+def repair_side_swaps(frames: np.ndarray, positions: np.ndarray, *arrays: np.ndarray
+                      ) -> tuple[np.ndarray, tuple[np.ndarray, ...], dict[str, np.ndarray]]:
+    """Single frames in which a detector gave the left legs (or arms) for the right ones and
+    the right for the left, as OpenPose does, put back.
+
+    A frame ``t`` is compared with the mean of the frames just before and after on the
+    pairs of its group (hips, knees, ankles; or shoulders, elbows, wrists) whose two joints
+    are seen in all three frames, at least two pairs: when its left and right joints,
+    exchanged, lie within :data:`SWAP_RATIO` of the distance they lie as detected, the whole
+    group is exchanged (with the same joints of each of ``arrays``: confidences,
+    visibility). Frames are taken in order, each against the one before as already
+    repaired. A real movement is not taken for a swap: legs passing each other are near the
+    mean either way round, and a limb moving fast is far from it either way round. Two
+    swapped frames in a row are left as they are.
+
+    Returns the positions, the ``arrays`` and, per group, the indices of the frames repaired.
+    """
+    idx = {name: i for i, name in enumerate(HUMAN_JOINTS)}
+    pos = positions.copy()
+    out = [a.copy() for a in arrays]
+    repaired = {}
+    step = np.diff(np.asarray(frames)) == 1
+    for group, (right, left) in SIDE_GROUPS.items():
+        r = np.array([idx[j] for j in right])
+        l_ = np.array([idx[j] for j in left])
+        both, exchanged = np.r_[r, l_], np.r_[l_, r]
+        done = []
+        for t in range(1, len(pos) - 1):
+            if not (step[t - 1] and step[t]):
+                continue
+            p = pos[t - 1:t + 2, both]
+            seen = ~np.isnan(p[..., 0]).any(axis=0)  # each joint, in all three frames
+            pairs = seen[:len(r)] & seen[len(r):]
+            if pairs.sum() < 2:
+                continue
+            use = np.r_[pairs, pairs]
+            mid = (p[0, use] + p[2, use]) / 2
+            keep = np.linalg.norm(p[1, use] - mid, axis=1).sum()
+            swap = np.linalg.norm(pos[t, exchanged[use]] - mid, axis=1).sum()
+            if swap < SWAP_RATIO * keep:
+                pos[t, both] = pos[t, exchanged]
+                for a in out:
+                    a[t, both] = a[t, exchanged]
+                done.append(t)
+        repaired[group] = np.array(done, dtype=np.int64)
+    return pos, tuple(out), repaired

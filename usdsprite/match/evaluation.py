@@ -181,13 +181,14 @@ def _through_openpose(px: np.ndarray, conf: np.ndarray, shots: list[tuple[int, i
                       bystander: np.ndarray) -> SkeletonSequence:
     """The target edited from ``shots`` (target index ranges): the person placed elsewhere and
     at another size in each shot, a smaller bystander in every other shot, written as
-    OpenPose BODY_25 files and read back by the importer that users run."""
+    OpenPose BODY_25 files and read back by the importer that users run. With no
+    ``bystander``, the target as it is, through the same files and importer."""
     from usdsprite.importers import import_openpose
 
     w, h = 1280, 720
     placed = px.copy()
     by = np.full_like(px, np.nan)
-    for k, (a, b) in enumerate(shots):
+    for k, (a, b) in enumerate(shots if bystander is not None else ()):
         c = np.nanmean(px[a:b].reshape(-1, 2), axis=0)
         scale = rng.uniform(0.7, 1.0)
         spot = np.array([rng.uniform(0.25, 0.75) * w, rng.uniform(0.4, 0.6) * h])
@@ -249,6 +250,8 @@ def retimed_case(name: str, clips: list[np.ndarray], segments, seed: int = 0,
         other = (clips[(segments[0][0] + 1) % len(clips)])
         by = project(sample(other, FPS, (np.arange(len(px)) % len(other)) / FPS), cam)
         target = _through_openpose(px, conf, list(zip(bounds[:-1], bounds[1:])), rng, by)
+    elif detector is not None:  # what a detector gives comes through the importer
+        target = _through_openpose(px, conf, [(0, len(px))], rng, None)
     else:
         target = sequence(px, frames, cam_t.image_size, "target", conf)
     return Case(name, source, target, truth, np.concatenate(true_f), np.concatenate(true_c), clip_of,
