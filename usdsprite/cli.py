@@ -328,14 +328,15 @@ def cmd_match(args) -> None:
     # no two threads load libraries at once
     warm = threading.Thread(target=_warm_matcher, daemon=True)
     warm.start()
-    # both parsed at once (held: the remap references the source, so it is parsed once)
-    target_layer = []
-    parse = threading.Thread(target=_hold_layer, args=(args.target, target_layer), daemon=True)
+    # both parsed at once (held: the remap references the source, so it is parsed once);
+    # the target, the smaller, is read while the source is still being parsed
+    source_layer = []
+    parse = threading.Thread(target=_hold_layer, args=(args.source, source_layer), daemon=True)
     parse.start()
-    source_layer = open_layer(args.source)
+    target_layer = open_layer(args.target)
+    target, target_footage = read_skeleton_stage(args.target)
     parse.join()
     source, source_footage = read_skeleton_stage(args.source)
-    target, target_footage = read_skeleton_stage(args.target)
     warm.join()
     from usdsprite.match import match
     if source_footage is None and target_footage is not None:
@@ -359,7 +360,7 @@ def cmd_match(args) -> None:
             write_remap_stage(result, args.source, args.target, args.output, command=args.command_line)
     else:
         write_remap_stage(result, args.source, args.target, args.output, command=args.command_line)
-    del source_layer
+    del source_layer, target_layer
     st = result.stats
     review = review_remap(result.target_frames, result.source_index, result.cost, source,
                           result.settings.as_dict(), st["fallback_frames"])
