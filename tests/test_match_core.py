@@ -219,6 +219,31 @@ def test_rows_split_for_threads_give_the_same_optimum(kernel, prices, monkeypatc
         assert list(path) == ref_path and total == pytest.approx(ref_total, rel=1e-5), chunk
 
 
+@pytest.mark.parametrize("prices", [dict(hold_penalty=0.1, jump_penalty=0.2),
+                                    dict(hold_penalty=3.0, jump_penalty=0.01)])  # cuts everywhere
+@pytest.mark.parametrize("chunk", [5, 2048])
+@pytest.mark.parametrize("seed", range(3))
+def test_the_search_caps_costs_as_capping_them_first_does(seed, chunk, prices, monkeypatch):
+    """The cap is applied a chunk of a row at a time inside the search, and a row's capped
+    costs serve the next row's cuts when that row covered its states: with ranges that
+    shrink, grow and pin, rows in several blocks and rows split in chunks, the same path and
+    total as the search given the costs capped beforehand."""
+    s, _, _, graph, costs = _setup(40, 30, seed + 20, cost_cap=0.3, cost_cap_slope=0.1, **prices)
+    costs = costs.astype(np.float32)
+    rng = np.random.default_rng(seed)
+    lo = rng.integers(0, 15, 30)
+    hi = np.minimum(lo + rng.integers(0, 25, 30), 39)
+    lo[[4, 17]] = hi[[4, 17]]  # pins
+    monkeypatch.setattr(dp, "CHUNK", chunk)
+
+    def blocks(c):
+        return [(t0, c[t0:t0 + 7]) for t0 in range(0, 30, 7)]
+    inside = viterbi(blocks(costs), 30, graph, s, lo, hi)
+    first = viterbi(blocks(dp.capped(costs, s)), 30, graph, s.replace(cost_cap=0.0), lo, hi)
+    assert list(inside[0]) == list(first[0]) and inside[1] == first[1]
+    assert not np.array_equal(dp.capped(costs, s), costs)  # the cap does cut costs here
+
+
 @pytest.mark.parametrize("kernel", KERNELS)
 def test_backpointers_take_half_a_byte_when_the_codes_fit(kernel, monkeypatch):
     """The default moves (3 advances and the cut, 3 repeat counts: 12 codes) are stored two a

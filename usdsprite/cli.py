@@ -333,8 +333,13 @@ def cmd_match(args) -> None:
     source_layer = []
     parse = threading.Thread(target=_hold_layer, args=(args.source, source_layer), daemon=True)
     parse.start()
-    target_layer = open_layer(args.target)
-    target, target_footage = read_skeleton_stage(args.target)
+    try:
+        target_layer = open_layer(args.target)
+        target, target_footage = read_skeleton_stage(args.target)
+    except errors.UsdSpriteError:
+        parse.join()
+        read_skeleton_stage(args.source)  # of two bad stages the source is said first
+        raise
     parse.join()
     source, source_footage = read_skeleton_stage(args.source)
     warm.join()

@@ -136,6 +136,16 @@ def _lowest(x, skip):
 
 
 @njit(cache=True)
+def _cap(x, cap, slope, out):
+    """:func:`capped` of one chunk of a cost row into ``out`` (no fast-math: the same float32
+    operations as numpy's, so the same bits)."""
+    for i in range(len(x)):
+        v = x[i]
+        low = min(v, cap)
+        out[i] = low + slope * (v - low)
+
+
+@njit(cache=True)
 def _find(v, c0, c1, value, skip):
     """The first index in c0..c1-1 other than ``skip`` where ``v`` equals a finite ``value``."""
     if not value < F32_INF:
@@ -190,13 +200,21 @@ def _two_best(vn, a, span, chunks, low, best2):
 @njit(cache=True)
 def _row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut_penalty, cut_weight, adv_pen, run,
          in_ptr, in_src, in_cost, seg_id, seg_len, large_jump, nxt, Vo, Vn, vn, hn, vt, ht,
-         freeze_cost, arrive2, move2, plain, hmul, cut_code):
+         freeze_cost, arrive2, move2, plain, hmul, cut_code, cap, slope, capped, here, before):
     """States c0..c1-1 of a row: arrivals at h = 0 (a cut, the advances, then the graph's
     jumps, compared in that order, strictly, so ties keep the earlier move), then the holds.
     The best arrival and its move are built in ``arrive2`` / ``move2``, the k-th advance
     reading buffer ``(k - 1) % 2`` and writing the other: the codes end in ``move2[K % 2]``
     for K advances. The holds alternate between ``vn``/``hn`` and ``vt``/``ht`` so that the
-    last writes ``vn``/``hn``."""
+    last writes ``vn``/``hn``. With a ``cap`` over 0 the row's costs and the row before's are
+    read capped (:func:`capped`): the row's made here into ``capped[here]`` while the chunk is
+    in the cache, the row before's taken from ``capped[before]`` (made into ``capped[2]``
+    first when ``before`` is 2: that row did not cover this one's states)."""
+    if cap > 0:
+        _cap(cr[c0:c1], cap, slope, capped[here, c0:c1])
+        if before == 2:
+            _cap(cp[c0:c1], cap, slope, capped[2, c0:c1])
+        cr, cp = capped[here], capped[before]
     n_h = Vn.shape[0]
     n_adv = adv_pen.shape[0]
     arrive, move = arrive2[0], move2[0]
@@ -252,7 +270,7 @@ def _row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut_penalty, cut_weight, adv
 def _dp_rows(costs, prev_row, t0, lo, hi, offsets, adv_pen, run, in_ptr, in_src, in_cost,
              freeze_cost, cut_penalty, cut_weight, seg_id, seg_len, large_jump, nxt,
              V, vmin, hmin, best2, par, codes, arrive2, move2, vt, ht, packed, hmul,
-             cut_code, cut_src, shift, n_chunks, chunk):
+             cut_code, cut_src, shift, n_chunks, chunk, cap, slope, capped):
     """Rows t0 .. t0 + len(costs) - 1. ``V[par]`` holds row t0 - 1; returns the new parity.
 
     Values are float32 and kept small: each row is stored minus the best value of the
@@ -295,10 +313,15 @@ def _dp_rows(costs, prev_row, t0, lo, hi, offsets, adv_pen, run, in_ptr, in_src,
         chunks = min(n_chunks, span // chunk) if span >= 2 * chunk else 1
         cr = costs[r]
         cp = prev_row if r == 0 else costs[r - 1]
+        # capped costs: row t's go to buffer t % 2; the row before's are there already when
+        # the kernel made them (row 0 is set by the caller) over at least this row's states
+        here = t % 2
+        before = (t - 1) % 2 if t >= 2 and lo[t - 1] <= lo[t] and hi[t] <= hi[t - 1] else 2
         if chunks == 1:
             _row(a, b + 1, cr, cp, vo, ho, base, alt, b1, b2, cut, cut_weight, adv_pen, run,
                  in_ptr, in_src, in_cost, seg_id, seg_len, large_jump, nxt, Vo, Vn, vn, hn,
-                 vt, ht, freeze_cost, arrive2, move2, plain, hmul, cut_code)
+                 vt, ht, freeze_cost, arrive2, move2, plain, hmul, cut_code, cap, slope, capped,
+                 here, before)
             _store(codes_row[a:b + 1], codes[offsets[t]:offsets[t + 1]], packed)
             low[0] = _lowest(vn[a:b + 1], -1)
         else:
@@ -306,7 +329,8 @@ def _dp_rows(costs, prev_row, t0, lo, hi, offsets, adv_pen, run, in_ptr, in_src,
                 c0, c1 = _edge(a, span, chunks, ch), _edge(a, span, chunks, ch + 1)
                 _row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut, cut_weight, adv_pen, run,
                      in_ptr, in_src, in_cost, seg_id, seg_len, large_jump, nxt, Vo, Vn, vn,
-                     hn, vt, ht, freeze_cost, arrive2, move2, plain, hmul, cut_code)
+                     hn, vt, ht, freeze_cost, arrive2, move2, plain, hmul, cut_code, cap, slope,
+                     capped, here, before)
                 o = offsets[t] + ((c0 - a) // 2 if packed else c0 - a)
                 _store(codes_row[c0:c1], codes[o:offsets[t + 1]], packed)
                 low[ch] = _lowest(vn[c0:c1], -1)
@@ -392,21 +416,10 @@ class Movements:
     large_jump: float
 
 
-@njit(parallel=True, cache=True)
-def _cap_rows(block, cap, slope, out):
-    """:func:`capped` of a block of cost rows into ``out``, on every core (numpy's temporaries
-    took 1.6 s over the cost blocks of a 54,000 x 9,000 match, this 0.26 s)."""
-    for i in prange(block.shape[0]):
-        for j in range(block.shape[1]):
-            v = block[i, j]
-            low = min(v, cap)
-            out[i, j] = low + slope * (v - low)
-
-
 def capped(costs: np.ndarray, settings: MatchSettings) -> np.ndarray:
     """The pose costs as the search prices them: with ``cost_cap`` set, what exceeds the cap
     counts ``cost_cap_slope`` of itself (+inf stays +inf); unchanged without. (The search
-    does it block by block with :func:`_cap_rows`.)"""
+    does it a chunk of a row at a time, with :func:`_cap`.)"""
     cap = settings.cost_cap
     if cap <= 0:
         return costs
@@ -463,19 +476,14 @@ def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSetting
     par = 0
     prev_row = None
     masked = not graph.valid.all()
-    capped_rows = None
+    cap, slope = np.float32(max(settings.cost_cap, 0.0)), np.float32(settings.cost_cap_slope)
+    capped_rows = np.empty((3, n_src) if cap > 0 else (3, 0), dtype=np.float32)
     for t0, block in cost_rows:
         if masked:  # frames not to use cost +inf
             block = np.where(graph.valid[None, :], block, np.float32(np.inf))
-        if settings.cost_cap > 0:
-            if capped_rows is None or capped_rows.shape[0] < len(block):
-                capped_rows = np.empty(block.shape, np.float32)
-            _cap_rows(block, np.float32(settings.cost_cap), np.float32(settings.cost_cap_slope),
-                      capped_rows[:len(block)])
-            block = capped_rows[:len(block)]
         r = 0
         if t0 == 0:
-            first = block[0, lo[0]:hi[0] + 1]
+            first = capped(block[0, lo[0]:hi[0] + 1], settings)
             V[0, 0, lo[0]:hi[0] + 1] = vmin[0, lo[0]:hi[0] + 1] = first
             order = np.argsort(first, kind="stable")[:2]
             order = order[np.isfinite(first[order])]
@@ -488,7 +496,8 @@ def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSetting
                            np.float32(settings.jump_distance_weight), moves.seg_id,
                            moves.seg_len.astype(np.float32), np.float32(moves.large_jump),
                            graph.nxt, V, vmin, hmin, best2, par, codes, arrive2, move2,
-                           vt, ht, packed, hmul, cut_code, cut_src, shift, chunks, CHUNK)
+                           vt, ht, packed, hmul, cut_code, cut_src, shift, chunks, CHUNK,
+                           cap, slope, capped_rows)
         prev_row = block[-1].copy()  # not a view: the block's memory can go
     path, last = _backtrack(codes, offsets, lo, hi, V[par], graph.in_ptr, graph.in_src,
                             len(adv_pen), cut_src, packed, hmul, cut_code)

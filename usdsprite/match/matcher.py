@@ -38,6 +38,10 @@ def block_rows(n_source: int) -> int:
     return int(np.clip(BLOCK_BYTES // (4 * max(n_source, 1)), 16, 1024))
 
 BLAS_THREADS = os.cpu_count() or 1
+#: The relative cost cap is never below this: a target made from the source's own frames
+#: costs so little (0.0009 a frame) that a cap near it would flatten the differences
+#: between neighbouring frames; the real clean targets of the quality table get 0.06.
+COST_CAP_FLOOR = 0.05
 _POOLS: list = []  # one controller: each new one reads the process's maps (2 ms a block)
 
 
@@ -150,6 +154,20 @@ class _Costs:
         if flat.any():
             out[flat] = 0.0  # no usable joints: let the time model decide
         return out
+
+    def typical(self, valid: np.ndarray, most: int = 256) -> float:
+        """The median over target frames (at most ``most``, evenly spaced; frames with no
+        usable joints left out) of the lowest cost each has among the ``valid`` source
+        frames: what a fair match costs on this target."""
+        t = np.flatnonzero(~self.flat)
+        if not len(t) or not valid.any():
+            return 0.0
+        t = t[np.linspace(0, len(t) - 1, min(most, len(t))).astype(np.int64)]
+        with _blas_threads(BLAS_THREADS):
+            block = self.left_one[t] @ self.right_one_t
+        if not valid.all():
+            block[:, ~valid] = np.inf
+        return float(np.median(block.min(axis=1)))
 
     def rows(self, n: int):
         """Blocks of rows, in one buffer reused from block to block (each block is consumed
@@ -292,6 +310,10 @@ def _match(source: SkeletonSequence, target: SkeletonSequence, settings: MatchSe
     lo, hi = np.zeros(n_t, np.int64), np.full(n_t, n_s - 1, np.int64)
     pinned = pin_bounds(settings, target.frames, source.frames, graph.valid, lo, hi)
     costs = _Costs(tfeat, sfeat)
+    cap = settings.cost_cap
+    if not cap and settings.cost_cap_scale > 0:
+        cap = max(settings.cost_cap_scale * costs.typical(graph.valid), COST_CAP_FLOOR)
+    given, settings = settings, settings.replace(cost_cap=float(cap))  # the search's own
     path0, _ = viterbi(_reported(costs.rows(n_t), progress, 0), n_t, graph, settings, lo, hi)
 
     passes = {"global": {"cost": float(costs.at(np.arange(target.n_frames), path0).sum()),
@@ -314,9 +336,10 @@ def _match(source: SkeletonSequence, target: SkeletonSequence, settings: MatchSe
     stats["fallback_frames"] = target.frames[~tfeat.usable].tolist()
     stats["total_cost"] = float(cost.sum())
     stats["roll_degrees"] = round(float(np.degrees(roll)), 3)
+    stats["cost_cap"] = round(float(cap), 6)
     stats["passes"] = passes
     return RemapResult(target.frames.copy(), source.frames[path], path, cost, seg, runs_t,
-                       settings, stats, target.fps)
+                       given, stats, target.fps)
 
 
 def _pass_summary(path, before, costs: _Costs, frames, settings) -> dict:

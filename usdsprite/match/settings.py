@@ -42,13 +42,17 @@ class MatchSettings:
         "missing joints neither attract nor repel a match", default=0.5)
     min_confidence: float = _doc(
         "joints below this confidence, or not visible, count as missing", default=0.1)
+    cost_cap_scale: float = _doc(
+        "pose costs above this many times the target's typical cost (the median over its "
+        "frames of the lowest cost each can have) count only cost_cap_slope of what exceeds "
+        "it in the search, so that a frame a detector spoiled (legs swapped, joints gone) "
+        "cannot pay for jumps away and back; relative, so that a clean target and a noisy one "
+        "are capped alike (0: off; the README has the table that chose 6)", default=6.0)
     cost_cap: float = _doc(
-        "pose costs above this count only cost_cap_slope of what exceeds it in the search, so "
-        "that one frame a detector spoiled (legs swapped, joints gone) cannot pay for jumps "
-        "away and back (0: off; the README measures 0.3 with a jump penalty of 0.25 on "
-        "detector targets: better on some, worse on others and on unseen motions)", default=0.0)
+        "the cap as a pose cost instead (over 0: used as it is, cost_cap_scale ignored); the "
+        "cap a match used is in its stats as cost_cap", default=0.0)
     cost_cap_slope: float = _doc(
-        "share of a pose cost above cost_cap that still counts (over 0, at most 1)", default=0.1)
+        "share of a pose cost above the cap that still counts (over 0, at most 1)", default=0.1)
     min_terms: int = _doc(
         "a frame needs this many usable limb pairs; source frames with fewer are not used, "
         "target frames with fewer are bridged by the time model (reported as fallback frames)",
@@ -118,7 +122,7 @@ class MatchSettings:
         problems = []
         for name in ("angle_weight", "ratio_weight", "direction_weight", "missing_cost", "skip_penalty", "hold_penalty", "freeze_penalty",
                      "jump_penalty", "jump_distance_weight", "stutter_penalty",
-                     "large_jump_penalty", "cost_cap"):
+                     "large_jump_penalty", "cost_cap", "cost_cap_scale"):
             if not getattr(self, name) >= 0:
                 problems.append(f"{name} must be >= 0")
         if not 0 <= self.max_roll <= 45:
