@@ -41,6 +41,25 @@ def test_round_trip_exact_to_quarter_of_a_256th(tmp_path):
     np.testing.assert_array_equal(again.positions, back.positions)
 
 
+def test_confidence_blocked_at_some_frames_reads_as_unset_there(tmp_path):
+    """A DCC may block a per-frame attribute at some frames (no value there): those frames
+    read the default (confidence 1, visible), the others their own values."""
+    seq = random_seq(12)
+    out = usdskel.write_skeleton_stage(seq, tmp_path / "s.usda")
+    stage = Usd.Stage.Open(str(out))
+    anim = next(p for p in stage.Traverse() if p.IsA(UsdSkel.Animation))
+    for name in (usdskel.ATTR_CONFIDENCE, usdskel.ATTR_VISIBILITY):
+        for t in (1003, 1008):
+            anim.GetAttribute(name).Set(Sdf.ValueBlock(), t)
+    stage.Save()
+    back, _ = usdskel.read_skeleton_stage(out)
+    blocked = np.isin(back.frames, (1003, 1008))
+    np.testing.assert_array_equal(back.confidence[blocked], 1.0)
+    np.testing.assert_array_equal(back.confidence[~blocked], seq.confidence[~blocked])
+    np.testing.assert_array_equal(back.visible[~blocked], seq.visible[~blocked])
+    assert back.visible[blocked].all()
+
+
 def test_layout_dccs_need(tmp_path):
     seq = random_seq(10)
     stage = Usd.Stage.Open(str(usdskel.write_skeleton_stage(seq, tmp_path / "s.usda")))

@@ -412,10 +412,18 @@ def _samples(attr: Usd.Attribute, times: list) -> list:
         found = stack[0].GetInfo("timeSamples")
         values = list(found.values())
         if list(found) == times and values and hasattr(values[0], "__len__") \
-                and all(type(v) is type(values[0]) for v in values):
+                and len(set(map(type, values))) == 1:
             return values
     query = Usd.AttributeQuery(attr)  # resolved once: half the time of attr.Get per frame
     return [query.Get(t) for t in times]
+
+
+def _lengths(values: list) -> np.ndarray:
+    """The length of each value, 0 for None (a frame with no value)."""
+    try:
+        return np.fromiter(map(len, values), np.int64, len(values))  # none is None: at C speed
+    except TypeError:
+        return np.array([0 if v is None else len(v) for v in values], dtype=np.int64)
 
 
 def _unit(attr: Usd.Attribute, one) -> bool:
@@ -456,7 +464,7 @@ def _joint_positions(anim: UsdSkel.Animation, query: UsdSkel.SkeletonQuery, topo
             and _unit(anim.GetRotationsAttr(), Gf.Quatf(1.0)) and _unit(anim.GetScalesAttr(), Gf.Vec3h(1.0))):
         return skel_space_positions(query, times, topo.n_joints, path, where)
     values = _samples(translations, times)
-    sizes = np.array([0 if v is None else len(v) for v in values])
+    sizes = _lengths(values)
     if (sizes != width).any():
         i = int(np.argmax(sizes != width))
         raise InputError(f"{sizes[i]} joint translations at frame {int(times[i])}, "
@@ -521,17 +529,20 @@ def read_skeleton_stage(path) -> tuple[SkeletonSequence, Footage | None]:
         if not attr:
             continue
         values = _samples(attr, times)
-        have = [i for i, v in enumerate(values) if v is not None]
-        if not have:
+        lengths = _lengths(values)
+        have = np.flatnonzero([v is not None for v in values]) if (lengths == 0).any() \
+            else np.arange(len(values))
+        if not len(have):
             continue
         # per joint of the topology, or of the animation's own joint order
-        width = len(values[have[0]])
-        sizes = np.array([len(values[i]) for i in have])
+        sizes = lengths[have]
+        width = int(sizes[0])
         if (sizes != width).any() or width not in (n_j, len(anim_joints)):
             i = int(np.argmax(sizes != width))
             raise InputError(f"{name} has {sizes[i]} entries at frame {int(times[have[i]])}, "
                              f"topology has {n_j} joints", path=path, where=awhere)
-        arr = _stacked([values[i] for i in have], out.dtype).reshape(len(have), width)
+        arr = _stacked(values if len(have) == len(values) else [values[i] for i in have],
+                       out.dtype).reshape(len(have), width)
         out[have] = arr[:, order] if order is not None and width == len(anim_joints) else arr
     if not np.all(np.isfinite(pos)):
         f, j = np.argwhere(~np.isfinite(pos).all(axis=2))[0]
