@@ -178,7 +178,7 @@ def build_source(clips: list[np.ndarray], camera: OrbitCamera) -> tuple[Skeleton
 
 
 def _through_openpose(px: np.ndarray, conf: np.ndarray, shots: list[tuple[int, int]], rng,
-                      bystander: np.ndarray) -> SkeletonSequence:
+                      bystander: np.ndarray | None) -> SkeletonSequence:
     """The target edited from ``shots`` (target index ranges): the person placed elsewhere and
     at another size in each shot, a smaller bystander in every other shot, written as
     OpenPose BODY_25 files and read back by the importer that users run. With no

@@ -40,7 +40,7 @@ def block_rows(n_source: int) -> int:
 BLAS_THREADS = os.cpu_count() or 1
 #: The relative cost cap is never below this: a target made from the source's own frames
 #: costs so little (0.0009 a frame) that a cap near it would flatten the differences
-#: between neighbouring frames; the real clean targets of the quality table get 0.06.
+#: between neighbouring frames; the real clean targets of the quality table get 0.06-0.08.
 COST_CAP_FLOOR = 0.05
 _POOLS: list = []  # one controller: each new one reads the process's maps (2 ms a block)
 
