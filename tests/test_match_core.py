@@ -266,19 +266,42 @@ def test_backpointers_take_half_a_byte_when_the_codes_fit(kernel, monkeypatch):
 @pytest.mark.parametrize("cap", [0.0, 0.3])
 def test_a_capped_cost_keeps_one_spoiled_frame_from_paying_for_two_jumps(cap):
     """Target frame t is source frame t (cost 1 off the diagonal), except that frame 5 is
-    spoiled (cost 3 against every source frame) and source frame 15 happens to fit it:
+    spoiled (cost 3 against every source frame) and source frame 19 happens to fit it:
     uncapped, the search jumps there and back (2.2 against 3); with the cap the spoiled frame
     costs 0.57 against every frame, and it plays on (the two jumps would cost 1.28)."""
     s, _, _, graph, _ = _setup(20, 10, 0, jump_candidates=0, jump_penalty=0.5,
                                jump_distance_weight=0.3, cost_cap=cap)
     costs = np.ones((10, 20))
     costs[np.arange(10), np.arange(10)] = 0.0
-    costs[5], costs[5, 15] = 3.0, 0.0
+    costs[5], costs[5, 19] = 3.0, 0.0  # 19 -> 6 goes back 13 frames: a loop, not a stutter
     path, total = _fast(costs, graph, s)
     ref_path, ref_total = reference_path(costs, graph, s)
     assert list(path) == ref_path and total == pytest.approx(ref_total, rel=1e-5)
     assert path_cost(path, costs, graph, s) == pytest.approx(total, rel=1e-5)
-    assert list(path) == (list(range(10)) if cap else [0, 1, 2, 3, 4, 15, 6, 7, 8, 9])
+    assert list(path) == (list(range(10)) if cap else [0, 1, 2, 3, 4, 19, 6, 7, 8, 9])
+
+
+@pytest.mark.parametrize("penalty", [0.0, 2.0])
+@pytest.mark.parametrize("chunk", [3, 2048])
+def test_a_cut_back_by_a_few_frames_costs_the_stutter_penalty(penalty, chunk, monkeypatch):
+    """Target frame t fits source frame 10 + t (cost 0, else 1), but frame 4 fits 12 (a
+    detector's noisy frame; 14 and 15 cost 1.5 there): without the penalty the search cuts back
+    from 13 to 12 and advances by 3 (0.4 + 0.3 + 0.02); with it, that cut costs 2 more and
+    it holds 13 instead (1.005 + 0.01). The departures near the row's best state are priced one by
+    one: with 3-state chunks they lie in several chunks. The same path and total as the
+    plain reference either way."""
+    monkeypatch.setattr(dp, "CHUNK", chunk)
+    s, _, _, graph, _ = _setup(30, 10, 0, jump_candidates=0, stutter_penalty=penalty)
+    costs = np.ones((10, 30))
+    costs[np.arange(10), 10 + np.arange(10)] = 0.0
+    costs[4, 14:16], costs[4, 12] = 1.5, 0.0
+    path, total = _fast(costs, graph, s)
+    ref_path, ref_total = reference_path(costs, graph, s)
+    assert list(path) == ref_path and total == pytest.approx(ref_total, rel=1e-5)
+    assert path_cost(path, costs, graph, s) == pytest.approx(total, rel=1e-5)
+    stutters = remap_stats(np.asarray(path), np.arange(30), s.max_skip, s.stutter_window)["stutters"]
+    assert stutters == (0 if penalty else 1), path
+    assert list(path) == ([10, 11, 12, 13, 13] if penalty else [10, 11, 12, 13, 12]) + list(range(15, 20))
 
 
 def test_a_cost_cap_slope_of_zero_is_refused():
@@ -391,10 +414,12 @@ def test_settings_round_trip():
 
 
 
+@pytest.mark.parametrize("width", [0, 1, 4])
 @pytest.mark.parametrize("chunks", [1, 2, 5, 7])
-def test_the_two_best_states_are_found_across_chunks(chunks):
-    """The row's best state and second best (the departures of cuts), found from each chunk's
-    lowest value, equal a plain sort: both in one chunk, in two, ties, +inf, a lone state."""
+def test_the_departures_of_cuts_are_found_across_chunks(chunks, width):
+    """The row's best state and the best outside its stutter window (the departures of
+    cuts), found from each chunk's lowest value, equal a plain sort: both in one chunk, in
+    two, the window across chunks, ties, +inf, a lone state; width 0 is the second best."""
     rng = np.random.default_rng(chunks)
     cases = [rng.random(40).astype(np.float32) for _ in range(30)]
     for x in cases[:10]:
@@ -405,6 +430,8 @@ def test_the_two_best_states_are_found_across_chunks(chunks):
     lone = np.full(40, np.inf, np.float32)
     lone[17] = 0.5
     cases.append(lone)
+    n = np.arange(50)
+    w_start, w_end = np.maximum(n - width, 0), np.minimum(n + width, 49)
     for x in cases:
         a, span = 3, 35
         vn = np.full(50, -5.0, np.float32)  # outside the row: never chosen
@@ -412,11 +439,11 @@ def test_the_two_best_states_are_found_across_chunks(chunks):
         low = np.array([x[dp._edge(0, span, chunks, ch):dp._edge(0, span, chunks, ch + 1)].min()
                         for ch in range(chunks)], np.float32)
         got = np.full(2, -7, np.int64)
-        dp._two_best(vn, a, span, chunks, low, got)
-        order = np.argsort(x[:span], kind="stable")
-        want = [int(i) + a if np.isfinite(x[i]) else -1 for i in order[:2]]
-        assert list(got) == want, (chunks, x[:span])
-
+        dp._departures(vn, a, span, chunks, low, w_start, w_end, got)
+        order = [int(i) + a for i in np.argsort(x[:span], kind="stable") if np.isfinite(x[i])]
+        best = order[0] if order else -1
+        outside = [i for i in order if not w_start[best] <= i <= w_end[best]]
+        assert list(got) == [best, outside[0] if outside else -1], (chunks, x[:span])
 
 
 # --- memory: no transparent huge pages (their first touch is slow on virtual machines) ----

@@ -16,12 +16,17 @@ similar poses, priced by the pose distance between the landing frame and the
 frame that would have followed. A *cut* may go from any frame to any other
 and is priced by the distance between the pose on screen before it (which the
 previous target frame describes) and the landing frame:
-``cut(t, s) = jump_penalty + jump_distance_weight * C[t-1, s]``. As that price
-does not depend on where the cut leaves, the best departure is the best state
-of the previous frame (or the second best, when that is ``s`` itself), so cuts
-cost O(S) per target frame and the search stays exact: every path of the model
-is considered. In the refinement pass a jump or cut that stays inside one
-movement costs ``large_jump_penalty * |landing - nxt(departure)| / length`` more.
+``cut(t, s) = jump_penalty + jump_distance_weight * C[t-1, s]``, plus
+``stutter_penalty`` when it goes back by 1 to ``stutter_window`` frames (going back and
+forth, a glitch the viewer sees: a detector's noisy frame made cuts back by one frame
+cheaper than a hold). As the price depends on the departure only through that window,
+the best departure is the best state ``b`` of the previous frame for every ``s`` but the
+few (at most ``stutter_window + 1``) for which leaving ``b`` would be a stutter or a hold;
+for those the departures near ``b`` are priced one by one beside the best state outside
+``b``'s window, which each row finds from its chunks' lowest values. So cuts cost O(S)
+per target frame and the search stays exact: every path of the model is considered. In
+the refinement pass a jump or cut that stays inside one movement costs
+``large_jump_penalty * |landing - nxt(departure)| / length`` more.
 
 :func:`reference_path` is the same recurrence written plainly, and
 :func:`path_cost` prices any path, for tests against brute force.
@@ -107,9 +112,9 @@ def _pass_hold(Vh, vn, hn, vn_out, hn_out, Vprev, cr, base, f, h32):
 
 
 @njit(**_KERNEL)
-def _lowest(x, skip):
-    """The lowest value of ``x`` other than at index ``skip`` (eight running minima, which
-    LLVM packs into one vector register)."""
+def _lowest(x, k0, k1):
+    """The lowest value of ``x`` outside the indices ``k0..k1`` (none when ``k1 < k0``;
+    eight running minima, which LLVM packs into one vector register)."""
     n = len(x)
     n8 = n - n % 8
     m0 = m1 = m2 = m3 = m4 = m5 = m6 = m7 = F32_INF
@@ -127,10 +132,16 @@ def _lowest(x, skip):
     m = min(min(min(m0, m1), min(m2, m3)), min(min(m4, m5), min(m6, m7)))
     for i in range(n8, n):
         m = min(m, x[i])
-    if 0 <= skip < n and x[skip] == m:  # the lowest is at skip: look again without it
-        m = F32_INF
-        for i in range(n):
-            if i != skip:
+    k0, k1 = max(k0, 0), min(k1, n - 1)
+    if k0 <= k1:
+        w = F32_INF
+        for i in range(k0, k1 + 1):
+            w = min(w, x[i])
+        if w == m:  # the lowest may be in k0..k1: look again without them
+            m = F32_INF
+            for i in range(k0):
+                m = min(m, x[i])
+            for i in range(k1 + 1, n):
                 m = min(m, x[i])
     return m
 
@@ -146,12 +157,12 @@ def _cap(x, cap, slope, out):
 
 
 @njit(cache=True)
-def _find(v, c0, c1, value, skip):
-    """The first index in c0..c1-1 other than ``skip`` where ``v`` equals a finite ``value``."""
+def _find(v, c0, c1, value, k0, k1):
+    """The first index in c0..c1-1 outside k0..k1 where ``v`` equals a finite ``value``."""
     if not value < F32_INF:
         return -1
     for s in range(c0, c1):
-        if v[s] == value and s != skip:
+        if v[s] == value and (s < k0 or s > k1):
             return s
     return -1
 
@@ -179,30 +190,39 @@ def _store(move, out, packed):
 
 
 @njit(cache=True)
-def _two_best(vn, a, span, chunks, low, best2):
-    """Into ``best2``: the state of the lowest value of ``vn[a:a + span]`` (the first, on a
-    tie) and the lowest other one, given each chunk's lowest value in ``low``: that chunk
-    searched again without the best, or another chunk's lowest."""
+def _departures(vn, a, span, chunks, low, w_start, w_end, best2):
+    """Into ``best2``: the state ``b`` of the lowest value of ``vn[a:a + span]`` (the first,
+    on a tie) and the lowest state outside ``b``'s window ``w_start[b]..w_end[b]`` (``b``
+    itself at least), given each chunk's lowest value in ``low``: the chunks the window
+    touches searched again without it, the others by their lowest (-1: none finite)."""
     k1 = 0
     for ch in range(1, chunks):
         if low[ch] < low[k1]:
             k1 = ch
-    a1, e1 = _edge(a, span, chunks, k1), _edge(a, span, chunks, k1 + 1)
-    s1 = _find(vn, a1, e1, low[k1], -1)
-    k2, v2 = k1, _lowest(vn[a1:e1], s1 - a1)
+    s1 = _find(vn, _edge(a, span, chunks, k1), _edge(a, span, chunks, k1 + 1), low[k1], 0, -1)
+    w0, w1 = (w_start[s1], w_end[s1]) if s1 >= 0 else (0, -1)
+    k2, v2 = -1, F32_INF
     for ch in range(chunks):
-        if ch != k1 and low[ch] < v2:
-            k2, v2 = ch, low[ch]
+        c0, c1 = _edge(a, span, chunks, ch), _edge(a, span, chunks, ch + 1)
+        v = low[ch] if c1 <= w0 or c0 > w1 else _lowest(vn[c0:c1], w0 - c0, w1 - c0)
+        if v < v2:
+            k2, v2 = ch, v
     best2[0] = s1
-    best2[1] = _find(vn, _edge(a, span, chunks, k2), _edge(a, span, chunks, k2 + 1), v2, s1)
+    best2[1] = -1 if k2 < 0 else _find(vn, _edge(a, span, chunks, k2),
+                                       _edge(a, span, chunks, k2 + 1), v2, w0, w1)
 
 
 @njit(cache=True)
-def _row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut_penalty, cut_weight, adv_pen, run,
-         in_ptr, in_src, in_cost, seg_id, seg_len, large_jump, nxt, Vo, Vn, vn, hn, vt, ht,
-         freeze_cost, arrive2, move2, plain, hmul, cut_code, cap, slope, capped, here, before):
+def _row(c0, c1, cr, cp, vo, ho, base, b1, c, stutter, w_start, w_end, cdep, cut_penalty,
+         cut_weight, adv_pen, run, in_ptr, in_src, in_cost, seg_id, seg_len, large_jump, nxt,
+         Vo, Vn, vn, hn, vt, ht, freeze_cost, arrive2, move2, plain, hmul, cut_code, cap, slope,
+         capped, here, before):
     """States c0..c1-1 of a row: arrivals at h = 0 (a cut, the advances, then the graph's
     jumps, compared in that order, strictly, so ties keep the earlier move), then the holds.
+    A cut leaves ``b1``, the row before's best state, except into the states of ``b1``'s
+    window that it would reach by a hold or a stutter: each of those takes the cheapest of
+    ``c`` (the best state outside the window) and the window's own states (a stutter's with
+    ``stutter`` added), its departure kept in ``cdep`` (indexed from ``w_start[b1]``).
     The best arrival and its move are built in ``arrive2`` / ``move2``, the k-th advance
     reading buffer ``(k - 1) % 2`` and writing the other: the codes end in ``move2[K % 2]``
     for K advances. The holds alternate between ``vn``/``hn`` and ``vt``/``ht`` so that the
@@ -219,16 +239,23 @@ def _row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut_penalty, cut_weight, adv
     n_adv = adv_pen.shape[0]
     arrive, move = arrive2[0], move2[0]
     h1 = ho[b1] if b1 >= 0 else np.uint8(0)
-    h2 = ho[b2] if b2 >= 0 else np.uint8(0)
-    # a cut leaves from the best state of the row before (the second best when that is s);
-    # its code keeps that state's h, as an advance's does
+    # a cut's code keeps the h of the state it leaves, as an advance's does
     _pass_cut(arrive[c0:c1], move[c0:c1], cp[c0:c1], cut_penalty, cut_weight, cut_code + h1)
-    if c0 <= b1 < c1:
-        arrive[b1] = (alt + cut_penalty) + cut_weight * cp[b1]
-        move[b1] = cut_code + h2
+    w0, w1 = (w_start[b1], w_end[b1]) if b1 >= 0 else (0, -1)
+    for s in range(max(c0, w0), min(c1, b1 + 1)):  # from b1 a hold or a stutter
+        best, dep = (vo[c], c) if c >= 0 else (F32_INF, -1)
+        for q in range(w0, w1 + 1):
+            if q == s:
+                continue
+            v = vo[q] + stutter if s < q <= w_end[s] else vo[q]
+            if v < best:
+                best, dep = v, q
+        cdep[s - w0] = dep
+        arrive[s] = (((best - base) + cut_penalty) + cut_weight * cp[s]) if dep >= 0 else F32_INF
+        move[s] = cut_code + (ho[dep] if dep >= 0 else np.uint8(0))
     if large_jump > 0:
         for s in range(c0, c1):
-            sp = b1 if s != b1 else b2
+            sp = cdep[s - w0] if w0 <= s <= b1 else b1
             if sp >= 0 and seg_id[sp] == seg_id[s] and seg_id[s] >= 0:
                 arrive[s] += large_jump * abs(s - nxt[sp]) / seg_len[s]
     for k in range(1, n_adv + 1):
@@ -270,20 +297,23 @@ def _row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut_penalty, cut_weight, adv
 def _dp_rows(costs, prev_row, t0, lo, hi, offsets, adv_pen, run, in_ptr, in_src, in_cost,
              freeze_cost, cut_penalty, cut_weight, seg_id, seg_len, large_jump, nxt,
              V, vmin, hmin, best2, par, codes, arrive2, move2, vt, ht, packed, hmul,
-             cut_code, cut_src, shift, n_chunks, chunk, cap, slope, capped):
+             cut_code, cut_src, cut_dep, stutter, w_start, w_end, shift, n_chunks, chunk, cap,
+             slope, capped):
     """Rows t0 .. t0 + len(costs) - 1. ``V[par]`` holds row t0 - 1; returns the new parity.
 
     Values are float32 and kept small: each row is stored minus the best value of the
     row before (``shift[t]`` records it; the true value is the running sum). ``best2``
-    holds the best and second-best state of the row before (the departures of cuts).
+    holds the best state of the row before and the best outside its stutter window (the
+    departures of cuts, see :func:`_row`): ``cut_src[t]`` keeps the first, ``cut_dep[t]``
+    the departures chosen in the window.
     Backpointer codes are ``hmul * h' + move`` (the cut: ``move = cut_code``), and the ``h``
     of each state is kept pre-multiplied by ``hmul`` in ``hmin``; each chunk stores its codes
     in the table (two a byte when ``packed``, see :func:`_store`). Each buffer of ``V`` /
     ``vmin`` is +inf outside the range of the row last written into it, so only the states
     lo[t]..hi[t] of each row are visited. A row is split in chunks of about ``chunk`` states
     for the threads (one chunk when the row is short, where starting threads would cost more
-    than the row); each reports its lowest value, and the row's two best states are then
-    looked up in at most two chunks.
+    than the row); each reports its lowest value, and the row's departures are then looked
+    up in at most three chunks.
     """
     n_h = V.shape[1]
     plain = large_jump == 0 and in_ptr[len(in_ptr) - 1] == 0
@@ -294,11 +324,10 @@ def _dp_rows(costs, prev_row, t0, lo, hi, offsets, adv_pen, run, in_ptr, in_src,
         old, new = par, 1 - par
         vo, ho = vmin[old], hmin[old]
         Vo, Vn, vn, hn = V[old], V[new], vmin[new], hmin[new]
-        b1, b2 = best2[0], best2[1]
-        cut_src[t, 0] = b1
-        cut_src[t, 1] = b2
+        b1, c = best2[0], best2[1]
+        cut_src[t] = b1
+        cdep = cut_dep[t]
         base = vo[b1] if b1 >= 0 else np.float32(0.0)
-        alt = (vo[b2] if b2 >= 0 else F32_INF) - base
         cut = cut_penalty if b1 >= 0 else F32_INF  # no finite state to cut from
         shift[t] = base
         # buffer `new` last held row t - 2: clear what that row had outside row t's range
@@ -318,30 +347,30 @@ def _dp_rows(costs, prev_row, t0, lo, hi, offsets, adv_pen, run, in_ptr, in_src,
         here = t % 2
         before = (t - 1) % 2 if t >= 2 and lo[t - 1] <= lo[t] and hi[t] <= hi[t - 1] else 2
         if chunks == 1:
-            _row(a, b + 1, cr, cp, vo, ho, base, alt, b1, b2, cut, cut_weight, adv_pen, run,
-                 in_ptr, in_src, in_cost, seg_id, seg_len, large_jump, nxt, Vo, Vn, vn, hn,
-                 vt, ht, freeze_cost, arrive2, move2, plain, hmul, cut_code, cap, slope, capped,
-                 here, before)
+            _row(a, b + 1, cr, cp, vo, ho, base, b1, c, stutter, w_start, w_end, cdep, cut,
+                 cut_weight, adv_pen, run, in_ptr, in_src, in_cost, seg_id, seg_len, large_jump,
+                 nxt, Vo, Vn, vn, hn, vt, ht, freeze_cost, arrive2, move2, plain, hmul, cut_code,
+                 cap, slope, capped, here, before)
             _store(codes_row[a:b + 1], codes[offsets[t]:offsets[t + 1]], packed)
-            low[0] = _lowest(vn[a:b + 1], -1)
+            low[0] = _lowest(vn[a:b + 1], 0, -1)
         else:
             for ch in prange(chunks):
                 c0, c1 = _edge(a, span, chunks, ch), _edge(a, span, chunks, ch + 1)
-                _row(c0, c1, cr, cp, vo, ho, base, alt, b1, b2, cut, cut_weight, adv_pen, run,
-                     in_ptr, in_src, in_cost, seg_id, seg_len, large_jump, nxt, Vo, Vn, vn,
-                     hn, vt, ht, freeze_cost, arrive2, move2, plain, hmul, cut_code, cap, slope,
-                     capped, here, before)
+                _row(c0, c1, cr, cp, vo, ho, base, b1, c, stutter, w_start, w_end, cdep, cut,
+                     cut_weight, adv_pen, run, in_ptr, in_src, in_cost, seg_id, seg_len,
+                     large_jump, nxt, Vo, Vn, vn, hn, vt, ht, freeze_cost, arrive2, move2, plain,
+                     hmul, cut_code, cap, slope, capped, here, before)
                 o = offsets[t] + ((c0 - a) // 2 if packed else c0 - a)
                 _store(codes_row[c0:c1], codes[o:offsets[t + 1]], packed)
-                low[ch] = _lowest(vn[c0:c1], -1)
-        _two_best(vn, a, span, chunks, low, best2)
+                low[ch] = _lowest(vn[c0:c1], 0, -1)
+        _departures(vn, a, span, chunks, low, w_start, w_end, best2)
         par = new
     return par
 
 
 @njit(cache=True)
-def _backtrack(codes, offsets, lo, hi, V_last, in_ptr, in_src, n_adv, cut_src, packed,
-               hmul, cut_code):
+def _backtrack(codes, offsets, lo, hi, V_last, in_ptr, in_src, n_adv, cut_src, cut_dep,
+               w_start, packed, hmul, cut_code):
     n_t = len(lo)
     n_h = V_last.shape[0]
     best = np.inf
@@ -371,7 +400,8 @@ def _backtrack(codes, offsets, lo, hi, V_last, in_ptr, in_src, n_adv, cut_src, p
         if trans < n_adv:
             s = s - (trans + 1)
         elif trans == cut_code:
-            s = cut_src[t, 0] if cut_src[t, 0] != s else cut_src[t, 1]
+            b1 = cut_src[t]
+            s = cut_dep[t, s - w_start[b1]] if w_start[b1] <= s <= b1 else b1
         else:
             s = in_src[in_ptr[s] + trans - n_adv]
         h = hp
@@ -466,13 +496,17 @@ def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSetting
     move2 = np.empty((2, n_src), dtype=np.uint8)
     vt = np.empty(n_src, dtype=np.float32)
     ht = np.empty(n_src, dtype=np.uint8)
-    cut_src = np.full((n_target, 2), -1, dtype=np.int64)
+    cut_src = np.full(n_target, -1, dtype=np.int64)
+    w_start, w_end = graph.stutter_start, graph.stutter_end
+    cut_dep = np.full((n_target, int((np.arange(n_src) - w_start).max(initial=0)) + 1), -1,
+                      dtype=np.int32)
     shift = np.zeros(n_target, dtype=np.float64)
     freeze = freeze_costs(settings).astype(np.float32)
     # one price per k (adv_pen), and where an advance is open as one byte a state (graph.run):
     # the search is bound by memory traffic, and this reads a byte a state, not a float per k
     chunks = max(2 * numba.get_num_threads(), min(64, n_src // CHUNK))
     best2 = np.full(2, -1, dtype=np.int64)
+    stutter = np.float32(settings.stutter_penalty)
     par = 0
     prev_row = None
     masked = not graph.valid.all()
@@ -485,9 +519,8 @@ def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSetting
         if t0 == 0:
             first = capped(block[0, lo[0]:hi[0] + 1], settings)
             V[0, 0, lo[0]:hi[0] + 1] = vmin[0, lo[0]:hi[0] + 1] = first
-            order = np.argsort(first, kind="stable")[:2]
-            order = order[np.isfinite(first[order])]
-            best2[:len(order)] = order + lo[0]
+            low = np.array([_lowest(first, 0, -1)], dtype=np.float32)
+            _departures(vmin[0], lo[0], hi[0] - lo[0] + 1, 1, low, w_start, w_end, best2)
             r = 1
         if r < len(block):
             par = _dp_rows(block[r:], block[r - 1] if r else prev_row, t0 + r, lo, hi, offsets,
@@ -496,11 +529,11 @@ def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSetting
                            np.float32(settings.jump_distance_weight), moves.seg_id,
                            moves.seg_len.astype(np.float32), np.float32(moves.large_jump),
                            graph.nxt, V, vmin, hmin, best2, par, codes, arrive2, move2,
-                           vt, ht, packed, hmul, cut_code, cut_src, shift, chunks, CHUNK,
-                           cap, slope, capped_rows)
+                           vt, ht, packed, hmul, cut_code, cut_src, cut_dep, stutter, w_start,
+                           w_end, shift, chunks, CHUNK, cap, slope, capped_rows)
         prev_row = block[-1].copy()  # not a view: the block's memory can go
     path, last = _backtrack(codes, offsets, lo, hi, V[par], graph.in_ptr, graph.in_src,
-                            len(adv_pen), cut_src, packed, hmul, cut_code)
+                            len(adv_pen), cut_src, cut_dep, w_start, packed, hmul, cut_code)
     total = float(last) + float(shift.sum())
     if not np.isfinite(total):
         raise MatchError("no path through the source satisfies the constraints (pins or "
@@ -518,6 +551,8 @@ def transition_cost(prev: int, cur: int, run: int, prev_costs: np.ndarray, graph
         h = run + 1
         return settings.hold_penalty + settings.freeze_penalty * (h - 1) if h <= settings.max_freeze else INF
     best = settings.jump_penalty + settings.jump_distance_weight * float(prev_costs[cur])  # a cut
+    if cur < prev <= graph.stutter_end[cur]:
+        best += settings.stutter_penalty  # back by 1..stutter_window frames
     k = cur - prev
     if 1 <= k <= settings.max_skip and graph.advance_ok[cur, k - 1]:
         best = min(best, settings.skip_penalty * (k - 1))

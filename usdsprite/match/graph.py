@@ -55,6 +55,11 @@ class SourceGraph:
         Embedded source features, for pose costs between source frames.
     constant : float
         Added to ``left[a] . right[b]`` gives the pose cost of ``a`` against ``b``.
+    stutter_start, stutter_end : int64 (S,)
+        A cut into ``s`` from ``s' in (s, stutter_end[s]]`` goes back by 1 to
+        ``stutter_window`` frame numbers, a stutter (it costs ``stutter_penalty`` more);
+        ``stutter_start[s']`` is the first ``s`` it is a stutter to cut into from ``s'``
+        (``s'`` itself when there is none). Both are ``arange(S)`` without the penalty.
     """
 
     valid: np.ndarray
@@ -67,6 +72,8 @@ class SourceGraph:
     left: np.ndarray
     right: np.ndarray
     constant: float
+    stutter_start: np.ndarray
+    stutter_end: np.ndarray
 
     @property
     def n_frames(self) -> int:
@@ -217,7 +224,22 @@ def build_graph(frames: np.ndarray, feat: PoseFeatures, settings: MatchSettings,
                            settings.stutter_window, dep, land, cost)
         dep, land, cost = dep[:m], land[:m], cost[:m]
     in_ptr, in_src, in_cost = _incoming(n, dep, land, cost, MAX_IN_DEGREE_CODES - k_max)
-    return SourceGraph(valid, adv, run, nxt, in_ptr, in_src, in_cost, left, right, feat.constant)
+    start, end = stutter_windows(frames, settings)
+    return SourceGraph(valid, adv, run, nxt, in_ptr, in_src, in_cost, left, right, feat.constant,
+                       start, end)
+
+
+def stutter_windows(frames: np.ndarray, settings: MatchSettings) -> tuple[np.ndarray, np.ndarray]:
+    """``stutter_start`` and ``stutter_end`` of :class:`SourceGraph` for increasing source
+    frame numbers ``frames``: a jump back by 1 to ``stutter_window`` frame numbers is a
+    stutter, as :func:`usdsprite.match.stats.remap_stats` counts them."""
+    frames = np.asarray(frames, np.int64)
+    if settings.stutter_penalty <= 0 or settings.stutter_window <= 0:
+        return np.arange(len(frames), dtype=np.int64), np.arange(len(frames), dtype=np.int64)
+    w = settings.stutter_window
+    start = np.searchsorted(frames, frames - w, side="left").astype(np.int64)
+    end = (np.searchsorted(frames, frames + w, side="right") - 1).astype(np.int64)
+    return start, end
 
 
 def _incoming(n, dep, land, cost, cap):
