@@ -9,6 +9,7 @@ from usdsprite.core.skeleton import HUMAN15, SkeletonSequence, Topology
 from usdsprite.errors import MatchError
 from usdsprite.match import MatchSettings, match
 from usdsprite.match import dp
+from usdsprite.match import movements
 from usdsprite.match.dp import path_cost, reference_path, viterbi
 from usdsprite.match.features import cost_matrix, cost_reference, limb_pairs, pose_features
 from usdsprite.match.graph import build_graph
@@ -492,3 +493,21 @@ def test_large_arrays_do_not_ask_for_huge_pages():
         assert a.shape == (1024, 65536) and a.dtype == np.uint8 and (a == 7).all()
     """)
     assert "nh" in flags and "hg" not in flags
+
+
+def test_a_brief_visit_is_merged_into_the_neighbour_that_fits_it():
+    """A run shorter than min_run, entered and left by jumps, goes into the neighbouring
+    movement that fits its target frames better (a target's cut whose first frames were
+    spoiled then lands where it happened, not where the longer shot before it ends); the
+    longer neighbour on a tie or without a price; runs reached by playing on stay."""
+    ids = np.repeat([0, 1, 2], [20, 20, 20])  # three movements of 20 source frames
+    path = np.r_[0:10, 45, 46, 25:35]  # movement 0, a visit to 2, then movement 1
+    ok = np.ones((60, 3), bool)
+    assert movements.runs_of(path, ids, 4, ok, 3) == [[0, 11, 0], [12, 21, 1]]  # the longer
+    fits = {0: 5.0, 1: 1.0, 2: 0.0}
+    got = movements.runs_of(path, ids, 4, ok, 3, lambda a, b, m: fits[m] * (b - a + 1))
+    assert got == [[0, 9, 0], [10, 21, 1]]
+    assert movements.runs_of(path, ids, 4, ok, 3, lambda a, b, m: 1.0) == [[0, 11, 0], [12, 21, 1]]
+    reached = np.r_[0:10, 19, 20, 21, 45:55]  # 19 -> 20 plays on into movement 1: it stays
+    assert movements.runs_of(reached, ids, 4, ok, 3, lambda a, b, m: fits[m]) == \
+        [[0, 10, 0], [11, 12, 1], [13, 22, 2]]

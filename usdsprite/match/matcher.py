@@ -24,7 +24,7 @@ from usdsprite.core import memory
 from usdsprite.core.skeleton import SkeletonSequence
 from usdsprite.errors import MatchError
 from usdsprite.match import movements
-from usdsprite.match.dp import Movements, pin_bounds, viterbi
+from usdsprite.match.dp import Movements, capped, pin_bounds, viterbi
 from usdsprite.match.features import PoseFeatures, embed, estimate_roll, pose_features
 from usdsprite.match.graph import SourceGraph, build_graph
 from usdsprite.match.settings import MatchSettings
@@ -190,6 +190,13 @@ class _Costs:
             _range_costs(self.left, self.right, self.constant, 1.0, a, b, self.flat, t0, t1, buf)
             yield t0, buf[:t1 - t0]
 
+    def window(self, t0: int, t1: int, s0: int, s1: int) -> np.ndarray:
+        """``float32 (t1 - t0, s1 - s0)``: the costs of target frames t0..t1-1 against
+        source frames s0..s1-1."""
+        out = self.left_one[t0:t1] @ self.right_one_t[:, s0:s1]
+        out[self.flat[t0:t1]] = 0.0
+        return out
+
     def at(self, t: np.ndarray, s: np.ndarray) -> np.ndarray:
         dots = (self.left[t].astype(np.float64) * self.right[s].astype(np.float64)).sum(axis=1)
         out = np.maximum(dots + self.constant, 0.0)
@@ -206,7 +213,13 @@ def _refine(path, costs: _Costs, graph: SourceGraph, pinned, settings, lo0, hi0,
     inside one movement costs ``large_jump_penalty`` times its length over the
     movement's length on top.
     """
-    runs = movements.runs_of(path, ids, settings.min_run, graph.advance_ok, settings.max_skip)
+    def fit(a, b, m):  # the cheapest frames of movement m for target frames a..b, as searched
+        lo, hi = segments[m]
+        block = capped(costs.window(a, b + 1, lo, hi + 1), settings)
+        block[:, ~graph.valid[lo:hi + 1]] = np.inf
+        return float(block.min(axis=1).sum())
+
+    runs = movements.runs_of(path, ids, settings.min_run, graph.advance_ok, settings.max_skip, fit)
     lo, hi = lo0.copy(), hi0.copy()
     for t0, t1, m in runs:
         keep = ~pinned[t0:t1 + 1]

@@ -85,11 +85,15 @@ def segment_ids(segments: np.ndarray, n: int) -> np.ndarray:
 
 
 def runs_of(path: np.ndarray, ids: np.ndarray, min_run: int, advance_ok=None,
-            max_skip: int = 0) -> list[list[int]]:
+            max_skip: int = 0, fit=None) -> list[list[int]]:
     """Target runs ``[first, last, movement]`` that stay in one source movement.
 
     A run shorter than ``min_run`` that is entered and left by jumps (a brief visit
-    to another movement) is merged into its longer neighbour; runs reached by
+    to another movement) is merged into a neighbour: the one whose movement fits its
+    target frames better when ``fit(first, last, movement)`` prices that (lower is better;
+    a tie, or no ``fit``, goes to the longer neighbour). Merged into the run before it, a
+    target's cut could only follow it late: a brief visit just after a target's cut (a
+    detector's noisy first frame) belongs to the shot that follows. Runs reached by
     playing on are natural and stay.
     """
     runs: list[list[int]] = []
@@ -115,7 +119,7 @@ def runs_of(path: np.ndarray, ids: np.ndarray, min_run: int, advance_ok=None,
             continue
         neighbours = [r for r in (runs[i - 1] if i > 0 else None,
                                   runs[i + 1] if i + 1 < len(runs) else None) if r is not None]
-        into = max(neighbours, key=lambda r: r[1] - r[0])
+        into = min(neighbours, key=lambda r: ((fit(a, b, r[2]) if fit else 0.0), -(r[1] - r[0])))
         into[0], into[1] = min(into[0], a), max(into[1], b)
         del runs[i]
         j = max(i - 1, 0)
