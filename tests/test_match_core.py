@@ -511,3 +511,19 @@ def test_a_brief_visit_is_merged_into_the_neighbour_that_fits_it():
     reached = np.r_[0:10, 19, 20, 21, 45:55]  # 19 -> 20 plays on into movement 1: it stays
     assert movements.runs_of(reached, ids, 4, ok, 3, lambda a, b, m: fits[m]) == \
         [[0, 10, 0], [11, 12, 1], [13, 22, 2]]
+
+
+def test_each_frame_keeps_its_cheapest_incoming_jumps():
+    """The graph keeps at most ``cap`` jumps into each frame, the cheapest (then by
+    departure), listed by departure: as a plain sort per landing frame gives."""
+    from usdsprite.match.graph import _incoming
+    rng = np.random.default_rng(3)
+    n, cap = 12, 4
+    dep = rng.integers(0, n, 200)
+    land = rng.integers(0, n, 200)
+    cost = rng.integers(0, 5, 200).astype(float)  # ties in cost, broken by departure
+    ptr, src, price = _incoming(n, dep, land, cost, cap)
+    for s in range(n):
+        mine = sorted((c, d) for d, l, c in zip(dep, land, cost) if l == s)[:cap]
+        want = sorted(mine, key=lambda e: e[1])
+        assert list(zip(price[ptr[s]:ptr[s + 1]], src[ptr[s]:ptr[s + 1]])) == [(c, d) for c, d in want]

@@ -418,9 +418,11 @@ def freeze_costs(settings: MatchSettings) -> np.ndarray:
 
 def pin_bounds(settings: MatchSettings, target_frames, source_frames, valid, lo, hi) -> np.ndarray:
     """Hold each pinned target frame to its source frame (``lo = hi = pin``); return the pinned rows."""
+    pinned = np.zeros(len(target_frames), dtype=bool)
+    if not settings.pins:
+        return pinned
     t_index = {int(f): i for i, f in enumerate(target_frames)}
     s_index = {int(f): i for i, f in enumerate(source_frames)}
-    pinned = np.zeros(len(target_frames), dtype=bool)
     for t, s in settings.pins:
         if t not in t_index:
             raise MatchError(f"pin {t}={s}: target frame {t} is not in the target "

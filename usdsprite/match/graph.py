@@ -246,10 +246,8 @@ def _incoming(n, dep, land, cost, cap):
     """CSR of incoming edges per landing frame, cheapest ``cap`` kept, then by departure."""
     order = np.lexsort((dep, cost, land))
     dep, land, cost = dep[order], land[order], cost[order]
-    starts = np.searchsorted(land, np.arange(n + 1))
-    keep = np.zeros(len(land), dtype=bool)
-    for s in range(n):
-        keep[starts[s]:min(starts[s + 1], starts[s] + cap)] = True
+    rank = np.arange(len(land)) - np.searchsorted(land, land)  # place among its landing's edges
+    keep = rank < cap
     dep, land, cost = dep[keep], land[keep], cost[keep]
     order = np.lexsort((dep, land))
     dep, land, cost = dep[order], land[order], cost[order]
