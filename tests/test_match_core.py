@@ -1,6 +1,7 @@
 """The matcher's parts on constructed ground truth: features, cost, graph, the DP against brute force."""
 
 import itertools
+import sys
 
 import numpy as np
 import pytest
@@ -493,6 +494,37 @@ def test_large_arrays_do_not_ask_for_huge_pages():
         assert a.shape == (1024, 65536) and a.dtype == np.uint8 and (a == 7).all()
     """)
     assert "nh" in flags and "hg" not in flags
+
+
+_REFAULTS = """
+import resource, numpy as np
+from usdsprite.core import memory
+kept = memory.keep_freed_memory() if {keep} else True
+faults = []
+for _ in range(3):  # a 48 MB temporary made, used and freed three times
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    a = np.ones(48 << 20, np.uint8)
+    del a
+    faults.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+print(kept, *faults)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's malloc")
+def test_a_one_command_process_keeps_the_memory_it_frees():
+    """The command line's process (``usdsprite``, see ``cli.run``) keeps what it frees for
+    its next blocks: a temporary made again is not faulted in again (a fault is slow on a
+    virtual machine). By default glibc maps each large block afresh and faults it in anew."""
+    import subprocess
+    runs = {}
+    for keep in (False, True):
+        out = subprocess.run([sys.executable, "-c", _REFAULTS.format(keep=keep)], capture_output=True,
+                             text=True, check=True).stdout.split()
+        runs[keep] = (out[0], [int(v) for v in out[1:]])
+    pages = (48 << 20) // 4096
+    assert runs[False][0] == "True" and min(runs[False][1]) > 0.9 * pages  # every time anew
+    assert runs[True][0] == "True" and runs[True][1][0] > 0.9 * pages  # the first time only
+    assert max(runs[True][1][1:]) < 0.05 * pages, runs
 
 
 def test_a_brief_visit_is_merged_into_the_neighbour_that_fits_it():

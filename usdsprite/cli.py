@@ -801,12 +801,16 @@ def run() -> None:
     Every output is closed and renamed into place before a command returns; what is left is
     the interpreter taking apart what the command held (a 30 MB source layer, the match's
     arrays): 0.2 s after a 54,000 x 9,000 match had written both remaps. So the process ends
-    there (``os._exit``, after flushing what was printed), except for :data:`TIDY_EXIT`."""
+    there (``os._exit``, after flushing what was printed), except for :data:`TIDY_EXIT`.
+    Such a process also keeps the memory it frees for its own next blocks
+    (:func:`usdsprite.core.memory.keep_freed_memory`)."""
     import os
     argv = sys.argv[1:]
-    code = main(argv)
     if any(a in TIDY_EXIT for a in argv):
-        sys.exit(code)
+        sys.exit(main(argv))
+    from usdsprite.core.memory import keep_freed_memory
+    keep_freed_memory()
+    code = main(argv)
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
