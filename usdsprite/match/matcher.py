@@ -144,12 +144,15 @@ class _Costs:
             [self.right, np.ones((len(self.right), 1), np.float32)], axis=1))
         self.right_one_t = np.ascontiguousarray(self.right_one.T)  # the layout BLAS is fastest with
 
-    def block(self, t0: int, t1: int, out: np.ndarray | None = None) -> np.ndarray:
-        """``float32 (t1 - t0, S)`` pose costs (may dip a rounding error below 0), into
-        ``out`` when given (its first ``t1 - t0`` rows)."""
-        out = np.empty((t1 - t0, len(self.right_one)), np.float32) if out is None else out[:t1 - t0]
+    def block(self, t0: int, t1: int, out: np.ndarray | None = None, s0: int = 0,
+              s1: int | None = None) -> np.ndarray:
+        """``float32 (t1 - t0, s1 - s0)`` pose costs of target frames t0..t1-1 against source
+        frames s0..s1-1 (all by default; may dip a rounding error below 0), into ``out`` when
+        given (its first ``t1 - t0`` rows)."""
+        right = self.right_one_t[:, s0:s1]
+        out = np.empty((t1 - t0, right.shape[1]), np.float32) if out is None else out[:t1 - t0]
         with _blas_threads(BLAS_THREADS):  # only for the product itself (see match)
-            np.matmul(self.left_one[t0:t1], self.right_one_t, out=out)
+            np.matmul(self.left_one[t0:t1], right, out=out)
         flat = self.flat[t0:t1]
         if flat.any():
             out[flat] = 0.0  # no usable joints: let the time model decide
@@ -190,13 +193,6 @@ class _Costs:
             _range_costs(self.left, self.right, self.constant, 1.0, a, b, self.flat, t0, t1, buf)
             yield t0, buf[:t1 - t0]
 
-    def window(self, t0: int, t1: int, s0: int, s1: int) -> np.ndarray:
-        """``float32 (t1 - t0, s1 - s0)``: the costs of target frames t0..t1-1 against
-        source frames s0..s1-1."""
-        out = self.left_one[t0:t1] @ self.right_one_t[:, s0:s1]
-        out[self.flat[t0:t1]] = 0.0
-        return out
-
     def at(self, t: np.ndarray, s: np.ndarray) -> np.ndarray:
         dots = (self.left[t].astype(np.float64) * self.right[s].astype(np.float64)).sum(axis=1)
         out = np.maximum(dots + self.constant, 0.0)
@@ -215,7 +211,7 @@ def _refine(path, costs: _Costs, graph: SourceGraph, pinned, settings, lo0, hi0,
     """
     def fit(a, b, m):  # the cheapest frames of movement m for target frames a..b, as searched
         lo, hi = segments[m]
-        block = capped(costs.window(a, b + 1, lo, hi + 1), settings)
+        block = capped(costs.block(a, b + 1, s0=lo, s1=hi + 1), settings)
         block[:, ~graph.valid[lo:hi + 1]] = np.inf
         return float(block.min(axis=1).sum())
 
