@@ -306,6 +306,50 @@ def test_a_cut_back_by_a_few_frames_costs_the_stutter_penalty(penalty, chunk, mo
     assert list(path) == ([10, 11, 12, 13, 13] if penalty else [10, 11, 12, 13, 12]) + list(range(15, 20))
 
 
+def _rotating_limbs(n, sigma, seed=0):
+    """Every limb of the walking figure turned by a slow rotation, then each limb's direction
+    by Gaussian noise of ``sigma`` radians a frame: joints placed from the hip along the tree."""
+    rng = np.random.default_rng(seed)
+    base = walking(n, seed)
+    topo = base.topology
+    pos = base.positions.copy()
+    for parent, child in topo.limbs:  # parents come before children in HUMAN15's limbs
+        d = base.positions[:, child] - base.positions[:, parent]
+        turn = 0.02 * np.arange(n) + rng.normal(0, sigma, n) if sigma else 0.02 * np.arange(n)
+        c, s_ = np.cos(turn), np.sin(turn)
+        pos[:, child] = pos[:, parent] + np.stack([c * d[:, 0] - s_ * d[:, 1], s_ * d[:, 0] + c * d[:, 1]], 1)
+    return SkeletonSequence(topo, base.frames, pos, base.confidence, base.visible, 30, (800, 800))
+
+
+@pytest.mark.parametrize("sigma", [0.02, 0.05, 0.1])
+def test_the_target_noise_is_measured_from_its_own_frames(sigma):
+    """Each limb's direction a frame off by Gaussian noise of sigma radians, on motion that
+    turns every limb steadily: the estimate is sigma within 15 %; the same motion without
+    noise, or with its frames 3 apart (no three consecutive), measures about nothing."""
+    from usdsprite.match.features import direction_noise
+    s = MatchSettings()
+    assert direction_noise(_rotating_limbs(400, sigma), s) == pytest.approx(sigma, rel=0.15)
+    assert direction_noise(_rotating_limbs(400, 0.0), s) < 0.005
+    spread = _rotating_limbs(400, sigma)
+    spread = SkeletonSequence(spread.topology, spread.frames * 3, spread.positions, spread.confidence,
+                              spread.visible, 30, (800, 800))
+    assert direction_noise(spread, s) == 0.0
+
+
+def test_a_noisy_target_pays_more_for_a_jump():
+    """The jump price a match used (in its stats) is jump_penalty plus jump_noise_frames
+    times the direction cost of the target's measured noise; 0 frames leaves it as given."""
+    from usdsprite.match.features import direction_noise
+    source, target = walking(200), _rotating_limbs(80, 0.1, seed=3)
+    s = MatchSettings()
+    sigma = direction_noise(target, s)
+    used = match(source, target, s).stats
+    assert used["jump_price"] == pytest.approx(s.jump_penalty + s.jump_noise_frames * s.direction_weight
+                                               * sigma ** 2, rel=1e-5)
+    assert used["jump_price"] > s.jump_penalty + 0.06 and used["target_noise_degrees"] > 5
+    assert match(source, target, s.replace(jump_noise_frames=0)).stats["jump_price"] == s.jump_penalty
+
+
 def test_a_cost_cap_slope_of_zero_is_refused():
     with pytest.raises(MatchError, match="cost_cap_slope"):
         MatchSettings(cost_cap=0.3, cost_cap_slope=0.0)

@@ -126,6 +126,19 @@ def test_real_footage_tracked_against_its_own_detections():
         assert np.median(off) <= 1 and np.mean(off <= 1) >= 0.8, (clip, np.mean(off <= 1))
 
 
+def test_a_detectors_jitter_pays_for_no_jump_between_like_poses():
+    """CMU retimed with detector noise, seed 118: on the near-still stretch of 01_01 played
+    at 1.6x, the jitter made a like pose of the same clip fit better than the true frames,
+    and the search jumped there and back (5 jumps for 3 cuts). With a jump priced by the
+    target's own measured noise, every jump is at a true cut."""
+    from usdsprite.match.evaluation import CMU_SEGMENTS, DetectorNoise, _clips, retimed_case, score
+    from usdsprite.match.matcher import match
+    cmu, _ = _clips(shared_path("mocap"))
+    case = retimed_case("cmu-detector", cmu, CMU_SEGMENTS, seed=118, detector=DetectorNoise())
+    sc = score(case, match(case.source, case.target).source_index)
+    assert sc["jumps"] == sc["true_cuts"] == sc["cuts_found"] and sc["right_clip"] == 1.0, sc
+
+
 @pytest.mark.parametrize("seed", range(10, 16))
 def test_edited_targets_follow_the_person_through_every_shot(seed):
     """The CMU segments edited into shots with a bystander in every other one, through

@@ -163,6 +163,32 @@ def estimate_roll(source: SkeletonSequence, target: SkeletonSequence, settings: 
     return float(np.clip(np.median(d), -limit, limit))
 
 
+def direction_noise(seq: SkeletonSequence, settings: MatchSettings) -> float:
+    """Radians: the typical noise of one limb's on-screen direction in ``seq``, a frame's own.
+
+    A direction's second difference over three consecutive frames, ``phi[t-1] - 2 phi[t] +
+    phi[t+1]``, is about 0 for motion (smooth at the frame rate) and has ``6 sigma^2``
+    variance for noise of ``sigma`` each frame. Per frame the mean absolute second
+    difference over the limbs present in all three frames; the median over the frames,
+    taken as the mean absolute value of a Gaussian (``0.798`` of its spread), over
+    ``sqrt(6)``. A detector's jitter, leg swaps and dropped joints raise it; motion capture
+    and tracked footage stay low.
+    """
+    limbs = seq.topology.limbs
+    if seq.n_frames < 3 or not len(limbs):
+        return 0.0
+    ok = _usable_joints(seq, settings)[:, limbs].all(axis=2)
+    phi = np.where(ok, limb_angles(seq.positions, seq.topology), np.nan)
+    d2 = (phi[2:] - 2 * phi[1:-1] + phi[:-2] + np.pi) % (2 * np.pi) - np.pi
+    runs = (np.diff(seq.frames[:-1]) == 1) & (np.diff(seq.frames[1:]) == 1)
+    present = np.isfinite(d2) & runs[:, None]
+    counts = present.sum(axis=1)
+    if not (counts > 0).any():
+        return 0.0
+    per_frame = np.where(present, np.abs(d2), 0.0).sum(axis=1)[counts > 0] / counts[counts > 0]
+    return float(np.median(per_frame) / 0.798 / np.sqrt(6.0))
+
+
 def _usable_joints(seq: SkeletonSequence, settings: MatchSettings) -> np.ndarray:
     return seq.visible & (seq.confidence >= settings.min_confidence) & ~seq.missing
 

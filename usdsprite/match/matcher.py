@@ -25,7 +25,7 @@ from usdsprite.core.skeleton import SkeletonSequence
 from usdsprite.errors import MatchError
 from usdsprite.match import movements
 from usdsprite.match.dp import Movements, capped, pin_bounds, viterbi
-from usdsprite.match.features import PoseFeatures, embed, estimate_roll, pose_features
+from usdsprite.match.features import PoseFeatures, direction_noise, embed, estimate_roll, pose_features
 from usdsprite.match.graph import SourceGraph, build_graph
 from usdsprite.match.settings import MatchSettings
 from usdsprite.match.stats import remap_stats
@@ -305,6 +305,11 @@ def _reported(blocks, progress, base: int):
 def _match(source: SkeletonSequence, target: SkeletonSequence, settings: MatchSettings,
            progress=None) -> RemapResult:
     roll = estimate_roll(source, target, settings)
+    given = settings
+    noise = direction_noise(target, settings)
+    if settings.jump_noise_frames > 0:  # the noise's cost: dw (2 - 2 cos) ~ dw sigma^2 a frame
+        settings = settings.replace(jump_penalty=settings.jump_penalty + settings.jump_noise_frames
+                                    * settings.direction_weight * noise ** 2)
     sfeat = pose_features(source, settings)
     tfeat = pose_features(target, settings, roll)
     graph = build_graph(source.frames, sfeat, settings)
@@ -322,7 +327,7 @@ def _match(source: SkeletonSequence, target: SkeletonSequence, settings: MatchSe
     cap = settings.cost_cap
     if not cap and settings.cost_cap_scale > 0:
         cap = max(settings.cost_cap_scale * costs.typical(graph.valid), COST_CAP_FLOOR)
-    given, settings = settings, settings.replace(cost_cap=float(cap))  # the search's own
+    settings = settings.replace(cost_cap=float(cap))  # the search's own
     path0, _ = viterbi(_reported(costs.rows(n_t), progress, 0), n_t, graph, settings, lo, hi)
 
     passes = {"global": {"cost": float(costs.at(np.arange(target.n_frames), path0).sum()),
@@ -346,6 +351,8 @@ def _match(source: SkeletonSequence, target: SkeletonSequence, settings: MatchSe
     stats["total_cost"] = float(cost.sum())
     stats["roll_degrees"] = round(float(np.degrees(roll)), 3)
     stats["cost_cap"] = round(float(cap), 6)
+    stats["target_noise_degrees"] = round(float(np.degrees(noise)), 3)
+    stats["jump_price"] = round(float(settings.jump_penalty), 6)
     stats["passes"] = passes
     return RemapResult(target.frames.copy(), source.frames[path], path, cost, seg, runs_t,
                        given, stats, target.fps)

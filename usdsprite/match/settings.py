@@ -79,6 +79,12 @@ class MatchSettings:
         "max_freeze + 1 times running", default=2)
     jump_penalty: float = _doc(
         "fixed cost of a jump (any move that is not a hold or a forward step)", default=0.4)
+    jump_noise_frames: float = _doc(
+        "a jump (or cut) costs, on top of jump_penalty, the direction cost the target's own "
+        "noise adds to this many frames (its limb directions' frame-to-frame noise, measured "
+        "on the target: see features.direction_noise), so that a detector's jitter cannot pay "
+        "for jumps between like poses; the price used is in a match's stats as jump_price",
+        default=2.0)
     jump_distance_weight: float = _doc(
         "weight of the pose distance between the landing frame and the frame that would "
         "have followed the departure", default=0.3)
@@ -122,7 +128,7 @@ class MatchSettings:
     def __post_init__(self):
         problems = []
         for name in ("angle_weight", "ratio_weight", "direction_weight", "missing_cost", "skip_penalty", "hold_penalty", "freeze_penalty",
-                     "jump_penalty", "jump_distance_weight", "stutter_penalty",
+                     "jump_penalty", "jump_noise_frames", "jump_distance_weight", "stutter_penalty",
                      "large_jump_penalty", "cost_cap", "cost_cap_scale"):
             if not getattr(self, name) >= 0:
                 problems.append(f"{name} must be >= 0")
