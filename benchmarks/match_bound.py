@@ -14,7 +14,9 @@ against the clean pose (the table's headline), its jumps and stutters:
 - ``angle, clean``: the absolute angle against the clean pose (what an oracle could do).
 
 Then, for the matcher's kind of price, the floor with fewer jumps allowed: how many jumps a
-path needs to meet the goal at all.
+path needs to meet the goal at all. Last, on the retimed cases, the least error any choice of
+source frames has (each target frame's best frame against the clean pose, no limits) beside
+the error goal (0.8 x nearest neighbour's): where the first is higher, no matcher can meet it.
 
     .venv/bin/python benchmarks/match_bound.py
 """
@@ -28,8 +30,8 @@ import numpy as np
 from numba import njit
 
 from usdsprite.match import MatchSettings
-from usdsprite.match.evaluation import (UNSEEN_ERROR_RATIO, UNSEEN_JUMP_RATIO, compare, score,
-                                        standard_cases)
+from usdsprite.match.evaluation import (RETIMED_ERROR_RATIO, UNSEEN_ERROR_RATIO, UNSEEN_JUMP_RATIO,
+                                        compare, least_error, score, standard_cases)
 from usdsprite.match.features import limb_angles
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -137,6 +139,15 @@ def main() -> int:
                              settings.stutter_window)
             row.append(f"{budget}: {score(case, path)['limb_dir_error']:.3f}")
         print(f"{case.name:14} " + ", ".join(row))
+    print(f"\nretimed cases: the least error of any choice of frames (each target frame's best "
+          f"against the clean pose)\n{'case':14} {'any frames':>10} {'nearest':>8} {'goal':>6} "
+          f"{'matcher':>8} {'true':>6}")
+    for case in standard_cases(MOCAP, ROOT / "samples" / "jointmaps"):
+        if case.retimed:
+            res = compare(case, settings)
+            nn = res["nearest"]["limb_dir_error"]
+            print(f"{case.name:14} {least_error(case):10.3f} {nn:8.3f} {RETIMED_ERROR_RATIO * nn:6.3f} "
+                  f"{res['matcher']['limb_dir_error']:8.3f} {res['true frames']['limb_dir_error']:6.3f}")
     return 0
 
 

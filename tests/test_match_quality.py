@@ -53,6 +53,18 @@ def test_retimed_targets_show_the_right_frames(results, name):
     assert m["limb_dir_error"] < nn["limb_dir_error"], why
 
 
+@pytest.mark.parametrize("name", sorted(set(RETIMED) - set(NOISY)))
+def test_the_error_goal_of_the_clean_cases_is_beyond_any_choice_of_frames(results, name):
+    """Why the clean retimed cases are not held to 0.8x nearest neighbour's error: even the
+    best source frame for each target frame on its own, chosen against the clean pose with
+    the answer in hand, is further off than that (and the matcher within 1.1x of it)."""
+    from usdsprite.match.evaluation import RETIMED_ERROR_RATIO, least_error
+    case, res = results[name]
+    floor = least_error(case)
+    assert floor > RETIMED_ERROR_RATIO * res["nearest"]["limb_dir_error"], _report(name, res)
+    assert floor <= res["true frames"]["limb_dir_error"] and res["matcher"]["limb_dir_error"] <= 1.1 * floor
+
+
 @pytest.mark.parametrize("name", NOISY)
 def test_detector_noise_is_seen_through(results, name):
     _, res = results[name]

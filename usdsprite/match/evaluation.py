@@ -302,6 +302,21 @@ def score(case: Case, index: np.ndarray, max_skip: int = 3, stutter_window: int 
     return out
 
 
+def least_error(case: Case, rows: int = 2048) -> float:
+    """The mean limb-direction error of the best source frame for each target frame on its
+    own, against the clean pose: what any choice of frames could reach at most (an oracle
+    with the answer in hand, no time model, jumps free)."""
+    src = limb_angles(case.source.positions, case.source.topology)
+    clean = limb_angles(case.truth.positions, case.truth.topology)
+    best = np.full(len(clean), np.inf)
+    for a in range(0, len(src), rows):
+        d = np.abs((clean[:, None, :] - src[None, a:a + rows, :] + np.pi) % (2 * np.pi) - np.pi)
+        ok = np.isfinite(d)
+        err = np.where(ok, d, 0).sum(axis=-1) / np.maximum(ok.sum(axis=-1), 1)
+        best = np.minimum(best, err.min(axis=1))
+    return float(np.degrees(best).mean())
+
+
 #: The goals the quality tests hold every case to (see :func:`goals_missed`).
 RETIMED_ERROR_RATIO = 0.8   # limb-direction error at most this times nearest neighbour's
 UNSEEN_ERROR_RATIO = 1.05
