@@ -163,29 +163,35 @@ def estimate_roll(source: SkeletonSequence, target: SkeletonSequence, settings: 
     return float(np.clip(np.median(d), -limit, limit))
 
 
-def direction_noise(seq: SkeletonSequence, settings: MatchSettings) -> float:
+def direction_noise(seq: SkeletonSequence, settings: MatchSettings, most: int = 4096) -> float:
     """Radians: the typical noise of one limb's on-screen direction in ``seq``, a frame's own.
 
     A direction's second difference over three consecutive frames, ``phi[t-1] - 2 phi[t] +
     phi[t+1]``, is about 0 for motion (smooth at the frame rate) and has ``6 sigma^2``
-    variance for noise of ``sigma`` each frame. Per frame the mean absolute second
-    difference over the limbs present in all three frames; the median over the frames,
-    taken as the mean absolute value of a Gaussian (``0.798`` of its spread), over
-    ``sqrt(6)``. A detector's jitter, leg swaps and dropped joints raise it; motion capture
-    and tracked footage stay low.
+    variance for noise of ``sigma`` each frame. Per frame (at most ``most`` of them, evenly
+    spread) the mean absolute second difference over the limbs present in all three frames;
+    the median over the frames, taken as the mean absolute value of a Gaussian (``0.798`` of
+    its spread), over ``sqrt(6)``. A detector's jitter, leg swaps and dropped joints raise
+    it; motion capture and tracked footage stay low.
     """
     limbs = seq.topology.limbs
+    frames = seq.frames
     if seq.n_frames < 3 or not len(limbs):
         return 0.0
-    ok = _usable_joints(seq, settings)[:, limbs].all(axis=2)
-    phi = np.where(ok, limb_angles(seq.positions, seq.topology), np.nan)
-    d2 = (phi[2:] - 2 * phi[1:-1] + phi[:-2] + np.pi) % (2 * np.pi) - np.pi
-    runs = (np.diff(seq.frames[:-1]) == 1) & (np.diff(seq.frames[1:]) == 1)
-    present = np.isfinite(d2) & runs[:, None]
+    centre = np.flatnonzero((frames[1:-1] - frames[:-2] == 1) & (frames[2:] - frames[1:-1] == 1)) + 1
+    if not len(centre):
+        return 0.0
+    centre = centre[np.unique(np.linspace(0, len(centre) - 1, min(most, len(centre))).astype(np.int64))]
+    rows = np.stack([centre - 1, centre, centre + 1])  # (3, K)
+    ok = _usable_joints(seq, settings)[rows][..., limbs].all(axis=-1)
+    phi = np.where(ok, limb_angles(seq.positions[rows.ravel()], seq.topology).reshape(3, len(centre), -1),
+                   np.nan)
+    d2 = np.abs((phi[0] - 2 * phi[1] + phi[2] + np.pi) % (2 * np.pi) - np.pi)
+    present = np.isfinite(d2)
     counts = present.sum(axis=1)
     if not (counts > 0).any():
         return 0.0
-    per_frame = np.where(present, np.abs(d2), 0.0).sum(axis=1)[counts > 0] / counts[counts > 0]
+    per_frame = np.where(present, d2, 0.0).sum(axis=1)[counts > 0] / counts[counts > 0]
     return float(np.median(per_frame) / 0.798 / np.sqrt(6.0))
 
 
