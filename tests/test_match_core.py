@@ -603,3 +603,28 @@ def test_each_frame_keeps_its_cheapest_incoming_jumps():
         mine = sorted((c, d) for d, l, c in zip(dep, land, cost) if l == s)[:cap]
         want = sorted(mine, key=lambda e: e[1])
         assert list(zip(price[ptr[s]:ptr[s + 1]], src[ptr[s]:ptr[s + 1]])) == [(c, d) for c, d in want]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_smoothing_every_piece_at_once_equals_piece_by_piece(seed):
+    """Paths of holds, advances, skips and jumps over a source with clip gaps and unusable
+    frames, some picks pinned: the vectorised smoothing gives the reference's picks."""
+    rng = np.random.default_rng(seed)
+    n_s, n_t = 120, 400
+    frames = np.concatenate([np.arange(0, 50), np.arange(60, 130)])
+    valid = rng.uniform(size=n_s) > 0.03
+    path = [int(rng.integers(n_s))]
+    for _ in range(n_t - 1):
+        r = rng.uniform()
+        step = 0 if r < 0.2 else 1 if r < 0.6 else 2 if r < 0.8 else 3 if r < 0.9 else None
+        path.append(int(rng.integers(n_s)) if step is None else min(path[-1] + step, n_s - 1))
+    path = np.array(path)
+    ids = np.repeat(np.arange(n_s // 15), 15)[:n_s]
+    runs = movements.runs_of(path, ids, 1)
+    fixed = rng.uniform(size=n_t) < 0.05
+    for window in (0, 3, 5, 9):
+        want = movements.smoothed_reference(path, frames, runs, window, 3, fixed, valid)
+        got = movements.smoothed(path, frames, runs, window, 3, fixed, valid)
+        assert np.array_equal(got, want), window
+        if window == 5:
+            assert (want != path).any()  # the case smooths something

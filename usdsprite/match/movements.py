@@ -96,13 +96,10 @@ def runs_of(path: np.ndarray, ids: np.ndarray, min_run: int, advance_ok=None,
     detector's noisy first frame) belongs to the shot that follows. Runs reached by
     playing on are natural and stay.
     """
-    runs: list[list[int]] = []
-    for t, s in enumerate(path):
-        m = int(ids[s])
-        if runs and runs[-1][2] == m:
-            runs[-1][1] = t
-        else:
-            runs.append([t, t, m])
+    m = np.asarray(ids)[np.asarray(path)]
+    starts = np.flatnonzero(np.r_[True, m[1:] != m[:-1]]) if len(m) else np.zeros(0, np.int64)
+    ends = np.r_[starts[1:] - 1, len(m) - 1] if len(m) else starts
+    runs = [[a, b, c] for a, b, c in zip(starts.tolist(), ends.tolist(), m[starts].tolist())]
     if advance_ok is None or min_run <= 1:
         return runs
 
@@ -137,7 +134,43 @@ def smoothed(path: np.ndarray, frames: np.ndarray, runs, window: int, max_skip: 
     A piece without jumps only holds and advances, so its average is again
     non-decreasing; pinned frames (``fixed``) keep their picks, and a piece
     whose average would need a jump or an unusable frame is left as it was.
+    Every piece at once (``runs`` cover the target, as :func:`runs_of` gives them);
+    :func:`smoothed_reference` is the same piece by piece.
     """
+    path = np.asarray(path, dtype=np.int64)
+    out = path.copy()
+    n = len(path)
+    if window <= 1 or n == 0:
+        return out
+    half = window // 2
+    every = classify_moves(path, frames, max_skip)  # moves[i]: path[i] -> path[i + 1]
+    starts = np.zeros(n, dtype=bool)
+    starts[[a for a, _, _ in runs]] = True
+    starts[0] = True
+    starts[1:] |= every > ADVANCE
+    piece = np.cumsum(starts) - 1
+    first = np.flatnonzero(starts)
+    length = np.diff(np.append(first, n))
+    t = np.arange(n)
+    pos = t - first[piece]
+    reach = np.minimum(np.minimum(pos, length[piece] - 1 - pos), half)  # symmetric at the ends
+    csum = np.concatenate([[0.0], np.cumsum(path.astype(np.float64))])  # exact: integer sums
+    lo, hi = t - reach, t + reach + 1
+    avg = np.rint((csum[hi] - csum[lo]) / (hi - lo)).astype(np.int64)
+    step = int(path.max()) + 2  # each piece's running maximum alone: offset the pieces apart
+    avg = np.maximum.accumulate(avg + piece * step) - piece * step
+    avg = np.clip(avg, np.minimum.reduceat(path, first)[piece], np.maximum.reduceat(path, first)[piece])
+    new = np.where(fixed, path, avg)
+    jumps = (classify_moves(new, frames, max_skip) > ADVANCE) & (piece[1:] == piece[:-1])
+    spoiled = (np.bincount(piece[~valid[new]], minlength=len(first)) > 0) | (
+        np.bincount(piece[:-1][jumps], minlength=len(first)) > 0)
+    keep = (length >= 3) & ~spoiled
+    return np.where(keep[piece], new, path)
+
+
+def smoothed_reference(path: np.ndarray, frames: np.ndarray, runs, window: int, max_skip: int,
+             fixed: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """:func:`smoothed` piece by piece (the definition; slow on long targets)."""
     out = path.copy()
     if window <= 1:
         return out
