@@ -2,7 +2,8 @@
 
 The pipeline (pure numpy and numba; no pxr):
 
-1. pose features of both sequences (:mod:`.features`);
+1. pose features of both sequences, the camera roll between them and the target's own
+   direction noise, which raises the price of a jump (:mod:`.features`);
 2. the source's transition graph (:mod:`.graph`);
 3. the global pass: an exact Viterbi search over the whole target (:mod:`.dp`),
    with the pose costs computed a block of target frames at a time;
