@@ -169,7 +169,7 @@ def smoothed(path: np.ndarray, frames: np.ndarray, runs, window: int, max_skip: 
 
 
 def smoothed_reference(path: np.ndarray, frames: np.ndarray, runs, window: int, max_skip: int,
-             fixed: np.ndarray, valid: np.ndarray) -> np.ndarray:
+                       fixed: np.ndarray, valid: np.ndarray) -> np.ndarray:
     """:func:`smoothed` piece by piece (the definition; slow on long targets)."""
     out = path.copy()
     if window <= 1:
