@@ -30,7 +30,7 @@ import numpy as np
 from numba import njit
 
 from usdsprite.match import MatchSettings
-from usdsprite.match.evaluation import (RETIMED_ERROR_RATIO, UNSEEN_ERROR_RATIO, UNSEEN_JUMP_RATIO,
+from harness.evaluation import (RETIMED_ERROR_RATIO, UNSEEN_ERROR_RATIO, UNSEEN_JUMP_RATIO,
                                         compare, least_error, score, standard_cases)
 from usdsprite.match.features import limb_angles
 

@@ -1,6 +1,6 @@
 """Matching quality on real motion capture: the matcher against nearest neighbour and DTW.
 
-Runs the cases of :func:`usdsprite.match.evaluation.standard_cases` (built from
+Runs the cases of :func:`harness.evaluation.standard_cases` (built from
 ``../shared/data/mocap``) and prints, per case and method, the headline first: the mean
 on-screen limb-direction error (degrees, chosen frame against the target's clean pose)
 and its 90th percentile; then, for retimed cases, the share of frames from the right
@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from usdsprite.match import MatchSettings
-from usdsprite.match.evaluation import (UNSEEN_JUMP_RATIO, compare, edited_cases, goals_missed, score,
+from harness.evaluation import (UNSEEN_JUMP_RATIO, compare, edited_cases, goals_missed, score,
                                         seeded_cases, standard_cases)
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -64,7 +64,8 @@ def cpu_model() -> str:
 def clips():
     from usdsprite.core.rigs import load_joint_map
     from usdsprite.formats.bvh import read_bvh
-    from usdsprite.match.evaluation import FPS, joints15
+    from harness.evaluation import FPS
+    from usdsprite.core.rigs import joints15
     out = []
     for path in sorted(MOCAP.glob("*/*.bvh")):
         jmap = load_joint_map(ROOT / "samples/jointmaps/pymo_walk.json") if "pymo" in path.name else None
@@ -75,7 +76,7 @@ def clips():
 def build(n_frames: int, seed: int):
     """A sequence of ``n_frames`` made of the clips, repeated with variation."""
     from usdsprite.core.projection import OrbitCamera
-    from usdsprite.match import evaluation as ev
+    from harness import evaluation as ev
     rng = np.random.default_rng(seed)
     parts, total, base = [], 0, clips()
     cam = OrbitCamera(image_size=(1920, 1080))

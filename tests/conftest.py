@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +12,10 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 SHARED = Path(os.environ.get("USDSPRITE_SHARED_DATA", ROOT.parent / "shared" / "data"))
 SAMPLES = ROOT / "samples"
+MOCAP = ROOT / "usdsprite" / "demo" / "mocap"  # the CMU clips shipped for the demo
 DATA = Path(__file__).resolve().parent / "data"
+# the benchmarks' harness (matching cases with known answers, the peers): not in the product
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
 
 def shared_path(*parts: str) -> Path:

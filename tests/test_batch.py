@@ -14,7 +14,7 @@ import numpy as np
 import OpenEXR
 import pytest
 
-from conftest import SAMPLES
+from conftest import MOCAP
 from usdsprite import errors
 
 BIN = Path(sys.executable).parent
@@ -29,11 +29,11 @@ def _free_port():
 def _manifest(tmp_path, out="out"):
     from usdsprite.synthetic import render, write_png_sequence
     from usdsprite.formats.bvh import read_bvh
-    from usdsprite.match.evaluation import joints15
+    from usdsprite.core.rigs import joints15
     from usdsprite.core.skeleton import HUMAN15
     foot = tmp_path / "plates"
     if not foot.exists():
-        pts = joints15(read_bvh(SAMPLES / "mocap" / "131_01.bvh").resampled(30))[:60]
+        pts = joints15(read_bvh(MOCAP / "131_01.bvh").resampled(30))[:60]
         frames, truth, _, _ = render(pts, size=(480, 270), seed=2)
         write_png_sequence(frames, foot, 1)
         (tmp_path / "init.json").write_text(json.dumps({"frame": 1, "joints": {
@@ -44,7 +44,7 @@ def _manifest(tmp_path, out="out"):
 [[shot]]
 name = "{name}"
 source = {{ footage = "plates/plate.####.png", init = "init.json" }}
-target = {{ bvh = "{SAMPLES / 'mocap' / bvh}", fps = 12, image_size = [480, 270] }}
+target = {{ bvh = "{MOCAP / bvh}", fps = 12, image_size = [480, 270] }}
 output = "{out}/{name}"
 render = {{ chunk = 10 }}
 """)
@@ -147,7 +147,7 @@ def test_a_failing_shot_does_not_stop_the_others_and_reruns_redo_nothing(tmp_pat
 [[shot]]
 name = "sh030"
 source = {{ footage = "plates/plate.####.png", init = "bad_init.json" }}
-target = {{ bvh = "{SAMPLES / 'mocap' / '131_03.bvh'}", fps = 12, image_size = [480, 270] }}
+target = {{ bvh = "{MOCAP / '131_03.bvh'}", fps = 12, image_size = [480, 270] }}
 output = "mixed/sh030"
 """)
     code, out, err = cli("batch", manifest)

@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import SAMPLES, shared_path
+from conftest import MOCAP, shared_path
 from usdsprite import errors
 from usdsprite.formats.usdskel import read_skeleton_stage
 
-BVH = SAMPLES / "mocap" / "131_03.bvh"
+BVH = MOCAP / "131_03.bvh"
 
 
 def test_import_bvh_inspect_check_export(cli, tmp_path):

@@ -9,12 +9,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from conftest import SAMPLES
+from conftest import MOCAP
 from usdsprite import errors
 from usdsprite.errors import UsdSpriteError
 
 CORPUS = Path(__file__).resolve().parent / "corpus"
-GOOD_BVH = SAMPLES / "mocap" / "131_03.bvh"
+GOOD_BVH = MOCAP / "131_03.bvh"
 
 
 def _folder_with(tmp_path, name):

@@ -9,7 +9,7 @@ import opentimelineio as otio
 import pytest
 
 from usdsprite.core.footage import Footage
-from usdsprite.formats.footage import frame_path
+from usdsprite.formats.media import frame_path
 from usdsprite.formats.nuke import lookup, read_lookup
 from usdsprite.formats.remap import read_remap_stage
 from usdsprite.formats.timeline import remap_from_timeline, runs

@@ -8,13 +8,13 @@ import cv2
 import numpy as np
 import pytest
 
-from conftest import SAMPLES
+from conftest import MOCAP
 from usdsprite import errors
 
 
 @pytest.mark.parametrize("frame_time", ["1e6", "1e-300"])
 def test_bvh_frame_times_that_are_no_rate(tmp_path, cli, frame_time):
-    text = (SAMPLES / "mocap" / "131_03.bvh").read_text()
+    text = (MOCAP / "131_03.bvh").read_text()
     bad = tmp_path / "bad.bvh"
     bad.write_text(re.sub(r"Frame Time:\s*\S+", f"Frame Time: {frame_time}", text, count=1))
     code, _, err = cli("import", "bvh", bad, "-o", tmp_path / "x.usda")
@@ -87,18 +87,18 @@ def test_100k_deep_json_is_an_input_error(tmp_path, cli):
     assert code == errors.EXIT_INPUT and "nests too deeply" in err, err
     jmap = tmp_path / "map.json"
     jmap.write_text('{"a":' * 100_000 + "1" + "}" * 100_000)
-    code, _, err = cli("import", "bvh", SAMPLES / "mocap" / "131_03.bvh", "--joint-map", jmap,
+    code, _, err = cli("import", "bvh", MOCAP / "131_03.bvh", "--joint-map", jmap,
                        "-o", tmp_path / "b.usda")
     assert code == errors.EXIT_INPUT and "not valid JSON" in err, err
 
 
 def test_frame_numbers_past_what_usd_and_exr_hold(tmp_path, cli):
-    code, _, err = cli("import", "bvh", SAMPLES / "mocap" / "131_03.bvh", "--first-frame",
+    code, _, err = cli("import", "bvh", MOCAP / "131_03.bvh", "--first-frame",
                        "1000000000000", "-o", tmp_path / "x.usda")
     assert code == errors.EXIT_INPUT and "out of range" in err and "2,147,483,647" in err, err
     assert not (tmp_path / "x.usda").exists()
     # a stage with such time codes (written by another tool) is refused where it is read
-    assert cli("import", "bvh", SAMPLES / "mocap" / "131_03.bvh", "-o", tmp_path / "t.usda")[0] == 0
+    assert cli("import", "bvh", MOCAP / "131_03.bvh", "-o", tmp_path / "t.usda")[0] == 0
     text = (tmp_path / "t.usda").read_text()
     (tmp_path / "far.usda").write_text(re.sub(r"(?m)^(\s*)(\d+): ", lambda m: f"{m.group(1)}{int(m.group(2)) + 10**12}: ", text))
     code, _, err = cli("match", "--source", tmp_path / "t.usda", "--target", tmp_path / "far.usda",
@@ -121,13 +121,13 @@ def test_a_full_disk_during_import_or_match_is_exit_4_and_keeps_the_old_file(tmp
     import sys
     from pathlib import Path
     exe = str(Path(sys.executable).parent / "usdsprite")
-    hop = SAMPLES / "mocap" / "131_03.bvh"
+    hop = MOCAP / "131_03.bvh"
     assert cli("import", "bvh", hop, "-o", tmp_path / "src.usda")[0] == 0
-    assert cli("import", "bvh", SAMPLES / "mocap" / "131_01.bvh", "-o", tmp_path / "tgt.usda", "--fps", "24")[0] == 0
+    assert cli("import", "bvh", MOCAP / "131_01.bvh", "-o", tmp_path / "tgt.usda", "--fps", "24")[0] == 0
     out = tmp_path / "out.usda"
     out.write_text("#usda 1.0\n(doc = \"the user's good file\")\n")
     if what == "import":
-        argv = ["import", "bvh", str(SAMPLES / "mocap" / "01_01.bvh"), "-o", str(out)]
+        argv = ["import", "bvh", str(MOCAP / "01_01.bvh"), "-o", str(out)]
     else:
         argv = ["match", "--source", str(tmp_path / "src.usda"), "--target", str(tmp_path / "tgt.usda"),
                 "-o", str(out)] + (["--json", str(tmp_path / "out.json")] if "json" in what else [])
@@ -144,7 +144,7 @@ def test_memory_is_checked_before_it_is_spent(tmp_path, cli):
     """A BVH or a match whose arrays would not fit is refused in one line naming the figure,
     before the arrays are made (here against --max-memory; by default what is available)."""
     import resource
-    text = (SAMPLES / "mocap" / "131_03.bvh").read_text()
+    text = (MOCAP / "131_03.bvh").read_text()
     head, _, rest = text.partition("MOTION")
     lines = rest.strip().splitlines()
     body = lines[2:]
@@ -161,11 +161,11 @@ def test_memory_is_checked_before_it_is_spent(tmp_path, cli):
     code, _, err = cli("import", "bvh", big, "-o", tmp_path / "x.usda", "--max-memory", "lots")
     assert code == errors.EXIT_USAGE and "--max-memory" in err
     # the match: 100,000 x 100,000 would be 9.3 GiB of backpointers
-    from usdsprite.core import memory
+    from usdsprite.core import budget
     from usdsprite.match.matcher import memory_estimate
-    assert memory_estimate(100_000, 100_000) > 9 * memory.GIB
+    assert memory_estimate(100_000, 100_000) > 9 * budget.GIB
     hop = tmp_path / "hop.usda"
-    assert cli("import", "bvh", SAMPLES / "mocap" / "131_03.bvh", "-o", hop)[0] == 0
+    assert cli("import", "bvh", MOCAP / "131_03.bvh", "-o", hop)[0] == 0
     code, _, err = cli("match", "--source", hop, "--target", hop, "-o", tmp_path / "r.usda",
                        "--max-memory", "100M")
     assert code == errors.EXIT_INPUT and "matching" in err and "more than the 100 MiB --max-memory" in err, err
@@ -176,10 +176,10 @@ def test_a_long_bvh_reads_the_same_through_the_streaming_path(tmp_path):
     """The frames are read in one pass and the kinematics in blocks: the positions are the
     ones the whole-file computation gives, and a bad line is still named."""
     from usdsprite.formats import bvh
-    motion = bvh.read_bvh(SAMPLES / "mocap" / "131_03.bvh")
-    text = (SAMPLES / "mocap" / "131_03.bvh").read_text()
+    motion = bvh.read_bvh(MOCAP / "131_03.bvh")
+    text = (MOCAP / "131_03.bvh").read_text()
     joints = []
-    tok = bvh._Tokens(text[:text.index("MOTION")], SAMPLES / "mocap" / "131_03.bvh")
+    tok = bvh._Tokens(text[:text.index("MOTION")], MOCAP / "131_03.bvh")
     tok.expect("HIERARCHY"), tok.next("ROOT")
     root, _ = tok.next("root name")
     bvh._parse_joint(tok, root, -1, joints)

@@ -420,7 +420,7 @@ def test_a_swap_is_judged_only_between_seen_neighbours():
 def test_the_treadmill_detections_swaps_are_put_back(tmp_path, capsys):
     from usdsprite.cli import main
     from usdsprite.core.keypoints import repair_side_swaps
-    from usdsprite.match import evaluation as ev
+    from harness import evaluation as ev
     from usdsprite.formats.bvh import read_bvh
     from usdsprite.core.projection import OrbitCamera
     # OpenPose on clip 32 gives both legs the wrong way round at frames 12 and 66 (the knees

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from conftest import shared_path
+from conftest import MOCAP, shared_path
 from usdsprite.core.skeleton import HUMAN15
 from usdsprite.errors import InputError
 from usdsprite.track import TrackSettings, track_footage
@@ -82,11 +82,10 @@ def test_side_swaps_are_put_back():
 def test_the_model_cannot_make_the_synthetic_figure_worse():
     """The demo's textured figure does not look human to BlazePose: the presence probation
     turns the model off and the flow alone tracks it, as well as Lucas-Kanade alone."""
-    from conftest import SAMPLES
     from usdsprite.formats.bvh import read_bvh
-    from usdsprite.match.evaluation import joints15
+    from usdsprite.core.rigs import joints15
     from usdsprite.synthetic import render
-    pts = joints15(read_bvh(SAMPLES / "mocap" / "131_01.bvh").resampled(60))[:300]
+    pts = joints15(read_bvh(MOCAP / "131_01.bvh").resampled(60))[:300]
     frames, truth, _, _ = render(pts, size=(1920, 1080), azimuth=35.0)
     frames = list(frames)
     fused, stats = track_fused(frames, lambda i: cv2.cvtColor(frames[i], cv2.COLOR_GRAY2BGR),

@@ -253,8 +253,8 @@ def test_backpointers_take_half_a_byte_when_the_codes_fit(kernel, monkeypatch):
     odd row length and chunk edges inside a row are on the way."""
     s, _, _, graph, costs = _setup(61, 30, 3, hold_penalty=0.1, jump_penalty=0.2, **kernel)
     costs = costs.astype(np.float32).astype(np.float64)
-    sizes, real = [], dp.memory.table
-    monkeypatch.setattr(dp.memory, "table", lambda n, dtype: sizes.append(n) or real(n, dtype))
+    sizes, real = [], dp.tables.table
+    monkeypatch.setattr(dp.tables, "table", lambda n, dtype: sizes.append(n) or real(n, dtype))
     ref_path, ref_total = reference_path(costs, graph, s)
     for chunk in (5, 7, 2048):
         monkeypatch.setattr(dp, "CHUNK", chunk)
@@ -527,13 +527,14 @@ def _vm_flags(setup: str) -> list[str]:
 def test_large_arrays_do_not_ask_for_huge_pages():
     # numpy alone asks for them on a large array: the check can see it
     assert "hg" in _vm_flags("import numpy as np; a = np.ones(64 << 20, np.uint8)")
-    # with usdsprite imported first (the command line, the batch's workers) it does not
-    assert "hg" not in _vm_flags("import usdsprite, numpy as np; a = np.ones(64 << 20, np.uint8)")
+    # in a process tuned first (the command line, the batch's workers) it does not
+    assert "hg" not in _vm_flags("from usdsprite.process import tune_for_command; "
+                                 "tune_for_command(); import numpy as np; a = np.ones(64 << 20, np.uint8)")
     # the search's backpointer table declines them even where numpy was imported first
     flags = _vm_flags("""
         import numpy as np
-        from usdsprite.core import memory
-        a = memory.table((1024, 65536), np.uint8)
+        from usdsprite.core import tables
+        a = tables.table((1024, 65536), np.uint8)
         a[:] = 7
         assert a.shape == (1024, 65536) and a.dtype == np.uint8 and (a == 7).all()
     """)
@@ -542,8 +543,8 @@ def test_large_arrays_do_not_ask_for_huge_pages():
 
 _REFAULTS = """
 import resource, numpy as np
-from usdsprite.core import memory
-kept = memory.keep_freed_memory() if {keep} else True
+from usdsprite.process import keep_freed_memory
+kept = keep_freed_memory() if {keep} else True
 faults = []
 for _ in range(3):  # a 48 MB temporary made, used and freed three times
     before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
@@ -559,11 +560,13 @@ def test_a_one_command_process_keeps_the_memory_it_frees():
     """The command line's process (``usdsprite``, see ``cli.run``) keeps what it frees for
     its next blocks: a temporary made again is not faulted in again (a fault is slow on a
     virtual machine). By default glibc maps each large block afresh and faults it in anew."""
+    import os
     import subprocess
+    env = dict(os.environ, NUMPY_MADVISE_HUGEPAGE="0")  # small pages, as the command's process has
     runs = {}
     for keep in (False, True):
         out = subprocess.run([sys.executable, "-c", _REFAULTS.format(keep=keep)], capture_output=True,
-                             text=True, check=True).stdout.split()
+                             text=True, check=True, env=env).stdout.split()
         runs[keep] = (out[0], [int(v) for v in out[1:]])
     pages = (48 << 20) // 4096
     assert runs[False][0] == "True" and min(runs[False][1]) > 0.9 * pages  # every time anew

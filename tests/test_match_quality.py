@@ -1,13 +1,13 @@
 """Matching quality on real motion capture: retimed targets with known answers, unseen motions.
 
 The headline is the on-screen limb-direction error of the chosen frames against the target's
-clean pose (see :mod:`usdsprite.match.evaluation`); the glitches are held separately.
+clean pose (see :mod:`harness.evaluation`); the glitches are held separately.
 """
 
 import pytest
 
 from conftest import SAMPLES, shared_path
-from usdsprite.match.evaluation import compare, standard_cases
+from harness.evaluation import compare, standard_cases
 
 pytestmark = pytest.mark.shared
 
@@ -58,7 +58,7 @@ def test_the_error_goal_of_the_clean_cases_is_beyond_any_choice_of_frames(result
     """Why the clean retimed cases are not held to 0.8x nearest neighbour's error: even the
     best source frame for each target frame on its own, chosen against the clean pose with
     the answer in hand, is further off than that (and the matcher within 1.1x of it)."""
-    from usdsprite.match.evaluation import RETIMED_ERROR_RATIO, least_error
+    from harness.evaluation import RETIMED_ERROR_RATIO, least_error
     case, res = results[name]
     floor = least_error(case)
     assert floor > RETIMED_ERROR_RATIO * res["nearest"]["limb_dir_error"], _report(name, res)
@@ -143,7 +143,7 @@ def test_a_detectors_jitter_pays_for_no_jump_between_like_poses():
     at 1.6x, the jitter made a like pose of the same clip fit better than the true frames,
     and the search jumped there and back (5 jumps for 3 cuts). With a jump priced by the
     target's own measured noise, every jump is at a true cut."""
-    from usdsprite.match.evaluation import CMU_SEGMENTS, DetectorNoise, _clips, retimed_case, score
+    from harness.evaluation import CMU_SEGMENTS, DetectorNoise, _clips, retimed_case, score
     from usdsprite.match.matcher import match
     cmu, _ = _clips(shared_path("mocap"))
     case = retimed_case("cmu-detector", cmu, CMU_SEGMENTS, seed=118, detector=DetectorNoise())
@@ -157,7 +157,7 @@ def test_edited_targets_follow_the_person_through_every_shot(seed):
     OpenPose files and the importer, with no detector jitter: the person is followed in
     every shot (with seed 13 the importer once took the bystander, a quarter smaller, for
     the whole last shot: 18 degrees off, a fifth of the frames from the wrong clip)."""
-    from usdsprite.match.evaluation import edited_cases, score
+    from harness.evaluation import edited_cases, score
     from usdsprite.match.matcher import match
     case, = edited_cases(shared_path("mocap"), [seed], kinds=("cmu",), detector=(False,))
     sc = score(case, match(case.source, case.target).source_index)

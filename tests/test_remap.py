@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 from pxr import Usd, UsdSkel
 
-from conftest import SAMPLES
+from conftest import MOCAP
 from usdsprite import errors
 from usdsprite.formats.remap import read_remap_stage
 from usdsprite.formats.usdcheck import check_file, usd_validation_problems
 from usdsprite.formats.usdskel import read_skeleton_stage
 
-WALK, HOP = SAMPLES / "mocap" / "131_01.bvh", SAMPLES / "mocap" / "131_03.bvh"
+WALK, HOP = MOCAP / "131_01.bvh", MOCAP / "131_03.bvh"
 
 
 @pytest.fixture(scope="module")

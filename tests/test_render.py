@@ -457,8 +457,8 @@ def test_a_planted_link_is_not_written_through(shot, cli):
 HOLD_LOCK = """
 import sys
 from pathlib import Path
-from usdsprite.formats.files import sequence_lock
-from usdsprite.formats.footage import open_footage
+from usdsprite.io.locks import sequence_lock
+from usdsprite.formats.media import open_footage
 from usdsprite.formats.remap import read_remap_stage, source_footage
 from usdsprite.render import RenderSettings, effective_settings, sequence_record
 remap_path, folder = sys.argv[1:3]
@@ -644,7 +644,7 @@ def test_library_lines_are_dropped_and_the_commands_own_arrive(tmp_path):
     import sys
     code = (
         "import os, sys, threading\n"
-        "from usdsprite.formats.files import libraries_silenced, quiet_thread\n"
+        "from usdsprite.io.capture import libraries_silenced, quiet_thread\n"
         "print('before')\n"
         "with libraries_silenced():\n"
         "    os.write(1, b'C stdout\\n'); os.write(2, b'C stderr\\n')\n"

@@ -1,4 +1,4 @@
-"""The codeless schema: registered on import, current with its source, usable from DCCs."""
+"""The codeless schema: registered by the USD adapter, current with its source, usable from DCCs."""
 
 import os
 import subprocess
@@ -8,7 +8,10 @@ import pytest
 from pxr import Usd
 
 import usdsprite
-from usdsprite.schemagen import GENERATED, generate
+import usdsprite.formats.usd_schema  # noqa: F401  (registers the schema)
+
+sys.path.insert(0, str(usdsprite.SCHEMA_DIR.parent.parent / "schemas"))
+from generate import GENERATED, generate  # noqa: E402  (the developers' generator, not shipped)
 
 APIS = ("SpriteSkeletonAPI", "SpriteFootageAPI", "SpriteRemapAPI")
 
@@ -37,7 +40,7 @@ def test_generated_files_are_current():
     fresh = generate()
     for name in GENERATED:
         committed = (usdsprite.SCHEMA_DIR / name).read_text()
-        assert fresh[name] == committed, f"{name} is stale: run python -m usdsprite.schemagen"
+        assert fresh[name] == committed, f"{name} is stale: run python schemas/generate.py"
 
 
 def test_plugin_path_route_for_dccs(tmp_path):
@@ -51,7 +54,7 @@ def test_plugin_path_route_for_dccs(tmp_path):
 
 
 def test_registered_even_when_pxr_came_first(tmp_path):
-    code = ("from pxr import Usd; s = Usd.Stage.CreateInMemory(); import usdsprite, sys; "
+    code = ("from pxr import Usd; s = Usd.Stage.CreateInMemory(); import usdsprite.formats.usdskel, sys; "
             "p = s.DefinePrim('/R', 'SkelRoot'); "
             "sys.exit(0 if p.CanApplyAPI('SpriteSkeletonAPI') else 3)")
     env = {k: v for k, v in os.environ.items() if k != "PXR_PLUGINPATH_NAME"}

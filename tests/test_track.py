@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
-from conftest import SAMPLES, shared_path
+from conftest import MOCAP, shared_path
 from usdsprite import errors
 from usdsprite.core.skeleton import HUMAN15
 from usdsprite.errors import InputError
@@ -23,8 +23,8 @@ TREADMILL = {"27": ("27_Tennage_Hooligan.mp4", 3), "32": ("32_SCUBA_Diver.mp4", 
 @pytest.fixture(scope="module")
 def synthetic():
     from usdsprite.formats.bvh import read_bvh
-    from usdsprite.match.evaluation import joints15
-    pts = joints15(read_bvh(SAMPLES / "mocap" / "131_01.bvh").resampled(60))[:300]
+    from usdsprite.core.rigs import joints15
+    pts = joints15(read_bvh(MOCAP / "131_01.bvh").resampled(60))[:300]
     return render(pts, size=(1920, 1080), azimuth=35.0)
 
 
@@ -283,7 +283,7 @@ def test_footage_too_large_for_memory_is_refused_before_decoding(tmp_path, cli, 
     """Every grey frame is held while tracking (the passes go back over them): footage that
     would not fit is one line naming the figure and the footage, exit 3, no output, and a
     stage already there is left as it was."""
-    from usdsprite.formats import footage as footage_io
+    from usdsprite.formats import media as footage_io
     from usdsprite.track import memory_needed
     img = np.full((1080, 1920, 3), 90, np.uint8)
     _write_sequence(tmp_path / "plates", [img] * 3)
@@ -313,7 +313,7 @@ def test_the_model_path_decodes_a_frame_only_when_it_is_asked_for(tmp_path, monk
     import time
 
     from usdsprite import track as track_mod
-    from usdsprite.formats import footage as footage_io
+    from usdsprite.formats import media as footage_io
     frames = [np.full((64, 96, 3), 10 * i, np.uint8) for i in range(12)]
     _write_sequence(tmp_path / "plates", frames)
     foot = footage_io.open_footage(str(tmp_path / "plates" / "plate.####.png"))

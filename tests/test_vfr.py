@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from usdsprite import errors
-from usdsprite.formats.footage import open_footage, video_sample_durations
+from usdsprite.formats.media import open_footage, video_sample_durations
 
 
 def _write_mp4(path, n=24, fps=24):
@@ -111,7 +111,7 @@ def test_render_refuses_a_source_whose_footage_is_variable_rate(videos, cli, tmp
 def test_decoding_checks_the_frame_times_in_any_container(videos, monkeypatch):
     """Past the MP4/MOV sample-table check (here switched off, as for another container),
     the frame times OpenCV decodes are checked against a constant rate as frames arrive."""
-    from usdsprite.formats import footage as fmt
+    from usdsprite.formats import media as fmt
     cfr, vfr, _, _ = videos
     monkeypatch.setattr(fmt, "_refuse_variable_rate", lambda path: None)
     assert len(list(fmt.grey_frames(fmt.open_footage(cfr)))) == 24

@@ -31,7 +31,7 @@ def save_annotations(folder, init: dict | None, keys: list[dict], occluded: list
     """Write the annotations (each file whole: temporary name, then rename); return the files."""
     import os
 
-    from usdsprite.formats.files import temporary_beside
+    from usdsprite.io.atomic import temporary_beside
 
     folder = Path(folder)
     try:

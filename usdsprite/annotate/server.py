@@ -28,7 +28,7 @@ import numpy as np
 from usdsprite.annotate import load_annotations, save_annotations
 from usdsprite.core.skeleton import HUMAN15
 from usdsprite.errors import InputError, UsdSpriteError
-from usdsprite.formats.footage import color_frames, open_footage
+from usdsprite.formats.media import color_frames, open_footage
 
 STATIC = Path(__file__).resolve().parent / "static"
 MAX_BODY = 1 << 20  # bytes

@@ -45,6 +45,25 @@ def _security(tls: dict | None):
                     tls_client_key=tls.get("tls_key"), require_encryption=True)
 
 
+def tune_worker(dask_worker=None) -> None:
+    """A batch worker's start: its process tuned as the command line's is
+    (:func:`usdsprite.process.tune_for_command`; freed memory is given back, as a worker
+    runs many tasks). Run on every worker of the cluster, those that join later included."""
+    from usdsprite.process import tune_for_command
+    tune_for_command(keep_memory=False)
+
+
+def _worker_plugin():
+    from distributed import WorkerPlugin
+
+    class TunedProcess(WorkerPlugin):
+        name = "usdsprite-process"
+
+        def setup(self, worker):
+            tune_worker(worker)
+    return TunedProcess()
+
+
 def _client(scheduler: str | None, tls: dict | None = None, worker_logs: bool = False,
             dashboard: bool = False):
     """A client of ``scheduler`` or of a local cluster of its own.
@@ -102,6 +121,7 @@ def run_batch(manifest, scheduler: str | None = None, say=print,
     if not shots:
         return list(results.values())
     client, cluster = _client(scheduler, tls, worker_logs, dashboard)
+    client.register_plugin(_worker_plugin())
     if dashboard and cluster is not None:
         say(f"Dask's pages: {cluster.dashboard_link}")
     outstanding = {s.name: 0 for s in shots}

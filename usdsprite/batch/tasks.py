@@ -13,8 +13,8 @@ import os
 from pathlib import Path
 
 from usdsprite.batch.manifest import Shot
-from usdsprite.formats.files import temporary_beside
-from usdsprite.formats.footage import is_sequence_pattern, pattern_glob
+from usdsprite.io.atomic import temporary_beside
+from usdsprite.formats.media import is_sequence_pattern, pattern_glob
 
 
 def _fingerprint(paths) -> list:

@@ -129,3 +129,35 @@ def mapped_positions(motion: Motion3D, jmap: JointMap, topology: Topology = HUMA
     """``float64 (F, J, 3)``: the motion's positions at ``topology``'s joints."""
     index = jmap.resolve(motion.names, topology)
     return np.stack([motion.positions[:, idx].mean(axis=1) for idx in index], axis=1)
+
+
+def joints15(motion: Motion3D, jmap: JointMap | None = None) -> np.ndarray:
+    """``(F, 15, 3)`` world positions of the 15 joints, Y up."""
+    jmap = jmap or detect_joint_map(motion.names)
+    pts = mapped_positions(motion, jmap)
+    if motion.up_axis == "Z":
+        pts = np.stack([pts[..., 0], pts[..., 2], -pts[..., 1]], axis=-1)
+    return facing_front(pts)
+
+
+def heading(pts: np.ndarray) -> np.ndarray:
+    """``(F,)`` radians: where the performer faces, about the vertical (0 = +Z)."""
+    hips = pts[:, HUMAN15.index("l_hip")] - pts[:, HUMAN15.index("r_hip")]
+    return np.arctan2(-hips[:, 2], hips[:, 0])  # facing is perpendicular to the hips
+
+
+def turned_about_vertical(pts: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Each frame of ``(F, J, 3)`` Y-up positions turned by ``-angle[f]`` radians about the
+    vertical through its joints' centre."""
+    c, s = np.cos(-angle)[:, None], np.sin(-angle)[:, None]
+    centre = pts.mean(axis=1, keepdims=True)
+    d = pts - centre
+    out = d.copy()
+    out[..., 0] = c * d[..., 0] + s * d[..., 2]
+    out[..., 2] = -s * d[..., 0] + c * d[..., 2]
+    return out + centre
+
+
+def facing_front(pts: np.ndarray) -> np.ndarray:
+    """Turn a clip about the vertical so its performer first faces the camera (+Z)."""
+    return turned_about_vertical(pts, np.full(len(pts), heading(pts[:1])[0]))

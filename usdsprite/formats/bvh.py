@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from usdsprite.core import memory
+from usdsprite.core import budget
 from usdsprite.core.motion3d import Motion3D, snap_rate
 from usdsprite.errors import InputError
 
@@ -183,7 +183,7 @@ def read_bvh(path, max_memory: str | None = None) -> Motion3D:
 
     n_ch = sum(len(j["channels"]) for j in joints)
     first_line = header_lines + body_start + 1
-    memory.require(memory_estimate(frames, n_ch, len(joints)) + len(text),
+    budget.require(memory_estimate(frames, n_ch, len(joints)) + len(text),
                    f"reading {frames:,} BVH frames of {len(joints)} joints",
                    "import part of it (--range FIRST-LAST), or give more memory (--max-memory)",
                    max_memory, path=path)

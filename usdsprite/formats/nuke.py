@@ -22,8 +22,8 @@ import numpy as np
 
 from usdsprite.core.footage import Footage
 from usdsprite.errors import OutputError
-from usdsprite.formats.files import atomic_output
-from usdsprite.formats.footage import is_sequence_pattern
+from usdsprite.io.atomic import atomic_output
+from usdsprite.formats.media import is_sequence_pattern
 
 KEY = re.compile(r"K\s+x(-?\d+)\s+(-?\d+(?:\.\d+)?)")
 

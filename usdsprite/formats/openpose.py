@@ -19,7 +19,7 @@ import numpy as np
 from usdsprite.core.keypoints import BODY_25, OPENPOSE_COCO_18
 from usdsprite.core.skeleton import SkeletonSequence
 from usdsprite.errors import InputError, OutputError
-from usdsprite.formats.files import check_writable_dir, temporary_beside
+from usdsprite.io.atomic import check_writable_dir, temporary_beside
 
 LAYOUTS = {len(BODY_25): BODY_25, len(OPENPOSE_COCO_18): OPENPOSE_COCO_18}
 

@@ -28,9 +28,10 @@ from pathlib import Path
 import numpy as np
 from pxr import Gf, Sdf, Usd, Vt
 
+import usdsprite.formats.usd_schema  # noqa: F401  (the schema, known before any stage opens)
 from usdsprite.errors import InputError, OutputError
 from usdsprite.formats import usdskel as fmt
-from usdsprite.formats.files import atomic_output
+from usdsprite.io.atomic import atomic_output
 
 ATTRS = {
     "source": "sprite:remap:source",

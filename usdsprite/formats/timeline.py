@@ -24,8 +24,8 @@ import numpy as np
 
 from usdsprite.core.footage import Footage
 from usdsprite.errors import InputError, OutputError
-from usdsprite.formats.files import atomic_output
-from usdsprite.formats.footage import is_sequence_pattern
+from usdsprite.io.atomic import atomic_output
+from usdsprite.formats.media import is_sequence_pattern
 
 FORMATS = {"otio": "otio_json", "edl": "cmx_3600"}
 

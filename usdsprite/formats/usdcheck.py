@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 from pxr import Usd, UsdSkel, UsdValidation
 
+import usdsprite.formats.usd_schema  # noqa: F401  (the schema, known before any stage opens)
 from usdsprite.core.skeleton import Topology
 from usdsprite.errors import UsdSpriteError
 from usdsprite.formats import usdskel as fmt

@@ -1,6 +1,6 @@
 """2D skeleton sequences as UsdSkel stages: the format every usdsprite command shares.
 
-Layout (what Maya, Houdini and Blender importers need, see FIELD-NOTES):
+Layout (what Maya, Houdini and Blender importers need):
 
 - ``SkelRoot`` ``</Sprite>`` (default prim) with ``SpriteSkeletonAPI`` and, for
   footage, ``SpriteFootageAPI``;
@@ -30,11 +30,12 @@ from pathlib import Path
 import numpy as np
 from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt
 
+import usdsprite.formats.usd_schema  # noqa: F401  (the schema, known before any stage opens)
 import usdsprite
 from usdsprite.core.footage import Footage
 from usdsprite.core.skeleton import SkeletonSequence, Topology
 from usdsprite.errors import InputError, OutputError, UsdSpriteError
-from usdsprite.formats.files import atomic_output
+from usdsprite.io.atomic import atomic_output
 
 ROOT_NAME = "Sprite"
 SKEL_NAME = "Skel"
@@ -67,7 +68,7 @@ WRITABLE_SUFFIXES = (".usda", ".usdc", ".usd")
 def _require_schema() -> None:
     if Usd.SchemaRegistry().FindAppliedAPIPrimDefinition(SKELETON_API) is None:
         raise UsdSpriteError(
-            f"usdsprite's USD schema is not registered: import usdsprite before pxr, or put "
+            f"usdsprite's USD schema is not registered: import usdsprite.formats.usd_schema before any stage is opened in the process, or put "
             f"{usdsprite.SCHEMA_DIR} on PXR_PLUGINPATH_NAME before the DCC starts")
 
 
@@ -255,7 +256,7 @@ def open_stage(path) -> Usd.Stage:
     if path.is_dir():
         raise InputError("is a folder, not a USD file", path=path)
     root_layer = open_layer(path)  # held, so that opening the stage reuses it
-    from usdsprite.formats.files import captured_output
+    from usdsprite.io.capture import captured_output
     try:
         with captured_output() as said:  # USD's warnings come as several lines from C++
             stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
@@ -284,14 +285,14 @@ def open_layer(path):
     parsing the file again. A stage whose layers (the root's own size, then what it
     sublayers and references, read from the root layer alone) would not fit in memory once
     opened is refused first."""
-    from usdsprite.core import memory
+    from usdsprite.core import budget
     path = Path(path)
     if not path.is_file():
         return None  # opening it says why
     size = path.stat().st_size
     what = f"opening {path.name}"
     advice = "give more memory (--max-memory or $USDSPRITE_MAX_MEMORY), or split the layers"
-    memory.require(int(size * LAYER_EXPANSION), what, advice, path=path)
+    budget.require(int(size * LAYER_EXPANSION), what, advice, path=path)
     try:
         with warnings.catch_warnings():
             layer = Sdf.Layer.FindOrOpen(str(path))
@@ -304,7 +305,7 @@ def open_layer(path):
             size += os.path.getsize(layer.ComputeAbsolutePath(dep))
         except OSError:
             pass  # a missing layer is reported when the stage opens
-    memory.require(int(size * LAYER_EXPANSION), f"{what} with its sublayers and references "
+    budget.require(int(size * LAYER_EXPANSION), f"{what} with its sublayers and references "
                    f"({size / 1e9:.1f} GB on disk)", advice, path=path)
     return layer
 

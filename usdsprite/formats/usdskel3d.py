@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 from pxr import Gf, Usd, UsdGeom, UsdSkel
 
+import usdsprite.formats.usd_schema  # noqa: F401  (the schema, known before any stage opens)
 from usdsprite.core.motion3d import Motion3D, snap_rate
 from usdsprite.errors import InputError
 from usdsprite.formats.usdskel import open_stage

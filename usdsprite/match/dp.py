@@ -46,7 +46,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from usdsprite.core import memory
+from usdsprite.core import tables
 from usdsprite.errors import MatchError
 from usdsprite.match.graph import CUT_CODE, SourceGraph
 from usdsprite.match.settings import MatchSettings
@@ -493,7 +493,7 @@ def viterbi(cost_rows, n_target: int, graph: SourceGraph, settings: MatchSetting
     hmin = np.zeros((2, n_src), dtype=np.uint8)  # hmul * h, as in the codes
     span = hi - lo + 1
     offsets = np.concatenate([[0], np.cumsum((span + 1) // 2 if packed else span)]).astype(np.int64)
-    codes = memory.table(int(offsets[-1]), np.uint8)  # every visited state writes its code
+    codes = tables.table(int(offsets[-1]), np.uint8)  # every visited state writes its code
     arrive2 = np.empty((2, n_src), dtype=np.float32)  # the row kernel's own buffers
     move2 = np.empty((2, n_src), dtype=np.uint8)
     vt = np.empty(n_src, dtype=np.float32)

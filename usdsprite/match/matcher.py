@@ -21,7 +21,7 @@ from numba import njit, prange
 from threadpoolctl import ThreadpoolController
 
 import usdsprite
-from usdsprite.core import memory
+from usdsprite.core import budget
 from usdsprite.core.skeleton import SkeletonSequence
 from usdsprite.errors import MatchError
 from usdsprite.match import movements
@@ -267,7 +267,7 @@ def match(source: SkeletonSequence, target: SkeletonSequence,
     RemapResult
     """
     _check_inputs(source, target)
-    memory.require(memory_estimate(target.n_frames, source.n_frames),
+    budget.require(memory_estimate(target.n_frames, source.n_frames),
                    f"matching {target.n_frames:,} target frames against {source.n_frames:,} source "
                    "frames", "match the target in parts, or give more memory (--max-memory)",
                    max_memory)

@@ -22,8 +22,9 @@ import OpenImageIO as oiio
 
 import usdsprite
 from usdsprite.errors import InputError, OutputError, UsageError
-from usdsprite.formats.files import check_writable_dir, sequence_lock
-from usdsprite.formats.footage import frame_path
+from usdsprite.io.atomic import check_writable_dir
+from usdsprite.io.locks import sequence_lock
+from usdsprite.formats.media import frame_path
 from usdsprite.formats import colour
 from usdsprite.render import exr
 
@@ -320,7 +321,7 @@ def _run_in_order(todo, one, foot, space: str | None, threads: int | None = None
     import os
     from concurrent.futures import ThreadPoolExecutor
 
-    from usdsprite.formats.files import libraries_silenced, quiet_thread
+    from usdsprite.io.capture import libraries_silenced, quiet_thread
 
     workers = max(1, min(threads or os.cpu_count() or 1, len(todo)))
     src = _Sources(foot, space)  # stateless for sequences; a video's reader is used by one thread
@@ -375,7 +376,7 @@ def _check_links(todo, out_dir: Path, follow: bool) -> None:
 
 def _prepare(remap_path, settings: RenderSettings, frames):
     """The remap, its footage and the plan of the output frames in ``frames`` (None: all)."""
-    from usdsprite.formats.footage import open_footage
+    from usdsprite.formats.media import open_footage
     from usdsprite.formats.remap import read_remap_stage, source_footage
 
     remap = read_remap_stage(remap_path)
@@ -419,7 +420,7 @@ def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettin
            frames=None, say=None, threads: int | None = None, progress=None) -> dict:
     """Render the remap's EXR sequence, or only the output frame numbers in ``frames`` (any
     collection of them, e.g. ``range(1001, 1051)`` for a farm chunk)."""
-    from usdsprite.formats.footage import is_sequence_pattern
+    from usdsprite.formats.media import is_sequence_pattern
     if not is_sequence_pattern(str(out_pattern)):
         raise UsageError("the output needs a frame pattern such as out/sprite.####.exr "
                          "(#### or %04d or $F4)", path=out_pattern)

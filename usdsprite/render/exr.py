@@ -2,7 +2,8 @@
 
 OpenImageIO never raises: a ``None`` or ``False`` comes with ``geterror()``, and reads
 are lazy, so every step is checked and turned into one error naming the file and
-frame (FIELD-NOTES: a truncated source otherwise becomes a half-black frame).
+frame (a truncated source otherwise becomes a half-black frame, and the write still
+returns True).
 Header attributes are ints, floats and strings only (doubles, matrices and arrays
 are dropped silently); the compression is read back after writing, since an
 unknown name silently becomes zip.
@@ -25,13 +26,9 @@ import numpy as np
 import OpenImageIO as oiio
 
 from usdsprite.errors import InputError, OutputError
-from usdsprite.formats.files import temporary_beside
+from usdsprite.io.atomic import temporary_beside
 
 COMPRESSIONS = ("none", "rle", "zip", "zips", "piz", "pxr24", "b44", "b44a", "dwaa", "dwab")
-
-# The copy that keeps compressed pixels as they are works through the classic OpenEXR
-# library only (FIELD-NOTES: ~150 frames/s at 1080p); set before any EXR is opened.
-oiio.attribute("openexr:core", 0)
 
 
 def _error(obj=None) -> str:
@@ -48,7 +45,7 @@ def read_pixels(path: str, frame: int, half: bool = False) -> tuple[np.ndarray, 
     and the spec. OpenEXR prints what it finds wrong in a damaged file (three lines on
     stderr for a truncated one, one on stdout from the Python package) before the error this
     raises, which says it in one line: the render reads and copies inside
-    :func:`~usdsprite.formats.files.libraries_silenced`, which drops those lines."""
+    :func:`~usdsprite.io.capture.libraries_silenced`, which drops those lines."""
     if path.lower().endswith(".exr"):
         return _read_openexr(path, half) or _read_oiio(path, frame, half)
     return _read_oiio(path, frame, half)

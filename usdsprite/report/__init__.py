@@ -38,7 +38,8 @@ import numpy as np
 import usdsprite
 from usdsprite.core.skeleton import format_ranges
 from usdsprite.errors import InputError, OutputError
-from usdsprite.formats.files import atomic_output, captured_output, check_writable_dir
+from usdsprite.io.atomic import atomic_output, check_writable_dir
+from usdsprite.io.capture import captured_output
 from usdsprite.report.plots import BG, FG, plot_cost, plot_remap, text
 
 TILE_HEIGHT = 260
@@ -137,7 +138,7 @@ class _Remap:
     """One remap with what its report shows: both skeletons, the footage, the review."""
 
     def __init__(self, remap_path):
-        from usdsprite.formats.footage import open_footage
+        from usdsprite.formats.media import open_footage
         from usdsprite.formats.remap import read_remap_stage, review_of
         from usdsprite.formats.usdskel import read_skeleton_stage
         from usdsprite.render import _Sources
@@ -195,7 +196,7 @@ def _exr_strip(pattern: str, frames) -> list[tuple[int, np.ndarray | None]]:
     import OpenImageIO as oiio
 
     from usdsprite.formats import colour
-    from usdsprite.formats.footage import frame_path
+    from usdsprite.formats.media import frame_path
     out = []
     for f in frames:
         path = frame_path(pattern, int(f))
@@ -212,7 +213,7 @@ def _exr_strip(pattern: str, frames) -> list[tuple[int, np.ndarray | None]]:
 def _frames_on_disk(pattern: str):
     import re
 
-    from usdsprite.formats.footage import pattern_glob
+    from usdsprite.formats.media import pattern_glob
     folder, glob = Path(pattern).parent, pattern_glob(pattern)
     head, _, tail = glob.partition("*")
     number = re.compile(re.escape(head) + r"(-?\d+)" + re.escape(tail) + "$")
@@ -349,7 +350,7 @@ def _exr_section(rep: _Remap, exr: str | None, page: Path) -> tuple[str, list[np
     if not exr:
         return ("<p>Not given: <code>usdsprite report REMAP -o PAGE --exr 'sprite.####.exr'</code> "
                 "shows the rendered frames here.</p>"), [], []
-    from usdsprite.formats.footage import frame_path
+    from usdsprite.formats.media import frame_path
     from usdsprite.render.exr import header_value
     tf = rep.remap.target_frames
     on_disk = sorted(_frames_on_disk(exr))
@@ -483,7 +484,7 @@ tracker flagged circled red) and the target's laid over it, aligned by centre an
 
 def _check_exr(exr) -> None:
     from usdsprite.errors import UsageError
-    from usdsprite.formats.footage import is_sequence_pattern
+    from usdsprite.formats.media import is_sequence_pattern
     if exr and not is_sequence_pattern(str(exr)):
         raise UsageError("--exr takes the rendered sequence's frame pattern, such as "
                          "'exr/sprite.####.exr'", path=exr)

@@ -1,6 +1,6 @@
 """Source skeletons from footage: initial joints, corrections and occlusions in, a skeleton stage out.
 
-``track_footage`` reads the footage (:mod:`usdsprite.formats.footage`), the joints
+``track_footage`` reads the footage (:mod:`usdsprite.formats.media`), the joints
 the user gave (a joints JSON, an OpenPose JSON or a skeleton stage), tracks them
 (:mod:`usdsprite.track.lk`) and fills the occluded stretches.
 """
@@ -16,7 +16,7 @@ import numpy as np
 from usdsprite.core.footage import Footage
 from usdsprite.core.skeleton import FLAGGED_CONFIDENCE, HUMAN15, SkeletonSequence
 from usdsprite.errors import InputError
-from usdsprite.formats.footage import AHEAD, DecodedFrames, FootageFile, open_footage
+from usdsprite.formats.media import AHEAD, DecodedFrames, FootageFile, open_footage
 from usdsprite.track.lk import TrackSettings, fill_occlusion, track
 
 __all__ = ["TrackSettings", "TrackResult", "track_footage", "read_joints", "parse_occlusion"]
@@ -119,8 +119,8 @@ def write_mattes(footage_path, seq: SkeletonSequence, folder, first_frame: int =
     import cv2
 
     from usdsprite.errors import OutputError
-    from usdsprite.formats.files import temporary_beside
-    from usdsprite.formats.footage import color_frames
+    from usdsprite.io.atomic import temporary_beside
+    from usdsprite.formats.media import color_frames
     from usdsprite.track.matte import matte
 
     folder = Path(folder)
@@ -211,12 +211,12 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
     (a video: sRGB-encoded Rec.709). Footage whose frames would not fit in ``max_memory``
     (``8G``; by default what the system has available) is refused before any is decoded.
     """
-    from usdsprite.core import memory
+    from usdsprite.core import budget
 
     foot: FootageFile = open_footage(footage_path, first_frame, fps)
     use_model = settings.model != "none" or init is None  # the detector starts with the model
     w, h = foot.size
-    memory.require(memory_needed(foot, use_model),
+    budget.require(memory_needed(foot, use_model),
                    f"tracking {len(foot.frames)} frames of {w}x{h}",
                    "track the footage in parts (an image sequence's frames, or the video cut)",
                    max_memory, path=footage_path)
@@ -308,7 +308,7 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
 
 def summarise_flags(flags: list[tuple[int, str]]) -> list[str]:
     """``["l_wrist: frames 120-135, 140", ...]``, one line per joint."""
-    from usdsprite.formats.footage import _ranges
+    from usdsprite.formats.media import _ranges
     by_joint: dict[str, list[int]] = {}
     for frame, joint in flags:
         by_joint.setdefault(joint, []).append(frame)

@@ -31,7 +31,7 @@ import cv2
 import numpy as np
 
 from usdsprite.errors import InputError
-from usdsprite.formats.files import captured_output
+from usdsprite.io.capture import captured_output
 
 MODEL_DIR = Path(__file__).resolve().parent / "models"
 MODELS = ("lite", "full", "heavy")

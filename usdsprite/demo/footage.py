@@ -1,17 +1,14 @@
-"""Make the demo's source footage from the CMU motion capture in samples/mocap.
+"""The demo's source footage, made from the CMU motion capture in ``mocap/`` beside this file.
 
 A textured figure performing 01_01 (jumps, a turn, walking), seen three-quarter by a camera
 that follows it across the floor, 1280x720, in colour (a cool background, a warm figure), as
 a PNG sequence, plus the figure's joints on the first frame
 (``init.json``) for ``usdsprite track``. Reproducible: the same files every run.
-
-    .venv/bin/python samples/make_footage.py OUTDIR
 """
 
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -20,9 +17,11 @@ HERE = Path(__file__).resolve().parent
 
 
 def make(out: Path, frames: int = 240, first: int = 1) -> tuple[str, Path]:
+    """Write the footage into ``out/footage/`` and its first frame's joints to
+    ``out/init.json``; returns the footage's frame pattern and the joints' file."""
     from usdsprite.core.skeleton import HUMAN15
     from usdsprite.formats.bvh import read_bvh
-    from usdsprite.match.evaluation import joints15
+    from usdsprite.core.rigs import joints15
     from usdsprite.synthetic import colourise, render, write_png_sequence
 
     pts = joints15(read_bvh(HERE / "mocap" / "01_01.bvh").resampled(30))[1:frames + 1]
@@ -38,8 +37,3 @@ def make(out: Path, frames: int = 240, first: int = 1) -> tuple[str, Path]:
     init.write_text(json.dumps({"frame": first, "joints": {
         n: [round(float(x), 3), round(float(y), 3)] for n, (x, y) in zip(HUMAN15.names, truth[0])}}))
     return pattern, init
-
-
-if __name__ == "__main__":
-    pattern, init = make(Path(sys.argv[1] if len(sys.argv) > 1 else "out/footage"))
-    print(f"wrote {pattern} and {init}")

@@ -26,9 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from usdsprite.core.motion3d import Motion3D
 from usdsprite.core.projection import OrbitCamera, project_orbit
-from usdsprite.core.rigs import JointMap, detect_joint_map, mapped_positions
+from usdsprite.core.rigs import heading, joints15, turned_about_vertical
 from usdsprite.core.skeleton import HUMAN15, SkeletonSequence
 from usdsprite.match.features import limb_angles
 from usdsprite.match.settings import MatchSettings
@@ -38,43 +37,13 @@ FPS = 30.0
 CLIP_GAP = 100  # frame numbers left free between source clips
 
 
-def joints15(motion: Motion3D, jmap: JointMap | None = None) -> np.ndarray:
-    """``(F, 15, 3)`` world positions of the 15 joints, Y up."""
-    jmap = jmap or detect_joint_map(motion.names)
-    pts = mapped_positions(motion, jmap)
-    if motion.up_axis == "Z":
-        pts = np.stack([pts[..., 0], pts[..., 2], -pts[..., 1]], axis=-1)
-    return facing_front(pts)
-
-
-def _heading(pts: np.ndarray) -> np.ndarray:
-    """``(F,)`` radians: where the performer faces, about the vertical (0 = +Z)."""
-    hips = pts[:, HUMAN15.index("l_hip")] - pts[:, HUMAN15.index("r_hip")]
-    return np.arctan2(-hips[:, 2], hips[:, 0])  # facing is perpendicular to the hips
-
-
-def _turn(pts: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    c, s = np.cos(-angle)[:, None], np.sin(-angle)[:, None]
-    centre = pts.mean(axis=1, keepdims=True)
-    d = pts - centre
-    out = d.copy()
-    out[..., 0] = c * d[..., 0] + s * d[..., 2]
-    out[..., 2] = -s * d[..., 0] + c * d[..., 2]
-    return out + centre
-
-
-def facing_front(pts: np.ndarray) -> np.ndarray:
-    """Turn a clip about the vertical so its performer first faces the camera (+Z)."""
-    return _turn(pts, np.full(len(pts), _heading(pts[:1])[0]))
-
-
 def following_view(pts: np.ndarray, seconds: float = 1.0) -> np.ndarray:
     """The clip seen by a camera that keeps facing the performer (heading smoothed)."""
-    h = np.unwrap(_heading(pts))
+    h = np.unwrap(heading(pts))
     k = max(1, int(seconds * FPS))
     kernel = np.ones(k) / k
     smooth = np.convolve(np.pad(h, (k // 2, k - 1 - k // 2), mode="edge"), kernel, mode="valid")
-    return _turn(pts, smooth)
+    return turned_about_vertical(pts, smooth)
 
 
 def sample(pts: np.ndarray, fps: float, times: np.ndarray) -> np.ndarray:
@@ -446,7 +415,7 @@ def compare(case: Case, settings: MatchSettings = MatchSettings()) -> dict:
     does best on the case, named in ``features``), DTW and, on retimed cases, the true
     frames themselves (the error a perfect pick still has: the target falls between
     source frames and is another body through another camera)."""
-    from usdsprite.match.baselines import dtw_alignment, nearest_neighbour, pose_costs
+    from harness.baselines import dtw_alignment, nearest_neighbour, pose_costs
     from usdsprite.match.matcher import match
     nearest = None
     for name, change in NEAREST_FEATURES.items():

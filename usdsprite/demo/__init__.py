@@ -1,6 +1,6 @@
-"""``usdsprite demo``: the whole pipeline that exists today, on the samples shipped in ``samples/``.
+"""``usdsprite demo``: the whole pipeline, on the motion capture shipped in ``mocap/`` beside this file.
 
-1. footage: ``samples/make_footage.py`` renders a textured figure performing CMU 01_01
+1. footage: :func:`usdsprite.demo.footage.make` renders a textured figure performing CMU 01_01
    (jumps, a turn, walking) as a 1280x720 PNG sequence, with its first-frame joints;
 2. track: the joints are tracked through it into a source skeleton stage (footage recorded);
 3. import: another subject's hop (CMU 131_03), seen from the front at 24 fps, from frame
@@ -14,11 +14,12 @@ Every stage is checked with ``usdsprite check``'s validators.
 
 from __future__ import annotations
 
-import importlib.util
+from dataclasses import replace
 from pathlib import Path
 
 from usdsprite.core.projection import OrbitCamera
-from usdsprite.errors import CheckFailed, InputError
+from usdsprite.demo.footage import make as make_footage
+from usdsprite.errors import CheckFailed
 from usdsprite.formats.openpose import write_folder
 from usdsprite.formats.remap import write_remap_json, write_remap_stage
 from usdsprite.formats.usdcheck import check_file
@@ -29,7 +30,8 @@ from usdsprite.render import RenderSettings, render
 from usdsprite.report import build_report
 from usdsprite.track import track_footage, write_mattes
 
-SAMPLES = Path(__file__).resolve().parent.parent / "samples"
+#: The CMU motion capture the demo is made from (with its acknowledgement, ``README.md``).
+MOCAP = Path(__file__).resolve().parent / "mocap"
 
 
 def _checked(path: Path) -> Path:
@@ -41,28 +43,20 @@ def _checked(path: Path) -> Path:
 
 def run_demo(out: Path, say=print) -> dict[str, Path]:
     """Run the demo into ``out``; return the outputs by name."""
-    mocap = SAMPLES / "mocap"
-    if not (mocap / "01_01.bvh").exists():
-        raise InputError("the samples are missing (usdsprite demo runs from a source checkout)",
-                         path=mocap)
     out.mkdir(parents=True, exist_ok=True)
-    spec = importlib.util.spec_from_file_location("make_footage", SAMPLES / "make_footage.py")
-    maker = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(maker)
-    pattern, init = maker.make(out)
+    pattern, init = make_footage(out)
     provenance = {"command": "usdsprite demo"}
 
     tracked = track_footage(pattern, init)
     footage = tracked.footage
     rel = Path(pattern).relative_to(out)
-    from dataclasses import replace
     mattes = write_mattes(pattern, tracked.sequence, out / "matte")
     source_path = out / "source.usda"
     write_skeleton_stage(tracked.sequence, source_path,
                          footage=replace(footage, path=str(rel),
                                          matte_path=str(Path(mattes).relative_to(out))),
                          provenance=provenance)
-    target = import_bvh(mocap / "131_03.bvh", OrbitCamera(image_size=(1280, 720)), fps=24,
+    target = import_bvh(MOCAP / "131_03.bvh", OrbitCamera(image_size=(1280, 720)), fps=24,
                         first_frame=1001)
     target_path = write_skeleton_stage(target, out / "target.usda", provenance=provenance)
     keypoints = out / "target_openpose"

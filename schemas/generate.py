@@ -1,6 +1,7 @@
-"""Regenerate the codeless schema files in ``schemas/`` from ``schemas/schema.usda``.
+"""Regenerate the codeless schema's plugin files in ``usdsprite/schemas/`` (shipped in the
+package) from their source, ``schemas/schema.usda``.
 
-Run ``python -m usdsprite.schemagen`` after editing ``schema.usda`` (needs
+Run ``.venv/bin/python schemas/generate.py`` after editing ``schema.usda`` (needs
 ``jinja2``, a test dependency). usdGenSchema leaves ``@PLUG_INFO_*@``
 placeholders in ``plugInfo.json`` that only a CMake build would fill in; a
 codeless schema loaded from a folder needs them to point at that folder, or USD
@@ -17,6 +18,8 @@ from pathlib import Path
 
 from usdsprite import SCHEMA_DIR
 
+SOURCE = Path(__file__).resolve().parent / "schema.usda"
+
 GENERATED = ("generatedSchema.usda", "plugInfo.json")
 _PLACEHOLDERS = {
     "@PLUG_INFO_ROOT@": ".",
@@ -25,7 +28,7 @@ _PLACEHOLDERS = {
 }
 
 
-def generate(schema: Path = SCHEMA_DIR / "schema.usda") -> dict[str, str]:
+def generate(schema: Path = SOURCE) -> dict[str, str]:
     """Run usdGenSchema on ``schema`` and return ``{file name: text}`` of its outputs."""
     with tempfile.TemporaryDirectory() as tmp:
         subprocess.run(

@@ -1,0 +1,53 @@
+"""``usdsprite export keypoints | otio | nuke``: skeletons and retimes for other tools."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from usdsprite.cli import common
+
+
+def cmd_export_keypoints(args) -> None:
+    from usdsprite.formats.openpose import write_folder
+    from usdsprite.formats.usdskel import read_skeleton_stage
+    seq, _ = read_skeleton_stage(args.file)
+    files = write_folder(seq, args.output, prefix=args.prefix or Path(args.file).stem)
+    common.say(args, f"wrote {len(files)} OpenPose files to {args.output}")
+
+
+def cmd_export_otio(args) -> None:
+    from usdsprite.formats.timeline import write_timeline
+    remap, footage = common.remap_and_footage(args.remap)
+    write_timeline(remap, footage, args.output, args.format)
+    common.say(args, f"wrote {args.output} ({len(remap.target_frames)} frames, {args.format})")
+
+
+def cmd_export_nuke(args) -> None:
+    from usdsprite.formats.nuke import write_nuke
+    remap, footage = common.remap_and_footage(args.remap)
+    write_nuke(remap, footage, args.output, args.format, args.first_frame)
+    common.say(args, f"wrote {args.output} ({len(remap.target_frames)} keys, {args.format})")
+
+
+def add_parsers(sub) -> None:
+    """``export`` and its kinds."""
+    exp = sub.add_parser("export", help="write skeletons for other tools")
+    esub = exp.add_subparsers(dest="kind", required=True, metavar="KIND")
+    p = esub.add_parser("keypoints", help="OpenPose BODY_25 JSON, one file per frame")
+    p.add_argument("file")
+    p.add_argument("-o", "--output", required=True, help="folder to write")
+    p.add_argument("--format", choices=("openpose",), default="openpose")
+    p.add_argument("--prefix", help="file name prefix (default: the stage's name)")
+    p.set_defaults(func=cmd_export_keypoints)
+    p = esub.add_parser("otio", help="the retime as an OpenTimelineIO timeline (or a CMX 3600 EDL)")
+    p.add_argument("remap", help="remap stage written by `usdsprite match`")
+    p.add_argument("-o", "--output", required=True, help="timeline to write (.otio, .edl)")
+    p.add_argument("--format", choices=("otio", "edl"), default="otio", help="default otio")
+    p.set_defaults(func=cmd_export_otio)
+    p = esub.add_parser("nuke", help="the retime as a Nuke Read + TimeWarp (or a .chan curve)")
+    p.add_argument("remap", help="remap stage written by `usdsprite match`")
+    p.add_argument("-o", "--output", required=True, help="script to write (.nk, .chan)")
+    p.add_argument("--format", choices=("nk", "chan"), default="nk", help="default nk")
+    p.add_argument("--first-frame", type=int, help="renumber the target frames to start here "
+                                                  "(default: the remap's own, 1001 for the demo)")
+    p.set_defaults(func=cmd_export_nuke)

@@ -1,0 +1,131 @@
+"""``usdsprite match``: a remap from a source and a target skeleton stage."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from usdsprite import errors
+from usdsprite.cli import common, values
+
+
+#: Settings given as repeatable options, with their parser and metavar.
+_REPEATED = {"pins": ("--pin", values.pin, "T=S"), "exclude": ("--exclude", values.frame_range, "FIRST-LAST"),
+             "joint_weights": ("--weight", values.weight, "JOINT=W")}
+
+
+def _settings_options(p: argparse.ArgumentParser) -> None:
+    """One option per MatchSettings field, help from the field's documentation."""
+    import dataclasses
+
+    from usdsprite.match import MatchSettings
+    g = p.add_argument_group("match settings (defaults in brackets)")
+    for f in dataclasses.fields(MatchSettings):
+        doc = f.metadata["doc"]
+        if f.name in _REPEATED:
+            flag, kind, metavar = _REPEATED[f.name]
+            g.add_argument(flag, dest=f"set_{f.name}", type=kind, action="append", metavar=metavar,
+                           help=f"{doc} (repeatable)")
+        elif isinstance(f.default, bool):
+            g.add_argument(f"--{f.name.replace('_', '-')}", dest=f"set_{f.name}",
+                           action=argparse.BooleanOptionalAction, help=f"{doc} [{f.default}]")
+        else:
+            g.add_argument(f"--{f.name.replace('_', '-')}", dest=f"set_{f.name}", type=type(f.default),
+                           metavar=type(f.default).__name__.upper(), help=f"{doc} [{f.default}]")
+
+
+def _settings_from(args):
+    from usdsprite.match import MatchSettings
+    changes = {k[4:]: v for k, v in vars(args).items() if k.startswith("set_") and v is not None}
+    return MatchSettings(**{k: tuple(v) if isinstance(v, list) else v for k, v in changes.items()})
+
+
+def _hold_layer(path, into: list) -> None:
+    """``path``'s layer parsed and held in ``into``; a failure is left to the read that
+    follows, which says it in one line."""
+    from usdsprite.formats.usdskel import open_layer
+    try:
+        into.append(open_layer(path))
+    except Exception:  # noqa: BLE001 - reading the stage raises it again, properly
+        pass
+
+
+def _warm_matcher() -> None:
+    from usdsprite.match.matcher import warm_up
+    warm_up()
+
+
+def cmd_match(args) -> None:
+    import threading
+
+    from usdsprite.formats.remap import write_remap_json, write_remap_stage
+    from usdsprite.formats.usdskel import open_layer, read_skeleton_stage
+    from usdsprite.match.review import review_remap
+    settings = _settings_from(args)
+    common.check_outputs(args.output, args.json)  # before a long match, not after
+    # numba and the matcher's cached kernels load (0.15 s and 0.4 s) while USD parses the
+    # stages, which lets go of the interpreter; imported here, after USD's modules, so that
+    # no two threads load libraries at once
+    warm = threading.Thread(target=_warm_matcher, daemon=True)
+    warm.start()
+    # both parsed at once (held: the remap references the source, so it is parsed once);
+    # the target, the smaller, is read while the source is still being parsed
+    source_layer = []
+    parse = threading.Thread(target=_hold_layer, args=(args.source, source_layer), daemon=True)
+    parse.start()
+    try:
+        target_layer = open_layer(args.target)
+        target, target_footage = read_skeleton_stage(args.target)
+    except errors.UsdSpriteError:
+        parse.join()
+        read_skeleton_stage(args.source)  # of two bad stages the source is said first
+        raise
+    parse.join()
+    source, source_footage = read_skeleton_stage(args.source)
+    warm.join()
+    from usdsprite.match import match
+    if source_footage is None and target_footage is not None:
+        print("usdsprite: warning: the source records no footage and the target does: are "
+              "--source and --target swapped? (render assembles the source's footage) "
+              f"[{args.source}]", file=sys.stderr)
+    try:
+        with common.progress_bar(args, "matching", target.n_frames * (2 if settings.refine else 1)) as progress:
+            result = match(source, target, settings, max_memory=args.max_memory, progress=progress)
+    except errors.MatchError as exc:
+        exc.path = exc.path or f"{args.source} -> {args.target}"
+        raise
+    if args.json:  # both or neither: the JSON is renamed into place only once the stage is
+        from usdsprite.io.atomic import atomic_output
+        with atomic_output(args.json) as tmp:
+            try:
+                write_remap_json(result, tmp)
+            except errors.OutputError as exc:
+                exc.path = str(args.json)  # the user's name, not the temporary's
+                raise
+            write_remap_stage(result, args.source, args.target, args.output, command=args.command_line)
+    else:
+        write_remap_stage(result, args.source, args.target, args.output, command=args.command_line)
+    del source_layer, target_layer
+    st = result.stats
+    review = review_remap(result.target_frames, result.source_index, result.cost, source,
+                          result.settings.as_dict(), st["fallback_frames"])
+    for warning in review.warnings:
+        print(f"usdsprite: warning: {warning} [{args.output}]", file=sys.stderr)
+    common.say(args, f"wrote {args.output}" + (f" and {args.json}" if args.json else "")
+         + f": {len(result.target_frames)} target frames from {review.used} "
+         f"source frames, {st['jumps']} jumps, longest freeze {st['longest_freeze']}, "
+         f"{st['stutters']} stutters" + (f", {len(st['fallback_frames'])} frames without usable joints"
+                                         if st["fallback_frames"] else ""))
+
+
+def add_parser(sub) -> None:
+    """``match``, with one option per :class:`~usdsprite.match.MatchSettings` field."""
+    p = sub.add_parser("match", help="pick a source frame for every target frame")
+    p.add_argument("--source", required=True, help="source skeleton stage (from footage)")
+    p.add_argument("--target", required=True, help="target skeleton stage")
+    p.add_argument("-o", "--output", required=True, help="remap stage to write (.usda/.usdc)")
+    p.add_argument("--json", help="also write the remap as JSON here")
+    p.add_argument("--max-memory", metavar="SIZE", help="refuse a match that would need more "
+                   "than this (8G, 512M; default: what the system has available)")
+    _settings_options(p)
+    p.set_defaults(func=cmd_match)
