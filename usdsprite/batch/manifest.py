@@ -27,8 +27,6 @@ SOURCE_KEYS = {"stage", "footage", "init", "keys", "occluded", "first_frame", "f
 TARGET_KINDS = {"bvh", "keypoints", "usdskel", "stage"}
 TARGET_KEYS = TARGET_KINDS | {"fps", "view", "azimuth", "elevation", "projection", "image_size",
                               "joint_map", "format", "first_frame", "camera", "person", "video"}
-RENDER_KEYS = {"compression", "start", "chunk", "half", "transition", "transition_frames", "multipart",
-               "input_colorspace", "output_colorspace", "reproducible"}
 SHOT_KEYS = {"name", "source", "target", "output", "match", "render", "report"}
 
 
@@ -51,35 +49,144 @@ def _paths(d: dict, keys, base: Path) -> dict:
     return out
 
 
-def load_manifest(path) -> list[Shot]:
-    """Read and check a manifest; raises :class:`CheckFailed` listing every problem."""
-    from usdsprite.match import MatchSettings
-    from usdsprite.render import RenderSettings
+def _render_keys() -> set[str]:
+    """A shot's render keys: every :class:`~usdsprite.render.RenderSettings` field but where
+    frames may go (``follow_links``), and the farm's ``chunk``."""
+    from dataclasses import fields
 
-    path = Path(path)
+    from usdsprite.render import RenderSettings
+    return {f.name for f in fields(RenderSettings)} - {"follow_links"} | {"chunk"}
+
+
+def _read(path: Path) -> dict:
     try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+        return tomllib.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise InputError(f"cannot read the manifest: {exc.strerror}", path=path) from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise InputError(f"not valid TOML: {exc}", path=path) from None
-    base = path.resolve().parent
-    problems: list[str] = []
-    unknown = set(doc) - {"defaults", "shot"}
-    problems += [f"unknown top-level key {k!r} (expected [defaults] and [[shot]])" for k in sorted(unknown)]
+
+
+def _defaults(doc: dict, problems: list[str]) -> dict:
+    problems += [f"unknown top-level key {k!r} (expected [defaults] and [[shot]])"
+                 for k in sorted(set(doc) - {"defaults", "shot"})]
     defaults = doc.get("defaults", {})
     if not isinstance(defaults, dict):
         problems.append("[defaults] must be a table")
-        defaults = {}
-    problems += [f"[defaults]: unknown key {k!r}" for k in sorted(set(defaults) - {"match", "render",
-                                                                                "allow_outside"})]
+        return {}
+    problems += [f"[defaults]: unknown key {k!r}"
+                 for k in sorted(set(defaults) - {"match", "render", "allow_outside"})]
+    return defaults
+
+
+def _source(raw: dict, label: str, base: Path, problems: list[str]) -> dict:
+    src = raw.get("source")
+    if not isinstance(src, dict):
+        problems.append(f"{label}: 'source' must be a table")
+        src = {}
+    for k in sorted(set(src) - SOURCE_KEYS):
+        problems.append(f"{label}: source: unknown key {k!r}")
+    if ("stage" in src) == ("footage" in src):
+        problems.append(f"{label}: source needs exactly one of 'stage' or 'footage' (+ 'init')")
+    if "footage" in src and "init" not in src:
+        problems.append(f"{label}: source: 'footage' needs 'init'")
+    if "colorspace" in src:
+        from usdsprite.formats import colour
+        try:
+            colour.resolve(str(src["colorspace"]))
+        except UsdSpriteError as exc:
+            problems.append(f"{label}: source.colorspace: {exc}")
+    if "model" in src:
+        from usdsprite.track import TrackSettings
+        try:
+            TrackSettings(model=src["model"])
+        except UsdSpriteError as exc:
+            problems.append(f"{label}: source.model: {exc}")
+    if "mirror" in src and not isinstance(src["mirror"], bool):
+        problems.append(f"{label}: source.mirror: must be true or false, got {str(src['mirror'])[:40]!r}")
+    src = _paths(src, ("stage", "footage", "init", "matte"), base)
+    _exist(src, ("stage", "init"), f"{label}: source", problems)
+    return src
+
+
+def _target(raw: dict, label: str, base: Path, problems: list[str]) -> dict:
+    tgt = raw.get("target")
+    if not isinstance(tgt, dict):
+        problems.append(f"{label}: 'target' must be a table")
+        tgt = {}
+    for k in sorted(set(tgt) - TARGET_KEYS):
+        problems.append(f"{label}: target: unknown key {k!r}")
+    if len(TARGET_KINDS & set(tgt)) != 1:
+        problems.append(f"{label}: target needs exactly one of {', '.join(sorted(TARGET_KINDS))}")
+    tgt = _paths(tgt, tuple(TARGET_KINDS) + ("joint_map",), base)
+    _exist(tgt, tuple(TARGET_KINDS), f"{label}: target", problems)
+    return tgt
+
+
+def _exist(d: dict, keys, where: str, problems: list[str]) -> None:
+    for k in keys:
+        if k in d and not Path(d[k]).exists():
+            problems.append(f"{where}.{k}: no such file {d[k]!r}")
+
+
+def _settings(raw: dict, defaults: dict, label: str, problems: list[str]) -> tuple[dict, dict]:
+    """The shot's match and render settings (its own over the defaults), each checked by
+    the settings class it becomes."""
+    from usdsprite.match import MatchSettings
+    from usdsprite.render import RenderSettings
+    match = {**defaults.get("match", {}), **raw.get("match", {})}
+    render = {**defaults.get("render", {}), **raw.get("render", {})}
+    try:
+        MatchSettings(**match)
+    except Exception as exc:  # an unknown key (TypeError) or a settings error: say which shot
+        problems.append(f"{label}: match: {exc}")
+    keys = _render_keys()
+    for k in sorted(set(render) - keys):
+        problems.append(f"{label}: render: unknown key {k!r}")
+    try:
+        RenderSettings(**{k: v for k, v in render.items() if k in keys - {"chunk"}})
+    except Exception as exc:
+        problems.append(f"{label}: render: {exc}")
+    if not isinstance(render.get("chunk", 50), int) or render.get("chunk", 50) < 1:
+        problems.append(f"{label}: render.chunk must be a positive whole number")
+    return match, render
+
+
+def _output(raw: dict, label: str, base: Path, allow_outside: bool, outputs: dict,
+            problems: list[str]) -> Path | None:
+    """The shot's output folder, or None (said in ``problems``); ``outputs`` maps the folders
+    taken so far to their shots."""
+    output = raw.get("output")
+    if not isinstance(output, str) or not output:
+        problems.append(f"{label}: 'output' must name a folder")
+        return None
+    if ".." in Path(output).parts:
+        problems.append(f"{label}: output {output!r} climbs out with '..'; name the folder plainly")
+        return None
+    where = (base / output).resolve()
+    if not allow_outside and not where.is_relative_to(base):
+        problems.append(f"{label}: output {output!r} lies outside the manifest's folder {str(base)!r} "
+                        "(set [defaults] allow_outside = true to allow it)")
+    if where in outputs:
+        problems.append(f"{label}: output {output!r} is the same folder as shot "
+                        f"{outputs[where]!r}'s; each shot needs its own")
+    outputs.setdefault(where, raw["name"])
+    return base / output
+
+
+def load_manifest(path) -> list[Shot]:
+    """Read and check a manifest; raises :class:`CheckFailed` listing every problem."""
+    path = Path(path)
+    doc = _read(path)
+    base = path.resolve().parent
+    problems: list[str] = []
+    defaults = _defaults(doc, problems)
     allow_outside = defaults.get("allow_outside", False) is True
-    outputs: dict = {}
     shots_doc = doc.get("shot", [])
     if not isinstance(shots_doc, list) or not shots_doc:
         problems.append("no [[shot]] tables")
         shots_doc = []
-    shots, names = [], set()
+    shots, names, outputs = [], set(), {}
     for i, raw in enumerate(shots_doc):
         label = f"shot {raw.get('name', i + 1)!r}" if isinstance(raw, dict) else f"shot {i + 1}"
         if not isinstance(raw, dict):
@@ -94,76 +201,12 @@ def load_manifest(path) -> list[Shot]:
         if name in names:
             problems.append(f"{label}: the name is used twice")
         names.add(name)
-        src, tgt = raw.get("source"), raw.get("target")
-        if not isinstance(src, dict):
-            problems.append(f"{label}: 'source' must be a table")
-            src = {}
-        for k in sorted(set(src) - SOURCE_KEYS):
-            problems.append(f"{label}: source: unknown key {k!r}")
-        if ("stage" in src) == ("footage" in src):
-            problems.append(f"{label}: source needs exactly one of 'stage' or 'footage' (+ 'init')")
-        if "footage" in src and "init" not in src:
-            problems.append(f"{label}: source: 'footage' needs 'init'")
-        if "colorspace" in src:
-            from usdsprite.formats import colour
-            try:
-                colour.resolve(str(src["colorspace"]))
-            except UsdSpriteError as exc:
-                problems.append(f"{label}: source.colorspace: {exc}")
-        if "model" in src:
-            from usdsprite.track import TrackSettings
-            try:
-                TrackSettings(model=src["model"])
-            except UsdSpriteError as exc:
-                problems.append(f"{label}: source.model: {exc}")
-        if "mirror" in src and not isinstance(src["mirror"], bool):
-            problems.append(f"{label}: source.mirror: must be true or false, got {str(src['mirror'])[:40]!r}")
-        if not isinstance(tgt, dict):
-            problems.append(f"{label}: 'target' must be a table")
-            tgt = {}
-        for k in sorted(set(tgt) - TARGET_KEYS):
-            problems.append(f"{label}: target: unknown key {k!r}")
-        kinds = TARGET_KINDS & set(tgt)
-        if len(kinds) != 1:
-            problems.append(f"{label}: target needs exactly one of {', '.join(sorted(TARGET_KINDS))}")
-        src = _paths(src, ("stage", "footage", "init", "matte"), base)
-        tgt = _paths(tgt, tuple(TARGET_KINDS) + ("joint_map",), base)
-        for where, d, keys in (("source", src, ("stage", "init")), ("target", tgt, tuple(TARGET_KINDS))):
-            for k in keys:
-                if k in d and not Path(d[k]).exists():
-                    problems.append(f"{label}: {where}.{k}: no such file {d[k]!r}")
-        match = {**defaults.get("match", {}), **raw.get("match", {})}
-        render = {**defaults.get("render", {}), **raw.get("render", {})}
-        try:
-            MatchSettings(**match)
-        except TypeError as exc:
-            problems.append(f"{label}: match: {exc}")
-        except Exception as exc:  # a settings error: say which shot
-            problems.append(f"{label}: match: {exc}")
-        for k in sorted(set(render) - RENDER_KEYS):
-            problems.append(f"{label}: render: unknown key {k!r}")
-        try:
-            RenderSettings(**{k: v for k, v in render.items() if k in RENDER_KEYS - {"chunk"}})
-        except Exception as exc:
-            problems.append(f"{label}: render: {exc}")
-        if not isinstance(render.get("chunk", 50), int) or render.get("chunk", 50) < 1:
-            problems.append(f"{label}: render.chunk must be a positive whole number")
-        output = raw.get("output")
-        if not isinstance(output, str) or not output:
-            problems.append(f"{label}: 'output' must name a folder")
-            continue
-        if ".." in Path(output).parts:
-            problems.append(f"{label}: output {output!r} climbs out with '..'; name the folder plainly")
-            continue
-        where = (base / output).resolve()
-        if not allow_outside and not where.is_relative_to(base):
-            problems.append(f"{label}: output {output!r} lies outside the manifest's folder {str(base)!r} "
-                            "(set [defaults] allow_outside = true to allow it)")
-        if where in outputs:
-            problems.append(f"{label}: output {output!r} is the same folder as shot "
-                            f"{outputs[where]!r}'s; each shot needs its own")
-        outputs.setdefault(where, name)
-        shots.append(Shot(name, src, tgt, base / output, match, render, bool(raw.get("report", True))))
+        src = _source(raw, label, base, problems)
+        tgt = _target(raw, label, base, problems)
+        match, render = _settings(raw, defaults, label, problems)
+        output = _output(raw, label, base, allow_outside, outputs, problems)
+        if output is not None:
+            shots.append(Shot(name, src, tgt, output, match, render, bool(raw.get("report", True))))
     if problems:
         raise CheckFailed(problems, path=path)
     return shots

@@ -13,7 +13,8 @@ def cmd_render(args) -> None:
                               multipart=args.multipart, reproducible=args.reproducible,
                               follow_links=args.follow_links,
                               input_colorspace=args.input_colorspace,
-                              output_colorspace=args.output_colorspace)
+                              output_colorspace=args.output_colorspace,
+                              piz_encoder=args.piz_encoder)
     with common.progress_bar(args, "rendering") as progress:
         render(args.remap, args.output, settings, args.frames, say=lambda t: common.say(args, t),
                threads=args.threads, progress=progress)
@@ -59,6 +60,9 @@ def add_render_parser(sub) -> None:
                         "folder (default: refused)")
     p.add_argument("--output-colorspace", metavar="NAME", default="lin_rec709_scene",
                    help="what the EXRs' pixels are (an OCIO name; default lin_rec709_scene, e.g. ACEScg)")
+    p.add_argument("--piz-encoder", choices=("usdsprite", "openexr"), default="usdsprite",
+                   help="who encodes PIZ: usdsprite (OpenEXR's bytes, faster; OpenEXR's own with an "
+                        "OpenEXR release it was not checked against) or openexr (the library's own)")
     p.add_argument("--multipart", action="store_true",
                    help="with a matte: a beauty part and a matte part instead of premultiplied RGBA")
     p.set_defaults(func=cmd_render)

@@ -235,61 +235,74 @@ def follow_person(people: list[np.ndarray], confidences: list[np.ndarray],
         tr = next(t for t in tracks if t.pid == person)
         chosen[tr.frames] = tr.picks
         return chosen
-    start = next(f for f, p in enumerate(people) if len(p))
-    cands = people[start]
-    if person is not None:
-        if not 0 <= person < len(cands):
-            raise InputError(f"person {person} does not exist in the first frame with people "
-                             f"(it has {len(cands)})")
-        k = person
-    elif with_ids:  # the id seen most confidently over the whole clip
-        totals: dict = {}
-        for t in tracks:
-            totals[t.pid] = sum(float(confidences[f][k].sum()) for f, k in zip(t.frames, t.picks))
-        best = max(totals, key=totals.get)
-        tr = next(t for t in tracks if t.pid == best)
-        start, k = tr.frames[0], tr.picks[0]
-    else:
-        score = [_scale(c) * float(cf.sum()) for c, cf in zip(cands, confidences[start])]
-        k = int(np.argmax(score))
+    start, k = _first_pick(people, confidences, tracks, person, with_ids)
     where = {(f, kk): t for t in tracks for f, kk in zip(t.frames, t.picks)}
     current, f = where[(start, k)], start
     while True:
         for ff, kk in zip(current.frames, current.picks):
             if ff >= f:
                 chosen[ff] = kk
-        end = current.frames[-1]
-        size, _ = _track_size(current, people, confidences, last=True)
-        shape = current.last
-        nxt = None
-        for f in range(end + 1, n_f):
-            options = []
-            for kk, c in enumerate(people[f]):
-                cf = confidences[f][kk]
-                seen = ~np.isnan(c[:, 0])
-                if seen.sum() < min_joints or float(cf[seen].mean()) < min_confidence:
-                    continue
-                # each candidate by its first frames from here (one frame's pose, with a
-                # leg out or a joint missing, is not the person's size)
-                own, prominence = _track_size(where[(f, kk)], people, confidences, since=f)
-                ratio = own / size
-                if not size_range[0] <= ratio <= size_range[1]:
-                    continue
-                # after a cut the pose is another moment's: size says more than shape
-                options.append((2 * abs(np.log(ratio)) + 0.5 * _shape_distance(c, shape), prominence, kk))
-            if options:
-                # and when following the main subject, the more prominent (larger, more
-                # confidently seen) of two alike: the one the shot is about, as in the first
-                # frame (a bystander a quarter smaller is as near in size as the person
-                # framed a third larger)
-                top = max(prom for _, prom, _ in options)
-                weight = PROMINENCE if person is None else 0.0
-                nxt = (f, min((d + weight * np.log(top / max(prom, 1e-9)), kk) for d, prom, kk in options)[1])
-                break
+        nxt = _reacquired(current, people, confidences, where, person, min_joints,
+                          min_confidence, size_range)
         if nxt is None:
             return chosen
         f = nxt[0]
         current = where[nxt]
+
+
+def _first_pick(people, confidences, tracks: list, person: int | None, with_ids: bool) -> tuple[int, int]:
+    """(frame, candidate) where the followed person starts: ``person`` in the first frame
+    with people, else the id seen most confidently over the clip, else that frame's most
+    prominent candidate (size times confidence)."""
+    start = next(f for f, p in enumerate(people) if len(p))
+    cands = people[start]
+    if person is not None:
+        if not 0 <= person < len(cands):
+            raise InputError(f"person {person} does not exist in the first frame with people "
+                             f"(it has {len(cands)})")
+        return start, person
+    if with_ids:
+        totals: dict = {}
+        for t in tracks:
+            totals[t.pid] = sum(float(confidences[f][k].sum()) for f, k in zip(t.frames, t.picks))
+        best = max(totals, key=totals.get)
+        tr = next(t for t in tracks if t.pid == best)
+        return tr.frames[0], tr.picks[0]
+    score = [_scale(c) * float(cf.sum()) for c, cf in zip(cands, confidences[start])]
+    return start, int(np.argmax(score))
+
+
+def _reacquired(current: _Tracklet, people, confidences, where: dict, person: int | None,
+                min_joints: int, min_confidence: float, size_range) -> tuple[int, int] | None:
+    """After ``current`` ends: (frame, candidate) of the first later frame with a plausible
+    candidate, the one most alike the person in size and shape (and, following the main
+    subject, the more prominent of two alike); None when no later frame has one."""
+    size, _ = _track_size(current, people, confidences, last=True)
+    shape = current.last
+    for f in range(current.frames[-1] + 1, len(people)):
+        options = []
+        for kk, c in enumerate(people[f]):
+            cf = confidences[f][kk]
+            seen = ~np.isnan(c[:, 0])
+            if seen.sum() < min_joints or float(cf[seen].mean()) < min_confidence:
+                continue
+            # each candidate by its first frames from here (one frame's pose, with a
+            # leg out or a joint missing, is not the person's size)
+            own, prominence = _track_size(where[(f, kk)], people, confidences, since=f)
+            ratio = own / size
+            if not size_range[0] <= ratio <= size_range[1]:
+                continue
+            # after a cut the pose is another moment's: size says more than shape
+            options.append((2 * abs(np.log(ratio)) + 0.5 * _shape_distance(c, shape), prominence, kk))
+        if options:
+            # and when following the main subject, the more prominent (larger, more
+            # confidently seen) of two alike: the one the shot is about, as in the first
+            # frame (a bystander a quarter smaller is as near in size as the person
+            # framed a third larger)
+            top = max(prom for _, prom, _ in options)
+            weight = PROMINENCE if person is None else 0.0
+            return f, min((d + weight * np.log(top / max(prom, 1e-9)), kk) for d, prom, kk in options)[1]
+    return None
 
 
 #: How much a candidate's prominence counts at re-acquisition (times the log of its ratio to

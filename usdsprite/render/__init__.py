@@ -13,7 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from glob import escape as glob_escape
 from pathlib import Path
 
@@ -29,6 +29,9 @@ from usdsprite.formats import colour
 from usdsprite.render import exr
 
 TRANSITIONS = ("cut", "crossfade", "flow")
+
+
+PIZ_ENCODERS = ("usdsprite", "openexr")
 
 
 @dataclass(frozen=True)
@@ -55,6 +58,9 @@ class RenderSettings:
                "else what each file declares (video: sRGB-encoded Rec.709)"})
     output_colorspace: str = field(default=colour.DEFAULT_OUTPUT, metadata={
         "doc": "colour space of the EXRs' pixels (an OCIO name: lin_rec709_scene, ACEScg, ...)"})
+    piz_encoder: str = field(default="usdsprite", metadata={
+        "doc": "who encodes PIZ: usdsprite (OpenEXR's bytes, faster; OpenEXR's own outside the "
+               "OpenEXR releases it was checked against) or openexr (the library's own)"})
 
     def __post_init__(self):
         colour.resolve(self.output_colorspace)
@@ -63,6 +69,8 @@ class RenderSettings:
         if self.compression is not None and self.compression not in exr.COMPRESSIONS:
             raise InputError(f"unknown EXR compression {self.compression!r}; one of "
                              + ", ".join(exr.COMPRESSIONS))
+        if self.piz_encoder not in PIZ_ENCODERS:
+            raise InputError(f"unknown PIZ encoder {self.piz_encoder!r}; one of {', '.join(PIZ_ENCODERS)}")
         if self.transition not in TRANSITIONS:
             raise InputError(f"transition must be one of {', '.join(TRANSITIONS)}")
         if self.transition_frames < 1:
@@ -98,6 +106,7 @@ def effective_settings(settings: RenderSettings, foot, space: str | None) -> dic
     leaves a default unsaid resumes like one that spells it out."""
     out = asdict(settings)
     del out["follow_links"]  # where frames may go, not what they hold
+    del out["piz_encoder"]  # who encodes, not what: both write the same pixels
     if out["compression"] is None:
         first = foot.files[foot.frames[0]] if foot.kind == "sequence" else ""
         out["compression"] = "source's" if first.lower().endswith(".exr") else "zip"
@@ -306,7 +315,7 @@ def _render_frame(p: FramePlan, target: Path, attrs: dict, src: "_Sources", matt
         exr.write_parts([("beauty", beauty, rgb_spec), ("matte", alpha, a_spec)], target, attrs,
                         compression, settings.half)
         return False
-    exr.write_frame(pixels, spec, target, attrs, compression, settings.half)
+    exr.write_frame(pixels, spec, target, attrs, compression, settings.half, settings.piz_encoder)
     return False
 
 
@@ -416,6 +425,21 @@ def pending(remap_path, out_pattern: str, settings: RenderSettings = RenderSetti
     return len(_todo(steps, out_pattern))
 
 
+def _checked_piz_encoder(settings: RenderSettings, compression: str, say) -> RenderSettings:
+    """``settings``, with OpenEXR's own PIZ encoder where usdsprite's was asked for and the
+    OpenEXR package is of a release it was not checked against (said once, through ``say``)."""
+    if settings.piz_encoder != "usdsprite" or compression not in ("piz", "source's"):
+        return settings
+    from usdsprite.render import piz
+    if piz.matches_openexr():
+        return settings
+    if say:
+        say(f"note: OpenEXR {piz.openexr_version()} is not a release usdsprite's PIZ encoder was "
+            "checked against (" + ", ".join(f"{a}.{b}" for a, b in piz.OPENEXR_SERIES)
+            + "): PIZ is written by OpenEXR's own encoder")
+    return replace(settings, piz_encoder="openexr")
+
+
 def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettings(),
            frames=None, say=None, threads: int | None = None, progress=None) -> dict:
     """Render the remap's EXR sequence, or only the output frame numbers in ``frames`` (any
@@ -428,6 +452,7 @@ def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettin
         raise UsageError("render writes OpenEXR: the output pattern must end in .exr "
                           "(e.g. out/sprite.####.exr)", path=out_pattern)
     remap, footage, foot, space, effective, steps = _prepare(remap_path, settings, frames)
+    settings = _checked_piz_encoder(settings, effective["compression"], say)
     first = frame_path(out_pattern, steps[0].out_frame)
     try:
         first.parent.mkdir(parents=True, exist_ok=True)

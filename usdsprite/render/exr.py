@@ -332,9 +332,10 @@ def copy_frame(source: str, frame: int, target: Path, attrs: dict, compression: 
 
 
 def write_frame(pixels: np.ndarray, spec: oiio.ImageSpec, target: Path, attrs: dict,
-                compression: str, half: bool) -> None:
-    """Write ``pixels`` (H, W, C) with ``spec``'s windows and channels, atomically."""
-    write_parts([(None, pixels, spec)], target, attrs, compression, half)
+                compression: str, half: bool, piz_encoder: str = "usdsprite") -> None:
+    """Write ``pixels`` (H, W, C) with ``spec``'s windows and channels, atomically; half PIZ
+    through usdsprite's encoder (``piz_encoder`` "usdsprite") or OpenEXR's ("openexr")."""
+    write_parts([(None, pixels, spec)], target, attrs, compression, half, piz_encoder)
 
 
 def is_whole(path: Path) -> bool:
@@ -521,16 +522,16 @@ def _write_piz(tmp: Path, data: np.ndarray, spec: oiio.ImageSpec, header: dict) 
 
 
 def _write_openexr(tmp: Path, pixels: np.ndarray, spec: oiio.ImageSpec, attrs: dict,
-                   compression: str, half: bool, target: Path) -> None:
-    """One scanline part through the OpenEXR package (or, for half piz, the same bytes by
-    :func:`_write_piz`), with the header OpenImageIO would write."""
+                   compression: str, half: bool, target: Path, piz_encoder: str = "usdsprite") -> None:
+    """One scanline part through the OpenEXR package (or, for half piz with ``piz_encoder``
+    "usdsprite", the same bytes by :func:`_write_piz`), with the header OpenImageIO would write."""
     import OpenEXR
 
     header = _openexr_header(spec, attrs, compression)
     dtype = np.float16 if half else np.float32
     names = list(spec.channelnames)
     data = pixels.reshape(spec.height, spec.width, len(names))
-    if half and compression == "piz" and _write_piz(tmp, np.ascontiguousarray(data, dtype=dtype), spec, header):
+    if half and compression == "piz" and piz_encoder == "usdsprite" and _write_piz(tmp, np.ascontiguousarray(data, dtype=dtype), spec, header):
         return
     if names in (["R", "G", "B"], ["R", "G", "B", "A"]):
         # one interleaved group: the package splits it as it encodes (no copy per channel:
@@ -545,7 +546,7 @@ def _write_openexr(tmp: Path, pixels: np.ndarray, spec: oiio.ImageSpec, attrs: d
 
 
 def write_parts(parts: list[tuple[str | None, np.ndarray, oiio.ImageSpec]], target: Path,
-                attrs: dict, compression: str, half: bool) -> None:
+                attrs: dict, compression: str, half: bool, piz_encoder: str = "usdsprite") -> None:
     """Write an EXR of one or more parts (``[(part name or None, pixels, spec), ...]``),
     atomically, then check it (:func:`_finish`)."""
     if len(parts) > 1:
@@ -566,7 +567,7 @@ def write_parts(parts: list[tuple[str | None, np.ndarray, oiio.ImageSpec]], targ
     tmp = _temporary(target)
     try:
         if len(parts) == 1 and _plain_spec(specs[0], attrs):
-            _write_openexr(tmp, parts[0][1], specs[0], attrs, compression, half, target)
+            _write_openexr(tmp, parts[0][1], specs[0], attrs, compression, half, target, piz_encoder)
             _finish(tmp, target, compression)
             return
         out = oiio.ImageOutput.create(str(tmp))

@@ -19,7 +19,11 @@ after the largest value). A chunk that does not get smaller is stored raw, as Op
 does. The format is OpenEXR's (BSD-3-Clause); the code is written from its description.
 
 Pure numpy and numba; every kernel releases the interpreter, so the render's worker
-threads encode frames side by side. Tests compare every chunk with the OpenEXR package's.
+threads encode frames side by side. Tests compare every chunk and every file with the
+OpenEXR package's, so the encoder is used only with the OpenEXR releases those tests ran
+against (:data:`OPENEXR_SERIES`, checked at run time by :func:`matches_openexr`); with any
+other, the render writes PIZ through OpenEXR's own encoder and says so once. Why it exists
+and how to retire it: ``docs/design/piz-encoder.md``.
 """
 
 from __future__ import annotations
@@ -29,10 +33,29 @@ import struct
 import numpy as np
 from numba import njit
 
+#: OpenEXR release series (major, minor) whose PIZ writer this encoder's byte-for-byte tests
+#: (``tests/test_piz.py``) ran against; add one only after they pass with it.
+OPENEXR_SERIES = ((3, 5),)
+
 ENCSIZE = (1 << 16) + 1  # every 16-bit value, and the run-length pseudo-symbol after them
 LINES = 32  # scanlines a PIZ chunk holds
 _SMALL = 4096  # frequencies below this are counting-sorted; the few above, sorted directly
 _INF = np.int64(1) << 62
+
+
+def openexr_version() -> str:
+    import OpenEXR
+    return getattr(OpenEXR, "__version__", "unknown")
+
+
+def matches_openexr(version: str | None = None) -> bool:
+    """Whether the OpenEXR package (or ``version``, ``"3.5.3"``) is of a series in
+    :data:`OPENEXR_SERIES`, whose PIZ bytes this encoder was checked against."""
+    parts = (version or openexr_version()).split(".")
+    try:
+        return (int(parts[0]), int(parts[1])) in OPENEXR_SERIES
+    except (IndexError, ValueError):
+        return False
 
 
 @njit(cache=True, nogil=True)

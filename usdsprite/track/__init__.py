@@ -228,9 +228,28 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
         model = LandmarkModel(name.split("-", 1)[1], threads=2, mirror=settings.mirror)
     if init_box is not None:
         _check_box(init_box, foot.size)
-    key_pos: dict[int, np.ndarray] = {}
     inits = [(init_frame, init)] if init is not None else []
-    for frame, path in [*inits, *keys]:
+    key_pos = _user_keys(foot, index, [*inits, *keys])
+    occl = _occlusions(foot, occluded)
+    if model is None:
+        frames = DecodedFrames(foot)
+        tracks, stats = track(frames, key_pos, settings, progress), {}
+    else:
+        frames, tracks, stats = _track_with_model(foot, model, key_pos, init is not None, init_box,
+                                                  settings, progress)
+    frames.join()
+    seq, flagged = _sequence(tracks, foot, index, key_pos, occl, settings, footage_path)
+    record = Footage(str(footage_path), foot.frame_range, foot.size, foot.fps,
+                     color_space=footage_colour_space(foot, color_space))
+    flags = [(int(foot.frames[i]), HUMAN15.names[j]) for i, j in np.argwhere(flagged)]
+    return TrackResult(seq, record, flags, stats)
+
+
+def _user_keys(foot: FootageFile, index: dict, given) -> dict[int, np.ndarray]:
+    """The joints the user gave, ``{frame index: (15, 2) pixels}``, from ``given``'s
+    (frame or None, path) pairs, each checked against the footage."""
+    key_pos: dict[int, np.ndarray] = {}
+    for frame, path in given:
         named, pos = read_joints(path)
         frame = frame if frame is not None else named
         if frame is None:
@@ -241,41 +260,54 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
                              path=path)
         _check_inside(pos, foot.size, f"@{path}@ frame {frame}")
         key_pos[index[frame]] = pos
+    return key_pos
+
+
+def _occlusions(foot: FootageFile, occluded) -> list:
+    """``JOINT:FIRST-LAST`` strings as (joint indices, first, last), inside the footage."""
     occl = [parse_occlusion(o) for o in occluded]
     for _, a, b in occl:
         if a < foot.frames[0] or b > foot.frames[-1]:
             raise InputError(f"occluded range {a}-{b} lies outside the footage "
                              f"({foot.frames[0]}-{foot.frames[-1]})")
-    stats = {}
-    if model is None:
-        frames = DecodedFrames(foot)
-        tracks = track(frames, key_pos, settings, progress)
-    else:
-        from usdsprite.track.fuse import track_fused
-        start = min(key_pos) if init is not None else 0
-        frames = DecodedFrames(foot, colour=True, keep_before=start, on_demand=settings.model != "none")
-        first = frames.colour(start)
-        start_var, start_crop = 0.0, None
-        if init is None:
-            from usdsprite.track.landmarks import choose_detection, detect_people
-            person = choose_detection(detect_people(first, region=init_box), init_box)
-            found = model(first, person.crop)
-            found = model(first, found.crop)  # a second look, on the crop the landmarks give
-            key_pos[start] = found.joints
-            start_var, start_crop = settings.model_noise ** 2, found.crop
-        done = [0]
+    return occl
 
-        def tick(_):
-            done[0] += 1
-            if progress is not None:
-                progress(done[0])
-        fused = None if settings.model == "none" else model
-        tracks, stats = track_fused(frames, frames.colour, key_pos, start, fused, settings,
-                                    start_var, start_crop, tick,
-                                    first if init is not None else None)
-        if init is None:
-            del key_pos[start]  # the detection is a measurement, not a user's key
-    frames.join()
+
+def _track_with_model(foot: FootageFile, model, key_pos: dict, clicked: bool, init_box,
+                      settings: TrackSettings, progress):
+    """The landmark model fused with the flow (or, with ``--model none`` and no clicks, the
+    detector's start tracked by the flow): the decoded frames, the tracks and their stats.
+    Without clicks the person detector finds the person on the first frame."""
+    from usdsprite.track.fuse import track_fused
+    start = min(key_pos) if clicked else 0
+    frames = DecodedFrames(foot, colour=True, keep_before=start, on_demand=settings.model != "none")
+    first = frames.colour(start)
+    start_var, start_crop = 0.0, None
+    if not clicked:
+        from usdsprite.track.landmarks import choose_detection, detect_people
+        person = choose_detection(detect_people(first, region=init_box), init_box)
+        found = model(first, person.crop)
+        found = model(first, found.crop)  # a second look, on the crop the landmarks give
+        key_pos[start] = found.joints
+        start_var, start_crop = settings.model_noise ** 2, found.crop
+    done = [0]
+
+    def tick(_):
+        done[0] += 1
+        if progress is not None:
+            progress(done[0])
+    fused = None if settings.model == "none" else model
+    tracks, stats = track_fused(frames, frames.colour, key_pos, start, fused, settings,
+                                start_var, start_crop, tick, first if clicked else None)
+    if not clicked:
+        del key_pos[start]  # the detection is a measurement, not a user's key
+    return frames, tracks, stats
+
+
+def _sequence(tracks, foot: FootageFile, index: dict, key_pos: dict, occl: list,
+              settings: TrackSettings, footage_path) -> tuple[SkeletonSequence, np.ndarray]:
+    """The tracks as a skeleton sequence (occlusions filled, keys exact, confidence from the
+    forward-backward error) and the joint-frames left flagged, ``bool (F, 15)``."""
     n, n_j = tracks.positions.shape[:2]
     pos = tracks.positions.copy()
     # an unflagged joint stays above the flagged value, which readers take for the flag (with
@@ -294,16 +326,12 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
     vis[blocked] = False
     for k, p in key_pos.items():
         pos[k], conf[k], vis[k] = p, 1.0, True
-    flagged = tracks.flagged & ~blocked
     w, h = foot.size
     pos[..., 0] = np.clip(pos[..., 0], -w, 2 * w)
     pos[..., 1] = np.clip(pos[..., 1], -h, 2 * h)
     seq = SkeletonSequence(HUMAN15, foot.frames, pos, conf.astype(np.float32), vis, foot.fps,
                            foot.size, f"track:{Path(str(footage_path)).name}")
-    record = Footage(str(footage_path), foot.frame_range, foot.size, foot.fps,
-                     color_space=footage_colour_space(foot, color_space))
-    flags = [(int(foot.frames[i]), HUMAN15.names[j]) for i, j in np.argwhere(flagged)]
-    return TrackResult(seq, record, flags, stats)
+    return seq, tracks.flagged & ~blocked
 
 
 def summarise_flags(flags: list[tuple[int, str]]) -> list[str]:

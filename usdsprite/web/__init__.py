@@ -1,0 +1,1 @@
+"""What usdsprite's local pages share (the annotator today): the door of their HTTP servers."""
