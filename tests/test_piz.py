@@ -169,3 +169,60 @@ def test_a_header_not_written_here_goes_to_the_openexr_package(tmp_path):
     assert exr._header_bytes(header, ["R", "G", "B"]) is None
     assert not exr._write_piz(tmp_path / "a.exr", np.zeros((8, 8, 3), np.float16), spec, header)
     assert not (tmp_path / "a.exr").exists()
+
+
+def test_the_encoder_is_used_only_with_the_openexr_releases_it_was_checked_against():
+    import OpenEXR
+    assert piz.matches_openexr(OpenEXR.__version__)  # the release these tests run against
+    assert piz.matches_openexr("3.5.0") and piz.matches_openexr("3.5.12")
+    for other in ("3.4.9", "3.6.0", "4.0.0", "", "unknown", "3"):
+        assert not piz.matches_openexr(other), other
+
+
+def test_openexr_writes_the_same_piz_bytes_when_asked_or_when_its_release_was_not_checked(
+        tmp_path, cli, monkeypatch):
+    """A zip-to-piz render by usdsprite's encoder, by OpenEXR's (``--piz-encoder openexr``),
+    and by OpenEXR's again because the OpenEXR package is a release the encoder was not
+    checked against (said once): the same files, byte for byte."""
+    import hashlib
+
+    from test_render import _plates, _remap_over
+    _plates(tmp_path / "plates", 40, compression="zip")
+    _remap_over(tmp_path, "plates/plate.####.exr")
+    calls = []
+    real = piz.encode_image
+    monkeypatch.setattr(piz, "encode_image", lambda *a: calls.append(1) or real(*a))
+
+    def render(out, *extra):
+        code, text, err = cli("render", tmp_path / "remap.usda", "-o", tmp_path / out / "s.####.exr",
+                              "--compression", "piz", "--reproducible", *extra)
+        assert code == 0, err
+        return text, {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
+                      for p in sorted((tmp_path / out).glob("*.exr"))}
+    _, ours = render("ours")
+    assert len(calls) == len(ours) == 18
+    _, theirs = render("theirs", "--piz-encoder", "openexr")
+    assert len(calls) == 18 and theirs == ours
+    monkeypatch.setattr(piz, "OPENEXR_SERIES", ((9, 9),))
+    text, unchecked = render("unchecked")
+    assert len(calls) == 18 and unchecked == ours
+    assert text.count("is not a release usdsprite's PIZ encoder was checked against (9.9)") == 1
+
+
+def test_the_piz_encoder_is_a_render_setting_of_the_command_and_the_manifest(cli, tmp_path):
+    from usdsprite.batch.manifest import load_manifest
+    from usdsprite.errors import CheckFailed
+    code, _, err = cli("render", "r.usda", "-o", "s.####.exr", "--piz-encoder", "openexrr")
+    assert code == 2 and "did you mean openexr?" in err
+    stage = tmp_path / "s.usda"
+    stage.write_text("#usda 1.0\n")
+    for value, ok in (("openexr", True), ("oiio", False)):
+        (tmp_path / "m.toml").write_text(
+            f'[defaults]\nrender = {{ piz_encoder = "{value}" }}\n[[shot]]\nname = "a"\n'
+            f'source = {{ stage = "s.usda" }}\ntarget = {{ stage = "s.usda" }}\noutput = "out"\n')
+        if ok:
+            assert load_manifest(tmp_path / "m.toml")[0].render["piz_encoder"] == "openexr"
+        else:
+            with pytest.raises(CheckFailed) as info:
+                load_manifest(tmp_path / "m.toml")
+            assert any("unknown PIZ encoder 'oiio'" in p for p in info.value.problems)

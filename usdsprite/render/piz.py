@@ -51,7 +51,7 @@ def openexr_version() -> str:
 def matches_openexr(version: str | None = None) -> bool:
     """Whether the OpenEXR package (or ``version``, ``"3.5.3"``) is of a series in
     :data:`OPENEXR_SERIES`, whose PIZ bytes this encoder was checked against."""
-    parts = (version or openexr_version()).split(".")
+    parts = (openexr_version() if version is None else version).split(".")
     try:
         return (int(parts[0]), int(parts[1])) in OPENEXR_SERIES
     except (IndexError, ValueError):
