@@ -26,6 +26,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import markdown
 import numpy as np
 from numba import njit
 
@@ -106,8 +107,17 @@ def prices(source, seen, kind: str) -> np.ndarray:
 
 
 def main() -> int:
+    import argparse
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    markdown.add_argument(ap, "match_bound")
+    args = ap.parse_args()
     if not MOCAP.is_dir():
         sys.exit(f"needs the shared motion capture in {MOCAP}")
+    with markdown.recording(args.markdown, "What any matcher could reach", __doc__) as page:
+        return _tables(page)
+
+
+def _tables(page) -> int:
     settings = MatchSettings()
     cases = [c for c in standard_cases(MOCAP, ROOT / "samples" / "jointmaps") if not c.retimed]
     print(f"{'case':14} {'price':17} {'dir_err':>8} {'jumps':>6} {'stutters':>8}  goal")
@@ -146,8 +156,12 @@ def main() -> int:
         if case.retimed:
             res = compare(case, settings)
             nn = res["nearest"]["limb_dir_error"]
-            print(f"{case.name:14} {least_error(case):10.3f} {nn:8.3f} {RETIMED_ERROR_RATIO * nn:6.3f} "
+            floor = least_error(case)
+            print(f"{case.name:14} {floor:10.3f} {nn:8.3f} {RETIMED_ERROR_RATIO * nn:6.3f} "
                   f"{res['matcher']['limb_dir_error']:8.3f} {res['true frames']['limb_dir_error']:6.3f}")
+            page.goal(f"{case.name}: least error of any choice of frames, degrees", f"{floor:.3f}",
+                      f"error goal {RETIMED_ERROR_RATIO * nn:.3f} ({RETIMED_ERROR_RATIO} x nearest): "
+                      + ("reachable" if floor <= RETIMED_ERROR_RATIO * nn else "below any path"), None)
     return 0
 
 

@@ -20,6 +20,7 @@ import itertools
 import sys
 from pathlib import Path
 
+import markdown
 import numpy as np
 
 from usdsprite.match import MatchSettings
@@ -33,7 +34,7 @@ COLUMNS = (("limb_dir_error", "dir_err"), ("p90_error", "p90"), ("right_clip", "
            ("longest_freeze", "freeze"), ("stutters", "stutters"))
 
 
-def table(cases, settings: MatchSettings) -> None:
+def table(cases, settings: MatchSettings, page=None) -> None:
     print(f"{'case':15} {'method':17} " + " ".join(f"{h:>10}" for _, h in COLUMNS) + "  goals")
     for case in cases:
         res = compare(case, settings)
@@ -47,6 +48,21 @@ def table(cases, settings: MatchSettings) -> None:
             note = ("missed: " + "; ".join(missed) if missed else "met") if method == "matcher" else ""
             name = case.name + ("*" if case.tuned else "")
             print(f"{name:15} {label:17} " + " ".join(cells) + f"  {note}", flush=True)
+        if page is not None:
+            m, nn = res["matcher"], res["nearest"]
+            page.goal(f"{case.name}{'*' if case.tuned else ''}: limb-direction error, degrees "
+                      f"(nearest {nn['limb_dir_error']:.3f}); jumps, stutters",
+                      f"{m['limb_dir_error']:.3f}; {m['jumps']}, {m['stutters']}",
+                      _goal_text(case, nn), not missed)
+
+
+def _goal_text(case, nn: dict) -> str:
+    from harness.evaluation import RETIMED_ERROR_RATIO, UNSEEN_ERROR_RATIO
+    if case.retimed:
+        return (f"<= {RETIMED_ERROR_RATIO} x nearest ({RETIMED_ERROR_RATIO * nn['limb_dir_error']:.3f}), "
+                "right clip >= 99 %, jumps <= cuts + 1, freeze <= 2, no stutter")
+    return (f"<= {UNSEEN_ERROR_RATIO} x nearest ({UNSEEN_ERROR_RATIO * nn['limb_dir_error']:.3f}), "
+            f"jumps <= {int(UNSEEN_JUMP_RATIO * nn['jumps'])}, no stutter")
 
 
 GRID = {"angle_weight": (0.0, 1.0), "direction_weight": (0.0, 1.0, 2.0, 4.0), "ratio_weight": (0.0, 0.5),
@@ -141,6 +157,7 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="a matcher setting other than its default (e.g. --set cost_cap=0.3); "
                          "not with --tune")
+    markdown.add_argument(ap, "match_quality")
     args = ap.parse_args()
     if not MOCAP.exists():
         sys.exit(f"needs the shared motion capture at {MOCAP}")
@@ -155,8 +172,9 @@ def main() -> None:
     cases = standard_cases(MOCAP, ROOT / "samples" / "jointmaps")
     if args.tune:
         tune(cases)
-    else:
-        table(cases, settings)
+        return
+    with markdown.recording(args.markdown, "Matching quality", __doc__) as page:
+        table(cases, settings, page)
 
 
 if __name__ == "__main__":

@@ -38,9 +38,12 @@ import tempfile
 import time
 from pathlib import Path
 
+import markdown
 import quiet
-import usdsprite  # noqa: F401  (before numpy: its OpenBLAS and memory settings, as in the command line)
-import numpy as np
+from usdsprite.process import tune_for_command
+
+tune_for_command(keep_memory=False)  # before numpy, as the command line's process is tuned
+import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 MOCAP = ROOT.parent / "shared" / "data" / "mocap"
@@ -49,16 +52,6 @@ SIZES = {"small": (4200, 600), "large": (54000, 9000), "huge": (216000, 9000),
          "t5k": (240, 5000), "t20k": (240, 20000), "t100k": (240, 100000)}
 CASES = {"small": ["small"], "large": ["large"], "huge": ["huge"], "scaling": ["t5k", "t20k", "t100k"]}
 PEERS = {"large": ("dtw28", "dtw"), "small": ("dtw28", "dtw")}  # DTW on the others: not a goal
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.machine()
 
 
 def clips():
@@ -180,6 +173,7 @@ def main() -> None:
     p.add_argument("--cases", default="small,large,huge,scaling",
                    help="comma-separated: small, large, huge, scaling (default: all)")
     quiet.add_arguments(p)
+    markdown.add_argument(p, "match_speed")
     p.add_argument("--one", nargs=3, metavar=("METHOD", "SOURCE", "TARGET"), help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.one:
@@ -187,11 +181,17 @@ def main() -> None:
         return
     if not MOCAP.exists():
         sys.exit(f"needs the shared motion capture at {MOCAP}")
+    with markdown.recording(args.markdown, "Matching speed", __doc__) as page:
+        _run(args, page)
+
+
+def _run(args, page) -> None:
     sizes = [s for c in args.cases.split(",") for s in CASES[c.strip()]]
+    peaks = {}
     with tempfile.TemporaryDirectory(prefix="match-speed-") as tmp:
         folder = Path(tmp)
         stages = {size: write_stages(size, folder) for size in sizes}
-        print(f"machine: {cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
+        print(f"machine: {markdown.cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
               + quiet.before(args))
         run_cli("small", *stages.get("small", next(iter(stages.values()))), folder)  # numba's cache
         medians = {}
@@ -201,6 +201,7 @@ def main() -> None:
             cli = [run_cli(size, src, tgt, folder) for _ in range(args.repeat)]
             print(line(name, "CLI", cli), flush=True)
             medians[(size, "cli")] = statistics.median(r["seconds"] for r in cli)
+            peaks[size] = max(r["peak_gib"] for r in cli)
             if size in ("large", "small"):
                 inproc = [in_child("matcher", src, tgt) for _ in range(args.repeat)]
                 print(line(name, "match()", inproc) + f"  (global pass {statistics.median(r['global_s'] for r in inproc):.2f} s, "
@@ -216,13 +217,26 @@ def main() -> None:
                 i = medians[(size, "inproc")]
                 print(f"{name:6} {n_src} x {n_tgt}: CLI / DTW28 = {c / d28:.2f}, CLI / DTW = {c / d:.2f}; "
                       f"match() / DTW28 = {i / d28:.2f}, match() / DTW = {i / d:.2f}", flush=True)
+                if size == "large":
+                    page.goal("54,000 x 9,000: the match command / dtaidistance DTW (28 features)",
+                              f"{c / d28:.2f}", "<= 0.5", c / d28 <= 0.5)
+            if size == "large":
+                page.goal("54,000 x 9,000: peak memory, GiB", f"{peaks[size]:.2f}", "<= 1.5", peaks[size] <= 1.5)
+            if size == "small":
+                page.goal("4,200 x 600: the match command, s", f"{medians[(size, 'cli')]:.2f}", "< 2",
+                          medians[(size, "cli")] < 2)
         if ("huge", "cli") in medians and ("large", "cli") in medians:
-            print(f"huge / large (CLI, 4x the source) = {medians[('huge', 'cli')] / medians[('large', 'cli')]:.2f}")
+            ratio = medians[("huge", "cli")] / medians[("large", "cli")]
+            print(f"huge / large (CLI, 4x the source) = {ratio:.2f}")
+            page.goal("216,000 x 9,000: time / 54,000 x 9,000's", f"{ratio:.2f}", "<= 4.5", ratio <= 4.5)
+            page.goal("216,000 x 9,000: peak memory, GiB", f"{peaks['huge']:.2f}", "<= 4", peaks["huge"] <= 4)
         if ("t5k", "cli") in medians:
             base = medians[("t5k", "cli")]
             print("240-frame source, CLI time per 5,000 target frames: " + ", ".join(
                 f"{SIZES[s][1]:,}: {medians[(s, 'cli')] / (SIZES[s][1] / 5000):.2f} s"
                 for s in ("t5k", "t20k", "t100k")) + f" (5,000: {base:.2f} s in all)")
+            big = medians[("t100k", "cli")]
+            page.goal("240 x 100,000: the match command, s", f"{big:.2f}", "< 10", big < 10)
     print(quiet.after())
 
 

@@ -7,7 +7,9 @@ them (every frame shown once, in another order). Then, in one run:
    frames with ``shutil.copyfile``; goal >= 0.5 of the copy's throughput;
 2. a conversion (zip to piz) against one ``oiiotool --frames`` run doing the same
    conversion on the same frames; goal >= 2 times oiiotool's throughput, both cores
-   (it was 1.5; oiiotool itself keeps about 1.5 of the 2 cores busy, printed below).
+   (oiiotool itself keeps about 1.5 of the 2 cores busy, printed below);
+3. the same conversion with ``--piz-encoder openexr`` (OpenEXR's own PIZ encoder instead of
+   usdsprite's): what usdsprite's encoder is worth (``docs/design/piz-encoder.md``).
 
 Both renders are ``usdsprite render`` run as a fresh process, as a user or a farm task runs
 it (start-up, reading the remap and the source stage included), like ``oiiotool``.
@@ -17,7 +19,7 @@ waiting for a quiet machine (see ``quiet.py``: a run that starts loaded is marke
 Every step's frames are kept by default, so each step writes into memory the machine has
 not used yet; ``--recycle`` removes them once timed, so that later steps write into memory
 used before (on a virtual machine the first touch of fresh memory is slow, and both the
-figures and their ratios differ between the two: the README shows both).
+figures and their ratios differ between the two, and each has its page).
 
     .venv/bin/python benchmarks/render_speed.py [--repeat 5] [--frames 48] [--recycle]
 """
@@ -35,9 +37,12 @@ import tempfile
 import time
 from pathlib import Path
 
+import markdown
 import quiet
-import usdsprite  # noqa: F401  (before numpy: its memory settings, as in the command line)
-import numpy as np
+from usdsprite.process import tune_for_command
+
+tune_for_command(keep_memory=False)  # before numpy, as the command line's process is tuned
+import numpy as np  # noqa: E402
 import OpenImageIO as oiio
 
 
@@ -100,7 +105,16 @@ def main() -> None:
                         "virtual machine backs at its first touch, a cost that falls on every "
                         "program here, oiiotool's frame buffers most)")
     quiet.add_arguments(p)
+    markdown.add_argument(p, "render_speed")
     args = p.parse_args()
+    if args.recycle and args.markdown == str(markdown.DOCS / "render_speed.md"):
+        args.markdown = str(markdown.DOCS / "render_speed_recycled.md")
+    with markdown.recording(args.markdown, "EXR assembly speed" + (" (--recycle)" if args.recycle else ""),
+                            __doc__) as page:
+        _run(args, page)
+
+
+def _run(args, page) -> None:
     oiiotool = shutil.which("oiiotool", path=str(Path(sys.executable).parent)) or shutil.which("oiiotool")
     if not oiiotool:
         sys.exit("needs oiiotool (it comes with the OpenImageIO wheel)")
@@ -109,7 +123,7 @@ def main() -> None:
         d = Path(tmp)
         remap = make_shot(d, n)
         plates = d / "plates"
-        copy, retime, tool, convert, tool_cores = [], [], [], [], []
+        copy, retime, tool, convert, tool_cores, theirs = [], [], [], [], [], []
         print(quiet.before(args))
         for r in range(args.repeat):
             out = d / f"copy{r}"
@@ -130,6 +144,8 @@ def main() -> None:
             tool_cores.append((after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime) / wall)
             convert.append(n / timed(lambda: cli(remap, d / f"conv{r}" / "s.####.exr", "--compression", "piz"),
                                      d / f"conv{r}", args.recycle))
+            theirs.append(n / timed(lambda: cli(remap, d / f"oexr{r}" / "s.####.exr", "--compression", "piz",
+                                                "--piz-encoder", "openexr"), d / f"oexr{r}", args.recycle))
     med = statistics.median
     print(f"{n} frames 1920x1080 RGBA half, zip sources, 2 cores; renders as fresh processes; medians of {args.repeat}; "
           + ("each step's frames removed once timed (--recycle)" if args.recycle
@@ -138,7 +154,15 @@ def main() -> None:
     print(f"render, pure retime    {med(retime):7.1f} frames/s   ratio to copy {med(retime) / med(copy):.2f} (goal >= 0.5)")
     print(f"oiiotool --frames piz  {med(tool):7.1f} frames/s   using {med(tool_cores):.2f} cores on average")
     print(f"render, zip to piz     {med(convert):7.1f} frames/s   ratio to oiiotool {med(convert) / med(tool):.2f} (goal >= 2)")
+    print(f"  with OpenEXR's piz   {med(theirs):7.1f} frames/s   usdsprite's encoder {med(convert) / med(theirs):.2f} x as fast")
     print(quiet.after())
+    mode = " (frames removed once timed)" if args.recycle else ""
+    page.goal(f"pure retime / plain file copy{mode}", f"{med(retime) / med(copy):.2f}", ">= 0.5",
+              med(retime) / med(copy) >= 0.5)
+    page.goal(f"zip to piz / oiiotool{mode}", f"{med(convert) / med(tool):.2f}", ">= 2",
+              med(convert) / med(tool) >= 2)
+    page.goal(f"zip to piz, usdsprite's encoder / OpenEXR's{mode}", f"{med(convert) / med(theirs):.2f}",
+              "(none: > 1 keeps the encoder)", None)
 
 
 if __name__ == "__main__":

@@ -33,6 +33,7 @@ import tempfile
 from pathlib import Path
 
 import cv2
+import markdown
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -164,8 +165,17 @@ def models(tmp: Path, lags: dict) -> None:
 
 
 def main() -> None:
+    import argparse
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    markdown.add_argument(ap, "track_quality")
+    args = ap.parse_args()
     if not DATA.exists():
         sys.exit(f"needs the shared treadmill clips at {DATA}")
+    with markdown.recording(args.markdown, "Tracking accuracy", __doc__) as page:
+        _run(page)
+
+
+def _run(page) -> None:
     from usdsprite.track import TrackSettings, track_footage
     print(f"{'clip':5} {'lag':>3}  " + "  ".join(f"{m:>16}" for m in
           ("flow alone", "model alone", "fused", "fused + 1 key", "no clicks")))
@@ -190,6 +200,13 @@ def main() -> None:
             ]
             print(f"{clip:5} {lag:3d}  " + "  ".join(
                 f"{np.median(e):7.1f} / {np.percentile(e, 90):5.1f}" for e in runs), flush=True)
+            for label, e, med_goal in (("fused, no key", runs[2], 8), ("fused + 1 key", runs[3], 6),
+                                       ("no clicks", runs[4], 8)):
+                p90 = None if med_goal == 6 else 20
+                page.goal(f"clip {clip}, {label}: median / p90, px",
+                          f"{np.median(e):.1f} / {np.percentile(e, 90):.1f}",
+                          f"median <= {med_goal}" + (f", p90 <= {p90}" if p90 else ""),
+                          bool(np.median(e) <= med_goal and (p90 is None or np.percentile(e, 90) <= p90)))
         fast_motion(tmp, lags)
         models(tmp, lags)
 

@@ -34,6 +34,7 @@ import time
 from pathlib import Path
 
 import cv2
+import markdown
 import quiet
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -95,9 +96,15 @@ def main() -> None:
     p.add_argument("--repeat", type=int, default=5)
     p.add_argument("--all-models", action="store_true", help="time lite, heavy and no mirror too")
     quiet.add_arguments(p)
+    markdown.add_argument(p, "track_speed")
     args = p.parse_args()
     if not SOURCE.exists():
         sys.exit(f"needs the shared video at {SOURCE}")
+    with markdown.recording(args.markdown, "Tracking speed", __doc__) as page:
+        _run(args, page)
+
+
+def _run(args, page) -> None:
     print(quiet.before(args))
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -131,6 +138,10 @@ def main() -> None:
     print(f"track (flow) / decode = {med['track (flow)'] / med['decode']:.2f}  (goal >= 0.5)")
     print(f"track (model) = {med['track (model)']:.1f} frames/s  (goal >= 25)")
     print(quiet.after())
+    flow = med["track (flow)"] / med["decode"]
+    page.goal("track, flow alone / plain decoding", f"{flow:.2f}", ">= 0.5", flow >= 0.5)
+    page.goal("track, the default model, frames/s", f"{med['track (model)']:.1f}", ">= 25",
+              med["track (model)"] >= 25)
 
 
 if __name__ == "__main__":
