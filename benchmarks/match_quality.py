@@ -167,7 +167,12 @@ def main() -> None:
         print("settings: " + ", ".join(f"{k} {v:g}" for k, v in changes.items()))
     if args.edits or args.variants:
         a, b = (int(v) for v in (args.edits or args.variants).split("-"))
-        (edits if args.edits else variants)(range(a, b + 1), settings)
+        kind = "edits" if args.edits else "variants"
+        if args.markdown == str(markdown.DOCS / "match_quality.md"):
+            args.markdown = str(markdown.DOCS / f"match_quality_{kind}.md")
+        with markdown.recording(args.markdown, f"Matching quality: {'edited targets' if args.edits else 'retimed variants'}, "
+                                f"seeds {a}-{b}", __doc__):
+            (edits if args.edits else variants)(range(a, b + 1), settings)
         return
     cases = standard_cases(MOCAP, ROOT / "samples" / "jointmaps")
     if args.tune:

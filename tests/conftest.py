@@ -6,8 +6,15 @@ import os
 import sys
 from pathlib import Path
 
-import numpy as np
-import pytest
+# The suite runs the commands in-process (``main(argv)``): its process is tuned as the command
+# line's is (``usdsprite.cli.run``), before numpy is first imported; freed memory is given back,
+# as in a long-lived process.
+from usdsprite.process import tune_for_command
+
+tune_for_command(keep_memory=False)
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 SHARED = Path(os.environ.get("USDSPRITE_SHARED_DATA", ROOT.parent / "shared" / "data"))

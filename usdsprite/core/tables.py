@@ -14,7 +14,7 @@ def table(shape, dtype) -> np.ndarray:
 
     numpy asks Linux for huge pages on every large array (``madvise(MADV_HUGEPAGE)``); a
     huge page is cleared whole at its first touch, which on a virtual machine (a farm node)
-    is where the host backs the memory, and slow (``docs/design/memory.md``).
+    is where the host backs the memory, and slow (``docs/design/process-tuning.md``).
     """
     dtype = np.dtype(dtype)
     count = int(np.prod(shape, dtype=np.int64))

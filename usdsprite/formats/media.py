@@ -375,10 +375,9 @@ class DecodedFrames:
     decoding error is raised to the reader.
 
     With ``on_demand`` (colour only) a frame is decoded only once it is asked for, while the
-    reader waits: the landmark model's two threads then have both cores to themselves. With
-    the decoder running ahead beside them the model's track of a 576-frame 1080p clip took
-    19.1-20.3 s, decoded on demand 17.7-18.8 s (3 alternated pairs, in-process, the same
-    joints); the flow alone keeps decoding ahead, which it overlaps with.
+    reader waits: the landmark model's two threads then have both cores to themselves (a
+    decoder running ahead beside them slows the model more than it gains); the flow alone
+    keeps decoding ahead, which it overlaps with.
     """
 
     def __init__(self, footage: FootageFile, colour: bool = False, keep_before: int = 0,

@@ -396,17 +396,15 @@ def read_footage(prim: Usd.Prim) -> Footage | None:
 
 
 def _stacked(arrays, dtype) -> np.ndarray:
-    """Vt arrays of one element type as one flat numpy array, through their buffers (a
-    tenth of the time of converting each array: 0.05 s against 0.3 s for 100,000 frames;
-    joined as they are, with no copy of each first: 0.01 s against 0.024 for 54,000)."""
+    """Vt arrays of one element type as one flat numpy array, through their buffers, joined
+    as they are (converting each array first takes several times as long)."""
     return np.frombuffer(b"".join(arrays), dtype=dtype)
 
 
 def _samples(attr: Usd.Attribute, times: list) -> list:
     """``attr``'s value at each of ``times``. When its one opinion is time samples in one
     layer at exactly those times (what usdsprite and most exporters write), they are taken
-    from that layer whole: a quarter of the time of resolving each frame (0.02 s against
-    0.08 s for 54,000 frames). Anything else (several layers, value clips, blocks, other
+    from that layer whole, faster than resolving each frame. Anything else (several layers, value clips, blocks, other
     sample times) is resolved by USD frame by frame."""
     stack = attr.GetPropertyStack(Usd.TimeCode.Default())
     if len(stack) == 1 and attr.GetResolveInfo().GetSource() == Usd.ResolveInfoSourceTimeSamples:

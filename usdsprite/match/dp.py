@@ -64,7 +64,7 @@ CHUNK = 2048  # states per chunk of a row: each pass over a chunk stays in the c
 # pass that keeps the better of two values writes it to another buffer than the one it read
 # (the buffers alternate), every value loaded before the choice: an update in place
 # (``x[i] = v if v < x[i] else x[i]``) becomes a masked store, or stays scalar, and masked
-# stores are microcoded on AMD's cores (6.6 ns a state on one thread there, 3.2 ns now).
+# stores are microcoded on AMD's cores (twice as slow a state there).
 _KERNEL = dict(cache=True, fastmath={"nsz", "contract"}, error_model="numpy")
 
 

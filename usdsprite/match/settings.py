@@ -43,11 +43,9 @@ class MatchSettings:
     min_confidence: float = _doc(
         "joints below this confidence, or not visible, count as missing", default=0.1)
     cost_cap_scale: float = _doc(
-        "pose costs above this many times the target's typical cost (the median, over 256 of "
-        "its frames, of the lowest cost each can have) count only cost_cap_slope of what exceeds "
-        "it in the search, so that a frame a detector spoiled (legs swapped, joints gone) "
-        "cannot pay for jumps away and back; relative, so that a clean target and a noisy one "
-        "are capped alike; never below 0.05 (0: off; the README has the table that chose 6)",
+        "pose costs above this many times the target's typical cost count only cost_cap_slope "
+        "of the excess in the search, so one frame a detector spoiled cannot pay for jumps "
+        "away and back (0: off)",
         default=6.0)
     cost_cap: float = _doc(
         "the cap as a pose cost instead (over 0: used as it is, cost_cap_scale ignored); the "

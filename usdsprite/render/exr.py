@@ -486,9 +486,7 @@ _BUFFERS = threading.local()
 
 def _buffer(name: str, size: int) -> np.ndarray:
     """A byte buffer of ``size`` kept by this thread for its next frame: memory the process
-    has touched before, where a fresh 16 MB buffer a frame is first touched page by page
-    (48 frames zip to piz, each run's frames removed after it: 9.3 frames/s with a new
-    buffer a frame, 11.0 with these; medians of 4 runs)."""
+    has touched before, where a fresh 16 MB buffer a frame would be faulted in page by page."""
     have = getattr(_BUFFERS, name, None)
     if have is None or have.size < size:
         have = np.empty(size, np.uint8)

@@ -1,15 +1,12 @@
 """PIZ compression of half-float scanline images, byte for byte what OpenEXR writes.
 
-A zip-to-piz render spent most of its CPU in the OpenEXR package's PIZ encoder (0.19
-CPU-seconds a 1080p RGBA half frame of noisy plates; the zip decode 0.04). The package
-builds each chunk's Huffman code (``hufBuildEncTable``) with a binary heap over the chunk's
-distinct values (13,600 in a chunk of those plates), two pops and a push a merge; here the
-same tree is made in linear time: the leaves put in order of (frequency, value) by a
-counting sort, then the classic two-queue construction (merged nodes come out in order of
-weight; among equal weights they are put in order of value, as the heap breaks ties), so
-the code lengths and the bytes written are the package's own. In numba the heap took 0.047
-s a frame, the two queues 0.008; the whole encoder 0.064 CPU-seconds against 0.19 (one
-thread, medians of 9; the loops are written for what LLVM makes fast: see each kernel).
+A zip-to-piz render spends most of its CPU in PIZ encoding. The OpenEXR package builds each
+chunk's Huffman code (``hufBuildEncTable``) with a binary heap over the chunk's distinct
+values, two pops and a push a merge; here the same tree is made in linear time: the leaves
+put in order of (frequency, value) by a counting sort, then the classic two-queue
+construction (merged nodes come out in order of weight; among equal weights they are put in
+order of value, as the heap breaks ties), so the code lengths and the bytes written are the
+package's own. The loops are written for what LLVM makes fast (see each kernel).
 
 A chunk (32 scanlines) is encoded as OpenEXR's ``ImfPizCompressor`` / ``internal_piz.c``
 do it: the chunk's values gathered channel by channel, the values that occur mapped to
