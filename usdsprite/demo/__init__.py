@@ -1,6 +1,6 @@
 """``usdsprite demo``: the whole pipeline, on the motion capture shipped in ``mocap/`` beside this file.
 
-1. footage: :func:`usdsprite.demo.footage.make` renders a textured figure performing CMU 01_01
+1. footage: :func:`usdsprite.demo.source_footage.make` renders a textured figure performing CMU 01_01
    (jumps, a turn, walking) as a 1280x720 PNG sequence, with its first-frame joints;
 2. track: the joints are tracked through it into a source skeleton stage (footage recorded);
 3. import: another subject's hop (CMU 131_03), seen from the front at 24 fps, from frame
@@ -18,7 +18,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from usdsprite.core.projection import OrbitCamera
-from usdsprite.demo.footage import make as make_footage
+from usdsprite.demo.source_footage import make as make_footage
 from usdsprite.errors import CheckFailed
 from usdsprite.formats.openpose import write_folder
 from usdsprite.formats.remap import write_remap_json, write_remap_stage
