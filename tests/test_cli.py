@@ -61,6 +61,13 @@ def test_range_and_joint_map_options(cli, tmp_path):
                        "--joint-map", jmap, "--azimuth", "30", "--elevation", "10")
     assert code == 0, err
     assert read_skeleton_stage(tmp_path / "a.usda")[0].n_frames == 40
+    n = read_skeleton_stage(tmp_path / "all.usda")[0].n_frames if cli(
+        "import", "bvh", BVH, "-o", tmp_path / "all.usda")[0] == 0 else None
+    code, out, err = cli("import", "bvh", BVH, "-o", tmp_path / "b.usda", "--range", f"{n - 10}-{n + 100}")
+    assert code == 0 and f"runs past the file: imported its frames {n - 10}-{n - 1}" in out, err
+    assert read_skeleton_stage(tmp_path / "b.usda")[0].n_frames == 10
+    code, _, err = cli("import", "bvh", BVH, "-o", tmp_path / "c.usda", "--range", f"{n}-{n + 5}")
+    assert code == errors.EXIT_INPUT and "lies outside the file's" in err
 
 
 def test_console_script_is_installed(tmp_path):
@@ -177,7 +184,9 @@ def test_output_folder_that_is_a_file(cli, tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("x")
     code, _, err = cli("import", "bvh", BVH, "-o", blocker / "x.usda")
-    assert code == errors.EXIT_OUTPUT and "does not exist" in err
+    assert code == errors.EXIT_OUTPUT and f"{str(blocker)!r} is a file, not a folder" in err
+    code, _, err = cli("import", "bvh", BVH, "-o", blocker / "deeper" / "x.usda")
+    assert code == errors.EXIT_OUTPUT and f"{str(blocker)!r} is a file, not a folder" in err
     (tmp_path / "dir.usda").mkdir()
     code, _, err = cli("import", "bvh", BVH, "-o", tmp_path / "dir.usda")
     assert code == errors.EXIT_OUTPUT and "is a folder" in err
@@ -431,3 +440,83 @@ def test_the_console_command_prints_everything_through_a_pipe(tmp_path, cli):
     assert proc.returncode == code == 0 and proc.stdout == out and len(out.splitlines()) > 5
     bad = subprocess.run([exe, "inspect", tmp_path / "none.usda"], capture_output=True, text=True)
     assert bad.returncode == errors.EXIT_INPUT and len(bad.stderr.strip().splitlines()) == 1
+
+
+# --- a first hour without surprises ---------------------------------------------------------
+
+def _footage(tmp_path):
+    import cv2
+    video = tmp_path / "plate.mp4"
+    out = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), 24, (64, 48))
+    for _ in range(3):
+        out.write(np.zeros((48, 64, 3), np.uint8))
+    out.release()
+    png = tmp_path / "plate.0001.png"
+    cv2.imwrite(str(png), np.zeros((48, 64, 3), np.uint8))
+    exr = tmp_path / "renamed"  # an EXR known by its first bytes, whatever its name
+    exr.write_bytes(b"\x76\x2f\x31\x01" + b"\x00" * 60)
+    return video, png, exr
+
+
+@pytest.mark.parametrize("command", [
+    ["match", "--source", "{f}", "--target", "{f}", "-o", "{tmp}/r.usda"], ["inspect", "{f}"],
+    ["render", "{f}", "-o", "{tmp}/o/s.####.exr"], ["report", "{f}", "-o", "{tmp}/r.html"],
+    ["check", "{f}"]])
+def test_footage_given_for_a_stage_says_to_track_it_first(cli, tmp_path, command):
+    for footage in _footage(tmp_path):
+        argv = [a.format(f=footage, tmp=tmp_path) for a in command]
+        code, _, err = cli(*argv)
+        assert code == errors.EXIT_INPUT and "this is footage, not a USD stage" in err, err
+        assert f"usdsprite track {footage.name}" in err and "pxrInternal" not in err
+        assert len(err.strip().splitlines()) == 1, err
+
+
+def test_a_skeleton_stage_given_to_render_names_its_role(cli, tmp_path):
+    from usdsprite.core.footage import Footage
+    from usdsprite.formats.usdskel import write_skeleton_stage
+    target = tmp_path / "hop.usda"
+    assert cli("import", "bvh", BVH, "-o", target)[0] == 0
+    seq, _ = read_skeleton_stage(target)
+    source = tmp_path / "source.usda"
+    write_skeleton_stage(seq, source, footage=Footage("plate.####.png", (0, 9), (1920, 1080), 24.0))
+    code, _, err = cli("render", source, "-o", tmp_path / "o" / "s.####.exr")
+    assert code == errors.EXIT_INPUT and "--source source.usda --target TARGET.usda" in err, err
+    code, _, err = cli("render", target, "-o", tmp_path / "o" / "s.####.exr")
+    assert code == errors.EXIT_INPUT and "--source SOURCE.usda --target hop.usda" in err, err
+
+
+def test_an_unwritable_output_is_exit_4_in_one_line(cli, tmp_path):
+    if not Path("/proc/self").is_dir():
+        pytest.skip("needs /proc, a folder that takes no files")
+    hop = tmp_path / "hop.usda"
+    assert cli("import", "bvh", BVH, "-o", hop)[0] == 0
+    for argv in (["import", "bvh", BVH, "-o", "/proc/x.usda"],
+                 ["match", "--source", hop, "--target", hop, "-o", "/proc/r.usda"]):
+        code, _, err = cli(*argv)
+        assert code == errors.EXIT_OUTPUT and len(err.strip().splitlines()) == 1, err
+        assert "internal error" not in err and "/proc" in err, err
+
+
+def test_a_long_option_with_one_dash_gets_the_long_one_suggested(cli):
+    code, _, err = cli("match", "--source", "a.usda", "--target", "b.usda", "-output", "s.usda")
+    assert code == errors.EXIT_USAGE and "did you mean --output?" in err, err
+    assert "see usdsprite match --help" in err
+
+
+def test_inspect_normalises_the_footage_path_and_explains_low_confidence(cli, tmp_path):
+    import dataclasses
+
+    from usdsprite.core.footage import Footage
+    from usdsprite.formats.usdskel import write_skeleton_stage
+    hop = tmp_path / "hop.usda"
+    assert cli("import", "bvh", BVH, "-o", hop)[0] == 0
+    seq, _ = read_skeleton_stage(hop)
+    unsure = np.where(np.arange(seq.n_frames)[:, None] < 5, 0.3, 1.0) * np.ones_like(seq.confidence)
+    seq = dataclasses.replace(seq, confidence=unsure.astype(seq.confidence.dtype))
+    (tmp_path / "shot").mkdir()
+    write_skeleton_stage(seq, tmp_path / "shot" / "s.usda",
+                         footage=Footage("../shot/../plates/p.####.png", (0, 9), (1920, 1080), 24.0))
+    code, out, _ = cli("inspect", tmp_path / "shot" / "s.usda")
+    footage_line = next(line for line in out.splitlines() if line.startswith("footage"))
+    assert code == 0 and str(tmp_path / "plates" / "p.####.png") in footage_line, out
+    assert "the tracker or detector was unsure there" in out and "track --key" in out

@@ -100,3 +100,17 @@ def test_export_of_a_skeleton_stage_says_to_match_first(demo, cli, tmp_path):
     code, _, err = cli("export", "otio", out / "target.usda", "-o", tmp_path / "x.otio")
     assert code == 3 and "this is a skeleton stage, not a remap: match it first" in err
     assert not (tmp_path / "x.otio").exists()
+
+
+def test_the_format_comes_from_the_extension_and_a_contradiction_is_refused(demo, cli, tmp_path):
+    out, remap = demo
+    code, text, err = cli("export", "otio", out / "remap.usda", "-o", tmp_path / "x.edl")
+    assert code == 0 and "edl" in text, err
+    timeline = otio.adapters.read_from_file(str(tmp_path / "x.edl"), adapter_name="cmx_3600", rate=remap.fps)
+    assert remap_from_timeline(timeline)[1] == remap.source_frames.tolist()  # an EDL, not JSON
+    assert cli("export", "nuke", out / "remap.usda", "-o", tmp_path / "x.chan")[0] == 0
+    assert read_lookup(tmp_path / "x.chan")[0] == remap.target_frames.tolist()
+    for kind, name, fmt in (("otio", "y.edl", "otio"), ("nuke", "y.nk", "chan")):
+        code, _, err = cli("export", kind, out / "remap.usda", "-o", tmp_path / name, "--format", fmt)
+        assert code == 2 and "say different things" in err and len(err.strip().splitlines()) == 1, err
+        assert not (tmp_path / name).exists()

@@ -119,7 +119,8 @@ def test_crossfade_blends_across_jumps(shot, cli):
 
 
 @pytest.mark.parametrize("argv, message, exit_code", [
-    (["--compression", "zstd9"], "unknown EXR compression 'zstd9'", errors.EXIT_INPUT),
+    (["--compression", "zstd9"], "unknown EXR compression 'zstd9'", errors.EXIT_USAGE),
+    (["--compression", "pizz"], "unknown EXR compression 'pizz' (did you mean piz?)", errors.EXIT_USAGE),
     (["--frames", "5000-5010"], "--frames 5000-5010: no output frame there; the sequence is 1001-1018",
      errors.EXIT_USAGE),
     (["--frames", "1001-1010x0"], "the step is 0", errors.EXIT_USAGE),
@@ -144,6 +145,8 @@ def test_frames_as_farm_managers_give_them(shot, cli, spec, frames):
                           "--threads", "1")
     assert code == 0, err
     assert sorted(int(p.name.split(".")[1]) for p in (d / "f").glob("*.exr")) == frames
+    past = "note: frames 1019-1100 lie outside the sequence (1001-1018): not rendered"
+    assert (past in text) == (spec == "1016-1100"), text  # a chunk cut short is said, in one line
 
 
 def test_remap_outside_the_footage(shot, cli):

@@ -41,20 +41,25 @@ def _sequence_from_motion(motion: Motion3D, jmap: JointMap | None, frames, proje
 def import_bvh(path, camera: OrbitCamera = OrbitCamera(), *, fps: float | None = None,
                joint_map: JointMap | None = None, first_frame: int = 0,
                frame_range: tuple[int, int] | None = None,
-               max_memory: str | None = None) -> SkeletonSequence:
+               max_memory: str | None = None, notes: dict | None = None) -> SkeletonSequence:
     """A BVH file seen through an orbit camera, as 2D skeletons.
 
-    ``frame_range`` picks BVH frames (0-based, inclusive) before resampling
-    to ``fps``; output frames are numbered from ``first_frame``.
+    ``frame_range`` picks BVH frames (0-based, inclusive) before resampling to ``fps``; a
+    range that runs past the file is cut to the part inside it (``notes["range_cut"]``, the
+    range used, says so); output frames are numbered from ``first_frame``.
     """
     from usdsprite.formats.bvh import read_bvh
 
     motion = read_bvh(path, max_memory)
     if frame_range is not None:
         a, b = frame_range
-        if not 0 <= a <= b < motion.n_frames:
-            raise InputError(f"frame range {a}-{b} lies outside the file's 0-{motion.n_frames - 1}",
-                             path=path)
+        last = motion.n_frames - 1
+        if a > b or b < 0 or a > last:
+            raise InputError(f"frame range {a}-{b} lies outside the file's 0-{last}", path=path)
+        if a < 0 or b > last:
+            a, b = max(a, 0), min(b, last)
+            if notes is not None:
+                notes["range_cut"] = (a, b)
         motion = Motion3D(motion.names, motion.parents, motion.positions[a:b + 1], motion.fps,
                           motion.up_axis)
     if fps is not None:

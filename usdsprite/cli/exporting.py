@@ -4,7 +4,19 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from usdsprite import errors
 from usdsprite.cli import common
+
+
+def _format(args, formats: tuple[str, ...]) -> str:
+    """The format: ``--format``, else the output's extension (``.edl``, ``.otio``, ``.nk``,
+    ``.chan``), else the first of ``formats``; a contradiction is a command-line mistake."""
+    suffix = Path(args.output).suffix.lower().lstrip(".")
+    from_name = suffix if suffix in formats else None
+    if args.format and from_name and args.format != from_name:
+        raise errors.UsageError(f"--format {args.format} and the output's extension .{suffix} say "
+                                "different things: give one of them", path=args.output)
+    return args.format or from_name or formats[0]
 
 
 def cmd_export_keypoints(args) -> None:
@@ -17,16 +29,18 @@ def cmd_export_keypoints(args) -> None:
 
 def cmd_export_otio(args) -> None:
     from usdsprite.formats.timeline import write_timeline
+    kind = _format(args, ("otio", "edl"))
     remap, footage = common.remap_and_footage(args.remap)
-    write_timeline(remap, footage, args.output, args.format)
-    common.say(args, f"wrote {args.output} ({len(remap.target_frames)} frames, {args.format})")
+    write_timeline(remap, footage, args.output, kind)
+    common.say(args, f"wrote {args.output} ({len(remap.target_frames)} frames, {kind})")
 
 
 def cmd_export_nuke(args) -> None:
     from usdsprite.formats.nuke import write_nuke
+    kind = _format(args, ("nk", "chan"))
     remap, footage = common.remap_and_footage(args.remap)
-    write_nuke(remap, footage, args.output, args.format, args.first_frame)
-    common.say(args, f"wrote {args.output} ({len(remap.target_frames)} keys, {args.format})")
+    write_nuke(remap, footage, args.output, kind, args.first_frame)
+    common.say(args, f"wrote {args.output} ({len(remap.target_frames)} keys, {kind})")
 
 
 def add_parsers(sub) -> None:
@@ -42,12 +56,14 @@ def add_parsers(sub) -> None:
     p = esub.add_parser("otio", help="the retime as an OpenTimelineIO timeline (or a CMX 3600 EDL)")
     p.add_argument("remap", help="remap stage written by `usdsprite match`")
     p.add_argument("-o", "--output", required=True, help="timeline to write (.otio, .edl)")
-    p.add_argument("--format", choices=("otio", "edl"), default="otio", help="default otio")
+    p.add_argument("--format", choices=("otio", "edl"),
+                   help="default: the output's extension (.otio, .edl), else otio")
     p.set_defaults(func=cmd_export_otio)
     p = esub.add_parser("nuke", help="the retime as a Nuke Read + TimeWarp (or a .chan curve)")
     p.add_argument("remap", help="remap stage written by `usdsprite match`")
     p.add_argument("-o", "--output", required=True, help="script to write (.nk, .chan)")
-    p.add_argument("--format", choices=("nk", "chan"), default="nk", help="default nk")
+    p.add_argument("--format", choices=("nk", "chan"),
+                   help="default: the output's extension (.nk, .chan), else nk")
     p.add_argument("--first-frame", type=int, help="renumber the target frames to start here "
                                                   "(default: the remap's own, 1001 for the demo)")
     p.set_defaults(func=cmd_export_nuke)

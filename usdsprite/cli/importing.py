@@ -10,10 +10,15 @@ from usdsprite.cli import common, values
 
 def cmd_import_bvh(args) -> None:
     from usdsprite.importers import import_bvh
+    notes: dict = {}
     seq = import_bvh(args.file, common.orbit_camera(args), fps=args.fps, joint_map=common.joint_map(args),
                      first_frame=args.first_frame, frame_range=args.range,
-                     max_memory=args.max_memory)
+                     max_memory=args.max_memory, notes=notes)
     common.write_stage(seq, args)
+    if "range_cut" in notes:
+        a, b = notes["range_cut"]
+        common.say(args, f"  --range {args.range[0]}-{args.range[1]} runs past the file: imported "
+                         f"its frames {a}-{b}")
 
 
 def cmd_import_keypoints(args) -> None:

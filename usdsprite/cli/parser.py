@@ -112,6 +112,10 @@ def suggestion(root: Parser, argv: list[str]) -> tuple[Parser, str]:
     for word in it:
         if word.startswith("-") and word != "-":
             flag, has_value, _ = word.partition("=")
+            if not flag.startswith("--") and "-" + flag in options:  # -output for --output
+                return parser, f" (did you mean -{flag}?)"
+            if not flag.startswith("--") and flag[:2] in options and len(flag) > 2:
+                flag, has_value, _ = flag[:2], "=", flag[2:]  # -oOUT: a short option and its value
             flag = _unabbreviated(flag, options)
             if flag not in options:
                 near = closest(flag, options)

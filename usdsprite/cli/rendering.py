@@ -43,7 +43,7 @@ def add_render_parser(sub) -> None:
     p.add_argument("--frames", type=values.frame_list, metavar="FRAMES",
                    help="only these output frames (a farm chunk): 1001-1100, 1001-1100x2 (every "
                         "second) or 1001,1005,1010-1020")
-    p.add_argument("--compression", help="EXR compression (default: keep an EXR source's, else zip)")
+    p.add_argument("--compression", type=values.compression, metavar="NAME", help="EXR compression (default: keep an EXR source's, else zip)")
     p.add_argument("--float", action="store_true", help="32-bit float instead of half when re-encoding")
     p.add_argument("--transition", choices=("cut", "crossfade", "flow"), default="cut",
                    help="at jumps: cut, crossfade, or flow (optical-flow blend of both sides)")

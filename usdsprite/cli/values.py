@@ -100,3 +100,16 @@ def key(text: str) -> tuple[int, str]:
         return int(frame), path
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected FRAME=FILE such as 120=fix.json, got {text!r}") from None
+
+
+def compression(text: str) -> str:
+    """An EXR compression name (``piz``, ``zip``, ...), the closest one suggested otherwise."""
+    import difflib
+
+    from usdsprite.render.exr import COMPRESSIONS
+    if text in COMPRESSIONS:
+        return text
+    near = difflib.get_close_matches(text, COMPRESSIONS, n=1, cutoff=0.5)
+    raise argparse.ArgumentTypeError(f"unknown EXR compression {text!r}"
+                                      + (f" (did you mean {near[0]}?)" if near else "")
+                                      + f"; one of {', '.join(COMPRESSIONS)}")

@@ -131,8 +131,8 @@ def _bake_animation(stage, anim_path: str, source_path, target_frames, source_fr
                              path=source_path, where=f"<{anim_path}>")
         attr = anim.CreateAttribute(name, spec.typeName, custom=spec.custom,
                                     variability=spec.variability)
-        # straight into the layer, in one change block, each source sample read once: the
-        # stage-level Set per sample cost 2 s for a 100,000-frame target
+        # straight into the layer, in one change block, each source sample read once (a
+        # stage-level Set per sample is far slower on long targets)
         values = {r: src_layer.QueryTimeSample(spec.path, r) for r in set(picks)}
         with Sdf.ChangeBlock():
             for t, r in zip(targets, picks):
@@ -141,8 +141,7 @@ def _bake_animation(stage, anim_path: str, source_path, target_frames, source_fr
 
 def write_remap_json(result, out_path) -> Path:
     """Write the JSON remap atomically: one key a line, each value on its line (json's
-    indented form goes through its pure-Python encoder: 0.45 s for a 100,000-frame remap,
-    this 0.13 s)."""
+    indented form would go through its slower pure-Python encoder)."""
     out_path = Path(out_path)
     lines = (f" {json.dumps(k)}: {json.dumps(v)}" for k, v in result.as_json().items())
     with atomic_output(out_path) as tmp:
@@ -158,9 +157,11 @@ def read_remap_stage(path) -> RemapFile:
     where = f"<{root.GetPath()}>" if root else None
     if not root or not root.HasAPI(fmt.REMAP_API):
         if root and root.HasAPI(fmt.SKELETON_API):
+            roles = (f"--source {path.name} --target TARGET.usda" if root.HasAPI(fmt.FOOTAGE_API)
+                     else f"--source SOURCE.usda --target {path.name}")
+            kind = "it records footage: a source" if root.HasAPI(fmt.FOOTAGE_API) else "no footage: a target"
             raise InputError(f"this is a skeleton stage, not a remap: match it first with "
-                             f"`usdsprite match --source SOURCE.usda --target {path.name} -o "
-                             f"remap.usda` (or as the source, with its target)", path=path, where=where)
+                             f"`usdsprite match {roles} -o remap.usda` ({kind})", path=path, where=where)
         raise InputError("not a remap stage: the default prim lacks SpriteRemapAPI", path=path,
                          where=where)
 

@@ -10,6 +10,7 @@ rotations and scales, NaN positions, or usdsprite's schema data missing.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -251,9 +252,9 @@ def inspect_file(path) -> dict:
                          "ranges": [list(r) for r in seq.empty_ranges()],
                          "summary": seq.empty_summary()},
         "footage": None if footage is None else {
-            "path": footage.path, "frame_range": list(footage.frame_range),
+            "path": os.path.normpath(footage.path), "frame_range": list(footage.frame_range),
             "resolution": list(footage.resolution), "fps": footage.fps,
-            "matte_path": footage.matte_path},
+            "matte_path": os.path.normpath(footage.matte_path) if footage.matte_path else ""},
         "remap": _remap_info(path),
     }
     del layer
@@ -289,7 +290,10 @@ def format_inspection(info: dict) -> str:
     ]
     for key, label, what in (("flagged", "flagged", "the tracker flagged (lost, or its "
                               "forward-backward check failed; confidence 0.1)"),
-                             ("low_confidence", "low conf.", "at confidence below 0.5")):
+                             ("low_confidence", "low conf.", "at confidence below 0.5: the "
+                              "tracker or detector was unsure there (the matcher still uses them, "
+                              "down to match --min-confidence); where a joint is wrong, add a key "
+                              "there (track --key)")):
         part = info[key]
         if part["count"]:
             lines.append(f"{label:<12}{part['count']} joint-frames ({100 * part['share']:.1f}%) {what}")

@@ -310,6 +310,13 @@ def open_layer(path):
     return layer
 
 
+#: What footage is called and how its files begin (EXR, PNG, JPEG, Matroska/WebM, AVI, TIFF).
+FOOTAGE_SUFFIXES = (".mp4", ".mov", ".m4v", ".avi", ".mkv", ".webm", ".mxf", ".exr", ".png",
+                    ".jpg", ".jpeg", ".tif", ".tiff", ".dpx")
+FOOTAGE_MAGIC = (b"\x76\x2f\x31\x01", b"\x89PNG", b"\xff\xd8\xff", b"\x1a\x45\xdf\xa3", b"RIFF",
+                 b"II*\x00", b"MM\x00*")
+
+
 def _import_hint(path: Path) -> str | None:
     """What to run first when a command that reads stages is given the file it came from."""
     name = path.name
@@ -324,6 +331,9 @@ def _import_hint(path: Path) -> str | None:
     except OSError:
         return None
     stem = path.with_suffix(".usda").name
+    if path.suffix.lower() in FOOTAGE_SUFFIXES or head[4:8] == b"ftyp" or head.startswith(FOOTAGE_MAGIC):
+        return (f"this is footage, not a USD stage: track it first with `usdsprite track {name} "
+                f"-o {stem}` (the source), then match that stage")
     if path.suffix.lower() == ".bvh" or head.upper().startswith(b"HIERARCHY"):
         return f"this is a BVH file, not a USD stage: import it first with `usdsprite import bvh {name} -o {stem}`"
     if path.suffix.lower() == ".json" or head.startswith((b"{", b"[")):

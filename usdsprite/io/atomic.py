@@ -14,6 +14,10 @@ from usdsprite.errors import OutputError
 def check_writable_dir(directory: Path, what: Path) -> None:
     """Raise :class:`OutputError` naming ``what`` unless ``directory`` can take new files."""
     if not directory.is_dir():
+        blocker = next((p for p in (directory, *directory.parents) if p.exists()), None)
+        if blocker is not None and not blocker.is_dir():
+            raise OutputError(f"output folder {str(directory)!r} cannot be: {str(blocker)!r} is a "
+                              "file, not a folder", path=what)
         raise OutputError(f"output folder {str(directory)!r} does not exist", path=what)
     if not os.access(directory, os.W_OK | os.X_OK):
         raise OutputError(f"output folder {str(directory)!r} is not writable", path=what)
@@ -29,8 +33,11 @@ def temporary_beside(target: Path, suffix: str | None = None) -> Path:
     """A new empty file beside ``target`` (hidden, same suffix), with the permissions a
     plain new file would get (mkstemp's 0600 would survive the rename and lock others out)."""
     target = Path(target)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=target.suffix if suffix is None else suffix,
-                               dir=target.parent if str(target.parent) else ".")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=target.suffix if suffix is None else suffix,
+                                   dir=target.parent if str(target.parent) else ".")
+    except OSError as exc:  # a folder that takes no files (/proc, a read-only mount)
+        raise OutputError(f"cannot write here: {exc.strerror or exc}", path=target) from None
     os.close(fd)
     os.chmod(tmp, 0o666 & ~_umask())
     return Path(tmp)

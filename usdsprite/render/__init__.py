@@ -452,6 +452,11 @@ def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettin
         raise UsageError("render writes OpenEXR: the output pattern must end in .exr "
                           "(e.g. out/sprite.####.exr)", path=out_pattern)
     remap, footage, foot, space, effective, steps = _prepare(remap_path, settings, frames)
+    outside = sorted(set(frames) - {s.out_frame for s in steps}) if frames is not None else []
+    if outside and say:
+        from usdsprite.core.skeleton import format_ranges, ranges_of
+        say(f"note: frames {format_ranges(ranges_of(outside))[:60]} lie outside the sequence "
+            f"({settings.start}-{settings.start + len(remap.target_frames) - 1}): not rendered")
     settings = _checked_piz_encoder(settings, effective["compression"], say)
     first = frame_path(out_pattern, steps[0].out_frame)
     try:
