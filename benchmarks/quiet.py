@@ -34,7 +34,7 @@ def _cpu_ticks() -> tuple[int, int] | None:
 def after() -> str:
     """The line to print after the runs: the load average, and the host's steal since
     :func:`before`."""
-    line = f"load average after: {load()}"
+    line = f"machine load (1, 5, 15 min) after: {load()}"
     now = _cpu_ticks()
     if _START and _START[0] and now and now[1] > _START[0][1]:
         share = (now[0] - _START[0][0]) / (now[1] - _START[0][1])
@@ -60,6 +60,6 @@ def before(args) -> str:
     """Wait for a quiet machine; the line to print: the load average, marked if still loaded."""
     quiet = wait_for_quiet(args.max_load, args.wait)
     _START[:] = [_cpu_ticks()]
-    return f"load average before: {load()}" + (
+    return f"machine load (1, 5, 15 min) before: {load()}" + (
         "" if quiet else f"  LOADED: above {args.max_load} before the run, figures not "
         "comparable with a quiet machine's")
