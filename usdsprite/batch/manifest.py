@@ -79,13 +79,18 @@ def _defaults(doc: dict, problems: list[str]) -> dict:
     return defaults
 
 
+def _table(raw: dict, name: str, keys: set, label: str, problems: list[str]) -> dict:
+    """The shot's table ``name`` ({} when it is not one), its unknown keys said."""
+    table = raw.get(name)
+    if not isinstance(table, dict):
+        problems.append(f"{label}: '{name}' must be a table")
+        return {}
+    problems += [f"{label}: {name}: unknown key {k!r}" for k in sorted(set(table) - keys)]
+    return table
+
+
 def _source(raw: dict, label: str, base: Path, problems: list[str]) -> dict:
-    src = raw.get("source")
-    if not isinstance(src, dict):
-        problems.append(f"{label}: 'source' must be a table")
-        src = {}
-    for k in sorted(set(src) - SOURCE_KEYS):
-        problems.append(f"{label}: source: unknown key {k!r}")
+    src = _table(raw, "source", SOURCE_KEYS, label, problems)
     if ("stage" in src) == ("footage" in src):
         problems.append(f"{label}: source needs exactly one of 'stage' or 'footage' (+ 'init')")
     if "footage" in src and "init" not in src:
@@ -110,12 +115,7 @@ def _source(raw: dict, label: str, base: Path, problems: list[str]) -> dict:
 
 
 def _target(raw: dict, label: str, base: Path, problems: list[str]) -> dict:
-    tgt = raw.get("target")
-    if not isinstance(tgt, dict):
-        problems.append(f"{label}: 'target' must be a table")
-        tgt = {}
-    for k in sorted(set(tgt) - TARGET_KEYS):
-        problems.append(f"{label}: target: unknown key {k!r}")
+    tgt = _table(raw, "target", TARGET_KEYS, label, problems)
     if len(TARGET_KINDS & set(tgt)) != 1:
         problems.append(f"{label}: target needs exactly one of {', '.join(sorted(TARGET_KINDS))}")
     tgt = _paths(tgt, tuple(TARGET_KINDS) + ("joint_map",), base)

@@ -53,17 +53,21 @@ def add_parsers(sub) -> None:
     p.add_argument("--format", choices=("openpose",), default="openpose")
     p.add_argument("--prefix", help="file name prefix (default: the stage's name)")
     p.set_defaults(func=cmd_export_keypoints)
-    p = esub.add_parser("otio", help="the retime as an OpenTimelineIO timeline (or a CMX 3600 EDL)")
-    p.add_argument("remap", help="remap stage written by `usdsprite match`")
-    p.add_argument("-o", "--output", required=True, help="timeline to write (.otio, .edl)")
-    p.add_argument("--format", choices=("otio", "edl"),
-                   help="default: the output's extension (.otio, .edl), else otio")
-    p.set_defaults(func=cmd_export_otio)
-    p = esub.add_parser("nuke", help="the retime as a Nuke Read + TimeWarp (or a .chan curve)")
-    p.add_argument("remap", help="remap stage written by `usdsprite match`")
-    p.add_argument("-o", "--output", required=True, help="script to write (.nk, .chan)")
-    p.add_argument("--format", choices=("nk", "chan"),
-                   help="default: the output's extension (.nk, .chan), else nk")
+    _retime_parser(esub, "otio", "the retime as an OpenTimelineIO timeline (or a CMX 3600 EDL)",
+                   "timeline", ("otio", "edl"), cmd_export_otio)
+    p = _retime_parser(esub, "nuke", "the retime as a Nuke Read + TimeWarp (or a .chan curve)",
+                       "script", ("nk", "chan"), cmd_export_nuke)
     p.add_argument("--first-frame", type=int, help="renumber the target frames to start here "
                                                   "(default: the remap's own, 1001 for the demo)")
-    p.set_defaults(func=cmd_export_nuke)
+
+
+def _retime_parser(esub, name: str, help: str, what: str, formats: tuple[str, ...], func):
+    """An ``export`` of the retime: the remap, ``-o`` and ``--format`` (its extension by default)."""
+    p = esub.add_parser(name, help=help)
+    p.add_argument("remap", help="remap stage written by `usdsprite match`")
+    ext = ", ".join(f".{f}" for f in formats)
+    p.add_argument("-o", "--output", required=True, help=f"{what} to write ({ext})")
+    p.add_argument("--format", choices=formats, help=f"default: the output's extension ({ext}), "
+                                                      f"else {formats[0]}")
+    p.set_defaults(func=func)
+    return p
