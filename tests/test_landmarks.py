@@ -155,7 +155,7 @@ def lags():
 @pytest.mark.shared
 @pytest.mark.slow
 def test_treadmill_lags_are_found(lags):
-    assert lags[0] == {"27": 3, "32": 4, "95": 9}  # as data/README.md says
+    assert lags[0] == {"27": 3, "32": 4, "95": 9}  # the lags the clips were published with
 
 
 @pytest.mark.shared

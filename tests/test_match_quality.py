@@ -104,7 +104,7 @@ def test_real_footage_tracked_against_its_own_detections():
     make one source (three clips); each clip's OpenPose detections, imported, are a target.
     Another detector, another skeleton definition, tracking noise: every target frame
     must come from its own clip, mostly within a frame of the very frame (at the detector's
-    offset of 3, 4 and 9 frames, data/README.md: 97, 94 and 84 % of them), elsewhere one of
+    offset of 3, 4 and 9 frames: 97, 94 and 84 % of them), elsewhere one of
     the same pose in another step of the walk, and the picks must lie as close on screen as
     the frames filmed at those moments (5.04, 5.43, 4.95 degrees against 5.27, 5.38, 5.59:
     within 0.05). Per-frame nearest neighbour takes 2 % of clips 27's and 32's frames from
