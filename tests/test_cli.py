@@ -145,7 +145,8 @@ CASES = {
     "unknown rig": (lambda tp, cli: ["import", "bvh", _renamed_bvh(tp)], errors.EXIT_INPUT, "unknown rig"),
     "bad joint map": (lambda tp, cli: ["import", "bvh", BVH, "--joint-map", _garbage(tp, "m.json")],
                       errors.EXIT_INPUT, "joint map is not valid JSON|bad UTF-8"),
-    "unwritable output": (lambda tp, cli: ["import", "bvh", BVH], errors.EXIT_OUTPUT, "does not exist"),
+    "unwritable output": (lambda tp, cli: (tp / "nowhere").write_text("a file") and ["import", "bvh", BVH],
+                          errors.EXIT_OUTPUT, "is a file, not a folder"),
 }
 
 

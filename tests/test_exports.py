@@ -114,3 +114,12 @@ def test_the_format_comes_from_the_extension_and_a_contradiction_is_refused(demo
         code, _, err = cli("export", kind, out / "remap.usda", "-o", tmp_path / name, "--format", fmt)
         assert code == 2 and "say different things" in err and len(err.strip().splitlines()) == 1, err
         assert not (tmp_path / name).exists()
+
+
+def test_every_export_makes_its_output_folder(demo, cli, tmp_path):
+    out, remap = demo
+    for kind, name in (("nuke", "nuke/shot010/x.nk"), ("otio", "edit/sh010/x.otio"),
+                       ("keypoints", "kp/sh010")):
+        source = out / ("target.usda" if kind == "keypoints" else "remap.usda")
+        code, _, err = cli("export", kind, source, "-o", tmp_path / name)
+        assert code == 0 and (tmp_path / name).exists(), err

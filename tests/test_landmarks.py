@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 
 from conftest import MOCAP, shared_path
+from usdsprite import errors
 from usdsprite.core.skeleton import HUMAN15
 from usdsprite.errors import InputError
+from usdsprite.formats.usdskel import read_skeleton_stage
 from usdsprite.track import TrackSettings, track_footage
 from usdsprite.track import landmarks as lm
 from usdsprite.track.fuse import fix_sides, track_fused
@@ -398,9 +400,33 @@ def test_bad_model_and_box_are_one_line(tmp_path, cli):
     assert code == 3 and "--init-box 500,10,40,40 lies outside the 160x120 image" in err
     assert len(err.strip().splitlines()) == 1 and not out.exists()
     code, _, err = cli("track", tmp_path / "plates" / "plate.####.png", "-o", out)
-    assert code == 3 and "the person detector finds nobody on the first frame" in err
+    assert code == 3 and "the person detector finds nobody in the footage" in err
     assert not out.exists()
     code, _, err = cli("track", tmp_path / "plates" / "plate.####.png", "-o", out, "--model", "blazepose-tiny")
     assert code == 2 and "did you mean blazepose-" in err and not out.exists()
     code, _, err = cli("track", tmp_path / "plates" / "plate.####.png", "-o", out, "--model", "none")
     assert code == 2 and "--init FILE" in err
+
+
+@pytest.mark.shared
+def test_with_no_clicks_the_detector_looks_forward_past_black_frames(cli, tmp_path):
+    """Footage that opens on black (or before the person enters): the no-click start looks
+    forward to the first frame with somebody and says which."""
+    video = shared_path("video", "treadmill", "27_Tennage_Hooligan.mp4")
+    cap = cv2.VideoCapture(str(video))
+    folder = tmp_path / "plates"
+    folder.mkdir()
+    for i in range(28):
+        ok, img = cap.read()
+        assert ok
+        cv2.imwrite(str(folder / f"p.{i:04d}.png"), np.zeros_like(img) if i < 4 else img)
+    code, out, err = cli("track", folder / "p.####.png", "-o", tmp_path / "s.usda")
+    assert code == 0, err
+    assert "the person detector found nobody before frame 4: tracking starts there" in out, out
+    seq, _ = read_skeleton_stage(tmp_path / "s.usda")
+    assert seq.n_frames == 28
+    for i in range(28):
+        cv2.imwrite(str(folder / f"p.{i:04d}.png"), np.zeros((720, 720, 3), np.uint8))
+    code, _, err = cli("track", folder / "p.####.png", "-o", tmp_path / "t.usda")
+    assert code == errors.EXIT_INPUT and "finds nobody in the footage" in err
+    assert len(err.strip().splitlines()) == 1 and not (tmp_path / "t.usda").exists()

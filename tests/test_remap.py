@@ -155,14 +155,16 @@ def test_different_topologies_are_refused(cli, stages, tmp_path):
 def test_match_checks_every_output_first_and_writes_both_or_neither(cli, stages):
     assert _match(cli, stages)[0] == 0
     before = (stages / "remap.usda").read_bytes()
+    (stages / "afile").write_text("in the way")
     code, _, err = cli("match", "--source", stages / "src.usda", "--target", stages / "tgt.usda",
-                       "-o", stages / "remap.usda", "--json", stages / "nofolder" / "remap.json",
+                       "-o", stages / "remap.usda", "--json", stages / "afile" / "remap.json",
                        "--freeze-penalty", "0.7")
-    assert code == 4 and "nofolder" in err and len(err.strip().splitlines()) == 1
+    assert code == 4 and "afile" in err and len(err.strip().splitlines()) == 1
     assert (stages / "remap.usda").read_bytes() == before  # the good file is kept
+    # a missing folder is made, as every command makes its output folders
     code, _, err = cli("match", "--source", stages / "src.usda", "--target", stages / "tgt.usda",
-                       "-o", stages / "nodir" / "remap.usda")
-    assert code == 4 and "does not exist" in err
+                       "-o", stages / "nodir" / "deeper" / "remap.usda")
+    assert code == 0 and (stages / "nodir" / "deeper" / "remap.usda").is_file(), err
 
 
 def _edited(stages, tmp_path, edit):

@@ -135,9 +135,10 @@ def test_report_files_relative_paths_tiles_and_movies(shot, cli, tmp_path):  # n
     d, _ = shot
     assert cli("render", d / "remap.usda", "-o", d / "exr" / "s.####.exr", "--start", "101")[0] == 0
     page = d / "pages" / "report.html"
+    page.parent.write_text("a file where the folder should be")
     code, _, err = cli("report", d / "remap.usda", "-o", page, "--movie", d / "preview.webm")
-    assert code == 4 and "does not exist" in err and not (d / "preview.webm").exists()
-    page.parent.mkdir()
+    assert code == 4 and "is a file, not a folder" in err and not (d / "preview.webm").exists()
+    page.parent.unlink()  # the folder itself is made by the report
     code, out, err = cli("report", d / "remap.usda", "-o", page, "--png", d / "report.png",
                          "--movie", d / "preview.webm", "--exr", d / "exr" / "s.####.exr")
     assert code == 0, err

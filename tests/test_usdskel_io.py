@@ -195,8 +195,11 @@ def test_failed_write_keeps_the_old_file(tmp_path, monkeypatch):
 def test_output_suffix_and_folder_are_checked(tmp_path):
     with pytest.raises(OutputError, match="must end in"):
         usdskel.write_skeleton_stage(random_seq(2), tmp_path / "s.txt")
-    with pytest.raises(OutputError, match="does not exist"):
+    (tmp_path / "nope").write_text("a file")
+    with pytest.raises(OutputError, match="is a file, not a folder"):
         usdskel.write_skeleton_stage(random_seq(2), tmp_path / "nope" / "s.usda")
+    usdskel.write_skeleton_stage(random_seq(2), tmp_path / "made" / "s.usda")  # a folder is made
+    assert (tmp_path / "made" / "s.usda").is_file()
 
 
 def test_same_input_gives_byte_identical_files(tmp_path):

@@ -75,15 +75,16 @@ def say(args, text: str) -> None:
 
 
 def check_outputs(*paths) -> None:
-    """Every output can be written: its folder exists and takes files, it is not a folder."""
-    from usdsprite.io.atomic import check_writable_dir
+    """Every output can be written, checked before the work: its folder made and taking
+    files, the output itself not a folder."""
+    from usdsprite.io.atomic import output_folder
     for path in paths:
         if not path:
             continue
         path = Path(path)
         if path.is_dir():
             raise errors.OutputError("output path is a folder, not a file", path=path)
-        check_writable_dir(path.parent if str(path.parent) else Path("."), path)
+        output_folder(path.parent, path)
 
 
 def remap_and_footage(path):

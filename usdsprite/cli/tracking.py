@@ -44,6 +44,9 @@ def cmd_track(args) -> None:
                          provenance={"command": args.command_line, "track": settings.as_dict()})
     common.say(args, f"wrote {args.output} ({seq.n_frames} frames {seq.frames[0]}-{seq.frames[-1]}, "
                f"{seq.image_size[0]}x{seq.image_size[1]}, {seq.fps:g} fps)")
+    if result.stats.get("start_frame") is not None:
+        common.say(args, f"the person detector found nobody before frame {result.stats['start_frame']}: "
+                         "tracking starts there (the frames before it are tracked back from it)")
     if result.stats:
         common.say(args, f"landmarks ({settings.model}) used for {100 * result.stats['model_share']:.1f} % "
                    f"of joint-frames, {result.stats['side_swaps']} left/right swaps of the model's "

@@ -19,7 +19,7 @@ import numpy as np
 from usdsprite.core.keypoints import BODY_25, OPENPOSE_COCO_18
 from usdsprite.core.skeleton import SkeletonSequence
 from usdsprite.errors import InputError, OutputError
-from usdsprite.io.atomic import check_writable_dir, temporary_beside
+from usdsprite.io.atomic import output_folder, temporary_beside
 
 LAYOUTS = {len(BODY_25): BODY_25, len(OPENPOSE_COCO_18): OPENPOSE_COCO_18}
 
@@ -128,11 +128,7 @@ def write_folder(seq: SkeletonSequence, folder, prefix: str = "") -> list[Path]:
         raise OutputError("OpenPose BODY_25 needs the 15-joint human skeleton; this one has "
                           f"joints {', '.join(seq.topology.names[:5])}, ...", path=folder)
     folder = Path(folder)
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(f"cannot create the folder: {exc.strerror}", path=folder) from exc
-    check_writable_dir(folder, folder)
+    output_folder(folder, folder)
     prefix = prefix or "frame"
     written = []
     for i, frame in enumerate(seq.frames.tolist()):

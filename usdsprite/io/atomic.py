@@ -11,16 +11,22 @@ from pathlib import Path
 from usdsprite.errors import OutputError
 
 
-def check_writable_dir(directory: Path, what: Path) -> None:
-    """Raise :class:`OutputError` naming ``what`` unless ``directory`` can take new files."""
-    if not directory.is_dir():
-        blocker = next((p for p in (directory, *directory.parents) if p.exists()), None)
-        if blocker is not None and not blocker.is_dir():
-            raise OutputError(f"output folder {str(directory)!r} cannot be: {str(blocker)!r} is a "
-                              "file, not a folder", path=what)
-        raise OutputError(f"output folder {str(directory)!r} does not exist", path=what)
+def output_folder(directory: Path, what: Path) -> Path:
+    """``directory``, made (with its parents) when missing, as every command makes its output
+    folders; :class:`OutputError` naming ``what`` when it cannot be made or take new files."""
+    directory = Path(directory) if str(directory) else Path(".")
+    blocker = next((p for p in (directory, *directory.parents) if p.exists()), None)
+    if blocker is not None and not blocker.is_dir():
+        raise OutputError(f"output folder {str(directory)!r} cannot be: {str(blocker)!r} is a "
+                          "file, not a folder", path=what)
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot make the output folder {str(directory)!r}: "
+                          f"{exc.strerror or exc}", path=what) from None
     if not os.access(directory, os.W_OK | os.X_OK):
         raise OutputError(f"output folder {str(directory)!r} is not writable", path=what)
+    return directory
 
 
 def _umask() -> int:
@@ -58,7 +64,7 @@ def atomic_output(path, suffix: str | None = None):
     if path.is_dir():
         raise OutputError("output path is a folder, not a file", path=path)
     directory = path.parent if str(path.parent) else Path(".")
-    check_writable_dir(directory, path)
+    output_folder(directory, path)
     tmp = temporary_beside(path, suffix)
     try:
         yield tmp

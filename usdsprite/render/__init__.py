@@ -22,7 +22,7 @@ import OpenImageIO as oiio
 
 import usdsprite
 from usdsprite.errors import InputError, OutputError, UsageError
-from usdsprite.io.atomic import check_writable_dir
+from usdsprite.io.atomic import output_folder
 from usdsprite.io.locks import sequence_lock
 from usdsprite.formats.media import frame_path
 from usdsprite.formats import colour
@@ -459,11 +459,7 @@ def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettin
             f"({settings.start}-{settings.start + len(remap.target_frames) - 1}): not rendered")
     settings = _checked_piz_encoder(settings, effective["compression"], say)
     first = frame_path(out_pattern, steps[0].out_frame)
-    try:
-        first.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(f"cannot create the output folder: {exc.strerror}", path=first.parent) from None
-    check_writable_dir(first.parent, first)
+    output_folder(first.parent, first)
     matte = footage.matte_path or ""
     todo = _todo(steps, out_pattern)
     skipped = len(steps) - len(todo)

@@ -38,7 +38,7 @@ import numpy as np
 import usdsprite
 from usdsprite.core.skeleton import format_ranges
 from usdsprite.errors import InputError, OutputError
-from usdsprite.io.atomic import atomic_output, check_writable_dir
+from usdsprite.io.atomic import atomic_output, output_folder
 from usdsprite.io.capture import captured_output
 from usdsprite.report.plots import BG, FG, plot_cost, plot_remap, text
 
@@ -491,11 +491,10 @@ def _check_exr(exr) -> None:
 
 
 def _check_outputs(*paths) -> None:
-    """Every output's folder writable before any work (a missing folder costs no movie)."""
+    """Every output's folder made and writable before any work."""
     for path in paths:
         if path:
-            path = Path(path)
-            check_writable_dir(path.parent if str(path.parent) else Path("."), path)
+            output_folder(Path(path).parent, Path(path))
     if len(paths) > 2 and paths[2] and Path(paths[2]).suffix.lower() not in (".webm", ".mp4"):
         from usdsprite.errors import UsageError
         raise UsageError("the preview movie must end in .webm (plays in the page) or .mp4",

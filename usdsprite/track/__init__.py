@@ -279,13 +279,16 @@ def _track_with_model(foot: FootageFile, model, key_pos: dict, clicked: bool, in
     detector's start tracked by the flow): the decoded frames, the tracks and their stats.
     Without clicks the person detector finds the person on the first frame."""
     from usdsprite.track.fuse import track_fused
-    start = min(key_pos) if clicked else 0
+    if clicked:
+        start, found = min(key_pos), None
+    else:
+        start, found = _first_people(foot, init_box)
     frames = DecodedFrames(foot, colour=True, keep_before=start, on_demand=settings.model != "none")
     first = frames.colour(start)
     start_var, start_crop = 0.0, None
     if not clicked:
-        from usdsprite.track.landmarks import choose_detection, detect_people
-        person = choose_detection(detect_people(first, region=init_box), init_box)
+        from usdsprite.track.landmarks import choose_detection
+        person = choose_detection(found, init_box)
         found = model(first, person.crop)
         found = model(first, found.crop)  # a second look, on the crop the landmarks give
         key_pos[start] = found.joints
@@ -301,7 +304,24 @@ def _track_with_model(foot: FootageFile, model, key_pos: dict, clicked: bool, in
                                 start_var, start_crop, tick, first if clicked else None)
     if not clicked:
         del key_pos[start]  # the detection is a measurement, not a user's key
+        if start:
+            stats["start_frame"] = int(foot.frames[start])
     return frames, tracks, stats
+
+
+def _first_people(foot: FootageFile, init_box) -> tuple[int, list]:
+    """The index of the frame the person detector starts from, and whom it found there: the
+    first frame, or with no ``init_box`` (which names someone on the first frame) the first
+    frame on which it finds anybody (footage may open on black, or before the person
+    enters)."""
+    from usdsprite.formats.media import color_frames
+    from usdsprite.track.landmarks import detect_people
+    for i, (_, img) in enumerate(color_frames(foot)):
+        found = detect_people(img, region=init_box)
+        if found or init_box is not None:
+            return i, found
+    raise InputError("the person detector finds nobody in the footage; give the joints of one "
+                     "frame with --init (usdsprite annotate makes them)", path=foot.path)
 
 
 def _sequence(tracks, foot: FootageFile, index: dict, key_pos: dict, occl: list,
