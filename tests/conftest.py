@@ -25,6 +25,14 @@ DATA = Path(__file__).resolve().parent / "data"
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 
+def pytest_collection_modifyitems(config, items):
+    """A test that needs the demo's outputs (the whole pipeline, run once a session: a minute
+    and a half here) is slow: the default run leaves it to the full one."""
+    for item in items:
+        if "demo_output" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.slow)
+
+
 def shared_path(*parts: str) -> Path:
     """A path under ../shared/data; skips the test with a clear reason when absent."""
     path = SHARED.joinpath(*parts)

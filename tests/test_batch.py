@@ -246,6 +246,7 @@ def test_the_local_cluster_runs_no_one_elses_code():
         cluster.close()
 
 
+@pytest.mark.slow
 def test_two_local_batches_at_once_print_no_port_warnings(tmp_path):
     manifests = [_manifest(tmp_path / name, "out") for name in ("a", "b")]
     runs = [subprocess.Popen([str(BIN / "usdsprite"), "batch", str(m)], stdout=subprocess.PIPE,
@@ -256,6 +257,7 @@ def test_two_local_batches_at_once_print_no_port_warnings(tmp_path):
         assert "Port" not in err and "port" not in err and "Warning" not in err, err
 
 
+@pytest.mark.slow
 def test_a_tls_scheduler_with_the_farms_credentials(tmp_path):
     """`batch --scheduler tls://... --tls-ca-file --tls-cert --tls-key` against a real TLS
     scheduler and worker (credentials made here, as a farm's admin would give them)."""
@@ -296,6 +298,7 @@ def test_a_tls_scheduler_with_the_farms_credentials(tmp_path):
         sched.wait(30)
 
 
+@pytest.mark.slow
 def test_batch_progress_on_a_terminal_only(tmp_path):
     """On a terminal the batch draws a bar naming each task as it finishes; piped, it says
     nothing but what failed and the table."""

@@ -23,9 +23,12 @@ def test_readme_opens_with_two_commands_using_the_venv():
     assert "pytest" in tests
 
 
-def test_ci_runs_the_readme_test_command():
+def test_ci_runs_the_readme_test_command_with_every_test():
     _, tests = readme_commands()
-    assert tests in (ROOT / ".ci" / "run").read_text()
+    full = re.findall(r"```sh\n(.+?)\n```", README)[2]
+    assert full.endswith("pytest -m 'slow or not slow'")
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert tests + " -m 'slow or not slow'" in ci
 
 
 def test_the_readme_is_short_and_keeps_no_diary():

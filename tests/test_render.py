@@ -313,7 +313,7 @@ def test_unwritable_output(shot, cli):
     d, _ = shot
     (d / "blocker").write_text("a file")
     code, _, err = cli("render", d / "remap.usda", "-o", d / "blocker" / "s.####.exr")
-    assert code == errors.EXIT_OUTPUT and "cannot create the output folder" in err
+    assert code == errors.EXIT_OUTPUT and "is a file, not a folder" in err
     code, _, err = cli("render", d / "remap.usda", "-o", d / "nopattern.exr")
     assert code == errors.EXIT_USAGE and "frame pattern" in err
 
