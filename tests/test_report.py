@@ -347,3 +347,19 @@ def test_compare_two_remaps_of_one_target(shot, cli):  # noqa: F811
         assert code == 2 and "for the report of one remap" in err
     code, _, err = cli("report", d / "remap.usda", d / "b.usda", d / "c.usda", "-o", d / "bad.html")
     assert code == 2 and "one remap, or two" in err
+
+
+def test_review_warns_of_loops_with_their_target_ranges():
+    """The same few source frames played again and again (the dribbling shot: frames 0-3 five
+    times over) is a warning naming the target frames; playing on, holding or one cut back is
+    not."""
+    source = _poses(90, 0)
+    picks = np.r_[40:60, np.tile(np.arange(4), 5), 60:80]  # 20 on, 20 looping over 0-3, 20 on
+    r = review_remap(np.arange(1001, 1061), picks, np.ones(60), source, {})
+    (loop,) = r.loops  # the loop is target frames 1021-1040, source frames 1-4 (positions 0-3)
+    assert 1021 <= loop.first <= 1023 and 1038 <= loop.last <= 1040 and (loop.low, loop.high) == (1, 4)
+    assert loop.backs >= 3
+    assert any(f"target frames {loop.first}-{loop.last} play source frames 1-4 again and again" in w
+               for w in r.warnings), r.warnings
+    calm = np.r_[np.repeat(np.arange(10, 30), 2), 5:25]  # every frame twice, then one cut back
+    assert review_remap(np.arange(1001, 1061), calm, np.ones(60), source, {}).loops == []

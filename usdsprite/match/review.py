@@ -6,9 +6,12 @@
   match, median close to 0, does not turn every small difference into a peak); runs closer
   than ``MERGE_GAP`` frames are one stretch;
 - **jumps**: moves that are neither a hold nor an advance within a clip;
+- **loops**: target stretches that play the same few source frames again and again (within
+  ``LOOP_WINDOW`` target frames the picks go back at least ``LOOP_BACKS`` times, over at most
+  a third as many distinct source frames): the source has too few frames of those poses;
 - **warnings**, each one line: few source frames used for the length of the target (the
   pose was found in few frames, often because tracking went wrong elsewhere), target frames
-  bridged by the time model (no usable joints), worst stretches, and a high share of
+  bridged by the time model (no usable joints), worst stretches, loops, and a high share of
   tracker-flagged joints among the source frames used.
 
 ``match`` prints the warnings; ``report`` shows them at the top of the page and marks the
@@ -32,6 +35,46 @@ MERGE_GAP = 3
 MIN_USED_SHARE = 0.25
 #: More flagged joint-frames than this share among the source frames used is suspect.
 MAX_FLAG_RATE = 0.05
+#: A loop: within this many target frames the picks go back LOOP_BACKS times or more, over at
+#: most a third as many distinct source frames.
+LOOP_WINDOW = 12
+LOOP_BACKS = 3
+
+
+@dataclass(frozen=True)
+class Loop:
+    """Target frames ``first``..``last`` playing source frames ``low``..``high``, going back
+    ``backs`` times."""
+
+    first: int
+    last: int
+    low: int
+    high: int
+    backs: int
+
+
+def loops_in(target_frames: np.ndarray, source_frames: np.ndarray, window: int = LOOP_WINDOW,
+             backs: int = LOOP_BACKS) -> list[Loop]:
+    """The loops of a remap (see the module's documentation), as target-frame stretches."""
+    target_frames = np.asarray(target_frames, dtype=np.int64)
+    src = np.asarray(source_frames, dtype=np.int64)
+    if len(src) < window:
+        return []
+    back = np.r_[src[1:] < src[:-1], False].astype(np.int64)  # the move i -> i + 1 goes back
+    views = np.lib.stride_tricks.sliding_window_view(src, window)
+    ordered = np.sort(views, axis=1)
+    distinct = 1 + (np.diff(ordered, axis=1) != 0).sum(axis=1)
+    backs_in = np.convolve(back[:-1], np.ones(window - 1, np.int64), mode="valid")
+    looping = np.flatnonzero((backs_in >= backs) & (distinct <= window // 3))
+    out = []
+    for start in looping.tolist():
+        stop = start + window
+        if out and start <= out[-1][1]:
+            out[-1][1] = stop
+        else:
+            out.append([start, stop])
+    return [Loop(int(target_frames[a]), int(target_frames[b - 1]), int(src[a:b].min()),
+                 int(src[a:b].max()), int(back[a:b - 1].sum())) for a, b in out]
 
 
 @dataclass(frozen=True)
@@ -63,6 +106,7 @@ class Review:
     flagged_mask: np.ndarray     #: ``bool (S, J)``: joints ``track`` flagged in each source frame
     flag_rate: float             #: flagged joint-frames among the distinct source frames used
     counts: dict                 #: :func:`~usdsprite.match.stats.remap_stats` of the picks
+    loops: list[Loop] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
 
 
@@ -129,9 +173,16 @@ def review_remap(target_frames, source_index, cost, source: SkeletonSequence, se
         ranges = sorted((x.first, x.last) for x in stretches)
         warnings.append(f"{n} target frames cost more than {threshold:.2f} (median {median:.2f}): "
                         f"{format_ranges(ranges)}")
+    loops = loops_in(target_frames, source.frames[source_index], window=LOOP_WINDOW,
+                     backs=LOOP_BACKS)
+    for loop in loops:
+        warnings.append(f"target frames {loop.first}-{loop.last} play source frames {loop.low}-"
+                        f"{loop.high} again and again (back {loop.backs} times): the source has "
+                        "few frames of these poses; film more of them, or pin (--pin) other "
+                        "frames there")
     if rate > MAX_FLAG_RATE:
         warnings.append(f"{100 * rate:.1f} % of the joints in the source frames used were flagged "
                         "by the tracker (lost, or failed the flow check)")
     counts = remap_stats(source_index, source.frames, int(s["max_skip"]), int(s["stutter_window"]))
     return Review(threshold, median, stretches, jumps, used, share, fallback, mask, rate, counts,
-                  warnings)
+                  loops, warnings)
