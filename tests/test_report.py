@@ -363,3 +363,21 @@ def test_review_warns_of_loops_with_their_target_ranges():
                for w in r.warnings), r.warnings
     calm = np.r_[np.repeat(np.arange(10, 30), 2), 5:25]  # every frame twice, then one cut back
     assert review_remap(np.arange(1001, 1061), calm, np.ones(60), source, {}).loops == []
+
+
+def test_a_render_of_another_remap_is_refused(shot, cli, tmp_path):  # noqa: F811
+    """Frames whose headers name no target frame of this remap (another shot's render) are
+    refused in one line; frames of this remap showing other picks are warned of (above)."""
+    import OpenEXR
+    d, _ = shot
+    assert cli("render", d / "remap.usda", "-o", d / "exr" / "s.####.exr", "--start", "101")[0] == 0
+    (d / "other").mkdir()
+    for src in sorted((d / "exr").glob("s.*.exr")):
+        f = OpenEXR.File(str(src))
+        header = dict(f.header())
+        header["usdsprite:targetFrame"] = 900000 + int(header["usdsprite:targetFrame"])
+        OpenEXR.File(header, f.channels()).write(str(d / "other" / src.name))
+    code, _, err = cli("report", d / "remap.usda", "-o", tmp_path / "r.html", "--exr",
+                       d / "other" / "s.####.exr")
+    assert code == 3 and "shows no target frame of this remap" in err, err
+    assert len(err.strip().splitlines()) == 1 and not (tmp_path / "r.html").exists()
