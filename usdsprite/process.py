@@ -27,6 +27,8 @@ import ctypes
 import os
 import sys
 
+from usdsprite.core.budget import GIB
+
 #: Environment variables and their values, set unless the user set them.
 ENVIRONMENT = {
     "OPENBLAS_THREAD_TIMEOUT": "10",  # 2**10 cycles of spinning, not 2**28
@@ -36,8 +38,6 @@ ENVIRONMENT = {
 
 #: OpenImageIO's global option, added to ``OPENIMAGEIO_OPTIONS`` unless the user set it there.
 OIIO_OPTION = "openexr:core=0"
-
-GIB = 1 << 30
 
 
 def tune_for_command(keep_memory: bool = True) -> None:

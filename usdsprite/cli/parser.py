@@ -60,6 +60,8 @@ class Parser(argparse.ArgumentParser):
         self.choices_of: dict[str, tuple | None] = {}  # option string -> its choices, or None
         self.takes_value: dict[str, bool] = {}
         self.commands: dict[str, Parser] = {}
+        self.root: Parser = self  # the command line's own parser, which holds the arguments
+        self.argv: list[str] | None = None
         super().__init__(*args, **kwargs)  # which adds -h
 
     def _record(self, action):
@@ -87,14 +89,20 @@ class Parser(argparse.ArgumentParser):
             if key in EXAMPLES:
                 kw.setdefault("epilog", f"example:\n  {EXAMPLES[key]}")
             child = add(name, **kw)
+            child.root = self.root
             self.commands[name] = child
             return child
         action.add_parser = add_parser
         return action
 
     def error(self, message):
-        # one line (the usage block would make it several): what is wrong, and where help is
-        self.exit(errors.EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        """One line (the usage block would make it several): what is wrong, the closest option,
+        value or command meant (found in the arguments :func:`parse` was given), and the help of
+        the command reached."""
+        reached, hint = (suggestion(self.root, self.root.argv) if self.root.argv is not None
+                         else (self, ""))
+        reached.exit(errors.EXIT_USAGE, f"{reached.prog}: error: {message}{hint} "
+                                        f"(see {reached.prog} --help)\n")
 
 
 def closest(word: str, known, cutoff: float = 0.6) -> str | None:
@@ -147,21 +155,11 @@ def _unabbreviated(flag: str, options) -> str:
 def parse(parser: Parser, argv: list[str]) -> argparse.Namespace:
     """``argv`` parsed; a mistake exits 2 with one line naming the command's help and, where
     one is close, the option, value or command meant."""
-    def error(message):
-        reached, hint = suggestion(parser, argv)
-        reached.exit(errors.EXIT_USAGE, f"{reached.prog}: error: {message}{hint} "
-                                        f"(see {reached.prog} --help)\n")
-    _every(parser, lambda p: setattr(p, "error", error))
+    parser.argv = list(argv)
     args, extras = parser.parse_known_args(argv)
     if extras:
-        error(f"unrecognized arguments: {' '.join(extras)}")
+        parser.error(f"unrecognized arguments: {' '.join(extras)}")
     return args
-
-
-def _every(parser: Parser, do) -> None:
-    do(parser)
-    for child in parser.commands.values():
-        _every(child, do)
 
 
 def build_parser() -> Parser:

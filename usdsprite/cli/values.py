@@ -104,12 +104,8 @@ def key(text: str) -> tuple[int, str]:
 
 def compression(text: str) -> str:
     """An EXR compression name (``piz``, ``zip``, ...), the closest one suggested otherwise."""
-    import difflib
-
-    from usdsprite.render.exr import COMPRESSIONS
-    if text in COMPRESSIONS:
-        return text
-    near = difflib.get_close_matches(text, COMPRESSIONS, n=1, cutoff=0.5)
-    raise argparse.ArgumentTypeError(f"unknown EXR compression {text!r}"
-                                      + (f" (did you mean {near[0]}?)" if near else "")
-                                      + f"; one of {', '.join(COMPRESSIONS)}")
+    from usdsprite.render.exr import unknown_compression
+    wrong = unknown_compression(text)
+    if wrong:
+        raise argparse.ArgumentTypeError(wrong)
+    return text

@@ -66,9 +66,9 @@ class RenderSettings:
         colour.resolve(self.output_colorspace)
         if self.input_colorspace is not None:
             colour.resolve(self.input_colorspace)
-        if self.compression is not None and self.compression not in exr.COMPRESSIONS:
-            raise InputError(f"unknown EXR compression {self.compression!r}; one of "
-                             + ", ".join(exr.COMPRESSIONS))
+        wrong = None if self.compression is None else exr.unknown_compression(self.compression)
+        if wrong:
+            raise InputError(wrong)
         if self.piz_encoder not in PIZ_ENCODERS:
             raise InputError(f"unknown PIZ encoder {self.piz_encoder!r}; one of {', '.join(PIZ_ENCODERS)}")
         if self.transition not in TRANSITIONS:
@@ -383,6 +383,11 @@ def _check_links(todo, out_dir: Path, follow: bool) -> None:
                                   "--follow-links)", path=target)
 
 
+def _span(settings: RenderSettings, remap) -> str:
+    """The output sequence's frame numbers, ``1001-1221``."""
+    return f"{settings.start}-{settings.start + len(remap.target_frames) - 1}"
+
+
 def _prepare(remap_path, settings: RenderSettings, frames):
     """The remap, its footage and the plan of the output frames in ``frames`` (None: all)."""
     from usdsprite.formats.media import open_footage
@@ -403,8 +408,7 @@ def _prepare(remap_path, settings: RenderSettings, frames):
     if not steps:
         from usdsprite.core.skeleton import format_ranges, ranges_of
         raise UsageError(f"--frames {format_ranges(ranges_of(sorted(wanted)))[:60]}: no output "
-                         f"frame there; the sequence is "
-                         f"{settings.start}-{settings.start + len(remap.target_frames) - 1}")
+                         f"frame there; the sequence is {_span(settings, remap)}")
     return remap, footage, foot, space, effective, steps
 
 
@@ -456,7 +460,7 @@ def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettin
     if outside and say:
         from usdsprite.core.skeleton import format_ranges, ranges_of
         say(f"note: frames {format_ranges(ranges_of(outside))[:60]} lie outside the sequence "
-            f"({settings.start}-{settings.start + len(remap.target_frames) - 1}): not rendered")
+            f"({_span(settings, remap)}): not rendered")
     settings = _checked_piz_encoder(settings, effective["compression"], say)
     first = frame_path(out_pattern, steps[0].out_frame)
     output_folder(first.parent, first)

@@ -31,6 +31,16 @@ from usdsprite.io.atomic import temporary_beside
 COMPRESSIONS = ("none", "rle", "zip", "zips", "piz", "pxr24", "b44", "b44a", "dwaa", "dwab")
 
 
+def unknown_compression(name: str) -> str | None:
+    """What is wrong with ``name`` as an EXR compression (the closest one suggested), or None."""
+    if name in COMPRESSIONS:
+        return None
+    import difflib
+    near = difflib.get_close_matches(name, COMPRESSIONS, n=1, cutoff=0.5)
+    return (f"unknown EXR compression {name!r}" + (f" (did you mean {near[0]}?)" if near else "")
+            + f"; one of {', '.join(COMPRESSIONS)}")
+
+
 def _error(obj=None) -> str:
     try:
         text = (obj.geterror() if obj is not None else "") or oiio.geterror()
