@@ -139,11 +139,15 @@ def run_batch(manifest, scheduler: str | None = None, say=print,
         run = uuid.uuid4().hex[:8]
         ident = {s.name: f"{s.name}-{_digest(s)}-{run}" for s in shots}
         for shot in shots:
-            src = client.submit(tasks.source_task, shot, key=f"{ident[shot.name]}-source", pure=False)
+            several = len(shot.source) > 1
+            srcs = [client.submit(tasks.source_task, shot, k, pure=False,
+                                  key=f"{ident[shot.name]}-source" + (f"-{k + 1}" if several else ""))
+                    for k in range(len(shot.source))]
             tgt = client.submit(tasks.target_task, shot, key=f"{ident[shot.name]}-target", pure=False)
-            track(src, shot, "source")
+            for k, src in enumerate(srcs):
+                track(src, shot, f"source take {k + 1}" if several else "source")
             track(tgt, shot, "target")
-            track(client.submit(tasks.match_task, shot, src, tgt, key=f"{ident[shot.name]}-match",
+            track(client.submit(tasks.match_task, shot, tgt, *srcs, key=f"{ident[shot.name]}-match",
                                 pure=False), shot, "match")
         done = 0
         for fut in pending:

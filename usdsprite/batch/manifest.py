@@ -7,6 +7,8 @@
     [[shot]]
     name = "sh010"
     source = { footage = "plates/sh010.####.exr", init = "sh010_init.json" }   # or { stage = "src.usda" }
+    # several takes, matched as one library: an array of such tables (a stage may be a library)
+    # source = [{ stage = "takes/walk1.usda" }, { footage = "plates/walk2.####.exr", init = "w2.json" }]
     target = { bvh = "walk.bvh", fps = 24, view = "front" }                    # or keypoints / usdskel / stage
     output = "out/sh010"
 
@@ -33,7 +35,7 @@ SHOT_KEYS = {"name", "source", "target", "output", "match", "render", "report"}
 @dataclass(frozen=True)
 class Shot:
     name: str
-    source: dict
+    source: tuple  #: the source's takes: one table each (``stage``, or ``footage`` + ``init``)
     target: dict
     output: Path
     match: dict = field(default_factory=dict)
@@ -87,6 +89,18 @@ def _table(raw: dict, name: str, keys: set, label: str, problems: list[str]) -> 
         return {}
     problems += [f"{label}: {name}: unknown key {k!r}" for k in sorted(set(table) - keys)]
     return table
+
+
+def _sources(raw: dict, label: str, base: Path, problems: list[str]) -> tuple:
+    """The shot's source tables: ``source`` as one table or an array of them (the takes of a
+    library)."""
+    given = raw.get("source")
+    if isinstance(given, list):
+        if not given:
+            problems.append(f"{label}: 'source' is an empty array: give at least one take")
+        return tuple(_source({"source": one}, f"{label}: take {i + 1}", base, problems)
+                     for i, one in enumerate(given))
+    return (_source(raw, label, base, problems),)
 
 
 def _source(raw: dict, label: str, base: Path, problems: list[str]) -> dict:
@@ -201,7 +215,7 @@ def load_manifest(path) -> list[Shot]:
         if name in names:
             problems.append(f"{label}: the name is used twice")
         names.add(name)
-        src = _source(raw, label, base, problems)
+        src = _sources(raw, label, base, problems)
         tgt = _target(raw, label, base, problems)
         match, render = _settings(raw, defaults, label, problems)
         output = _output(raw, label, base, allow_outside, outputs, problems)

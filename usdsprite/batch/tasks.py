@@ -49,13 +49,16 @@ def _stamp(output: Path, key: str) -> None:
     os.replace(tmp, _stamp_path(output))
 
 
-def _source_step(shot: Shot) -> tuple[str, str | None]:
-    """The source stage and the key it is made under (None: the manifest gives it)."""
-    src = shot.source
+def _source_step(shot: Shot, take: int = 0) -> tuple[str, str | None]:
+    """The stage of the source's ``take`` and the key it is made under (None: the manifest
+    gives it). One tracked source is ``source.usda``; several are ``takes/take1.usda`` ...,
+    so the takes are named take1, take2 ... in pins and excludes."""
+    src = shot.source[take]
     if "stage" in src:
         return src["stage"], None
     inputs = [src["footage"], src["init"]] + [k for _, k in src.get("keys", [])]
-    return str(shot.output / "source.usda"), _key("track", src, inputs)
+    name = "source.usda" if len(shot.source) == 1 else f"takes/take{take + 1}.usda"
+    return str(shot.output / name), _key("track", src, inputs)
 
 
 def _target_step(shot: Shot) -> tuple[str, str | None]:
@@ -77,7 +80,7 @@ def finished(shot: Shot) -> list[str] | None:
     of a finished batch starts no cluster."""
     from usdsprite.render import pending
     try:
-        steps = [_source_step(shot), _target_step(shot)]
+        steps = [_source_step(shot, k) for k in range(len(shot.source))] + [_target_step(shot)]
         if any(key is not None and not _fresh(Path(out), key) for out, key in steps):
             return None
         remap = shot.output / "remap.usda"
@@ -98,9 +101,9 @@ def finished(shot: Shot) -> list[str] | None:
         return None
 
 
-def source_task(shot: Shot) -> str:
-    """The source skeleton stage: given, or tracked from the footage."""
-    path, key = _source_step(shot)
+def source_task(shot: Shot, take: int = 0) -> str:
+    """The skeleton stage of the source's ``take``: given, or tracked from the footage."""
+    path, key = _source_step(shot, take)
     if key is None:
         return path
     import dataclasses
@@ -108,7 +111,7 @@ def source_task(shot: Shot) -> str:
     from usdsprite.formats.usdskel import write_skeleton_stage
     from usdsprite.track import track_footage, write_mattes
     out = Path(path)
-    src = shot.source
+    src = shot.source[take]
     if _fresh(out, key):
         return str(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -165,21 +168,23 @@ def target_task(shot: Shot) -> str:
     return str(out)
 
 
-def match_task(shot: Shot, source: str, target: str) -> str:
-    """The remap stage and its JSON."""
+def match_task(shot: Shot, target: str, *sources: str) -> str:
+    """The remap stage and its JSON, against every take of the source."""
+    from usdsprite.formats.library import read_takes, refs_of
     from usdsprite.formats.remap import write_remap_json, write_remap_stage
     from usdsprite.formats.usdskel import read_skeleton_stage
-    from usdsprite.match import MatchSettings, match
+    from usdsprite.match import MatchSettings
+    from usdsprite.match.takes import match_takes
     out = shot.output / "remap.usda"
-    key = _key("match", shot.match, [source, target])
+    key = _key("match", shot.match, [*sources, target])
     if _fresh(out, key) and (shot.output / "remap.json").exists():
         return str(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    src, _ = read_skeleton_stage(source)
+    takes = read_takes(refs_of(sources))
     tgt, _ = read_skeleton_stage(target)
     settings = MatchSettings.from_dict({k: (list(v) if isinstance(v, tuple) else v) for k, v in shot.match.items()})
-    result = match(src, tgt, settings)
-    write_remap_stage(result, source, target, out, command=f"batch {shot.name}")
+    result, _ = match_takes([(t.ref.name, t.sequence) for t in takes], tgt, settings)
+    write_remap_stage(result, [t.ref for t in takes], target, out, command=f"batch {shot.name}")
     write_remap_json(result, shot.output / "remap.json")
     _stamp(out, key)
     return str(out)

@@ -88,6 +88,7 @@ def check_outputs(*paths) -> None:
 
 
 def remap_and_footage(path):
-    from usdsprite.formats.remap import read_remap_stage, source_footage
+    """The remap stage at ``path`` and the footage of each of its takes."""
+    from usdsprite.formats.remap import read_remap_stage, take_footage
     remap = read_remap_stage(path)
-    return remap, source_footage(remap)
+    return remap, take_footage(remap)

@@ -10,7 +10,8 @@ from usdsprite.cli import common, values
 
 
 #: Settings given as repeatable options, with their parser and metavar.
-_REPEATED = {"pins": ("--pin", values.pin, "T=S"), "exclude": ("--exclude", values.frame_range, "FIRST-LAST"),
+_REPEATED = {"pins": ("--pin", values.pin, "T=[TAKE:]S"),
+             "exclude": ("--exclude", values.source_range, "[TAKE:]FIRST-LAST"),
              "joint_weights": ("--weight", values.weight, "JOINT=W")}
 
 
@@ -58,6 +59,7 @@ def _warm_matcher() -> None:
 def cmd_match(args) -> None:
     import threading
 
+    from usdsprite.formats.library import read_takes, refs_of
     from usdsprite.formats.remap import write_remap_json, write_remap_stage
     from usdsprite.formats.usdskel import open_layer, read_skeleton_stage
     from usdsprite.match.review import review_remap
@@ -68,32 +70,35 @@ def cmd_match(args) -> None:
     # no two threads load libraries at once
     warm = threading.Thread(target=_warm_matcher, daemon=True)
     warm.start()
-    # both parsed at once (held: the remap references the source, so it is parsed once);
-    # the target, the smaller, is read while the source is still being parsed
-    source_layer = []
-    parse = threading.Thread(target=_hold_layer, args=(args.source, source_layer), daemon=True)
+    # the sources parsed while the target (the smaller) is read; held, so that reading the
+    # takes and referencing them from the remap parse each once
+    source_layers: list = []
+    parse = threading.Thread(target=lambda: [_hold_layer(p, source_layers) for p in args.source],
+                             daemon=True)
     parse.start()
     try:
         target_layer = open_layer(args.target)
         target, target_footage = read_skeleton_stage(args.target)
     except errors.UsdSpriteError:
         parse.join()
-        read_skeleton_stage(args.source)  # of two bad stages the source is said first
+        read_takes(refs_of(args.source))  # of two bad inputs the source is said first
         raise
     parse.join()
-    source, source_footage = read_skeleton_stage(args.source)
+    takes = read_takes(refs_of(args.source))
     warm.join()
-    from usdsprite.match import match
-    if source_footage is None and target_footage is not None:
+    from usdsprite.match.takes import match_takes
+    if all(t.footage is None for t in takes) and target_footage is not None:
         print("usdsprite: warning: the source records no footage and the target does: are "
               "--source and --target swapped? (render assembles the source's footage) "
-              f"[{args.source}]", file=sys.stderr)
+              f"[{args.source[0]}]", file=sys.stderr)
     try:
         with common.progress_bar(args, "matching", target.n_frames * (2 if settings.refine else 1)) as progress:
-            result = match(source, target, settings, max_memory=args.max_memory, progress=progress)
+            result, lib = match_takes([(t.ref.name, t.sequence) for t in takes], target, settings,
+                                      max_memory=args.max_memory, progress=progress)
     except errors.MatchError as exc:
-        exc.path = exc.path or f"{args.source} -> {args.target}"
+        exc.path = exc.path or f"{' + '.join(map(str, args.source))} -> {args.target}"
         raise
+    refs = [t.ref for t in takes]
     if args.json:  # both or neither: the JSON is renamed into place only once the stage is
         from usdsprite.io.atomic import atomic_output
         with atomic_output(args.json) as tmp:
@@ -102,18 +107,20 @@ def cmd_match(args) -> None:
             except errors.OutputError as exc:
                 exc.path = str(args.json)  # the user's name, not the temporary's
                 raise
-            write_remap_stage(result, args.source, args.target, args.output, command=args.command_line)
+            write_remap_stage(result, refs, args.target, args.output, command=args.command_line)
     else:
-        write_remap_stage(result, args.source, args.target, args.output, command=args.command_line)
-    del source_layer, target_layer
+        write_remap_stage(result, refs, args.target, args.output, command=args.command_line)
+    del source_layers, target_layer
     st = result.stats
-    review = review_remap(result.target_frames, result.source_index, result.cost, source,
+    review = review_remap(result.target_frames, result.source_index, result.cost, lib.sequence,
                           result.settings.as_dict(), st["fallback_frames"])
     for warning in review.warnings:
         print(f"usdsprite: warning: {warning} [{args.output}]", file=sys.stderr)
+    used_takes = len(set(result.source_takes.tolist()))
     common.say(args, f"wrote {args.output}" + (f" and {args.json}" if args.json else "")
          + f": {len(result.target_frames)} target frames from {review.used} "
-         f"source frames, {st['jumps']} jumps, longest freeze {st['longest_freeze']}, "
+         + (f"frames of {used_takes} of {len(takes)} takes" if len(takes) > 1 else "source frames")
+         + f", {st['jumps']} jumps, longest freeze {st['longest_freeze']}, "
          f"{st['stutters']} stutters" + (f", {len(st['fallback_frames'])} frames without usable joints"
                                          if st["fallback_frames"] else ""))
 
@@ -121,7 +128,10 @@ def cmd_match(args) -> None:
 def add_parser(sub) -> None:
     """``match``, with one option per :class:`~usdsprite.match.MatchSettings` field."""
     p = sub.add_parser("match", help="pick a source frame for every target frame")
-    p.add_argument("--source", required=True, help="source skeleton stage (from footage)")
+    p.add_argument("--source", required=True, action="append", metavar="STAGE",
+                   help="source skeleton stage (tracked from footage), or a library of takes "
+                        "(`usdsprite library`); repeat it for several takes, which are matched "
+                        "as one source")
     p.add_argument("--target", required=True, help="target skeleton stage")
     p.add_argument("-o", "--output", required=True, help="remap stage to write (.usda/.usdc)")
     p.add_argument("--json", help="also write the remap as JSON here")
@@ -129,3 +139,20 @@ def add_parser(sub) -> None:
                    "than this (8G, 512M; default: what the system has available)")
     _settings_options(p)
     p.set_defaults(func=cmd_match)
+
+
+def cmd_library(args) -> None:
+    from usdsprite.formats.library import write_library
+    common.check_outputs(args.output)
+    takes = write_library(args.takes, args.output, command=args.command_line)
+    frames = sum(t.sequence.n_frames for t in takes)
+    common.say(args, f"wrote {args.output}: {len(takes)} takes ({', '.join(t.ref.name for t in takes)}), "
+                     f"{frames} frames")
+
+
+def add_library_parser(sub) -> None:
+    """``library``: take stages into one library stage, for ``match --source``."""
+    p = sub.add_parser("library", help="make one library of takes from tracked source stages")
+    p.add_argument("takes", nargs="+", metavar="TAKE", help="tracked source stages (or libraries)")
+    p.add_argument("-o", "--output", required=True, help="library stage to write (.usda/.usdc)")
+    p.set_defaults(func=cmd_library)

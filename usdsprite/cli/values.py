@@ -69,12 +69,32 @@ def positive(text: str) -> float:
     return v
 
 
-def pin(text: str) -> tuple[int, int]:
+def _take(text: str) -> tuple[str, str]:
+    """``TAKE:rest`` -> (TAKE, rest); no take -> ("", text)."""
+    take, sep, rest = text.rpartition(":")
+    return (take, rest) if sep else ("", text)
+
+
+def pin(text: str) -> tuple:
+    """``T=S``, or ``T=TAKE:S`` against a library of takes."""
     try:
         t, s = text.split("=")
-        return int(t), int(s)
+        take, s = _take(s)
+        return (int(t), int(s)) + ((take,) if take else ())
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected TARGET=SOURCE frames such as 1001=57, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected TARGET=SOURCE frames such as 1001=57, or "
+                                         f"1001=TAKE:57 for a take, got {text!r}") from None
+
+
+def source_range(text: str) -> tuple:
+    """``FIRST-LAST``, or ``TAKE:FIRST-LAST`` against a library of takes."""
+    take, rest = _take(text)
+    try:
+        a, _, b = rest.partition("-")
+        return (int(a), int(b or a)) + ((take,) if take else ())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected FIRST-LAST such as 0-120, or TAKE:0-120 for a "
+                                         f"take, got {text!r}") from None
 
 
 def weight(text: str) -> tuple[str, float]:

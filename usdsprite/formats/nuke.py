@@ -3,6 +3,9 @@
 ``.nk``: a Read of the source footage into a TimeWarp whose ``lookup`` curve is the remap,
 one key per target frame with constant interpolation (``K``), so the compositor pastes the
 two nodes and the TimeWarp shows, at every target frame, the source frame the EXRs show.
+From a library of takes: a Read and a TimeWarp per take (keyed on that take's frames), and a
+Switch whose ``which`` curve is the take of every target frame (input ``k`` is take ``k``,
+as each TimeWarp's label says).
 ``.chan``: one ``frame value`` line per target frame, for Nuke's *Import chan file* or any
 other package.
 
@@ -28,15 +31,38 @@ from usdsprite.formats.media import is_sequence_pattern
 KEY = re.compile(r"K\s+x(-?\d+)\s+(-?\d+(?:\.\d+)?)")
 
 
-def lookup(remap, footage: Footage, first_frame: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """(x: target frames, y: the Read's frame numbers) of the TimeWarp curve."""
+def lookup(remap, footage, first_frame: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(x: target frames, y: the Read's frame numbers) of the TimeWarp curve; ``footage``: one
+    :class:`Footage`, or each take's (each frame numbered in its own take's Read)."""
     x = np.asarray(remap.target_frames, dtype=np.int64)
     if first_frame is not None:
         x = x - x[0] + int(first_frame)
-    y = np.asarray(remap.source_frames, dtype=np.int64)
-    if not is_sequence_pattern(footage.path):
-        y = y - footage.frame_range[0] + 1  # Nuke numbers a movie's frames from 1
+    y = np.asarray(remap.source_frames, dtype=np.int64).copy()
+    footage = [footage] if isinstance(footage, Footage) else list(footage)
+    takes = getattr(remap, "source_takes", None)
+    takes = np.zeros(len(y), np.int64) if takes is None else np.asarray(takes)
+    for k, f in enumerate(footage):
+        if not is_sequence_pattern(f.path):
+            y[takes == k] += 1 - f.frame_range[0]  # Nuke numbers a movie's frames from 1
     return x, y
+
+
+def _read_node(footage: Footage, name: str) -> str:
+    seq = is_sequence_pattern(footage.path)
+    first, last = footage.frame_range
+    read_first, read_last = (first, last) if seq else (1, last - first + 1)
+    path = _nuke_path(str(Path(footage.path).resolve()))  # pasted into any script
+    w, h = footage.resolution
+    return ("Read {\n inputs 0\n"
+            f" file \"{path}\"\n"
+            f" format \"{w} {h} 0 0 {w} {h} 1 \"\n"
+            f" first {read_first}\n last {read_last}\n"
+            f" origfirst {read_first}\n origlast {read_last}\n origset true\n"
+            f" name {name}\n}}\n")
+
+
+def _curve(x, y) -> str:
+    return "{{curve " + " ".join(f"K x{a} {b}" for a, b in zip(x, y)) + "}}"
 
 
 def _nuke_path(path: str) -> str:
@@ -48,42 +74,62 @@ def _nuke_path(path: str) -> str:
     return re.sub(r"#+|@+|\$F\d*", pad, path).replace("\\", "/")
 
 
-def write_nuke(remap, footage: Footage, out_path, fmt: str = "nk", first_frame: int | None = None) -> Path:
-    """Write the TimeWarp script (``nk``) or the curve alone (``chan``), atomically."""
+def write_nuke(remap, footage, out_path, fmt: str = "nk", first_frame: int | None = None) -> Path:
+    """Write the TimeWarp script (``nk``) or the curve alone (``chan``), atomically;
+    ``footage``: one :class:`Footage` or each take's."""
     out_path = Path(out_path)
+    footage = [footage] if isinstance(footage, Footage) else list(footage)
     x, y = lookup(remap, footage, first_frame)
+    takes = getattr(remap, "takes", ()) or ()
     if fmt == "chan":
+        if len(set(np.asarray(getattr(remap, "source_takes", [0])).tolist())) > 1:
+            raise OutputError("a .chan curve holds frame numbers only, and this remap shows frames "
+                              "of several takes: export .nk (a Read per take and a Switch)",
+                              path=out_path)
         text = "".join(f"{a} {b}\n" for a, b in zip(x.tolist(), y.tolist()))
     elif fmt == "nk":
-        seq = is_sequence_pattern(footage.path)
-        first, last = footage.frame_range
-        read_first, read_last = (first, last) if seq else (1, last - first + 1)
-        path = _nuke_path(str(Path(footage.path).resolve()))  # pasted into any script
-        keys = " ".join(f"K x{a} {b}" for a, b in zip(x.tolist(), y.tolist()))
-        w, h = footage.resolution
-        text = (
-            "# usdsprite retime: paste into Nuke. The TimeWarp shows, at every target frame,\n"
-            f"# the source frame the EXR sequence shows ({remap.path.name}).\n"
-            "Read {\n"
-            " inputs 0\n"
-            f" file \"{path}\"\n"
-            f" format \"{w} {h} 0 0 {w} {h} 1 \"\n"
-            f" first {read_first}\n last {read_last}\n"
-            f" origfirst {read_first}\n origlast {read_last}\n origset true\n"
-            " name usdsprite_source\n"
-            "}\n"
-            "TimeWarp {\n"
-            f" lookup {{{{curve {keys}}}}}\n"
-            " time_map \"\"\n"
-            " filter none\n"
-            " name usdsprite_retime\n"
-            f" label \"{remap.path.name}\"\n"
-            "}\n")
+        text = ("# usdsprite retime: paste into Nuke. At every target frame it shows the source\n"
+                f"# frame the EXR sequence shows ({remap.path.name}).\n")
+        if len(takes) <= 1:
+            text += _read_node(footage[0], "usdsprite_source") + (
+                f"TimeWarp {{\n lookup {_curve(x.tolist(), y.tolist())}\n time_map \"\"\n filter none\n"
+                f" name usdsprite_retime\n label \"{remap.path.name}\"\n}}\n")
+        else:
+            which = np.asarray(remap.source_takes)
+            for k, take in enumerate(takes):  # a Read and a TimeWarp per take, keyed on its frames
+                mine = which == k
+                xs, ys = (x[mine], y[mine]) if mine.any() else (x[:1], np.array([footage[k].frame_range[0]]))
+                text += _read_node(footage[k], f"usdsprite_take_{take.name}") + (
+                    f"TimeWarp {{\n lookup {_curve(xs.tolist(), ys.tolist())}\n time_map \"\"\n"
+                    f" filter none\n name usdsprite_retime_{take.name}\n"
+                    f" label \"take {take.name}: Switch input {k}\"\n}}\nset usdsprite_take{k} [stack 0]\n")
+            # the Switch takes its inputs off the stack, input 0 from the top: pushed last
+            text += "".join(f"push $usdsprite_take{k}\n" for k in reversed(range(len(takes))))
+            text += (f"Switch {{\n inputs {len(takes)}\n which {_curve(x.tolist(), which.tolist())}\n"
+                     f" name usdsprite_takes\n label \"{remap.path.name}: the take of each frame\"\n}}\n")
     else:
         raise OutputError(f"unknown Nuke format {fmt!r}; use nk or chan", path=out_path)
     with atomic_output(out_path) as tmp:
         tmp.write_text(text, encoding="utf-8")
     return out_path
+
+
+def read_retime(path) -> tuple[list[int], list[int], list[float]]:
+    """(target frames, take index, the take's Read frame) of a ``.nk`` written here: the
+    Switch's curve picks the take, that take's TimeWarp the frame (constant between keys)."""
+    text = Path(path).read_text(encoding="utf-8")
+    switch = re.search(r"Switch \{[^}]*?which \{\{curve ([^}]*)\}\}", text, re.S)
+    curves = re.findall(r"lookup \{\{curve ([^}]*)\}\}", text)
+    if switch is None:
+        x, y = read_lookup(path)
+        return x, [0] * len(x), y
+    keys = [(int(a), int(float(b))) for a, b in KEY.findall(switch.group(1))]
+    lookups = [dict((int(a), float(b)) for a, b in KEY.findall(c)) for c in curves]
+    frames = []
+    for t, k in keys:
+        held = [b for a, b in sorted(lookups[k].items()) if a <= t]
+        frames.append(held[-1])
+    return [t for t, _ in keys], [k for _, k in keys], frames
 
 
 def read_lookup(path) -> tuple[list[int], list[float]]:

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from pxr import Gf, Sdf, Usd, Vt
+from pxr import Gf, Sdf, Usd, UsdSkel, Vt
 
 import usdsprite.formats.usd_schema  # noqa: F401  (the schema, known before any stage opens)
 from usdsprite.errors import InputError, OutputError
@@ -41,6 +41,11 @@ ATTRS = {
     "cost": "sprite:remap:cost",
     "segments": "sprite:remap:segments",
     "settings": "sprite:remap:settings",
+    "takes": "sprite:remap:takes",
+    "take_prims": "sprite:remap:takePrims",
+    "take_names": "sprite:remap:takeNames",
+    "source_takes": "sprite:remap:sourceTakes",
+    "segment_takes": "sprite:remap:segmentTakes",
 }
 
 
@@ -58,6 +63,13 @@ class RemapFile:
     settings: dict
     fps: float
     stats: dict  #: what ``match`` counted (``fallback_frames``, ``jumps`` ...); {} if not recorded
+    takes: tuple = ()  #: the :class:`~usdsprite.formats.library.TakeRef` of every take, in order
+    source_takes: np.ndarray | None = None  #: the take of each chosen source frame
+    segment_takes: np.ndarray | None = None  #: the take of each segment
+
+    def take_of(self, k: int) -> str:
+        """The name of the take target frame position ``k`` shows."""
+        return self.takes[int(self.source_takes[k])].name
 
 
 def _asset(path: Path, start: Path) -> str:
@@ -65,78 +77,118 @@ def _asset(path: Path, start: Path) -> str:
     return rel if rel.startswith("..") else f"./{rel}"
 
 
-def write_remap_stage(result, source_path, target_path, out_path, command: str = "") -> Path:
-    """Write ``result`` (a :class:`~usdsprite.match.RemapResult`) as ``out_path``, atomically."""
+def write_remap_stage(result, takes, target_path, out_path, command: str = "") -> Path:
+    """Write ``result`` (a :class:`~usdsprite.match.RemapResult`) as ``out_path``, atomically.
+    ``takes``: the :class:`~usdsprite.formats.library.TakeRef` of each of the result's takes,
+    or the one source stage's path."""
+    from usdsprite.formats.library import TakeRef
     out_path = Path(out_path)
     if out_path.suffix.lower() not in fmt.WRITABLE_SUFFIXES:
         raise OutputError(f"output must end in {', '.join(fmt.WRITABLE_SUFFIXES)}", path=out_path)
+    if isinstance(takes, (str, os.PathLike)):
+        takes = [TakeRef(result.take_names[0], Path(takes))]
     with atomic_output(out_path) as tmp:
         # Authored in place beside the output, so the relative reference resolves.
         tmp.unlink()
         stage = Usd.Stage.CreateNew(str(tmp))
-        _author_remap(stage, result, source_path, target_path, out_path.parent, command)
+        _author_remap(stage, result, list(takes), target_path, out_path.parent, command)
         fmt.save_layer(stage.GetRootLayer().Save, out_path)
     return out_path
 
 
-def _author_remap(stage, result, source_path, target_path, here, command):
-    src_asset = _asset(source_path, here)
+def _author_remap(stage, result, takes, target_path, here, command):
+    src_asset = _asset(takes[0].stage, here)
     settings_json = json.dumps(result.settings.as_dict(), sort_keys=True)
     root = stage.DefinePrim(f"/{fmt.ROOT_NAME}", "SkelRoot")
-    root.GetReferences().AddReference(src_asset, f"/{fmt.ROOT_NAME}")
+    if takes[0].prim:
+        root.GetReferences().AddReference(src_asset, Sdf.Path(takes[0].prim))
+    else:
+        root.GetReferences().AddReference(src_asset)
     root.ApplyAPI(fmt.REMAP_API)
     uni = Sdf.VariabilityUniform
     types = Sdf.ValueTypeNames
-    root.CreateAttribute(ATTRS["source"], types.Asset, variability=uni).Set(Sdf.AssetPath(src_asset))
-    root.CreateAttribute(ATTRS["target"], types.Asset, variability=uni).Set(
-        Sdf.AssetPath(_asset(target_path, here)))
-    root.CreateAttribute(ATTRS["target_frames"], types.IntArray, variability=uni).Set(
-        Vt.IntArray(result.target_frames.tolist()))
-    root.CreateAttribute(ATTRS["source_frames"], types.IntArray, variability=uni).Set(
-        Vt.IntArray(result.source_frames.tolist()))
-    root.CreateAttribute(ATTRS["cost"], types.FloatArray, variability=uni).Set(
-        Vt.FloatArray.FromNumpy(np.asarray(result.cost, dtype=np.float32)))
-    root.CreateAttribute(ATTRS["segments"], types.Int2Array, variability=uni).Set(
-        Vt.Vec2iArray([Gf.Vec2i(int(a), int(b)) for a, b in result.segments]))
-    root.CreateAttribute(ATTRS["settings"], types.String, variability=uni).Set(settings_json)
+
+    def put(key, kind, value):
+        root.CreateAttribute(ATTRS[key], kind, variability=uni).Set(value)
+
+    put("source", types.Asset, Sdf.AssetPath(src_asset))
+    put("target", types.Asset, Sdf.AssetPath(_asset(target_path, here)))
+    put("target_frames", types.IntArray, Vt.IntArray(result.target_frames.tolist()))
+    put("source_frames", types.IntArray, Vt.IntArray(result.source_frames.tolist()))
+    put("cost", types.FloatArray, Vt.FloatArray.FromNumpy(np.asarray(result.cost, dtype=np.float32)))
+    put("segments", types.Int2Array, Vt.Vec2iArray([Gf.Vec2i(int(a), int(b)) for a, b in result.segments]))
+    put("settings", types.String, settings_json)
+    put("takes", types.AssetArray, Sdf.AssetPathArray([_asset(t.stage, here) for t in takes]))
+    put("take_prims", types.StringArray, Vt.StringArray([t.prim for t in takes]))
+    put("take_names", types.StringArray, Vt.StringArray([t.name for t in takes]))
+    put("source_takes", types.IntArray, Vt.IntArray(result.source_takes.tolist()))
+    put("segment_takes", types.IntArray, Vt.IntArray(result.segment_takes.tolist()))
     root.SetCustomDataByKey("usdsprite:settings", settings_json)
     root.SetCustomDataByKey("usdsprite:stats", json.dumps(
         {k: v for k, v in result.stats.items() if k != "passes"}, sort_keys=True))
 
     anim_path = f"/{fmt.ROOT_NAME}/{fmt.SKEL_NAME}/{fmt.ANIM_NAME}"
-    _bake_animation(stage, anim_path, source_path, result.target_frames, result.source_frames)
+    _bake_animation(stage, anim_path, takes, result.target_frames, result.source_frames,
+                    result.source_takes)
     stage.SetDefaultPrim(root)
     fmt.set_stage_metadata(stage, result.fps, float(result.target_frames[0]),
                            float(result.target_frames[-1]), {"command": command})
 
 
-def _bake_animation(stage, anim_path: str, source_path, target_frames, source_frames) -> None:
-    """Time samples at every target frame ``t``: the source animation's values at ``r[t]``."""
-    src_layer = Sdf.Layer.FindOrOpen(str(Path(source_path).resolve()))
-    src = src_layer.GetPrimAtPath(anim_path) if src_layer else None
-    if src is None:
-        raise InputError(f"the source has no animation at <{anim_path}>", path=source_path)
+def _anim_spec(take, hold: list):
+    """(layer, prim spec) holding the take's animation samples: the take's own layer, also
+    when a library references it (the stage that opened it put in ``hold``, to keep it)."""
+    if not take.prim:
+        layer = Sdf.Layer.FindOrOpen(str(Path(take.stage).resolve()))
+        path = f"/{fmt.ROOT_NAME}/{fmt.SKEL_NAME}/{fmt.ANIM_NAME}"
+        spec = layer.GetPrimAtPath(path) if layer else None
+        if spec is not None:
+            return layer, spec
+    stage = fmt.open_stage(take.stage)
+    hold.append(stage)
+    root = stage.GetPrimAtPath(take.prim) if take.prim else fmt.find_skel_root(stage, take.stage)
+    query = UsdSkel.Cache().GetSkelQuery(fmt.find_skeleton(root, take.stage))
+    anim = query.GetAnimQuery().GetPrim() if query and query.GetAnimQuery() else None
+    for spec in (anim.GetPrimStack() if anim else []):
+        attr = spec.attributes.get("translations")
+        if attr is not None and spec.layer.ListTimeSamplesForPath(attr.path):
+            return spec.layer, spec
+    raise InputError(f"take {take.name!r} has no animation samples", path=take.stage)
+
+
+def _bake_animation(stage, anim_path: str, takes, target_frames, source_frames, source_takes) -> None:
+    """Time samples at every target frame ``t``: the values of its take's animation at ``r[t]``."""
     anim = stage.OverridePrim(anim_path)
     layer = stage.GetRootLayer()
-    targets = [float(t) for t in np.asarray(target_frames).tolist()]
-    picks = [float(r) for r in np.asarray(source_frames).tolist()]
-    for name, spec in sorted(src.attributes.items()):
-        times = src_layer.ListTimeSamplesForPath(spec.path)
-        if not times:
-            continue  # constant: the reference brings it as it is
-        known = set(times)
-        missing = sorted({r for r in picks if r not in known})
-        if missing:
-            raise InputError(f"{name} has no sample at source frame {int(missing[0])}",
-                             path=source_path, where=f"<{anim_path}>")
-        attr = anim.CreateAttribute(name, spec.typeName, custom=spec.custom,
-                                    variability=spec.variability)
-        # straight into the layer, in one change block, each source sample read once (a
-        # stage-level Set per sample is far slower on long targets)
-        values = {r: src_layer.QueryTimeSample(spec.path, r) for r in set(picks)}
-        with Sdf.ChangeBlock():
-            for t, r in zip(targets, picks):
-                layer.SetTimeSample(attr.GetPath(), t, values[r])
+    targets = np.asarray(target_frames).tolist()
+    picks = np.asarray(source_frames).tolist()
+    which = np.asarray(source_takes).tolist()
+    made, hold = {}, []
+    for k, take in enumerate(takes):
+        mine = [i for i, w in enumerate(which) if w == k]
+        if not mine:
+            continue
+        src_layer, src = _anim_spec(take, hold)
+        where = f"<{src.path}>"
+        for name, spec in sorted(src.attributes.items()):
+            times = src_layer.ListTimeSamplesForPath(spec.path)
+            if not times:
+                continue  # constant: the reference brings it as it is
+            known = set(times)
+            missing = sorted({picks[i] for i in mine if float(picks[i]) not in known})
+            if missing:
+                raise InputError(f"{name} of take {take.name!r} has no sample at source frame "
+                                 f"{int(missing[0])}", path=take.stage, where=where)
+            attr = made.get(name)
+            if attr is None:
+                attr = made[name] = anim.CreateAttribute(name, spec.typeName, custom=spec.custom,
+                                                         variability=spec.variability)
+            # straight into the layer, in one change block, each source sample read once (a
+            # stage-level Set per sample is far slower on long targets)
+            values = {r: src_layer.QueryTimeSample(spec.path, float(r)) for r in {picks[i] for i in mine}}
+            with Sdf.ChangeBlock():
+                for i in mine:
+                    layer.SetTimeSample(attr.GetPath(), float(targets[i]), values[picks[i]])
 
 
 def write_remap_json(result, out_path) -> Path:
@@ -189,34 +241,80 @@ def read_remap_stage(path) -> RemapFile:
         stats = json.loads(root.GetCustomDataByKey("usdsprite:stats") or "{}")
     except (TypeError, json.JSONDecodeError):
         stats = {}  # a hand-edited stage: the counts are derived again where needed
-    return RemapFile(path, Path(src.resolvedPath or layer_dir / src.path),
+    source = Path(src.resolvedPath or layer_dir / src.path)
+    segments = np.array(get("segments"), dtype=np.int64).reshape(-1, 2)
+    takes, source_takes, segment_takes = _read_takes(root, source, len(source_frames),
+                                                     len(segments), path, where, layer_dir)
+    return RemapFile(path, source,
                      Path(tgt.resolvedPath or layer_dir / tgt.path) if tgt and tgt.path else None,
-                     target_frames, source_frames, cost,
-                     np.array(get("segments"), dtype=np.int64).reshape(-1, 2), settings,
-                     stage.GetTimeCodesPerSecond(), stats if isinstance(stats, dict) else {})
+                     target_frames, source_frames, cost, segments, settings,
+                     stage.GetTimeCodesPerSecond(), stats if isinstance(stats, dict) else {},
+                     takes, source_takes, segment_takes)
+
+
+def _read_takes(root, source: Path, n_frames: int, n_segments: int, path, where, layer_dir):
+    """(TakeRefs, take of each pick, take of each segment); a remap without takes (written
+    before libraries) is one take, its source."""
+    from usdsprite.formats.library import TakeRef, take_name
+
+    def value(key):
+        attr = root.GetAttribute(ATTRS[key])
+        return attr.Get() if attr else None
+
+    assets = value("takes")
+    if assets is None:
+        return ((TakeRef(take_name(source), source),), np.zeros(n_frames, np.int64),
+                np.zeros(n_segments, np.int64))
+    prims = list(value("take_prims") or [])
+    names = list(value("take_names") or [])
+    which = np.array(value("source_takes") or [], dtype=np.int64)
+    seg = np.array(value("segment_takes") or [], dtype=np.int64)
+    k = len(assets)
+    if not k or len(prims) != k or len(names) != k:
+        raise InputError(f"remap takes disagree: {k} takes, {len(prims)} prim paths, {len(names)} "
+                         "names", path=path, where=where)
+    if len(which) != n_frames or len(seg) != n_segments:
+        raise InputError(f"{ATTRS['source_takes']} has {len(which)} entries and "
+                         f"{ATTRS['segment_takes']} {len(seg)}, for {n_frames} frames and "
+                         f"{n_segments} segments", path=path, where=where)
+    bad = np.flatnonzero((which < 0) | (which >= k))
+    if len(bad) or ((seg < 0) | (seg >= k)).any():
+        raise InputError(f"{ATTRS['source_takes']} names take {int(which[bad[0]]) if len(bad) else '?'}"
+                         f", and there are {k} takes", path=path, where=where)
+    refs = tuple(TakeRef(str(n), Path(a.resolvedPath or layer_dir / a.path), str(p))
+                 for a, p, n in zip(assets, prims, names))
+    return refs, which, seg
+
+
+def remap_takes(remap: RemapFile, need_footage: bool = False):
+    """The remap's takes, read (:class:`~usdsprite.formats.library.Take`)."""
+    from usdsprite.formats.library import read_takes
+    return read_takes(list(remap.takes), need_footage)
 
 
 def review_of(remap: RemapFile):
-    """The remap's source skeleton and footage, its picks as positions in that skeleton, and
-    the :class:`~usdsprite.match.review.Review` (what ``match`` warned of), for ``report`` and
-    ``inspect``."""
+    """The remap's takes, their skeletons as one :class:`~usdsprite.match.takes.Library`, the
+    picks as positions in its sequence, and the :class:`~usdsprite.match.review.Review`
+    (what ``match`` warned of), for ``report`` and ``inspect``."""
     from usdsprite.match.review import review_remap
-    source, footage = fmt.read_skeleton_stage(remap.source)
-    index = {int(f): i for i, f in enumerate(source.frames)}
-    missing = [int(s) for s in remap.source_frames if int(s) not in index]
-    if missing:
-        raise InputError(f"the remap picks source frame {missing[0]}, which the source skeleton "
-                         "does not have: match again", path=remap.path)
-    picks = np.array([index[int(s)] for s in remap.source_frames], dtype=np.int64)
-    review = review_remap(remap.target_frames, picks, remap.cost, source, remap.settings,
+    from usdsprite.match.settings import MatchSettings
+    from usdsprite.match.takes import gap_for, library
+    takes = remap_takes(remap)
+    known = {k: v for k, v in remap.settings.items() if k in ("max_skip", "stutter_window")}
+    lib = library([(t.ref.name, t.sequence) for t in takes], gap_for(MatchSettings(**known)))
+    index = {(int(k), int(f)): i for i, (k, f) in enumerate(zip(*lib.local(np.arange(lib.sequence.n_frames))))}
+    picks = []
+    for k, s in zip(remap.source_takes.tolist(), remap.source_frames.tolist()):
+        if (k, s) not in index:
+            raise InputError(f"the remap picks frame {s} of take {remap.takes[k].name!r}, which its "
+                             "skeleton does not have: match again", path=remap.path)
+        picks.append(index[(k, s)])
+    picks = np.array(picks, dtype=np.int64)
+    review = review_remap(remap.target_frames, picks, remap.cost, lib.sequence, remap.settings,
                           remap.stats.get("fallback_frames", ()))
-    return source, footage, picks, review
+    return takes, lib, picks, review
 
 
-def source_footage(remap: RemapFile):
-    """The footage the remap's source skeleton was tracked from (``SpriteFootageAPI``)."""
-    footage = fmt.read_skeleton_stage(remap.source)[1]
-    if footage is None:
-        raise InputError("the source stage records no footage (SpriteFootageAPI): track the source "
-                         "from footage first", path=remap.source)
-    return footage
+def take_footage(remap: RemapFile) -> list:
+    """The footage each of the remap's takes was tracked from (``SpriteFootageAPI``)."""
+    return [t.footage for t in remap_takes(remap, need_footage=True)]

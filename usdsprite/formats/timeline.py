@@ -1,9 +1,9 @@
 """The retime for editorial: an OpenTimelineIO timeline (``.otio``, or a CMX 3600 EDL).
 
-One track of clips that all reference the source footage: an ``ImageSequenceReference`` for
+One track of clips, each referencing its take's footage: an ``ImageSequenceReference`` for
 an image sequence, an ``ExternalReference`` for a movie. Every run of consecutive source
-frames is one clip; every run of one source frame shown again and again (a hold) is one clip
-with a ``FreezeFrame`` effect. Reading the clips in order, each plain clip shows its source
+frames of one take is one clip; every run of one source frame shown again and again (a hold)
+is one clip with a ``FreezeFrame`` effect. A clip's metadata names its take. Reading the clips in order, each plain clip shows its source
 range frame by frame and each frozen one its first frame for its whole duration: that gives
 back the remap exactly, frame for frame (``remap_from_timeline`` does it, and the tests
 hold the two equal).
@@ -49,6 +49,18 @@ def runs(source_frames) -> list[tuple[str, int, int]]:
     return out
 
 
+def take_runs(source_frames, source_takes) -> list[tuple[int, str, int, int]]:
+    """``(take, "play" | "hold", first source frame, length)``: :func:`runs` within each
+    stretch of one take."""
+    r = np.asarray(source_frames, dtype=np.int64)
+    w = np.asarray(source_takes, dtype=np.int64)
+    cuts = np.flatnonzero(np.diff(w)) + 1
+    out = []
+    for a, b in zip(np.r_[0, cuts], np.r_[cuts, len(r)]):
+        out += [(int(w[a]), *piece) for piece in runs(r[a:b])]
+    return out
+
+
 def _sequence_parts(pattern: str) -> tuple[str, str, str, int]:
     """``dir/plate.####.png`` -> (dir/, plate., .png, 4); ``%04d`` and ``$F4`` too."""
     head, name = os.path.split(pattern)
@@ -63,32 +75,37 @@ def _sequence_parts(pattern: str) -> tuple[str, str, str, int]:
     return (head + "/" if head else "./"), name[:m.start()], name[m.end():], pad
 
 
-def build_timeline(remap, footage: Footage, footage_path: str, name: str = "usdsprite retime"):
-    """The OTIO timeline of ``remap`` (a :class:`~usdsprite.formats.remap.RemapFile`)."""
+def build_timeline(remap, footage: list[Footage], footage_paths: list[str],
+                   name: str = "usdsprite retime"):
+    """The OTIO timeline of ``remap`` (a :class:`~usdsprite.formats.remap.RemapFile`), with
+    each take's ``footage`` at ``footage_paths`` (as the clips' references are to say them)."""
     import opentimelineio as otio
 
     rate = float(remap.fps)
-    first, last = footage.frame_range
-    available = otio.opentime.TimeRange(otio.opentime.RationalTime(first, rate),
-                                        otio.opentime.RationalTime(last - first + 1, rate))
-    meta = {"usdsprite": {"footage_fps": footage.fps, "footage": footage_path,
-                          "resolution": list(footage.resolution)}}
 
-    def reference():
-        if is_sequence_pattern(footage_path):
-            base, prefix, suffix, pad = _sequence_parts(footage_path)
+    def reference(k):
+        first, last = footage[k].frame_range
+        available = otio.opentime.TimeRange(otio.opentime.RationalTime(first, rate),
+                                            otio.opentime.RationalTime(last - first + 1, rate))
+        path = footage_paths[k]
+        if is_sequence_pattern(path):
+            base, prefix, suffix, pad = _sequence_parts(path)
             return otio.schema.ImageSequenceReference(
                 target_url_base=base, name_prefix=prefix, name_suffix=suffix, start_frame=first,
                 frame_step=1, rate=rate, frame_zero_padding=pad, available_range=available)
-        return otio.schema.ExternalReference(target_url=footage_path, available_range=available)
+        return otio.schema.ExternalReference(target_url=path, available_range=available)
 
+    several = len(remap.takes) > 1
     track = otio.schema.Track(name="sprite", kind=otio.schema.TrackKind.Video)
     t = 0
-    for kind, start, length in runs(remap.source_frames):
+    for k, kind, start, length in take_runs(remap.source_frames, remap.source_takes):
+        take = remap.takes[k].name
+        meta = {"usdsprite": {"footage_fps": footage[k].fps, "footage": footage_paths[k],
+                              "resolution": list(footage[k].resolution), "take": take}}
         clip = otio.schema.Clip(
-            name=f"{'hold' if kind == 'hold' else 'play'} {start}"
+            name=(f"{take} " if several else "") + f"{'hold' if kind == 'hold' else 'play'} {start}"
                  + ("" if kind == "hold" else f"-{start + length - 1}"),
-            media_reference=reference(),
+            media_reference=reference(k),
             source_range=otio.opentime.TimeRange(otio.opentime.RationalTime(start, rate),
                                                  otio.opentime.RationalTime(length, rate)),
             metadata={**meta, "usdsprite_target_first": int(remap.target_frames[t])})
@@ -99,8 +116,22 @@ def build_timeline(remap, footage: Footage, footage_path: str, name: str = "usds
     timeline = otio.schema.Timeline(name=name, global_start_time=otio.opentime.RationalTime(
         int(remap.target_frames[0]), rate))
     timeline.tracks.append(track)
-    timeline.metadata["usdsprite"] = {"remap": str(remap.path.name), "target_fps": rate}
+    timeline.metadata["usdsprite"] = {"remap": str(remap.path.name), "target_fps": rate,
+                                      "takes": [t.name for t in remap.takes]}
     return timeline
+
+
+def media_from_timeline(timeline) -> list[str]:
+    """Per target frame, the media its clip references (a movie's URL, or a sequence's
+    ``base + prefix``): which take's footage each frame comes from, as an editor sees it."""
+    import opentimelineio as otio
+    out = []
+    for clip in timeline.tracks[0].find_clips():
+        ref = clip.media_reference
+        url = (ref.target_url_base + ref.name_prefix if isinstance(ref, otio.schema.ImageSequenceReference)
+               else ref.target_url)
+        out += [url] * int(round(clip.source_range.duration.to_frames()))
+    return out
 
 
 def remap_from_timeline(timeline) -> tuple[list[int], list[int]]:
@@ -121,14 +152,15 @@ def remap_from_timeline(timeline) -> tuple[list[int], list[int]]:
     return target, source
 
 
-def write_timeline(remap, footage: Footage, out_path, fmt: str = "otio") -> Path:
-    """Write the retime as ``.otio`` (``fmt`` ``otio``) or a CMX 3600 EDL (``edl``)."""
+def write_timeline(remap, footage: list[Footage], out_path, fmt: str = "otio") -> Path:
+    """Write the retime as ``.otio`` (``fmt`` ``otio``) or a CMX 3600 EDL (``edl``); ``footage``
+    is each take's."""
     import opentimelineio as otio
 
     out_path = Path(out_path)
     if fmt not in FORMATS:
         raise OutputError(f"unknown timeline format {fmt!r}; use {' or '.join(FORMATS)}", path=out_path)
-    rel = os.path.relpath(Path(footage.path).resolve(), out_path.resolve().parent)
+    rel = [os.path.relpath(Path(f.path).resolve(), out_path.resolve().parent) for f in footage]
     timeline = build_timeline(remap, footage, rel)
     with atomic_output(out_path) as tmp:
         try:

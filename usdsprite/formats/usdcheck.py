@@ -173,24 +173,40 @@ def remap_problems(stage: Usd.Stage, path) -> list[str]:
     asset = src_attr.Get() if src_attr else None
     if not asset or not asset.path:
         return problems + [f"{where}.{ATTRS['source']} is missing"]
-    here = Path(path).resolve().parent
-    source = Path(asset.resolvedPath) if asset.resolvedPath else (here / asset.path)
-    project = here.parent
-    if Path(asset.path).is_absolute() or not source.resolve().is_relative_to(project):
-        problems.append(f"{where}.{ATTRS['source']} {asset.path!r} points outside the project "
-                        f"({project}): a moved or shared folder will not find it")
-    if not source.exists():
-        return problems + [f"{where}.{ATTRS['source']}: {asset.path} does not exist"]
+    from usdsprite.formats.library import read_takes
+    from usdsprite.formats.remap import read_remap_stage
     try:
-        seq, _ = fmt.read_skeleton_stage(source)
+        remap = read_remap_stage(path)  # the takes' arrays, checked against each other
     except UsdSpriteError as exc:
-        return problems + [f"{where}.{ATTRS['source']}: {exc}"]
-    known = set(seq.frames.tolist())
-    outside = [int(f) for f in sf if f != int(f) or int(f) not in known]
+        return problems + [str(exc)]
+    here = Path(path).resolve().parent
+    project = here.parent
+    takes_attr = root.GetAttribute(ATTRS["takes"])
+    assets = list(takes_attr.Get() or []) if takes_attr and takes_attr.Get() is not None else [asset]
+    key = "takes" if takes_attr and takes_attr.Get() is not None else "source"
+    named = [("source", asset, remap.source)] + [(key, a, ref.stage) for a, ref in zip(assets, remap.takes)
+                                                 if key == "takes"]
+    for name, a, file in named:
+        if Path(a.path).is_absolute() or not file.resolve().is_relative_to(project):
+            problems.append(f"{where}.{ATTRS[name]} {a.path!r} points outside the project "
+                            f"({project}): a moved or shared folder will not find it")
+    for name, a, file in named:
+        if not file.exists():
+            return problems + [f"{where}.{ATTRS[name]}: {a.path} does not exist"]
+    try:
+        takes = read_takes(list(remap.takes))
+    except UsdSpriteError as exc:
+        return problems + [f"{where}.{ATTRS[key]}: {exc}"]
+    index = [{int(f): i for i, f in enumerate(t.sequence.frames)} for t in takes]
+    outside = [(int(k), int(f)) for k, f in zip(remap.source_takes, sf)
+               if f != int(f) or int(f) not in index[int(k)]]
     if outside:
+        k, _ = outside[0]
+        seq = takes[k].sequence
+        of = f" of take {takes[k].ref.name!r}" if len(takes) > 1 else ""
         problems.append(f"{where}.{ATTRS['source_frames']}: {len(outside)} frames are not in the "
-                        f"source ({int(seq.frames[0])}-{int(seq.frames[-1])}), e.g. "
-                        f"{', '.join(str(f) for f in sorted(set(outside))[:3])}")
+                        f"source{of} ({int(seq.frames[0])}-{int(seq.frames[-1])}), e.g. "
+                        f"{', '.join(str(f) for f in sorted({f for w, f in outside if w == k})[:3])}")
         return problems
     # the retimed animation (what a DCC plays) must show the frames the attribute names
     try:
@@ -198,10 +214,9 @@ def remap_problems(stage: Usd.Stage, path) -> list[str]:
     except UsdSpriteError as exc:
         return problems + [f"the retimed animation does not read: {exc}"]
     at = {int(f): i for i, f in enumerate(remapped.frames)}
-    index = {int(f): i for i, f in enumerate(seq.frames)}
-    wrong = [int(t) for t, r in zip(tf, sf) if int(t) not in at or not np.allclose(
-        np.nan_to_num(remapped.positions[at[int(t)]]), np.nan_to_num(seq.positions[index[int(r)]]),
-        atol=1e-3)]
+    wrong = [int(t) for t, k, r in zip(tf, remap.source_takes.tolist(), sf) if int(t) not in at
+             or not np.allclose(np.nan_to_num(remapped.positions[at[int(t)]]),
+                                np.nan_to_num(takes[k].sequence.positions[index[k][int(r)]]), atol=1e-3)]
     if wrong:
         problems.append(f"the retimed animation disagrees with {ATTRS['source_frames']} at "
                         f"{len(wrong)} target frames (first {wrong[0]}): render follows the "
@@ -232,6 +247,9 @@ def inspect_file(path) -> dict:
     """What a skeleton stage holds: joints, frames, rate, image, footage, visibility."""
     path = Path(path)
     layer = fmt.open_layer(path)  # held: the remap check below reopens the stage, not the file
+    library = _library_info(path)
+    if library is not None:
+        return library
     seq, footage = fmt.read_skeleton_stage(path)
     vis = seq.visible.mean(axis=0)
     info = {
@@ -261,6 +279,20 @@ def inspect_file(path) -> dict:
     return info
 
 
+def _library_info(path: Path) -> dict | None:
+    """For a library of takes: each take's frames, rate, image and footage; else None."""
+    from usdsprite.formats.library import is_library, read_takes, refs_of
+    if not is_library(fmt.open_stage(path)):
+        return None
+    takes = read_takes(refs_of([path]))
+    return {"file": str(path), "library": [
+        {"name": t.ref.name, "frames": [int(t.sequence.frames[0]), int(t.sequence.frames[-1])],
+         "count": t.sequence.n_frames, "fps": t.sequence.fps, "image_size": list(t.sequence.image_size),
+         "footage": os.path.normpath(t.footage.path) if t.footage else None,
+         "matte": os.path.normpath(t.footage.matte_path) if t.footage and t.footage.matte_path else ""}
+        for t in takes]}
+
+
 def _remap_info(path: Path) -> dict | None:
     """For a remap stage: what it picks and the warnings ``match`` printed; else None."""
     stage = fmt.open_stage(path)
@@ -269,13 +301,26 @@ def _remap_info(path: Path) -> dict | None:
         return None
     from usdsprite.formats.remap import read_remap_stage, review_of
     r = read_remap_stage(path)
-    source, _, _, review = review_of(r)
+    takes, lib, _, review = review_of(r)
+    used = np.bincount(r.source_takes, minlength=len(takes))
     return {"source": str(r.source), "target": str(r.target) if r.target else None,
             "target_frames": len(r.target_frames), "source_frames_used": review.used,
-            "source_frames": source.n_frames, **review.counts, "warnings": review.warnings}
+            "source_frames": lib.sequence.n_frames, **review.counts, "warnings": review.warnings,
+            "takes": [{"name": t.ref.name, "stage": os.path.normpath(t.ref.stage), "prim": t.ref.prim,
+                       "frames": t.sequence.n_frames, "target_frames": int(n)}
+                      for t, n in zip(takes, used)]}
 
 
 def format_inspection(info: dict) -> str:
+    if "library" in info:
+        takes = info["library"]
+        lines = [f"file        {info['file']}",
+                 f"library     {len(takes)} takes, {sum(t['count'] for t in takes)} frames, "
+                 f"{takes[0]['fps']:g} fps, {takes[0]['image_size'][0]}x{takes[0]['image_size'][1]} px"]
+        lines += [f"  take {t['name']:<9}frames {t['frames'][0]}-{t['frames'][1]} ({t['count']}), "
+                  f"footage {t['footage'] or 'none'}" + (f", matte {t['matte']}" if t["matte"] else "")
+                  for t in takes]
+        return "\n".join(lines)
     fr = info["frames"]
     lines = [
         f"file        {info['file']}",
@@ -304,6 +349,10 @@ def format_inspection(info: dict) -> str:
         lines.append(f"remap       {rm['target_frames']} target frames from {rm['source_frames_used']} "
                      f"of {rm['source_frames']} source frames ({rm['source']}); {rm['jumps']} jumps, "
                      f"longest freeze {rm['longest_freeze']}, {rm['stutters']} stutters")
+        if len(rm["takes"]) > 1:
+            for t in rm["takes"]:
+                lines.append(f"  take {t['name']:<9}{t['target_frames']} target frames from its "
+                             f"{t['frames']} ({t['stage']}{'<' + t['prim'] + '>' if t['prim'] else ''})")
         lines.extend(f"warning     {w}" for w in rm["warnings"])
     ft = info["footage"]
     if ft:

@@ -381,6 +381,13 @@ def find_skeleton(root: Usd.Prim, path) -> UsdSkel.Skeleton:
     return UsdSkel.Skeleton(skels[0])
 
 
+def _authored_dir(prim: Usd.Prim, key: str) -> Path:
+    """The folder of the layer whose opinion of footage attribute ``key`` wins."""
+    stack = prim.GetAttribute(FOOTAGE_ATTRS[key]).GetPropertyStack(Usd.TimeCode.Default())
+    layer = stack[0].layer if stack else prim.GetStage().GetRootLayer()
+    return Path(layer.realPath).parent
+
+
 def read_footage(prim: Usd.Prim) -> Footage | None:
     """The footage recorded on ``prim`` by ``SpriteFootageAPI``, or None."""
     if not prim.HasAPI(FOOTAGE_API):
@@ -395,9 +402,9 @@ def read_footage(prim: Usd.Prim) -> Footage | None:
     where = f"<{prim.GetPath()}>"
     if not path:
         raise InputError(f"SpriteFootageAPI without {FOOTAGE_ATTRS['path']}", where=where)
-    layer_dir = Path(prim.GetStage().GetRootLayer().realPath).parent
-    resolved = str(layer_dir / path)  # an absolute path stays as it is
-    matte_path = str(layer_dir / matte) if matte else ""
+    # relative to the layer that says it: a take's own, when a library references the take
+    resolved = str(_authored_dir(prim, "path") / path)  # an absolute path stays as it is
+    matte_path = str(_authored_dir(prim, "matte_path") / matte) if matte else ""
     try:
         return Footage(resolved, tuple(get("frame_range")), tuple(get("resolution")),
                        get("fps"), matte_path, get("color_space") or "")
@@ -493,7 +500,12 @@ def read_skeleton_stage(path) -> tuple[SkeletonSequence, Footage | None]:
     """
     path = Path(path)
     stage = open_stage(path)
-    root = find_skel_root(stage, path)
+    return read_skeleton_root(find_skel_root(stage, path), path)
+
+
+def read_skeleton_root(root: Usd.Prim, path) -> tuple[SkeletonSequence, Footage | None]:
+    """:func:`read_skeleton_stage` of one SkelRoot of an open stage (a take of a library)."""
+    stage = root.GetStage()
     skel = find_skeleton(root, path)
     where = f"<{skel.GetPath()}>"
     try:

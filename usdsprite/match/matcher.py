@@ -79,6 +79,13 @@ class RemapResult:
         global pass, the refinement and the averaging each gave and changed).
     fps : float
         The target's frame rate.
+    source_takes : int64 (T,)
+        The take (an index into ``take_names``) each chosen frame comes from; its number in
+        ``source_frames`` is that take's own.
+    segment_takes : int64 (M,)
+        The take of each of ``segments``.
+    take_names : tuple of str
+        The source's takes (one, ``("source",)``, for a match against one sequence).
     """
 
     target_frames: np.ndarray
@@ -90,6 +97,15 @@ class RemapResult:
     settings: MatchSettings
     stats: dict
     fps: float
+    source_takes: np.ndarray | None = None
+    segment_takes: np.ndarray | None = None
+    take_names: tuple = ("source",)
+
+    def __post_init__(self):
+        if self.source_takes is None:
+            object.__setattr__(self, "source_takes", np.zeros(len(self.source_frames), np.int64))
+        if self.segment_takes is None:
+            object.__setattr__(self, "segment_takes", np.zeros(len(self.segments), np.int64))
 
     def as_json(self) -> dict:
         """The JSON remap for pipelines that do not speak USD."""
@@ -98,6 +114,9 @@ class RemapResult:
             "source_frames": self.source_frames.tolist(),
             "cost": [round(float(c), 6) for c in self.cost],
             "segments": self.segments.tolist(),
+            "takes": list(self.take_names),
+            "source_takes": self.source_takes.tolist(),
+            "segment_takes": self.segment_takes.tolist(),
             "target_runs": self.runs.tolist(),
             "settings": self.settings.as_dict(),
             "stats": self.stats,
@@ -267,6 +286,9 @@ def match(source: SkeletonSequence, target: SkeletonSequence,
     RemapResult
     """
     _check_inputs(source, target)
+    if any(len(p) == 3 for p in settings.pins + settings.exclude):
+        raise MatchError("a pin or exclude names a take: match against the takes "
+                         "(usdsprite.match.takes.match_takes)")
     budget.require(memory_estimate(target.n_frames, source.n_frames),
                    f"matching {target.n_frames:,} target frames against {source.n_frames:,} source "
                    "frames", "match the target in parts, or give more memory (--max-memory)",

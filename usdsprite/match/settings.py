@@ -18,6 +18,16 @@ def _doc(text: str, **kw):
     return field(metadata={"doc": text}, **kw)
 
 
+def _steer(item, what: str) -> tuple:
+    """A pin ``(t, s)`` / exclude ``(a, b)``, or either with a take's name as third entry
+    (an empty name is no name)."""
+    if len(item) not in (2, 3) or (len(item) == 3 and not isinstance(item[2], str)):
+        raise MatchError(f"bad match settings: a {what} is two frame numbers and, against a "
+                         f"library of takes, a take's name; got {list(item)!r}")
+    head = (int(item[0]), int(item[1]))
+    return head + ((item[2],) if len(item) == 3 and item[2] else ())
+
+
 @dataclass(frozen=True)
 class MatchSettings:
     """How target frames are matched to source frames (articulated video sprites)."""
@@ -118,8 +128,10 @@ class MatchSettings:
         default=5)
 
     # --- user steering -----------------------------------------------------
-    pins: tuple = _doc("(target frame, source frame) pairs the result must honour", default=())
-    exclude: tuple = _doc("(first, last) source frame ranges, inclusive, never to use", default=())
+    pins: tuple = _doc("(target frame, source frame) pairs the result must honour, or (target "
+                       "frame, source frame, take) against a library of takes", default=())
+    exclude: tuple = _doc("(first, last) source frame ranges, inclusive, never to use, or (first, "
+                          "last, take) against a library of takes", default=())
     max_reuse: float = _doc(
         "a target longer than this many times the usable source is refused", default=200.0)
 
@@ -151,13 +163,14 @@ class MatchSettings:
         if not self.max_reuse > 0:
             problems.append("max_reuse must be positive")
         object.__setattr__(self, "joint_weights", tuple((str(j), float(w)) for j, w in self.joint_weights))
-        object.__setattr__(self, "pins", tuple(sorted((int(t), int(s)) for t, s in self.pins)))
-        object.__setattr__(self, "exclude", tuple(sorted((int(a), int(b)) for a, b in self.exclude)))
+        object.__setattr__(self, "pins", tuple(sorted(_steer(p, "pin") for p in self.pins)))
+        object.__setattr__(self, "exclude", tuple(sorted((_steer(e, "exclude") for e in self.exclude),
+                                                          key=lambda e: (e[2:], e[:2]))))
         if any(w < 0 for _, w in self.joint_weights):
             problems.append("joint weights must be >= 0")
-        if any(a > b for a, b in self.exclude):
+        if any(e[0] > e[1] for e in self.exclude):
             problems.append("an excluded range has its first frame after its last")
-        targets = [t for t, _ in self.pins]
+        targets = [p[0] for p in self.pins]
         if len(set(targets)) != len(targets):
             problems.append("a target frame is pinned twice")
         if problems:

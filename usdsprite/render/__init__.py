@@ -1,7 +1,8 @@
 """``usdsprite render``: the remap and the source footage in, an EXR sequence out.
 
 For every output frame (``start + k`` for target frame k) the plan names the source
-frames it is made of (one for a cut, two while a crossfade runs) and a key that
+frames it is made of (one for a cut, two while a crossfade runs), each a frame of one take
+of the source, read from that take's footage and matte, and a key that
 identifies the result; a frame already on disk with the same key is complete and
 skipped, so an interrupted farm task resumes where it stopped. A pure retime of
 EXR sources keeps the pixels byte for byte (OpenImageIO's ``copy_image``); a
@@ -81,7 +82,7 @@ class RenderSettings:
 class FramePlan:
     out_frame: int
     target_frame: int
-    sources: tuple[tuple[int, float], ...]  # (source frame, weight)
+    sources: tuple[tuple[int, int, float], ...]  # (take, the take's frame, weight)
     cost: float
     segment: str
     key: str
@@ -124,14 +125,16 @@ def _file_identity(path) -> tuple:
     return (os.path.realpath(path), st.st_size, st.st_mtime_ns)
 
 
-def source_identity(foot, matte: str = ""):
-    """``frame -> tuple`` naming the files a source frame's pixels come from (the frame's
-    file or the video, and its matte), for the resume key."""
-    def identity(frame: int) -> tuple:
+def source_identity(foots, mattes):
+    """``(take, frame) -> tuple`` naming the files a source frame's pixels come from (the
+    frame's file or the video, and its matte), for the resume key; ``foots`` and ``mattes``
+    (patterns, "" for none) per take."""
+    def identity(take: int, frame: int) -> tuple:
+        foot = foots[take]
         pixels = foot.files[frame] if foot.kind == "sequence" else foot.path
         out = _file_identity(pixels)
-        if matte:
-            out += _file_identity(frame_path(matte, frame))
+        if mattes[take]:
+            out += _file_identity(frame_path(mattes[take], frame))
         return out
     return identity
 
@@ -141,38 +144,45 @@ def plan(remap, footage_frames, settings: RenderSettings, effective: dict | None
     """What every output frame is made of, with its completion key: a hash of the remap's
     and the render's settings, the version, the frame's sources and weights, and (with
     ``identity``) what the source files are, so changed plates are rendered again.
-    ``only``: the output frame numbers wanted (a farm chunk); the others are not planned."""
+    ``footage_frames``: the frame numbers each take's footage has, per take; ``identity``:
+    ``(take, frame) -> tuple``. ``only``: the output frame numbers wanted (a farm chunk);
+    the others are not planned."""
     src = remap.source_frames
-    have = set(int(f) for f in footage_frames)
-    outside = [k for k, s in enumerate(src.tolist()) if s not in have]
+    takes = remap.source_takes
+    have = [set(int(f) for f in frames) for frames in footage_frames]
+    outside = [k for k, (w, s) in enumerate(zip(takes.tolist(), src.tolist())) if s not in have[w]]
     if outside:
         k = outside[0]
+        w = int(takes[k])
+        of = f" of take {remap.takes[w].name!r}" if len(remap.takes) > 1 else ""
         raise InputError(f"the remap points outside the footage: target frame "
-                         f"{int(remap.target_frames[k])} shows source frame {int(src[k])}, the "
-                         f"footage has {min(have)}-{max(have)}", path=remap.path)
-    segs = [(int(a), int(b)) for a, b in remap.segments]
+                         f"{int(remap.target_frames[k])} shows source frame {int(src[k])}{of}, the "
+                         f"footage has {min(have[w])}-{max(have[w])}", path=remap.path)
+    segs = [(int(w), int(a), int(b)) for w, (a, b) in zip(remap.segment_takes.tolist(), remap.segments)]
     base = hashlib.sha256(json.dumps({"remap": remap.settings, "render": effective or asdict(settings),
                                       "version": usdsprite.__version__}, sort_keys=True).encode())
     max_skip = int(remap.settings.get("max_skip", 3))  # what the matcher called playing on
-    jumps = [k for k in range(1, len(src)) if not 0 <= src[k] - src[k - 1] <= max_skip]
-    fade: dict[int, tuple[int, float]] = {}
+    jumps = [k for k in range(1, len(src)) if takes[k] != takes[k - 1]
+             or not 0 <= src[k] - src[k - 1] <= max_skip]
+    fade: dict[int, tuple[int, int, float]] = {}
     if settings.transition in ("crossfade", "flow"):
         n = settings.transition_frames
         for k in jumps:
+            w = int(takes[k - 1])
             for i in range(n):
                 old = int(src[k - 1]) + 1 + i  # where the old shot would have gone on
-                if k + i < len(src) and old in have:
-                    fade[k + i] = (old, 1 - (i + 1) / (n + 1))
+                if k + i < len(src) and old in have[w]:
+                    fade[k + i] = (w, old, 1 - (i + 1) / (n + 1))
     out = []
-    for k, (t, s) in enumerate(zip(remap.target_frames.tolist(), src.tolist())):
+    for k, (t, w, s) in enumerate(zip(remap.target_frames.tolist(), takes.tolist(), src.tolist())):
         if only is not None and settings.start + k not in only:
             continue
-        sources = ((s, 1.0),) if k not in fade else ((s, 1 - fade[k][1]), (fade[k][0], fade[k][1]))
-        seg = next((f"{a}-{b}" for a, b in segs if a <= s <= b), "")
+        sources = ((w, s, 1.0),) if k not in fade else ((w, s, 1 - fade[k][2]), fade[k])
+        seg = next((f"{a}-{b}" for sw, a, b in segs if sw == w and a <= s <= b), "")
         h = base.copy()
         h.update(repr((k, sources)).encode())
         if identity is not None:
-            h.update(repr([identity(f) for f, _ in sources]).encode())
+            h.update(repr([identity(w, f) for w, f, _ in sources]).encode())
         out.append(FramePlan(settings.start + k, int(t), sources, float(remap.cost[k]), seg,
                              h.hexdigest()[:32]))
     return out
@@ -271,39 +281,41 @@ def _with_alpha(pixels: np.ndarray, spec, alpha: np.ndarray):
     return out, spec
 
 
-def _render_frame(p: FramePlan, target: Path, attrs: dict, src: "_Sources", matte: str,
+def _render_frame(p: FramePlan, target: Path, attrs: dict, srcs: list, mattes: list,
                   settings: RenderSettings) -> bool:
-    """Write one output frame; True when it was copied without re-encoding."""
-    source_path = src.path(p.sources[0][0])
+    """Write one output frame from its takes' sources ``srcs`` and mattes ``mattes``; True
+    when it was copied without re-encoding."""
+    (take, frame, share), *rest = p.sources
+    src, matte = srcs[take], mattes[take]
+    source_path = src.path(frame)
     is_exr = source_path is not None and source_path.lower().endswith(".exr")
     out_space = settings.output_colorspace
-    plain = len(p.sources) == 1 and not matte
+    plain = not rest and not matte
     if source_path is not None and not is_exr:  # EXR frames may vary their windows and parts
         inp = oiio.ImageInput.open(source_path)
         if inp is None:
-            raise InputError(f"cannot open source frame {p.sources[0][0]}: {exr._error()}",
-                             path=source_path)
-        src.check_conform(p.sources[0][0], inp.spec())
+            raise InputError(f"cannot open source frame {frame}: {exr._error()}", path=source_path)
+        src.check_conform(frame, inp.spec())
         inp.close()
-    if (plain and is_exr and colour.same(src.space(p.sources[0][0]), out_space)
-            and exr.copy_frame(source_path, p.sources[0][0], target, attrs, settings.compression)):
+    if (plain and is_exr and colour.same(src.space(frame), out_space)
+            and exr.copy_frame(source_path, frame, target, attrs, settings.compression)):
         return True
-    pixels, spec, space = src.pixels(p.sources[0][0], half=plain and settings.half)
+    pixels, spec, space = src.pixels(frame, half=plain and settings.half)
     if not colour.same(space, out_space):
         pixels = colour.convert(pixels, space, out_space)
     source_compression = spec.get_string_attribute("compression").split(":")[0] if is_exr else ""
     if matte:
-        pixels, spec = _with_alpha(pixels, spec, _alpha(matte, p.sources[0][0], pixels.shape))
-    if len(p.sources) == 2:
-        other, _, other_space = src.pixels(p.sources[1][0])
+        pixels, spec = _with_alpha(pixels, spec, _alpha(matte, frame, pixels.shape))
+    for other_take, other_frame, other_share in rest:
+        other, _, other_space = srcs[other_take].pixels(other_frame)
         other = colour.convert(other, other_space, out_space)
-        if matte:
-            other, _ = _with_alpha(other, spec, _alpha(matte, p.sources[1][0], other.shape))
+        if mattes[other_take]:
+            other, _ = _with_alpha(other, spec, _alpha(mattes[other_take], other_frame, other.shape))
         if settings.transition == "flow":
             from usdsprite.render.flow import flow_blend
-            pixels = flow_blend(other, pixels, p.sources[0][1])  # old shot, new shot, share of new
+            pixels = flow_blend(other, pixels, share)  # old shot, new shot, share of new
         else:
-            pixels = pixels * p.sources[0][1] + other * p.sources[1][1]
+            pixels = pixels * share + other * other_share
     compression = settings.compression or source_compression or "zip"
     if matte and settings.multipart:
         alpha = pixels[..., 3:4]
@@ -319,7 +331,7 @@ def _render_frame(p: FramePlan, target: Path, attrs: dict, src: "_Sources", matt
     return False
 
 
-def _run_in_order(todo, one, foot, space: str | None, threads: int | None = None,
+def _run_in_order(todo, one, foots, spaces, threads: int | None = None,
                   progress=None) -> int:
     """Render ``todo`` on every core (OpenImageIO and OpenCV release the interpreter lock).
 
@@ -333,7 +345,8 @@ def _run_in_order(todo, one, foot, space: str | None, threads: int | None = None
     from usdsprite.io.capture import libraries_silenced, quiet_thread
 
     workers = max(1, min(threads or os.cpu_count() or 1, len(todo)))
-    src = _Sources(foot, space)  # stateless for sequences; a video's reader is used by one thread
+    # stateless for sequences; a video's reader is used by one thread
+    src = [_Sources(foot, space) for foot, space in zip(foots, spaces)]
     copied = 0
 
     def quietly(item):
@@ -342,7 +355,7 @@ def _run_in_order(todo, one, foot, space: str | None, threads: int | None = None
 
     # OpenEXR's own lines on a damaged source are dropped (each failure is one line of ours),
     # with one redirection for every worker: one per frame made the workers take turns
-    if workers == 1 or foot.kind != "sequence":
+    if workers == 1 or any(f is not None and f.kind != "sequence" for f in foots):
         with libraries_silenced():
             for i, item in enumerate(todo):
                 copied += quietly(item)
@@ -363,11 +376,15 @@ def _run_in_order(todo, one, foot, space: str | None, threads: int | None = None
     return copied
 
 
-def sequence_record(remap_path, footage_path, effective: dict) -> dict:
-    """What identifies a writer of an output sequence: the remap, the footage and the settings
-    as they act (two writers that differ in any of these must not share a sequence)."""
+def sequence_record(remap_path, footage_paths, effective: dict) -> dict:
+    """What identifies a writer of an output sequence: the remap, the footage (of every take)
+    and the settings as they act (two writers that differ in any of these must not share a
+    sequence)."""
+    if isinstance(footage_paths, (str, os.PathLike)):
+        footage_paths = [footage_paths]
+    sources = [str(Path(p).resolve()) for p in footage_paths]
     return {"remap": str(Path(remap_path).resolve()), "render": effective,
-            "source": str(Path(footage_path).resolve())}
+            "source": sources[0] if len(sources) == 1 else sources}
 
 
 def _check_links(todo, out_dir: Path, follow: bool) -> None:
@@ -389,22 +406,42 @@ def _span(settings: RenderSettings, remap) -> str:
 
 
 def _prepare(remap_path, settings: RenderSettings, frames):
-    """The remap, its footage and the plan of the output frames in ``frames`` (None: all)."""
+    """The remap, each take's footage (as recorded and opened), the colour space of each, the
+    effective settings and the plan of the output frames in ``frames`` (None: all)."""
     from usdsprite.formats.media import open_footage
-    from usdsprite.formats.remap import read_remap_stage, source_footage
+    from usdsprite.formats.remap import read_remap_stage, take_footage
 
     remap = read_remap_stage(remap_path)
-    footage = source_footage(remap)
-    if settings.multipart and not footage.matte_path:
-        raise InputError("--multipart needs a matte (a beauty part and a matte part), and the source "
-                         "stage records none: track with --matte DIR, or leave --multipart out",
-                         path=remap.source)
-    foot = open_footage(footage.path, footage.frame_range[0], footage.fps)
-    space = settings.input_colorspace or footage.color_space or None
-    effective = effective_settings(settings, foot, space)
+    footage = take_footage(remap)
+    used = sorted(set(remap.source_takes.tolist()))
+    for k in used:
+        if settings.multipart and not footage[k].matte_path:
+            raise InputError("--multipart needs a matte (a beauty part and a matte part), and the "
+                             + (f"take {remap.takes[k].name!r}" if len(remap.takes) > 1 else "source stage")
+                             + " records none: track with --matte DIR, or leave --multipart out",
+                             path=remap.takes[k].stage)
+    with_matte = [remap.takes[k].name for k in used if footage[k].matte_path]
+    if with_matte and len(with_matte) < len(used):
+        without = [remap.takes[k].name for k in used if not footage[k].matte_path]
+        raise InputError(f"take {with_matte[0]!r} has a matte and take {without[0]!r} none: one "
+                         "sequence is RGBA or RGB (track every take with --matte, or none)",
+                         path=remap.path)
+    sizes = {tuple(footage[k].resolution) for k in used}
+    if len(sizes) > 1:
+        raise InputError("the takes' footage differs in size (" + ", ".join(
+            f"{remap.takes[k].name} {footage[k].resolution[0]}x{footage[k].resolution[1]}" for k in used)
+            + "): one sequence is one size", path=remap.path)
+    foot = [open_footage(f.path, f.frame_range[0], f.fps) if k in used else None
+            for k, f in enumerate(footage)]
+    space = [settings.input_colorspace or f.color_space or None for f in footage]
+    effective = effective_settings(settings, foot[used[0]], space[used[0]])
+    if len(used) > 1 and len({space[k] for k in used}) > 1:
+        effective["input_colorspace"] = {remap.takes[k].name: colour.resolve(space[k]) if space[k]
+                                         else "as each file declares" for k in used}
     wanted = set(frames) if frames is not None else None
-    steps = plan(remap, foot.frames, settings, effective, source_identity(foot, footage.matte_path or ""),
-                 wanted)
+    mattes = [f.matte_path or "" for f in footage]
+    steps = plan(remap, [f.frames if f is not None else () for f in foot], settings, effective,
+                 source_identity(foot, mattes), wanted)
     if not steps:
         from usdsprite.core.skeleton import format_ranges, ranges_of
         raise UsageError(f"--frames {format_ranges(ranges_of(sorted(wanted)))[:60]}: no output "
@@ -464,13 +501,14 @@ def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettin
     settings = _checked_piz_encoder(settings, effective["compression"], say)
     first = frame_path(out_pattern, steps[0].out_frame)
     output_folder(first.parent, first)
-    matte = footage.matte_path or ""
+    mattes = [f.matte_path or "" for f in footage]
     todo = _todo(steps, out_pattern)
     skipped = len(steps) - len(todo)
 
     out_dir = first.resolve().parent
     _check_links(todo, out_dir, settings.follow_links)
-    source_rel = os.path.relpath(Path(footage.path).resolve(), out_dir)
+    source_rel = [os.path.relpath(Path(f.path).resolve(), out_dir) for f in footage]
+    names = [t.name for t in remap.takes]
     recorded = json.dumps(effective, sort_keys=True)
     chroma = colour.chromaticities(settings.output_colorspace)
 
@@ -481,7 +519,9 @@ def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettin
 
     def one(item, src):
         p, target = item
-        attrs = {"usdsprite:sourceFootage": source_rel, "usdsprite:sourceFrame": p.sources[0][0],
+        take, frame, _ = p.sources[0]
+        attrs = {"usdsprite:sourceFootage": source_rel[take], "usdsprite:sourceFrame": frame,
+                 "usdsprite:sourceTake": names[take],
                  "usdsprite:targetFrame": p.target_frame, "usdsprite:cost": p.cost,
                  "usdsprite:segment": p.segment, "usdsprite:version": usdsprite.__version__,
                  "usdsprite:settings": json.dumps(remap.settings, sort_keys=True),
@@ -492,10 +532,11 @@ def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettin
             attrs["chromaticities"] = exr.Floats(chroma)
         if stamp:
             attrs["DateTime"] = stamp
-        return _render_frame(p, target, attrs, src, matte, settings)
+        return _render_frame(p, target, attrs, src, mattes, settings)
 
+    used = sorted(set(remap.source_takes.tolist()))
     with sequence_lock(out_dir, Path(out_pattern).name,
-                       sequence_record(remap_path, footage.path, effective)):
+                       sequence_record(remap_path, [footage[k].path for k in used], effective)):
         copied = _run_in_order(todo, one, foot, space, threads, progress)
     written = len(todo)
     if say:

@@ -135,7 +135,11 @@ def _aligned(moving: np.ndarray, fixed: np.ndarray) -> np.ndarray:
 
 
 class _Remap:
-    """One remap with what its report shows: both skeletons, the footage, the review."""
+    """One remap with what its report shows: both skeletons, each take's footage, the review.
+
+    The source is the remap's takes as one :class:`~usdsprite.match.takes.Library`: picks
+    (:attr:`picks`) are positions in its sequence, and the plots draw the library's frame
+    numbers (:attr:`lib_frames`) with each take's band named."""
 
     def __init__(self, remap_path):
         from usdsprite.formats.media import open_footage
@@ -146,34 +150,58 @@ class _Remap:
         self.remap = r = read_remap_stage(remap_path)
         if r.target is None:
             raise InputError("the remap names no target stage", path=remap_path)
-        self.source, footage, self.picks, self.review = review_of(r)
+        self.takes, self.lib, self.picks, self.review = review_of(r)
+        self.source = self.lib.sequence
+        self.lib_frames = self.source.frames[self.picks]
         self.target, _ = read_skeleton_stage(r.target)
-        self.sources = None
-        if footage is not None:
-            self.sources = _Sources(open_footage(footage.path, footage.frame_range[0], footage.fps),
-                                    footage.color_space or None)
-        self.index = {int(f): i for i, f in enumerate(self.source.frames)}
+        self.sources = [None if t.footage is None else
+                        _Sources(open_footage(t.footage.path, t.footage.frame_range[0], t.footage.fps),
+                                 t.footage.color_space or None) for t in self.takes]
         self.tindex = {int(f): i for i, f in enumerate(self.target.frames)}
 
-    def frame_image(self, s: int) -> np.ndarray:
-        if self.sources is None:
+    @property
+    def several(self) -> bool:
+        return len(self.takes) > 1
+
+    def name(self, i: int) -> str:
+        """The source frame target position ``i`` shows: ``57``, or ``take32:57`` in a library."""
+        s = int(self.remap.source_frames[i])
+        return f"{self.remap.take_of(i)}:{s}" if self.several else str(s)
+
+    def lib_segments(self) -> np.ndarray:
+        """The remap's segments on the library's frame numbers."""
+        r = self.remap
+        return r.segments + self.lib.offsets[r.segment_takes][:, None]
+
+    def take_bands(self) -> list[tuple[str, int, int]]:
+        """(name, first, last) of every take on the library's frame numbers (none for one)."""
+        if not self.several:
+            return []
+        f = self.source.frames
+        st = self.lib.starts
+        return [(t.ref.name, int(f[st[k]]), int(f[st[k + 1] - 1])) for k, t in enumerate(self.takes)]
+
+    def frame_image(self, i: int) -> np.ndarray:
+        """The footage frame target position ``i`` shows, 8-bit."""
+        take = int(self.remap.source_takes[i])
+        if self.sources[take] is None:
             w, h = self.source.image_size
             return np.full((h, w, 3), 0, np.uint8)
-        pixels, _, space = self.sources.pixels(s)
+        pixels, _, space = self.sources[take].pixels(int(self.remap.source_frames[i]))
         return _to_8bit(pixels, space)
 
     def tile(self, i: int, note: str = "", height: int = TILE_HEIGHT) -> np.ndarray:
         """Target frame at position ``i``: the target skeleton alone, then the chosen source
         frame cropped to the figure with its skeleton and the target's laid over it."""
         r = self.remap
-        t, s = int(r.target_frames[i]), int(r.source_frames[i])
-        spos = self.source.positions[self.index[s]]
+        t = int(r.target_frames[i])
+        spos = self.source.positions[self.picks[i]]
         tpos = self.target.positions[self.tindex[t]]
         size = (int(round(height * TILE_ASPECT)), height)
-        right, k, off = _crop(self.frame_image(s), _window(_box(spos), self.source.image_size), size)
+        right, k, off = _crop(self.frame_image(i), _window(_box(spos), self.source.image_size), size)
         limbs = self.source.topology.limbs
         _draw_skeleton(right, spos, limbs, k, off, SOURCE_COLOUR, 2)
-        flagged = self.review.flagged_mask[self.index[s]] & np.isfinite(spos).all(axis=1)
+        flagged = self.review.flagged_mask[self.picks[i]] & np.isfinite(spos).all(axis=1)
         for j in np.flatnonzero(flagged):
             cv2.circle(right, tuple(np.rint(spos[j] * k + off).astype(int)), 6, (60, 60, 235), 1,
                        cv2.LINE_AA)
@@ -185,7 +213,7 @@ class _Remap:
         out = np.concatenate([left, right], axis=1)
         cv2.line(out, (size[0], 0), (size[0], height), (90, 90, 90), 1)
         text(out, f"target {t}", (4, 14), 0.42)
-        text(out, f"source {s}", (size[0] + 4, 14), 0.42, backing=True)
+        text(out, f"source {self.name(i)}", (size[0] + 4, 14), 0.42, backing=True)
         text(out, f"cost {float(r.cost[i]):.2f}" + (f"  {note}" if note else ""), (4, height - 6), 0.42)
         return out
 
@@ -312,7 +340,7 @@ def _jump_section(rep: _Remap) -> tuple[str, list[np.ndarray]]:
     if not len(rv.jumps):
         return "<p>No jumps: every move holds or plays on within a clip.</p>", []
     rows = "".join(f"<tr><td>J{k + 1}</td><td>{int(r.target_frames[j])} &rarr; {int(r.target_frames[j + 1])}"
-                   f"</td><td>{int(r.source_frames[j])} &rarr; {int(r.source_frames[j + 1])}</td>"
+                   f"</td><td>{_e(rep.name(j))} &rarr; {_e(rep.name(j + 1))}</td>"
                    f"<td>{float(r.cost[j + 1]):.2f}</td></tr>" for k, j in enumerate(rv.jumps.tolist()))
     figs, tiles = [], []
     for k, j in enumerate(rv.jumps[:MOST_JUMPS].tolist()):
@@ -320,8 +348,8 @@ def _jump_section(rep: _Remap) -> tuple[str, list[np.ndarray]]:
         pair = np.concatenate([before, np.full((before.shape[0], 6, 3), 90, np.uint8), after], axis=1)
         tiles.append(pair)
         figs.append(_figure(pair, f"J{k + 1}: target {int(r.target_frames[j])} -> "
-                                  f"{int(r.target_frames[j + 1])}, source {int(r.source_frames[j])} -> "
-                                  f"{int(r.source_frames[j + 1])}", "tile jump"))
+                                  f"{int(r.target_frames[j + 1])}, source {rep.name(j)} -> "
+                                  f"{rep.name(j + 1)}", "tile jump"))
     more = (f"<p>Tiles for the first {MOST_JUMPS}; the other {len(rv.jumps) - MOST_JUMPS} are in the "
             "table.</p>" if len(rv.jumps) > MOST_JUMPS else "")
     return (f'<table id="jump-table"><tr><th></th><th>target frames</th><th>source frames</th>'
@@ -376,8 +404,13 @@ def _exr_section(rep: _Remap, exr: str | None, page: Path) -> tuple[str, list[np
     stale = []
     for i, (f, img) in zip(wanted.tolist(), strip):
         shows = header_value(frame_path(exr, f), "usdsprite:sourceFrame") if img is not None else None
-        if shows is not None and int(shows) != int(rep.remap.source_frames[i]):
-            stale.append(f"{f} shows source frame {int(shows)}, the remap picks {int(rep.remap.source_frames[i])}")
+        take = header_value(frame_path(exr, f), "usdsprite:sourceTake") if img is not None else None
+        if rep.several and take is not None:
+            shows = None if shows is None else f"{take}:{int(shows)}"
+        elif shows is not None:
+            shows = str(int(shows))
+        if shows is not None and shows != rep.name(i):
+            stale.append(f"{f} shows source frame {shows}, the remap picks {rep.name(i)}")
     warnings = ([f"the rendered frames are not this remap's (an older render, or another "
                  f"remap's): frame {stale[0]}; {len(stale)} of {len(present)} thumbnails differ"]
                 if stale else [])
@@ -432,8 +465,8 @@ def build_report(remap_path, out_html, png=None, movie=None, exr=None) -> dict:
     r, rv = rep.remap, rep.review
     stretches, jumps = _marks(rep)
     ends = (int(rep.source.frames[0]), int(rep.source.frames[-1]))
-    plot = plot_remap(r.target_frames, r.source_frames, ends, r.segments, stretches, jumps,
-                      rv.flagged_mask.sum(axis=1), rep.source.frames)
+    plot = plot_remap(r.target_frames, rep.lib_frames, ends, rep.lib_segments(), stretches, jumps,
+                      rv.flagged_mask.sum(axis=1), rep.source.frames, takes=rep.take_bands())
     cost = plot_cost(r.target_frames, r.cost, rv.threshold, stretches, jumps)
     stretch_html, stretch_tiles = _stretch_section(rep)
     jump_html, jump_tiles = _jump_section(rep)
@@ -522,8 +555,8 @@ def build_comparison(a_path, b_path, out_html, png=None) -> dict:
     lo = min(int(a.source.frames[0]), int(b.source.frames[0]))
     hi = max(int(a.source.frames[-1]), int(b.source.frames[-1]))
     sa, ja = _marks(a)
-    plot = plot_remap(ra.target_frames, ra.source_frames, (lo, hi), ra.segments, sa, ja,
-                      picks_b=rb.source_frames)
+    plot = plot_remap(ra.target_frames, a.lib_frames, (lo, hi), a.lib_segments(), sa, ja,
+                      picks_b=b.lib_frames, takes=a.take_bands())
     cost = plot_cost(ra.target_frames, ra.cost, a.review.threshold, sa, ja, cost_b=rb.cost)
     ca, cb = _counts(a), _counts(b)
     counts = "".join(f"<tr><td>{_e(k)}</td><td>{_e(ca[k])}</td><td>{_e(cb[k])}</td></tr>" for k in ca)
@@ -534,16 +567,19 @@ def build_comparison(a_path, b_path, out_html, png=None) -> dict:
         cls = ' class="differs"' if va != vb else ""
         rows.append(f"<tr{cls}><td>{_e(k)}</td><td>{_e(json.dumps(va))}</td><td>{_e(json.dumps(vb))}</td></tr>")
     # where the two differ most: the frames with the largest cost difference where the picks differ
-    diff = np.abs(ra.cost.astype(np.float64) - rb.cost) * (ra.source_frames != rb.source_frames)
+    picks_a = [a.name(i) for i in range(len(ra.source_frames))]
+    picks_b = [b.name(i) for i in range(len(rb.source_frames))]
+    differs = np.array([x != y for x, y in zip(picks_a, picks_b)])
+    diff = np.abs(ra.cost.astype(np.float64) - rb.cost) * differs
     order = [int(i) for i in np.argsort(-diff, kind="stable")[:4] if diff[i] > 0]
     figs, tiles = [], []
     for i in order:
         pair = np.concatenate([a.tile(i, "A"), np.full((TILE_HEIGHT, 6, 3), 90, np.uint8), b.tile(i, "B")], axis=1)
         tiles.append(pair)
         figs.append(_figure(pair, f"target {int(ra.target_frames[i])}: A shows source "
-                                  f"{int(ra.source_frames[i])} (cost {float(ra.cost[i]):.2f}), B source "
-                                  f"{int(rb.source_frames[i])} (cost {float(rb.cost[i]):.2f})", "tile pair"))
-    differ = int((ra.source_frames != rb.source_frames).sum())
+                                  f"{picks_a[i]} (cost {float(ra.cost[i]):.2f}), B source "
+                                  f"{picks_b[i]} (cost {float(rb.cost[i]):.2f})", "tile pair"))
+    differ = int(differs.sum())
     name_a, name_b = _rel(ra.path, out_html), _rel(rb.path, out_html)
     body = f"""<h1>{_e(ra.path.name)} vs {_e(rb.path.name)}</h1>
 <p id="about">A: <a href="{_e(name_a)}">{_e(name_a)}</a>, B: <a href="{_e(name_b)}">{_e(name_b)}</a>;
@@ -589,16 +625,16 @@ def _movie(rep: _Remap, path: Path, height: int = 360) -> Path:
 def _movie_frame(rep: _Remap, i: int, height: int) -> np.ndarray:
     """Target skeleton (left) beside the whole chosen source frame with its skeleton."""
     r = rep.remap
-    t, s = int(r.target_frames[i]), int(r.source_frames[i])
-    src = rep.frame_image(s)
+    t = int(r.target_frames[i])
+    src = rep.frame_image(i)
     k = height / src.shape[0]
     right = cv2.resize(src, (max(1, int(src.shape[1] * k)), height), interpolation=cv2.INTER_AREA)
-    _draw_skeleton(right, rep.source.positions[rep.index[s]], rep.source.topology.limbs, k)
+    _draw_skeleton(right, rep.source.positions[rep.picks[i]], rep.source.topology.limbs, k)
     tw, th = rep.target.image_size
     tk = height / th
     left = np.full((height, max(1, int(tw * tk)), 3), BG, np.uint8)
     _draw_skeleton(left, rep.target.positions[rep.tindex[t]], rep.target.topology.limbs, tk,
                    colour=TARGET_COLOUR)
     out = np.concatenate([left, right], axis=1)
-    text(out, f"target {t} / source {s}", (5, 15), 0.45, FG, backing=True)
+    text(out, f"target {t} / source {rep.name(i)}", (5, 15), 0.45, FG, backing=True)
     return out

@@ -19,6 +19,7 @@ LINE_B = (255, 160, 90)    # the second remap of a comparison
 STRETCH = (40, 40, 150)    # dark red span
 JUMP = (60, 220, 255)
 FLAG = (60, 60, 235)
+TAKE = (200, 200, 200)     # where a take of a library starts
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 MARGINS = (78, 70, 26, 44)  # left, right, top, bottom
 
@@ -139,19 +140,22 @@ class Axes:
 
 
 def plot_remap(target_frames, picks, source_range, segments, stretches=(), jumps=(),
-               flagged=None, source_frames=None, picks_b=None, size=(1000, 420)) -> np.ndarray:
+               flagged=None, source_frames=None, picks_b=None, takes=(), size=(1000, 420)) -> np.ndarray:
     """Chosen source frame (y, over the whole source) per target frame (x).
 
     ``segments``: source movements as bands, numbered in the right margin; ``stretches``:
     (first, last, label) target ranges shaded red; ``jumps``: (target frame, label) marks;
     ``flagged``: flagged joints per source frame (``source_frames``), drawn as a red strip
-    on the source axis; ``picks_b``: a second remap's picks, for comparisons.
+    on the source axis; ``picks_b``: a second remap's picks, for comparisons; ``takes``:
+    (name, first, last) of each take of a library, a dashed line and the name at its start.
     """
     t = np.asarray(target_frames)
     ax = Axes(size, (t[0], t[-1] + 1), (source_range[0], source_range[1] + 1),
-              "target frame", "source frame")
+              "target frame", "source frame, take after take" if takes else "source frame")
     for k, (a, b) in enumerate(sorted({(int(a), int(b)) for a, b in segments})):
         ax.hband(a, b + 1, (55, 55, 70) if k % 2 else (45, 62, 50), f"M{k + 1}")
+    for name, first, _ in takes:
+        ax.hline(first, TAKE, f"take {name}")
     for first, last, label in stretches:
         ax.span(first, last, STRETCH, label)
     ax.jump_marks([j for j, _ in jumps], [lab for _, lab in jumps])
