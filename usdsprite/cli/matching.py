@@ -41,14 +41,15 @@ def _settings_from(args):
     return MatchSettings(**{k: tuple(v) if isinstance(v, list) else v for k, v in changes.items()})
 
 
-def _hold_layer(path, into: list) -> None:
-    """``path``'s layer parsed and held in ``into``; a failure is left to the read that
-    follows, which says it in one line."""
+def _hold_layers(paths, into: list) -> None:
+    """Each of ``paths``' layers parsed and held in ``into``; a failure is left to the read
+    that follows, which says it in one line."""
     from usdsprite.formats.usdskel import open_layer
-    try:
-        into.append(open_layer(path))
-    except Exception:  # noqa: BLE001 - reading the stage raises it again, properly
-        pass
+    for path in paths:
+        try:
+            into.append(open_layer(path))
+        except Exception:  # noqa: BLE001 - reading the stage raises it again, properly
+            pass
 
 
 def _warm_matcher() -> None:
@@ -73,8 +74,7 @@ def cmd_match(args) -> None:
     # the sources parsed while the target (the smaller) is read; held, so that reading the
     # takes and referencing them from the remap parse each once
     source_layers: list = []
-    parse = threading.Thread(target=lambda: [_hold_layer(p, source_layers) for p in args.source],
-                             daemon=True)
+    parse = threading.Thread(target=_hold_layers, args=(args.source, source_layers), daemon=True)
     parse.start()
     try:
         target_layer = open_layer(args.target)
