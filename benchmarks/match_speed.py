@@ -14,19 +14,23 @@ long its refinement pass took against the global pass), and, as peers, dtaidista
 the cos and sin of the 14 limbs' on-screen directions (``dtw28``, a peer that does not
 change with the matcher) and once on the matcher's own features (``dtw``), each timed warm
 in a fresh process. Cases: small (4,200 x 600), large (54,000 x 9,000: a 30-minute source,
-a 5-minute target), huge (216,000 x 9,000: a 2-hour source) and a 240-frame source against
-5,000 / 20,000 / 100,000 target frames (the search should grow linearly in target x source).
+a 5-minute target), huge (216,000 x 9,000: a 2-hour source), a 240-frame source against
+5,000 / 20,000 / 100,000 target frames (the search should grow linearly in target x source),
+and library: the large source cut into ten take stages of 5,400 frames (each numbered from
+0), given as ten ``--source`` options against the same target, timed alternately with the
+large source as one stage (the goal: ten takes cost no more than 1.05x one source).
 
 The machine's load average is printed before and after. A run waits (``--wait`` seconds)
 for the 1-minute load to fall to ``--max-load`` (0.5) and, if it does not, is marked
 LOADED: its figures are not comparable with a quiet machine's (``quiet.py``). Medians of ``--repeat`` (5).
 
-    .venv/bin/python benchmarks/match_speed.py [--repeat 5] [--cases small,large,huge,scaling]
+    .venv/bin/python benchmarks/match_speed.py [--repeat 5] [--cases small,large,huge,scaling,library]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -49,8 +53,10 @@ ROOT = Path(__file__).resolve().parent.parent
 MOCAP = ROOT.parent / "shared" / "data" / "mocap"
 CLI = [str(Path(sys.executable).parent / "usdsprite")]
 SIZES = {"small": (4200, 600), "large": (54000, 9000), "huge": (216000, 9000),
-         "t5k": (240, 5000), "t20k": (240, 20000), "t100k": (240, 100000)}
-CASES = {"small": ["small"], "large": ["large"], "huge": ["huge"], "scaling": ["t5k", "t20k", "t100k"]}
+         "t5k": (240, 5000), "t20k": (240, 20000), "t100k": (240, 100000), "library": (54000, 9000)}
+CASES = {"small": ["small"], "large": ["large"], "huge": ["huge"], "scaling": ["t5k", "t20k", "t100k"],
+         "library": ["library"]}
+TAKES = 10  #: the library case's takes, each a tenth of the large source
 PEERS = {"large": ("dtw28", "dtw"), "small": ("dtw28", "dtw")}  # DTW on the others: not a goal
 
 
@@ -89,6 +95,18 @@ def write_stages(size: str, folder: Path) -> tuple[Path, Path]:
     """The case's two skeleton stages (made once per size, in ``folder``)."""
     from usdsprite.formats.usdskel import write_skeleton_stage
     n_src, n_tgt = SIZES[size]
+    if size == "library":  # the large case's stages, and its source cut into takes
+        src, tgt = write_stages("large", folder)
+        from usdsprite.formats.usdskel import read_skeleton_stage
+        seq = None
+        takes = [folder / f"library-take{k + 1:02d}.usda" for k in range(TAKES)]
+        for k, path in enumerate(takes):
+            if not path.exists():
+                seq = seq or read_skeleton_stage(src)[0]
+                n = n_src // TAKES
+                part = seq.take(np.arange(k * n, (k + 1) * n))
+                write_skeleton_stage(dataclasses.replace(part, frames=np.arange(n)), path)
+        return takes, tgt
     src, tgt = folder / f"{size}-source.usda", folder / f"{size}-target.usda"
     seed = 0 if n_src > 1000 else 7  # the short source: one take of the clips
     for path, n, s in ((src, n_src, seed), (tgt, n_tgt, seed + 1)):
@@ -105,7 +123,8 @@ def run_cli(size: str, src: Path, tgt: Path, folder: Path) -> dict:
             "e = time.perf_counter() - t; "
             "print(json.dumps({'rc': p.returncode, 'err': p.stderr[-2000:], 'seconds': e, "
             "'peak_gib': resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1048576}))")
-    cmd = [sys.executable, "-c", code, *CLI, "match", "--source", str(src), "--target", str(tgt),
+    sources = [a for s in (src if isinstance(src, list) else [src]) for a in ("--source", str(s))]
+    cmd = [sys.executable, "-c", code, *CLI, "match", *sources, "--target", str(tgt),
            "-o", str(folder / f"{size}-remap.usda"), "--json", str(folder / f"{size}-remap.json"),
            "--max-reuse", "1000"]
     out = json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout)
@@ -167,6 +186,23 @@ def line(name: str, method: str, runs: list[dict]) -> str:
             f"{', '.join(f'{s:.2f}' for s in secs)})  peak {max(r['peak_gib'] for r in runs):.2f} GiB")
 
 
+def _library(args, page, folder: Path, takes: list, tgt: Path) -> None:
+    """Ten takes against one source of their total length, alternated run by run."""
+    one, _ = write_stages("large", folder)
+    runs = {"one": [], "takes": []}
+    for _ in range(args.repeat):
+        runs["one"].append(run_cli("library-one", one, tgt, folder))
+        runs["takes"].append(run_cli("library-takes", takes, tgt, folder))
+    print(line("large", "1 stage", runs["one"]), flush=True)
+    print(line("library", f"{len(takes)} takes", runs["takes"]), flush=True)
+    ratio = statistics.median(r["seconds"] for r in runs["takes"]) / statistics.median(
+        r["seconds"] for r in runs["one"])
+    print(f"library: {len(takes)} takes of {SIZES['library'][0] // len(takes):,} frames / one source of "
+          f"{SIZES['library'][0]:,} frames (CLI, 9,000 target frames) = {ratio:.3f}")
+    page.goal(f"{len(takes)} takes of 5,400 x 9,000: time / one 54,000-frame source's", f"{ratio:.3f}",
+              "<= 1.05", ratio <= 1.05)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeat", type=int, default=5)
@@ -198,6 +234,9 @@ def _run(args, page) -> None:
         for size in sizes:
             src, tgt = stages[size]
             name = f"{size}"
+            if size == "library":
+                _library(args, page, folder, src, tgt)
+                continue
             cli = [run_cli(size, src, tgt, folder) for _ in range(args.repeat)]
             print(line(name, "CLI", cli), flush=True)
             medians[(size, "cli")] = statistics.median(r["seconds"] for r in cli)

@@ -101,7 +101,7 @@ def _direction_error(positions, target) -> float:
 @pytest.mark.slow
 def test_real_footage_tracked_against_its_own_detections():
     """The whole chain on real footage: the three treadmill clips tracked with no clicks
-    make one source (three clips); each clip's OpenPose detections, imported, are a target.
+    make one library of three takes; each clip's OpenPose detections, imported, are a target.
     Another detector, another skeleton definition, tracking noise: every target frame
     must come from its own clip, mostly within a frame of the very frame (at the detector's
     offset of 3, 4 and 9 frames: 97, 94 and 84 % of them), elsewhere one of
@@ -114,28 +114,39 @@ def test_real_footage_tracked_against_its_own_detections():
     90 picks are the very frame and 25 the one after.)"""
     import numpy as np
 
-    from usdsprite.core.skeleton import SkeletonSequence
     from usdsprite.importers import import_openpose
-    from usdsprite.match import MatchSettings, match
+    from usdsprite.match import MatchSettings
+    from usdsprite.match.takes import match_takes
     from usdsprite.track import track_footage
     root = shared_path("video", "treadmill")
     clips = {"27": ("27_Tennage_Hooligan.mp4", 3), "32": ("32_SCUBA_Diver.mp4", 4),
              "95": ("95_Collapsing.mp4", 9)}
-    tracked = [track_footage(root / video, None).sequence for video, _ in clips.values()]
-    source = SkeletonSequence(
-        tracked[0].topology, np.concatenate([s.frames + 1000 * k for k, s in enumerate(tracked)]),
-        np.concatenate([s.positions for s in tracked]), np.concatenate([s.confidence for s in tracked]),
-        np.concatenate([s.visible for s in tracked]), tracked[0].fps, tracked[0].image_size, "treadmill")
+    takes = [(clip, track_footage(root / video, None).sequence) for clip, (video, _) in clips.items()]
     for k, (clip, (_, lag)) in enumerate(clips.items()):
         target = import_openpose(root / f"openpose_json_{clip}", fps=23.976, image_size=(720, 720))
-        picked = source.frames[match(source, target, MatchSettings()).source_index]
-        assert np.all(picked // 1000 == k), clip
-        own = np.searchsorted(source.frames, np.minimum(target.frames + lag, 89) + 1000 * k)
-        picks = np.searchsorted(source.frames, picked)
-        err, true = (_direction_error(source.positions[i], target) for i in (picks, own))
+        result, lib = match_takes(takes, target, MatchSettings())
+        assert np.all(result.source_takes == k), clip
+        own = np.searchsorted(lib.sequence.frames, np.minimum(target.frames + lag, 89) + lib.offsets[k])
+        err, true = (_direction_error(lib.sequence.positions[i], target) for i in (result.source_index, own))
         assert err <= true + 0.05, (clip, err, true)  # as close on screen as the frames filmed then
-        off = np.abs(picked - 1000 * k - (target.frames + lag))
+        off = np.abs(result.source_frames - (target.frames + lag))
         assert np.median(off) <= 1 and np.mean(off <= 1) >= 0.8, (clip, np.mean(off <= 1))
+    # take 27 against clip 32's detections, another person's walk (13.54 degrees, 1 jump),
+    # within 1.1x of per-frame nearest neighbour on 27's own detections (13.06, 27 jumps), with
+    # at most 7 jumps and no stutter; beside take 95 no worse (13.22, 3 jumps)
+    from harness.baselines import nearest_neighbour, pose_costs
+    from usdsprite.match.stats import remap_stats
+    target = import_openpose(root / "openpose_json_32", fps=23.976, image_size=(720, 720))
+    det27 = import_openpose(root / "openpose_json_27", fps=23.976, image_size=(720, 720))
+    nn = _direction_error(det27.positions[nearest_neighbour(pose_costs(det27, target))], target)
+    errors = []
+    for names in (["27"], ["27", "95"]):
+        result, lib = match_takes([t for t in takes if t[0] in names], target, MatchSettings())
+        err = _direction_error(lib.sequence.positions[result.source_index], target)
+        counts = remap_stats(result.source_index, lib.sequence.frames, 3, 10)
+        assert err <= 1.1 * nn and counts["jumps"] <= 7 and counts["stutters"] == 0, (names, err, nn, counts)
+        errors.append(err)
+    assert errors[1] <= errors[0] + 1e-9, errors
 
 
 def test_a_detectors_jitter_pays_for_no_jump_between_like_poses():

@@ -462,10 +462,10 @@ import sys
 from pathlib import Path
 from usdsprite.io.locks import sequence_lock
 from usdsprite.formats.media import open_footage
-from usdsprite.formats.remap import read_remap_stage, source_footage
+from usdsprite.formats.remap import read_remap_stage, take_footage
 from usdsprite.render import RenderSettings, effective_settings, sequence_record
 remap_path, folder = sys.argv[1:3]
-footage = source_footage(read_remap_stage(remap_path))
+(footage,) = take_footage(read_remap_stage(remap_path))
 foot = open_footage(footage.path, footage.frame_range[0], footage.fps)
 effective = effective_settings(RenderSettings(compression="piz"), foot, footage.color_space or None)
 with sequence_lock(Path(folder), "s.####.exr", sequence_record(remap_path, footage.path, effective)):

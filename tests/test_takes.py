@@ -85,6 +85,8 @@ def test_a_library_is_its_takes_end_to_end_with_cuts_between(takes):
     take, frames = lib.local(np.arange(lib.sequence.n_frames))
     assert (take[:a.n_frames] == 0).all() and (take[a.n_frames:] == 1).all()
     assert np.array_equal(frames, np.r_[a.frames, b.frames])
+    assert lib.name_of(lib.sequence.frames[a.n_frames + 5]) == f"jumps:{b.frames[5]}"
+    assert lib.name_of(lib.sequence.frames[7]) == f"walk:{a.frames[7]}"
     # a target made of walk 100-139 then jumps 200-239 is matched to exactly those frames,
     # with one jump (at the seam): a move between takes is a cut like any other
     lib_target = lib.sequence.take(np.r_[100:140, a.n_frames + 200:a.n_frames + 240])
@@ -326,3 +328,24 @@ match = {{ pins = [[1100, 300, "jumps"]] }}
     remap = read_remap_stage(match_task(shot, str(target), str(walk), str(jumps)))
     assert [t.name for t in remap.takes] == ["walk", "jumps"]
     assert remap.take_of(1100 - 1001) == "jumps" and remap.source_frames[1100 - 1001] == 300
+
+
+@pytest.mark.slow
+def test_blender_plays_a_remap_of_two_takes_frame_exact(matched, takes, tmp_path):
+    """Blender plays the library's remap as usd-core does, and every frame shows its take's
+    joints at the picked frame."""
+    from test_blender import _blender, _fit, _usd_positions
+    out, remap = matched
+    _, walk, jumps, _ = takes
+    doc = _blender(out / "remap.usda", tmp_path)
+    frames = remap.target_frames.tolist()
+    got = np.array([doc["frames"][str(f)] for f in frames])
+    want = _usd_positions(out / "remap.usda", frames, doc["bones"])
+    to_blender = _fit(want.reshape(-1, 3), got.reshape(-1, 3))
+    err = np.linalg.norm(to_blender(want.reshape(-1, 3)).reshape(got.shape) - got, axis=2)
+    size = np.ptp(got.reshape(-1, 3), axis=0).max()
+    assert (err.max(axis=1) < 1e-5 * size).all()
+    for k, stage in enumerate((walk, jumps)):
+        mine = remap.source_takes == k
+        take = _usd_positions(stage, remap.source_frames[mine].tolist(), doc["bones"])
+        np.testing.assert_allclose(want[mine], take, atol=1e-6 * size)

@@ -113,7 +113,7 @@ def cmd_match(args) -> None:
     del source_layers, target_layer
     st = result.stats
     review = review_remap(result.target_frames, result.source_index, result.cost, lib.sequence,
-                          result.settings.as_dict(), st["fallback_frames"])
+                          result.settings.as_dict(), st["fallback_frames"], lib.name_of)
     for warning in review.warnings:
         print(f"usdsprite: warning: {warning} [{args.output}]", file=sys.stderr)
     used_takes = len(set(result.source_takes.tolist()))

@@ -311,7 +311,7 @@ def review_of(remap: RemapFile):
         picks.append(index[(k, s)])
     picks = np.array(picks, dtype=np.int64)
     review = review_remap(remap.target_frames, picks, remap.cost, lib.sequence, remap.settings,
-                          remap.stats.get("fallback_frames", ()))
+                          remap.stats.get("fallback_frames", ()), lib.name_of)
     return takes, lib, picks, review
 
 

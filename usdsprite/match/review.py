@@ -140,8 +140,10 @@ def stretches_above(cost: np.ndarray, frames: np.ndarray, threshold: float,
 
 
 def review_remap(target_frames, source_index, cost, source: SkeletonSequence, settings: dict,
-                 fallback_frames=()) -> Review:
-    """The :class:`Review` of a remap: ``source_index`` are positions in ``source``."""
+                 fallback_frames=(), name_of=None) -> Review:
+    """The :class:`Review` of a remap: ``source_index`` are positions in ``source``;
+    ``name_of(frame)`` says a source frame number as the user knows it (a library's
+    ``take:frame``; the number itself by default)."""
     target_frames = np.asarray(target_frames, dtype=np.int64)
     source_index = np.asarray(source_index, dtype=np.int64)
     s = {**MatchSettings().as_dict(), **settings}
@@ -176,8 +178,9 @@ def review_remap(target_frames, source_index, cost, source: SkeletonSequence, se
     loops = loops_in(target_frames, source.frames[source_index], window=LOOP_WINDOW,
                      backs=LOOP_BACKS)
     for loop in loops:
-        warnings.append(f"target frames {loop.first}-{loop.last} play source frames {loop.low}-"
-                        f"{loop.high} again and again (back {loop.backs} times): the source has "
+        name = name_of or str
+        warnings.append(f"target frames {loop.first}-{loop.last} play source frames {name(loop.low)}-"
+                        f"{name(loop.high)} again and again (back {loop.backs} times): the source has "
                         "few frames of these poses; film more of them, or pin (--pin) other "
                         "frames there")
     if rate > MAX_FLAG_RATE:

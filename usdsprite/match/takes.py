@@ -58,6 +58,15 @@ class Library:
         take = self.take_of(index)
         return take, self.sequence.frames[np.asarray(index)] - self.offsets[take]
 
+    def name_of(self, frame: int) -> str:
+        """A frame number of the library as the user knows it: ``take:frame`` (the frame
+        alone for a library of one take)."""
+        if len(self.names) == 1:
+            return str(int(frame))
+        k = int(np.searchsorted(self.sequence.frames, frame, side="right")) - 1
+        take = int(self.take_of(max(k, 0)))
+        return f"{self.names[take]}:{int(frame) - int(self.offsets[take])}"
+
     def take_index(self, name: str, what: str) -> int:
         if name not in self.names:
             raise MatchError(f"{what}: there is no take {name!r} (takes: {', '.join(self.names)})")
