@@ -206,8 +206,8 @@ def _library(args, page, folder: Path, takes: list, tgt: Path) -> None:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeat", type=int, default=5)
-    p.add_argument("--cases", default="small,large,huge,scaling",
-                   help="comma-separated: small, large, huge, scaling (default: all)")
+    p.add_argument("--cases", default="small,large,huge,scaling,library",
+                   help="comma-separated: small, large, huge, scaling, library (default: all)")
     quiet.add_arguments(p)
     markdown.add_argument(p, "match_speed")
     p.add_argument("--one", nargs=3, metavar=("METHOD", "SOURCE", "TARGET"), help=argparse.SUPPRESS)

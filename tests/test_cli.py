@@ -216,7 +216,7 @@ def test_a_misspelt_option_or_command_gets_the_closest(cli, argv, hint):
 @pytest.mark.parametrize("command", [
     ["import", "bvh"], ["import", "keypoints"], ["import", "usdskel"], ["export", "keypoints"],
     ["export", "otio"], ["export", "nuke"], ["track"], ["annotate"], ["match"], ["render"],
-    ["report"], ["batch"], ["inspect"], ["check"], ["demo"]])
+    ["report"], ["batch"], ["inspect"], ["check"], ["demo"], ["library"]])
 def test_every_command_help_shows_defaults_and_ends_with_an_example(cli, command):
     from usdsprite.cli import EXAMPLES
     code, out, _ = cli(*command, "--help")
@@ -224,7 +224,8 @@ def test_every_command_help_shows_defaults_and_ends_with_an_example(cli, command
     flat = " ".join(out.split())
     assert out.rstrip().endswith(EXAMPLES[" ".join(command)]), out[-300:]
     if command == ["render"]:
-        assert "first output frame (1001)" in flat
+        assert "first output frame (default: the remap's first target frame" in flat
+        assert "--place {source,target}" in flat and "(default: source)" in flat
         assert "default lin_rec709_scene" in flat and "(default: 4)" in flat  # --transition-frames
     if command == ["annotate"]:  # every option and the footage have help
         assert "video, or image sequence" in flat and "number of a video's first frame" in flat
@@ -410,7 +411,7 @@ def test_progress_on_a_terminal_and_not_elsewhere(tmp_path):
     for argv, label in ((match_argv, "matching"), (render_argv, "rendering")):
         code, out, terminal = _on_a_terminal(argv)
         assert code == 0, terminal
-        assert label in terminal and label not in out and out.startswith("wrote")
+        assert label in terminal and label not in out and out.splitlines()[-1].startswith("wrote")
         if label == "rendering":
             (tmp_path / "out").rename(tmp_path / f"out_{label}")
         piped = subprocess.run(argv, capture_output=True, text=True)

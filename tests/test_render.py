@@ -1,8 +1,10 @@
 """EXR assembly: outputs read back with the independent OpenEXR package."""
 
 import json
+from dataclasses import replace
 
 import cv2
+
 import numpy as np
 import OpenEXR
 import OpenImageIO as oiio
@@ -44,7 +46,8 @@ def _remap_over(folder, footage_pattern):
     source = _poses(40, 0)
     write_skeleton_stage(source, folder / "src.usda",
                          footage=Footage(footage_pattern, (1, 40), (64, 48), 24.0))
-    target = source.take(np.r_[5:15, 30:38]).renumbered(1)
+    target = source.take(np.r_[5:15, 30:38])
+    target = replace(target, frames=np.arange(1001, 1001 + target.n_frames))  # numbered as the shot
     write_skeleton_stage(target, folder / "tgt.usda")
     result = match(source, target, MatchSettings(refine=False))
     write_remap_stage(result, folder / "src.usda", folder / "tgt.usda", folder / "remap.usda")
@@ -195,7 +198,7 @@ def test_data_and_display_windows_survive(tmp_path, cli):
                               24, size)
     write_skeleton_stage(source, tmp_path / "src.usda",
                          footage=Footage("plates/t.####.exr", (1, 16), size, 24.0))
-    target = source.take(np.r_[2:10]).renumbered(1)
+    target = source.take(np.r_[2:10]).renumbered(1001)
     write_skeleton_stage(target, tmp_path / "tgt.usda")
     result = match(source, target, MatchSettings(refine=False))
     write_remap_stage(result, tmp_path / "src.usda", tmp_path / "tgt.usda", tmp_path / "remap.usda")
@@ -334,7 +337,7 @@ def test_openexr_two_frame_and_multipart_sources(tmp_path, cli):
     write_skeleton_stage(seq, tmp_path / "src.usda", footage=Footage("plates/b.####.exr", (1, 2), size, 24.0))
     write_skeleton_stage(seq, tmp_path / "tgt.usda")
     from usdsprite.match import RemapResult
-    result = RemapResult(np.array([1, 2, 3]), np.array([2, 1, 2]), np.array([1, 0, 1]),
+    result = RemapResult(np.array([1001, 1002, 1003]), np.array([2, 1, 2]), np.array([1, 0, 1]),
                          np.zeros(3, np.float32), np.array([[1, 2]]), np.array([[1, 3]]),
                          MatchSettings(), {}, 24.0)
     write_remap_stage(result, tmp_path / "src.usda", tmp_path / "tgt.usda", tmp_path / "remap.usda")
@@ -467,7 +470,9 @@ from usdsprite.render import RenderSettings, effective_settings, sequence_record
 remap_path, folder = sys.argv[1:3]
 (footage,) = take_footage(read_remap_stage(remap_path))
 foot = open_footage(footage.path, footage.frame_range[0], footage.fps)
-effective = effective_settings(RenderSettings(compression="piz"), foot, footage.color_space or None)
+remap = read_remap_stage(remap_path)
+start = int(remap.target_frames[0])  # what render numbers from by default
+effective = effective_settings(RenderSettings(compression="piz", start=start), foot, footage.color_space or None)
 with sequence_lock(Path(folder), "s.####.exr", sequence_record(remap_path, footage.path, effective)):
     print("held", flush=True)
     sys.stdin.read()

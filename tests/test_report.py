@@ -322,7 +322,9 @@ def test_report_page_shows_what_matters_in_chromium(demo_output, tmp_path):
 def test_compare_two_remaps_of_one_target(shot, cli):  # noqa: F811
     d, _ = shot
     source = _poses(40, 0)
-    target = source.take(np.r_[5:15, 30:38]).renumbered(1)
+    target = source.take(np.r_[5:15, 30:38])
+    target = SkeletonSequence(target.topology, np.arange(1001, 1019), target.positions, target.confidence,
+                              target.visible, target.fps, target.image_size)  # the shot's target
     b = match(source, target, MatchSettings(refine=False, jump_penalty=0.0, direction_weight=0.5))
     write_remap_stage(b, d / "src.usda", d / "tgt.usda", d / "b.usda")
     code, out, err = cli("report", d / "remap.usda", d / "b.usda", "-o", d / "cmp.html", "--png", d / "cmp.png")
@@ -335,7 +337,7 @@ def test_compare_two_remaps_of_one_target(shot, cli):  # noqa: F811
     assert {"jump_penalty", "direction_weight"} <= set(differs)
     assert len(_images(text, "plot")) == 1 and cv2.imread(str(d / "cmp.png")) is not None
     # another target: refused in one line naming the file
-    other = source.take(np.r_[0:12]).renumbered(1)
+    other = source.take(np.r_[0:12]).renumbered(1001)
     write_skeleton_stage(other, d / "tgt2.usda")
     c = match(source, other, MatchSettings(refine=False))
     write_remap_stage(c, d / "src.usda", d / "tgt2.usda", d / "c.usda")

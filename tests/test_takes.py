@@ -39,11 +39,18 @@ def _plate(folder: Path, take: int, frames) -> str:
     return str(folder / "plate.####.png")
 
 
+MATTE = (255, 128)  #: each take's matte, one grey level for every frame
+
+
 def _take(folder: Path, name: str, seq, take: int) -> Path:
     pattern = _plate(folder / name / "footage", take, seq.frames)
+    (folder / name / "matte").mkdir()
+    for f in seq.frames:
+        cv2.imwrite(str(folder / name / "matte" / f"matte.{int(f):04d}.png"),
+                    np.full((SIZE[1], SIZE[0]), MATTE[take], np.uint8))
     footage = Footage(str(Path(pattern).relative_to(folder / name)),
                       (int(seq.frames[0]), int(seq.frames[-1])), SIZE, seq.fps,
-                      color_space="srgb_rec709_scene")
+                      matte_path="matte/matte.####.png", color_space="srgb_rec709_scene")
     return write_skeleton_stage(seq, folder / name / f"{name}.usda", footage=footage)
 
 
@@ -173,7 +180,7 @@ def test_check_finds_a_take_index_out_of_range(matched, tmp_path, cli):
     assert code != 0 and "sourceTakes names take 7, and there are 2 takes" in err, err
 
 
-def test_render_reads_each_frame_from_its_take(matched, tmp_path, cli):
+def test_render_reads_each_frame_and_matte_from_its_take(matched, tmp_path, cli):
     out, remap = matched
     code, _, err = cli("render", out / "remap.usda", "-o", tmp_path / "exr" / "s.####.exr")
     assert code == 0, err
@@ -186,10 +193,12 @@ def test_render_reads_each_frame_from_its_take(matched, tmp_path, cli):
         footage = Path(spec.get_string_attribute("usdsprite:sourceFootage"))
         assert footage.parent.parent.name == remap.takes[take].name  # <take>/footage/plate.####.png
         assert (path.parent / footage).parent.is_dir()
-        pixel = buf.getpixel(5, 5)
+        pixel = np.array(buf.getpixel(5, 5))
+        assert abs(pixel[3] - MATTE[take] / 255) < 1e-3  # the take's own matte
+        rgb = pixel[:3] / pixel[3]  # premultiplied by it
         # the plate's sRGB code values, linearised into the EXR: back to codes to compare
-        codes = np.round(255 * np.where(np.array(pixel[:3]) <= 0.0031308, 12.92 * np.array(pixel[:3]),
-                                        1.055 * np.power(np.maximum(pixel[:3], 0), 1 / 2.4) - 0.055))
+        codes = np.round(255 * np.where(rgb <= 0.0031308, 12.92 * rgb,
+                                        1.055 * np.power(np.maximum(rgb, 0), 1 / 2.4) - 0.055))
         assert codes[0] == frame % 256 and codes[1] == 50 * (take + 1), (k, take, frame, codes)
 
 
@@ -349,3 +358,29 @@ def test_blender_plays_a_remap_of_two_takes_frame_exact(matched, takes, tmp_path
         mine = remap.source_takes == k
         take = _usd_positions(stage, remap.source_frames[mine].tolist(), doc["bones"])
         np.testing.assert_allclose(want[mine], take, atol=1e-6 * size)
+
+
+@pytest.mark.slow
+def test_a_batch_on_a_local_cluster_renders_a_shot_of_two_takes(takes, tmp_path, cli):
+    """On a real Dask cluster: the shot's two takes matched as one library, and every EXR
+    shows its take's frame."""
+    d, walk, jumps, target = takes
+    manifest = tmp_path / "shots.toml"
+    manifest.write_text(f"""
+[[shot]]
+name = "sh010"
+source = [{{ stage = "{walk}" }}, {{ stage = "{jumps}" }}]
+target = {{ stage = "{target}" }}
+output = "out/sh010"
+match = {{ pins = [[1100, 300, "jumps"]] }}
+render = {{ chunk = 80 }}
+report = false
+""")
+    code, _, err = cli("batch", manifest)
+    assert code == 0, err
+    remap = read_remap_stage(tmp_path / "out" / "sh010" / "remap.usda")
+    assert remap.take_of(1100 - 1001) == "jumps"
+    for k, (take, frame) in enumerate(zip(remap.source_takes.tolist(), remap.source_frames.tolist())):
+        spec = oiio.ImageInput.open(str(tmp_path / "out" / "sh010" / "exr" / f"sprite.{1001 + k:04d}.exr")).spec()
+        assert spec.get_string_attribute("usdsprite:sourceTake") == remap.takes[take].name
+        assert spec.get_int_attribute("usdsprite:sourceFrame") == frame

@@ -184,7 +184,8 @@ def match_task(shot: Shot, target: str, *sources: str) -> str:
     tgt, _ = read_skeleton_stage(target)
     settings = MatchSettings.from_dict({k: (list(v) if isinstance(v, tuple) else v) for k, v in shot.match.items()})
     result, _ = match_takes([(t.ref.name, t.sequence) for t in takes], tgt, settings)
-    write_remap_stage(result, [t.ref for t in takes], target, out, command=f"batch {shot.name}")
+    write_remap_stage(result, [t.ref for t in takes], target, out, command=f"batch {shot.name}",
+                      target_image_size=tgt.image_size)
     write_remap_json(result, shot.output / "remap.json")
     _stamp(out, key)
     return str(out)
@@ -198,8 +199,11 @@ def render_settings(shot: Shot):
 def chunks(shot: Shot, remap: str) -> list[tuple[int, int]]:
     """Output frame ranges of ``render.chunk`` frames (default 50)."""
     from usdsprite.formats.remap import read_remap_stage
-    n = len(read_remap_stage(remap).target_frames)
-    start, size = render_settings(shot).start, int(shot.render.get("chunk", 50))
+    frames = read_remap_stage(remap).target_frames
+    n = len(frames)
+    start = render_settings(shot).start
+    start = int(frames[0]) if start is None else start
+    size = int(shot.render.get("chunk", 50))
     return [(a, min(a + size, start + n) - 1) for a in range(start, start + n, size)]
 
 

@@ -31,7 +31,7 @@ def cmd_export_otio(args) -> None:
     from usdsprite.formats.timeline import write_timeline
     kind = _format(args, ("otio", "edl"))
     remap, footage = common.remap_and_footage(args.remap)
-    write_timeline(remap, footage, args.output, kind)
+    write_timeline(remap, footage, args.output, kind, args.first_frame)
     common.say(args, f"wrote {args.output} ({len(remap.target_frames)} frames, {kind})")
 
 
@@ -39,7 +39,7 @@ def cmd_export_nuke(args) -> None:
     from usdsprite.formats.nuke import write_nuke
     kind = _format(args, ("nk", "chan"))
     remap, footage = common.remap_and_footage(args.remap)
-    write_nuke(remap, footage, args.output, kind, args.first_frame)
+    write_nuke(remap, footage, args.output, kind, args.first_frame, args.place)
     common.say(args, f"wrote {args.output} ({len(remap.target_frames)} keys, {kind})")
 
 
@@ -57,8 +57,10 @@ def add_parsers(sub) -> None:
                    "timeline", ("otio", "edl"), cmd_export_otio)
     p = _retime_parser(esub, "nuke", "the retime as a Nuke Read + TimeWarp (or a .chan curve)",
                        "script", ("nk", "chan"), cmd_export_nuke)
-    p.add_argument("--first-frame", type=int, help="renumber the target frames to start here "
-                                                  "(default: the remap's own, 1001 for the demo)")
+    p.add_argument("--place", choices=("source", "target"), default="source",
+                   help="as render --place: target enables the script's placement (a Reformat to "
+                        "the target's image and a Transform keyed per frame); source leaves "
+                        "them in, disabled")
 
 
 def _retime_parser(esub, name: str, help: str, what: str, formats: tuple[str, ...], func):
@@ -69,5 +71,8 @@ def _retime_parser(esub, name: str, help: str, what: str, formats: tuple[str, ..
     p.add_argument("-o", "--output", required=True, help=f"{what} to write ({ext})")
     p.add_argument("--format", choices=formats, help=f"default: the output's extension ({ext}), "
                                                       f"else {formats[0]}")
+    p.add_argument("--first-frame", type=int, help="renumber the target frames to start here, as "
+                   "render --start does (default: the remap's own target frames, as render numbers "
+                   "its files by default; 1001 for the demo)")
     p.set_defaults(func=func)
     return p

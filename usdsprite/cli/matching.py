@@ -107,9 +107,11 @@ def cmd_match(args) -> None:
             except errors.OutputError as exc:
                 exc.path = str(args.json)  # the user's name, not the temporary's
                 raise
-            write_remap_stage(result, refs, args.target, args.output, command=args.command_line)
+            write_remap_stage(result, refs, args.target, args.output, command=args.command_line,
+                              target_image_size=target.image_size)
     else:
-        write_remap_stage(result, refs, args.target, args.output, command=args.command_line)
+        write_remap_stage(result, refs, args.target, args.output, command=args.command_line,
+                              target_image_size=target.image_size)
     del source_layers, target_layer
     st = result.stats
     review = review_remap(result.target_frames, result.source_index, result.cost, lib.sequence,

@@ -14,7 +14,7 @@ def cmd_render(args) -> None:
                               follow_links=args.follow_links,
                               input_colorspace=args.input_colorspace,
                               output_colorspace=args.output_colorspace,
-                              piz_encoder=args.piz_encoder)
+                              piz_encoder=args.piz_encoder, place=args.place)
     with common.progress_bar(args, "rendering") as progress:
         render(args.remap, args.output, settings, args.frames, say=lambda t: common.say(args, t),
                threads=args.threads, progress=progress)
@@ -39,7 +39,14 @@ def add_render_parser(sub) -> None:
     p = sub.add_parser("render", help="assemble the EXR sequence of a remap from the source footage")
     p.add_argument("remap", help="remap stage written by `usdsprite match`")
     p.add_argument("-o", "--output", required=True, help="frame pattern: out/sprite.####.exr, %%04d or $F4")
-    p.add_argument("--start", type=int, default=1001, help="number of the first output frame (1001)")
+    p.add_argument("--start", type=int, help="number of the first output frame (default: the "
+                   "remap's first target frame, so that files are numbered as the target; another "
+                   "number renumbers, and says so)")
+    p.add_argument("--place", choices=("source", "target"), default="source",
+                   help="source: each frame where it was filmed (a pure retime copies EXR pixels "
+                        "as they are); target: moved and scaled so that the source skeleton's root "
+                        "and size land on the target's, over a smoothed path, the display window "
+                        "the target's image")
     p.add_argument("--frames", type=values.frame_list, metavar="FRAMES",
                    help="only these output frames (a farm chunk): 1001-1100, 1001-1100x2 (every "
                         "second) or 1001,1005,1010-1020")

@@ -66,7 +66,7 @@ def run_demo(out: Path, say=print) -> dict[str, Path]:
 
     result = match(tracked.sequence, target)
     remap = write_remap_stage(result, source_path, target_path, out / "remap.usda",
-                              command="usdsprite demo")
+                              command="usdsprite demo", target_image_size=target.image_size)
     remap_json = write_remap_json(result, out / "remap.json")
     for path in (source_path, target_path, round_trip, remap):
         _checked(path)

@@ -74,9 +74,41 @@ def _nuke_path(path: str) -> str:
     return re.sub(r"#+|@+|\$F\d*", pad, path).replace("\\", "/")
 
 
-def write_nuke(remap, footage, out_path, fmt: str = "nk", first_frame: int | None = None) -> Path:
+def placement_curves(remap, footage: list, x) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(translate x, translate y, scale) per target frame of a Nuke Transform (centre 0 0)
+    after a Reformat to the target's image (resize none, anchored bottom left) that does
+    what the remap's placement does: Nuke's y points up and its pixel centres are at +0.5,
+    the placement's (OpenCV's) y down with centres at whole numbers."""
+    m = np.asarray(remap.placement, dtype=np.float64)
+    s, dx, dy = m[:, 0, 0], m[:, 0, 2], m[:, 1, 2]
+    h_target = remap.target_image_size[1]
+    h_source = np.array([footage[int(k)].resolution[1] for k in
+                         (getattr(remap, "source_takes", None) if getattr(remap, "source_takes", None)
+                          is not None else np.zeros(len(s), np.int64))], dtype=np.float64)
+    return dx + 0.5 * (1 - s), h_target - s * h_source - dy + 0.5 * (s - 1), s
+
+
+def _placement_nodes(remap, footage: list, x, place: str) -> str:
+    if getattr(remap, "placement", None) is None or not getattr(remap, "target_image_size", None):
+        return ""
+    tx, ty, s = placement_curves(remap, footage, x)
+    w, h = remap.target_image_size
+    r = lambda v: [f"{a:.4f}" for a in v]  # noqa: E731  (never an exponent: Nuke and KEY read plain decimals)
+    return ("Reformat {\n type \"to box\"\n box_width " f"{w}\n box_height {h}\n box_fixed true\n"
+            " resize none\n center false\n black_outside true\n name usdsprite_target_format\n"
+            f" disable {'false' if place == 'target' else 'true'}\n}}\n"
+            f"Transform {{\n translate {{{_curve(x.tolist(), r(tx))[1:-1]} {_curve(x.tolist(), r(ty))[1:-1]}}}\n"
+            f" scale {_curve(x.tolist(), r(s))}\n center {{0 0}}\n filter cubic\n"
+            " name usdsprite_place\n label \"the sprite where the target is (render --place target)\"\n"
+            f" disable {'false' if place == 'target' else 'true'}\n}}\n")
+
+
+def write_nuke(remap, footage, out_path, fmt: str = "nk", first_frame: int | None = None,
+               place: str = "source") -> Path:
     """Write the TimeWarp script (``nk``) or the curve alone (``chan``), atomically;
-    ``footage``: one :class:`Footage` or each take's."""
+    ``footage``: one :class:`Footage` or each take's. The script ends in the remap's
+    placement (a Reformat to the target's image and a Transform keyed per frame), enabled
+    with ``place`` ``target`` as ``render --place target`` renders it."""
     out_path = Path(out_path)
     footage = [footage] if isinstance(footage, Footage) else list(footage)
     x, y = lookup(remap, footage, first_frame)
@@ -107,11 +139,23 @@ def write_nuke(remap, footage, out_path, fmt: str = "nk", first_frame: int | Non
             text += "".join(f"push $usdsprite_take{k}\n" for k in reversed(range(len(takes))))
             text += (f"Switch {{\n inputs {len(takes)}\n which {_curve(x.tolist(), which.tolist())}\n"
                      f" name usdsprite_takes\n label \"{remap.path.name}: the take of each frame\"\n}}\n")
+        text += _placement_nodes(remap, footage, x, place)
     else:
         raise OutputError(f"unknown Nuke format {fmt!r}; use nk or chan", path=out_path)
     with atomic_output(out_path) as tmp:
         tmp.write_text(text, encoding="utf-8")
     return out_path
+
+
+def read_placement(path) -> tuple[list[float], list[float], list[float], bool]:
+    """The Transform's translate x, translate y and scale keys of a ``.nk`` written here, and
+    whether it is enabled."""
+    text = Path(path).read_text(encoding="utf-8")
+    node = re.search(r"Transform \{(.*?)\n\}", text, re.S).group(1)
+    tx, ty = re.search(r"translate \{\{curve ([^}]*)\} \{curve ([^}]*)\}\}", node).groups()
+    scale = re.search(r"scale \{\{curve ([^}]*)\}\}", node).group(1)
+    keys = lambda c: [float(b) for _, b in KEY.findall(c)]  # noqa: E731
+    return keys(tx), keys(ty), keys(scale), "disable false" in node
 
 
 def read_retime(path) -> tuple[list[int], list[int], list[float]]:

@@ -46,6 +46,8 @@ ATTRS = {
     "take_names": "sprite:remap:takeNames",
     "source_takes": "sprite:remap:sourceTakes",
     "segment_takes": "sprite:remap:segmentTakes",
+    "placement": "sprite:remap:placement",
+    "target_image_size": "sprite:remap:targetImageSize",
 }
 
 
@@ -66,6 +68,8 @@ class RemapFile:
     takes: tuple = ()  #: the :class:`~usdsprite.formats.library.TakeRef` of every take, in order
     source_takes: np.ndarray | None = None  #: the take of each chosen source frame
     segment_takes: np.ndarray | None = None  #: the take of each segment
+    placement: np.ndarray | None = None  #: ``(T, 3, 3)`` source-to-target pixels; None if not recorded
+    target_image_size: tuple | None = None  #: the target's image (width, height), if recorded
 
     def take_of(self, k: int) -> str:
         """The name of the take target frame position ``k`` shows."""
@@ -77,7 +81,8 @@ def _asset(path: Path, start: Path) -> str:
     return rel if rel.startswith("..") else f"./{rel}"
 
 
-def write_remap_stage(result, takes, target_path, out_path, command: str = "") -> Path:
+def write_remap_stage(result, takes, target_path, out_path, command: str = "",
+                      target_image_size=None) -> Path:
     """Write ``result`` (a :class:`~usdsprite.match.RemapResult`) as ``out_path``, atomically.
     ``takes``: the :class:`~usdsprite.formats.library.TakeRef` of each of the result's takes,
     or the one source stage's path."""
@@ -91,12 +96,13 @@ def write_remap_stage(result, takes, target_path, out_path, command: str = "") -
         # Authored in place beside the output, so the relative reference resolves.
         tmp.unlink()
         stage = Usd.Stage.CreateNew(str(tmp))
-        _author_remap(stage, result, list(takes), target_path, out_path.parent, command)
+        _author_remap(stage, result, list(takes), target_path, out_path.parent, command,
+                      target_image_size)
         fmt.save_layer(stage.GetRootLayer().Save, out_path)
     return out_path
 
 
-def _author_remap(stage, result, takes, target_path, here, command):
+def _author_remap(stage, result, takes, target_path, here, command, target_image_size=None):
     src_asset = _asset(takes[0].stage, here)
     settings_json = json.dumps(result.settings.as_dict(), sort_keys=True)
     root = stage.DefinePrim(f"/{fmt.ROOT_NAME}", "SkelRoot")
@@ -123,6 +129,12 @@ def _author_remap(stage, result, takes, target_path, here, command):
     put("take_names", types.StringArray, Vt.StringArray([t.name for t in takes]))
     put("source_takes", types.IntArray, Vt.IntArray(result.source_takes.tolist()))
     put("segment_takes", types.IntArray, Vt.IntArray(result.segment_takes.tolist()))
+    if result.placement is not None:
+        # Gf matrices are row-vector: the transpose of the column-vector matrix recorded
+        put("placement", types.Matrix3dArray, Vt.Matrix3dArray.FromNumpy(
+            np.ascontiguousarray(np.transpose(result.placement, (0, 2, 1)))))
+    if target_image_size is not None:
+        put("target_image_size", types.Int2, Gf.Vec2i(*map(int, target_image_size)))
     root.SetCustomDataByKey("usdsprite:settings", settings_json)
     root.SetCustomDataByKey("usdsprite:stats", json.dumps(
         {k: v for k, v in result.stats.items() if k != "passes"}, sort_keys=True))
@@ -245,11 +257,22 @@ def read_remap_stage(path) -> RemapFile:
     segments = np.array(get("segments"), dtype=np.int64).reshape(-1, 2)
     takes, source_takes, segment_takes = _read_takes(root, source, len(source_frames),
                                                      len(segments), path, where, layer_dir)
+    place_attr = root.GetAttribute(ATTRS["placement"])
+    place = place_attr.Get() if place_attr else None
+    placement = None
+    if place is not None:
+        placement = np.transpose(np.array(place, dtype=np.float64).reshape(-1, 3, 3), (0, 2, 1))
+        if len(placement) != len(target_frames):
+            raise InputError(f"{ATTRS['placement']} has {len(placement)} matrices for "
+                             f"{len(target_frames)} target frames", path=path, where=where)
+    size_attr = root.GetAttribute(ATTRS["target_image_size"])
+    size = tuple(size_attr.Get()) if size_attr and size_attr.Get() is not None else None
     return RemapFile(path, source,
                      Path(tgt.resolvedPath or layer_dir / tgt.path) if tgt and tgt.path else None,
                      target_frames, source_frames, cost, segments, settings,
                      stage.GetTimeCodesPerSecond(), stats if isinstance(stats, dict) else {},
-                     takes, source_takes, segment_takes)
+                     takes, source_takes, segment_takes, placement,
+                     size if size and size[0] > 0 else None)
 
 
 def _read_takes(root, source: Path, n_frames: int, n_segments: int, path, where, layer_dir):

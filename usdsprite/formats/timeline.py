@@ -76,9 +76,10 @@ def _sequence_parts(pattern: str) -> tuple[str, str, str, int]:
 
 
 def build_timeline(remap, footage: list[Footage], footage_paths: list[str],
-                   name: str = "usdsprite retime"):
+                   name: str = "usdsprite retime", first_frame: int | None = None):
     """The OTIO timeline of ``remap`` (a :class:`~usdsprite.formats.remap.RemapFile`), with
-    each take's ``footage`` at ``footage_paths`` (as the clips' references are to say them)."""
+    each take's ``footage`` at ``footage_paths`` (as the clips' references are to say them),
+    starting at the remap's first target frame (or ``first_frame``, as render's ``--start``)."""
     import opentimelineio as otio
 
     rate = float(remap.fps)
@@ -95,6 +96,8 @@ def build_timeline(remap, footage: list[Footage], footage_paths: list[str],
                 frame_step=1, rate=rate, frame_zero_padding=pad, available_range=available)
         return otio.schema.ExternalReference(target_url=path, available_range=available)
 
+    first = int(remap.target_frames[0]) if first_frame is None else int(first_frame)
+    shift = first - int(remap.target_frames[0])
     several = len(remap.takes) > 1
     track = otio.schema.Track(name="sprite", kind=otio.schema.TrackKind.Video)
     t = 0
@@ -108,13 +111,12 @@ def build_timeline(remap, footage: list[Footage], footage_paths: list[str],
             media_reference=reference(k),
             source_range=otio.opentime.TimeRange(otio.opentime.RationalTime(start, rate),
                                                  otio.opentime.RationalTime(length, rate)),
-            metadata={**meta, "usdsprite_target_first": int(remap.target_frames[t])})
+            metadata={**meta, "usdsprite_target_first": int(remap.target_frames[t]) + shift})
         if kind == "hold":
             clip.effects.append(otio.schema.FreezeFrame())
         track.append(clip)
         t += length
-    timeline = otio.schema.Timeline(name=name, global_start_time=otio.opentime.RationalTime(
-        int(remap.target_frames[0]), rate))
+    timeline = otio.schema.Timeline(name=name, global_start_time=otio.opentime.RationalTime(first, rate))
     timeline.tracks.append(track)
     timeline.metadata["usdsprite"] = {"remap": str(remap.path.name), "target_fps": rate,
                                       "takes": [t.name for t in remap.takes]}
@@ -152,7 +154,8 @@ def remap_from_timeline(timeline) -> tuple[list[int], list[int]]:
     return target, source
 
 
-def write_timeline(remap, footage: list[Footage], out_path, fmt: str = "otio") -> Path:
+def write_timeline(remap, footage: list[Footage], out_path, fmt: str = "otio",
+                   first_frame: int | None = None) -> Path:
     """Write the retime as ``.otio`` (``fmt`` ``otio``) or a CMX 3600 EDL (``edl``); ``footage``
     is each take's."""
     import opentimelineio as otio
@@ -161,7 +164,7 @@ def write_timeline(remap, footage: list[Footage], out_path, fmt: str = "otio") -
     if fmt not in FORMATS:
         raise OutputError(f"unknown timeline format {fmt!r}; use {' or '.join(FORMATS)}", path=out_path)
     rel = [os.path.relpath(Path(f.path).resolve(), out_path.resolve().parent) for f in footage]
-    timeline = build_timeline(remap, footage, rel)
+    timeline = build_timeline(remap, footage, rel, first_frame=first_frame)
     with atomic_output(out_path) as tmp:
         try:
             text = otio.adapters.write_to_string(timeline, adapter_name=FORMATS[fmt])

@@ -86,6 +86,9 @@ class RemapResult:
         The take of each of ``segments``.
     take_names : tuple of str
         The source's takes (one, ``("source",)``, for a match against one sequence).
+    placement : float64 (T, 3, 3)
+        For every target frame, the source-to-target pixel matrix that lands the chosen
+        frame's root and body size on the target's (:mod:`usdsprite.core.placement`).
     """
 
     target_frames: np.ndarray
@@ -100,6 +103,7 @@ class RemapResult:
     source_takes: np.ndarray | None = None
     segment_takes: np.ndarray | None = None
     take_names: tuple = ("source",)
+    placement: np.ndarray | None = None
 
     def __post_init__(self):
         if self.source_takes is None:
@@ -121,6 +125,7 @@ class RemapResult:
             "settings": self.settings.as_dict(),
             "stats": self.stats,
             "fps": self.fps,
+            **({"placement": np.round(self.placement, 6).tolist()} if self.placement is not None else {}),
             "version": usdsprite.__version__,
         }
 
@@ -377,8 +382,12 @@ def _match(source: SkeletonSequence, target: SkeletonSequence, settings: MatchSe
     stats["target_noise_degrees"] = round(float(np.degrees(noise)), 3)
     stats["jump_price"] = round(float(settings.jump_penalty), 6)
     stats["passes"] = passes
+    from usdsprite.core import placement
+    places = placement.placements(source.positions[path], target.positions, source.topology,
+                                  placement.pieces_of(np.zeros(len(path)), source.frames[path],
+                                                      settings.max_skip))
     return RemapResult(target.frames.copy(), source.frames[path], path, cost, seg, runs_t,
-                       given, stats, target.fps)
+                       given, stats, target.fps, placement=places)
 
 
 def _pass_summary(path, before, costs: _Costs, frames, settings) -> dict:

@@ -30,6 +30,7 @@ from usdsprite.formats import colour
 from usdsprite.render import exr
 
 TRANSITIONS = ("cut", "crossfade", "flow")
+PLACES = ("source", "target")
 
 
 PIZ_ENCODERS = ("usdsprite", "openexr")
@@ -39,7 +40,9 @@ PIZ_ENCODERS = ("usdsprite", "openexr")
 class RenderSettings:
     """How the EXR sequence is written."""
 
-    start: int = field(default=1001, metadata={"doc": "frame number of the first output frame"})
+    start: int | None = field(default=None, metadata={
+        "doc": "frame number of the first output frame; None: the remap's first target frame, so "
+               "that every file's number is the target frame it shows"})
     compression: str | None = field(
         default=None, metadata={"doc": "EXR compression; None keeps an EXR source's (and zip otherwise)"})
     half: bool = field(default=True, metadata={"doc": "half floats (else 32-bit float) when re-encoding"})
@@ -59,6 +62,11 @@ class RenderSettings:
                "else what each file declares (video: sRGB-encoded Rec.709)"})
     output_colorspace: str = field(default=colour.DEFAULT_OUTPUT, metadata={
         "doc": "colour space of the EXRs' pixels (an OCIO name: lin_rec709_scene, ACEScg, ...)"})
+    place: str = field(default="source", metadata={
+        "doc": "where each frame goes: source (where it was filmed, the plate's pixels as they "
+               "are: a pure retime of EXRs is a copy) or target (moved and scaled so that the "
+               "source skeleton's root and size land on the target's, matte included, over a "
+               "smoothed path; the display window is the target's image)"})
     piz_encoder: str = field(default="usdsprite", metadata={
         "doc": "who encodes PIZ: usdsprite (OpenEXR's bytes, faster; OpenEXR's own outside the "
                "OpenEXR releases it was checked against) or openexr (the library's own)"})
@@ -72,6 +80,8 @@ class RenderSettings:
             raise InputError(wrong)
         if self.piz_encoder not in PIZ_ENCODERS:
             raise InputError(f"unknown PIZ encoder {self.piz_encoder!r}; one of {', '.join(PIZ_ENCODERS)}")
+        if self.place not in PLACES:
+            raise InputError(f"place must be one of {', '.join(PLACES)}, got {self.place!r}")
         if self.transition not in TRANSITIONS:
             raise InputError(f"transition must be one of {', '.join(TRANSITIONS)}")
         if self.transition_frames < 1:
@@ -86,6 +96,8 @@ class FramePlan:
     cost: float
     segment: str
     key: str
+    placement: tuple = ()  # 9 floats, row by row: the target placement of this frame
+    matrices: tuple = ()  # with --place target: the matrix (9 floats) each source is moved by
 
 
 def _date_stamp(reproducible: bool) -> str:
@@ -165,6 +177,7 @@ def plan(remap, footage_frames, settings: RenderSettings, effective: dict | None
     jumps = [k for k in range(1, len(src)) if takes[k] != takes[k - 1]
              or not 0 <= src[k] - src[k - 1] <= max_skip]
     fade: dict[int, tuple[int, int, float]] = {}
+    fade_from: dict[int, int] = {}  # the last target position of the old shot, per faded frame
     if settings.transition in ("crossfade", "flow"):
         n = settings.transition_frames
         for k in jumps:
@@ -173,18 +186,28 @@ def plan(remap, footage_frames, settings: RenderSettings, effective: dict | None
                 old = int(src[k - 1]) + 1 + i  # where the old shot would have gone on
                 if k + i < len(src) and old in have[w]:
                     fade[k + i] = (w, old, 1 - (i + 1) / (n + 1))
+                    fade_from[k + i] = k - 1
+    places = remap.placement
+    if settings.place == "target" and places is None:
+        raise InputError("the remap records no placement (it was matched by an older usdsprite): "
+                         "match again, or render with --place source", path=remap.path)
+    flat = (lambda m: tuple(round(float(v), 9) for v in np.asarray(m).ravel()))
     out = []
     for k, (t, w, s) in enumerate(zip(remap.target_frames.tolist(), takes.tolist(), src.tolist())):
         if only is not None and settings.start + k not in only:
             continue
         sources = ((w, s, 1.0),) if k not in fade else ((w, s, 1 - fade[k][2]), fade[k])
         seg = next((f"{a}-{b}" for sw, a, b in segs if sw == w and a <= s <= b), "")
+        placement = flat(places[k]) if places is not None else ()
+        matrices = ()
+        if settings.place == "target":
+            matrices = (placement,) + ((flat(places[fade_from[k]]),) if k in fade else ())
         h = base.copy()
-        h.update(repr((k, sources)).encode())
+        h.update(repr((k, sources, matrices)).encode())
         if identity is not None:
             h.update(repr([identity(w, f) for w, f, _ in sources]).encode())
         out.append(FramePlan(settings.start + k, int(t), sources, float(remap.cost[k]), seg,
-                             h.hexdigest()[:32]))
+                             h.hexdigest()[:32], placement, matrices))
     return out
 
 
@@ -281,16 +304,42 @@ def _with_alpha(pixels: np.ndarray, spec, alpha: np.ndarray):
     return out, spec
 
 
+def _placed(pixels: np.ndarray, matrix, size) -> np.ndarray:
+    """``pixels`` (premultiplied, with alpha or without: then opaque) moved by ``matrix`` (9
+    floats, source to target pixels) onto a ``size`` (width, height) image, RGBA."""
+    import cv2
+    if pixels.shape[2] == 3:
+        pixels = np.concatenate([pixels, np.ones_like(pixels[..., :1])], axis=2)
+    # the skeletons' pixel coordinates are OpenCV's (pixel i's centre at i), as warpAffine's
+    m = np.asarray(matrix, dtype=np.float64).reshape(3, 3)[:2]
+    return cv2.warpAffine(np.ascontiguousarray(pixels, dtype=np.float32), m, (int(size[0]), int(size[1])),
+                          flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+
+def _placed_spec(pixels: np.ndarray, size) -> tuple[np.ndarray, "oiio.ImageSpec"]:
+    """The placed RGBA cropped to its data window (what the alpha covers), with the target's
+    image as the display window."""
+    cover = np.argwhere(pixels[..., 3] > 0)
+    (y0, x0), (y1, x1) = (cover.min(axis=0), cover.max(axis=0) + 1) if len(cover) else ((0, 0), (1, 1))
+    spec = oiio.ImageSpec(int(x1 - x0), int(y1 - y0), 4, oiio.HALF)
+    spec.x, spec.y = int(x0), int(y0)
+    spec.full_x, spec.full_y, spec.full_width, spec.full_height = 0, 0, int(size[0]), int(size[1])
+    spec.channelnames = ("R", "G", "B", "A")
+    spec.alpha_channel = 3
+    return np.ascontiguousarray(pixels[y0:y1, x0:x1]), spec
+
+
 def _render_frame(p: FramePlan, target: Path, attrs: dict, srcs: list, mattes: list,
-                  settings: RenderSettings) -> bool:
-    """Write one output frame from its takes' sources ``srcs`` and mattes ``mattes``; True
-    when it was copied without re-encoding."""
+                  settings: RenderSettings, size=None) -> bool:
+    """Write one output frame from its takes' sources ``srcs`` and mattes ``mattes`` (with
+    ``--place target``, moved onto an image of ``size``); True when it was copied without
+    re-encoding."""
     (take, frame, share), *rest = p.sources
     src, matte = srcs[take], mattes[take]
     source_path = src.path(frame)
     is_exr = source_path is not None and source_path.lower().endswith(".exr")
     out_space = settings.output_colorspace
-    plain = not rest and not matte
+    plain = not rest and not matte and not p.matrices
     if source_path is not None and not is_exr:  # EXR frames may vary their windows and parts
         inp = oiio.ImageInput.open(source_path)
         if inp is None:
@@ -306,16 +355,22 @@ def _render_frame(p: FramePlan, target: Path, attrs: dict, srcs: list, mattes: l
     source_compression = spec.get_string_attribute("compression").split(":")[0] if is_exr else ""
     if matte:
         pixels, spec = _with_alpha(pixels, spec, _alpha(matte, frame, pixels.shape))
-    for other_take, other_frame, other_share in rest:
+    if p.matrices:  # each shot moved where it goes (the old one where it was last placed)
+        pixels = _placed(pixels, p.matrices[0], size)
+    for (other_take, other_frame, other_share), matrix in zip(rest, p.matrices[1:] or [None]):
         other, _, other_space = srcs[other_take].pixels(other_frame)
         other = colour.convert(other, other_space, out_space)
         if mattes[other_take]:
             other, _ = _with_alpha(other, spec, _alpha(mattes[other_take], other_frame, other.shape))
+        if matrix is not None:
+            other = _placed(other, matrix, size)
         if settings.transition == "flow":
             from usdsprite.render.flow import flow_blend
             pixels = flow_blend(other, pixels, share)  # old shot, new shot, share of new
         else:
             pixels = pixels * share + other * other_share
+    if p.matrices:
+        pixels, spec = _placed_spec(pixels, size)
     compression = settings.compression or source_compression or "zip"
     if matte and settings.multipart:
         alpha = pixels[..., 3:4]
@@ -412,6 +467,8 @@ def _prepare(remap_path, settings: RenderSettings, frames):
     from usdsprite.formats.remap import read_remap_stage, take_footage
 
     remap = read_remap_stage(remap_path)
+    if settings.start is None:
+        settings = replace(settings, start=int(remap.target_frames[0]))
     footage = take_footage(remap)
     used = sorted(set(remap.source_takes.tolist()))
     for k in used:
@@ -446,7 +503,18 @@ def _prepare(remap_path, settings: RenderSettings, frames):
         from usdsprite.core.skeleton import format_ranges, ranges_of
         raise UsageError(f"--frames {format_ranges(ranges_of(sorted(wanted)))[:60]}: no output "
                          f"frame there; the sequence is {_span(settings, remap)}")
-    return remap, footage, foot, space, effective, steps
+    return remap, footage, foot, space, effective, steps, settings
+
+
+def _target_size(remap) -> tuple[int, int]:
+    """The target's image (width, height): the placed sprite's display window."""
+    if remap.target_image_size:
+        return remap.target_image_size
+    if remap.target is None:
+        raise InputError("the remap names no target stage, whose image the sprite is placed in",
+                         path=remap.path)
+    from usdsprite.formats.usdskel import read_skeleton_stage
+    return read_skeleton_stage(remap.target)[0].image_size
 
 
 def _todo(steps, out_pattern: str) -> list:
@@ -462,7 +530,7 @@ def _todo(steps, out_pattern: str) -> list:
 
 def pending(remap_path, out_pattern: str, settings: RenderSettings = RenderSettings()) -> int:
     """How many frames ``render`` would write now: 0 when the sequence is complete and fresh."""
-    steps = _prepare(remap_path, settings, None)[-1]
+    steps = _prepare(remap_path, settings, None)[-2]
     return len(_todo(steps, out_pattern))
 
 
@@ -492,7 +560,14 @@ def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettin
     if not str(out_pattern).lower().endswith(".exr"):
         raise UsageError("render writes OpenEXR: the output pattern must end in .exr "
                           "(e.g. out/sprite.####.exr)", path=out_pattern)
-    remap, footage, foot, space, effective, steps = _prepare(remap_path, settings, frames)
+    remap, footage, foot, space, effective, steps, settings = _prepare(remap_path, settings, frames)
+    tf = remap.target_frames
+    renumbered = settings.start != int(tf[0]) or int(tf[-1]) - int(tf[0]) != len(tf) - 1
+    if renumbered and say:
+        gaps = ", with gaps" if int(tf[-1]) - int(tf[0]) != len(tf) - 1 else ""
+        say(f"note: renumbers: the {len(tf)} target frames {int(tf[0])}-{int(tf[-1])}{gaps} are "
+            f"written as files {_span(settings, remap)} (each file's usdsprite:targetFrame says "
+            "the target frame it shows)")
     outside = sorted(set(frames) - {s.out_frame for s in steps}) if frames is not None else []
     if outside and say:
         from usdsprite.core.skeleton import format_ranges, ranges_of
@@ -502,6 +577,7 @@ def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettin
     first = frame_path(out_pattern, steps[0].out_frame)
     output_folder(first.parent, first)
     mattes = [f.matte_path or "" for f in footage]
+    size = _target_size(remap) if settings.place == "target" else None
     todo = _todo(steps, out_pattern)
     skipped = len(steps) - len(todo)
 
@@ -521,7 +597,7 @@ def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettin
         p, target = item
         take, frame, _ = p.sources[0]
         attrs = {"usdsprite:sourceFootage": source_rel[take], "usdsprite:sourceFrame": frame,
-                 "usdsprite:sourceTake": names[take],
+                 "usdsprite:sourceTake": names[take], "usdsprite:place": settings.place,
                  "usdsprite:targetFrame": p.target_frame, "usdsprite:cost": p.cost,
                  "usdsprite:segment": p.segment, "usdsprite:version": usdsprite.__version__,
                  "usdsprite:settings": json.dumps(remap.settings, sort_keys=True),
@@ -530,9 +606,11 @@ def render(remap_path, out_pattern: str, settings: RenderSettings = RenderSettin
                  "framesPerSecond": exr.Rational(*colour.fps_rational(remap.fps))}
         if chroma is not None:
             attrs["chromaticities"] = exr.Floats(chroma)
+        if p.placement:  # the move to the target (applied with --place target), for comp
+            attrs["usdsprite:placement"] = exr.Matrix33(p.placement)
         if stamp:
             attrs["DateTime"] = stamp
-        return _render_frame(p, target, attrs, src, mattes, settings)
+        return _render_frame(p, target, attrs, src, mattes, settings, size)
 
     used = sorted(set(remap.source_takes.tolist()))
     with sequence_lock(out_dir, Path(out_pattern).name,

@@ -111,8 +111,18 @@ class Floats(tuple):
         return super().__new__(cls, (float(v) for v in values))
 
 
+class Matrix33(tuple):
+    """A header attribute of EXR type m33f (9 floats, row by row)."""
+
+    def __new__(cls, values):
+        return super().__new__(cls, (float(v) for v in values))
+
+
 def _attributes(spec: oiio.ImageSpec, attrs: dict) -> None:
     for key, value in attrs.items():
+        if isinstance(value, Matrix33):
+            spec.attribute(key, oiio.TypeDesc("matrix33"), np.array(value, dtype=np.float32))
+            continue
         if isinstance(value, Rational):
             spec.attribute(key, oiio.TypeDesc("rational"), np.array(value, dtype=np.int32))
             continue
@@ -190,6 +200,8 @@ def _encoded(key: str, value):
         return _EXR_NAMES[key].encode(), b"string", str(value).encode()
     if isinstance(value, Rational):
         return key.encode(), b"rational", struct.pack("<iI", *value)
+    if isinstance(value, Matrix33):
+        return key.encode(), b"m33f", struct.pack("<9f", *value)
     if isinstance(value, Floats):
         return (b"chromaticities", b"chromaticities", struct.pack("<8f", *value)) \
             if key == "chromaticities" and len(value) == 8 else None
@@ -437,6 +449,8 @@ def _openexr_header(spec: oiio.ImageSpec, attrs: dict, compression: str) -> dict
             header[key] = fractions.Fraction(*value)
         elif isinstance(value, Floats):
             header[key] = tuple(float(v) for v in value)
+        elif isinstance(value, Matrix33):  # OpenEXR's m33f
+            header[key] = np.array(value, np.float32).reshape(3, 3)
         elif isinstance(value, (bool, np.bool_)):
             header[key] = int(value)
         elif isinstance(value, (int, np.integer)):
@@ -473,6 +487,8 @@ def _header_bytes(header: dict, channels: list[str]) -> bytes | None:
             item = b"box2i", np.concatenate(value).astype("<i4").tobytes()
         elif isinstance(value, np.ndarray) and value.dtype == np.float32 and value.shape == (2,):
             item = b"v2f", value.astype("<f4").tobytes()
+        elif isinstance(value, np.ndarray) and value.dtype == np.float32 and value.shape == (3, 3):
+            item = b"m33f", value.astype("<f4").tobytes()  # row by row, as OpenEXR writes it
         elif isinstance(value, fractions.Fraction) and -2 ** 31 <= value.numerator < 2 ** 31 \
                 and value.denominator < 2 ** 32:
             item = b"rational", struct.pack("<iI", value.numerator, value.denominator)
