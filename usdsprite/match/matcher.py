@@ -383,9 +383,8 @@ def _match(source: SkeletonSequence, target: SkeletonSequence, settings: MatchSe
     stats["jump_price"] = round(float(settings.jump_penalty), 6)
     stats["passes"] = passes
     from usdsprite.core import placement
-    places = placement.placements(source.positions[path], target.positions, source.topology,
-                                  placement.pieces_of(np.zeros(len(path)), source.frames[path],
-                                                      settings.max_skip))
+    places = placement.placements(source.positions, source.frames, path, target.positions,
+                                  source.topology)
     return RemapResult(target.frames.copy(), source.frames[path], path, cost, seg, runs_t,
                        given, stats, target.fps, placement=places)
 
