@@ -18,7 +18,8 @@ a 5-minute target), huge (216,000 x 9,000: a 2-hour source), a 240-frame source 
 5,000 / 20,000 / 100,000 target frames (the search should grow linearly in target x source),
 and library: the large source cut into ten take stages of 5,400 frames (each numbered from
 0), given as ten ``--source`` options against the same target, timed alternately with the
-large source as one stage (the goal: ten takes cost no more than 1.05x one source).
+large source as one stage, at least 7 pairs (the goal: ten takes cost no more than 1.05x one
+source, the median of the pairs' ratios).
 
 The machine's load average is printed before and after. A run waits (``--wait`` seconds)
 for the 1-minute load to fall to ``--max-load`` (0.5) and, if it does not, is marked
@@ -187,18 +188,20 @@ def line(name: str, method: str, runs: list[dict]) -> str:
 
 
 def _library(args, page, folder: Path, takes: list, tgt: Path) -> None:
-    """Ten takes against one source of their total length, alternated run by run."""
+    """Ten takes against one source of their total length, alternated run by run: the goal's
+    figure is the median of the pairs' ratios (a pair's two runs meet the same host)."""
     one, _ = write_stages("large", folder)
     runs = {"one": [], "takes": []}
-    for _ in range(args.repeat):
+    for _ in range(max(args.repeat, 7)):
         runs["one"].append(run_cli("library-one", one, tgt, folder))
         runs["takes"].append(run_cli("library-takes", takes, tgt, folder))
     print(line("large", "1 stage", runs["one"]), flush=True)
     print(line("library", f"{len(takes)} takes", runs["takes"]), flush=True)
-    ratio = statistics.median(r["seconds"] for r in runs["takes"]) / statistics.median(
-        r["seconds"] for r in runs["one"])
+    pairs = [b["seconds"] / a["seconds"] for a, b in zip(runs["one"], runs["takes"])]
+    ratio = statistics.median(pairs)
     print(f"library: {len(takes)} takes of {SIZES['library'][0] // len(takes):,} frames / one source of "
-          f"{SIZES['library'][0]:,} frames (CLI, 9,000 target frames) = {ratio:.3f}")
+          f"{SIZES['library'][0]:,} frames (CLI, 9,000 target frames), median of {len(pairs)} "
+          f"alternated pairs = {ratio:.3f} (pairs {', '.join(f'{r:.2f}' for r in pairs)})")
     page.goal(f"{len(takes)} takes of 5,400 x 9,000: time / one 54,000-frame source's", f"{ratio:.3f}",
               "<= 1.05", ratio <= 1.05)
 

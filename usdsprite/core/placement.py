@@ -36,22 +36,28 @@ WINDOW = 15
 def body_size(positions: np.ndarray, topology: Topology) -> np.ndarray:
     """``(F,)`` pixels: the mean on-screen length of the limbs present in each frame (NaN
     where none is)."""
-    a, b = topology.limbs[:, 0], topology.limbs[:, 1]
-    length = np.linalg.norm(positions[:, a] - positions[:, b], axis=2)
-    present = np.isfinite(length)
-    with np.errstate(invalid="ignore"):
-        return np.where(present.any(axis=1), np.where(present, length, 0).sum(axis=1)
-                        / np.maximum(present.sum(axis=1), 1), np.nan)
+    limbs = topology.limbs
+    d = positions[:, limbs[:, 1]] - positions[:, limbs[:, 0]]
+    squared = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]
+    present = ~np.isnan(squared)
+    count = present.sum(axis=1)
+    total = np.sqrt(np.where(present, squared, 0.0)).sum(axis=1)
+    out = np.full(len(positions), np.nan)
+    np.divide(total, count, out=out, where=count > 0)
+    return out
 
 
 def root_path(positions: np.ndarray, topology: Topology) -> np.ndarray:
     """``(F, 2)``: the root joint, or the mean of the joints present where it is missing."""
     names = list(topology.names)
-    root = positions[:, names.index(ROOT)] if ROOT in names else np.full(positions[:, 0].shape, np.nan)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # a frame with no joint: NaN, as meant
-        mean = np.nanmean(positions, axis=1)
-    return np.where(np.isfinite(root), root, mean)
+    root = positions[:, names.index(ROOT)].astype(np.float64) if ROOT in names else \
+        np.full(positions[:, 0].shape, np.nan)
+    missing = np.isnan(root).any(axis=1)
+    if missing.any():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # a frame with no joint: NaN, as meant
+            root[missing] = np.nanmean(positions[missing], axis=1)
+    return root
 
 
 def smoothed(values: np.ndarray, pieces: np.ndarray, window: int = WINDOW) -> np.ndarray:

@@ -72,6 +72,8 @@ def run_demo(out: Path, say=print) -> dict[str, Path]:
         _checked(path)
     exrs = out / "exr" / "sprite.####.exr"
     done = render(remap, str(exrs), RenderSettings(start=1001, compression="zip"))
+    placed = out / "exr_placed" / "sprite.####.exr"
+    render(remap, str(placed), RenderSettings(start=1001, compression="zip", place="target"))
     report = build_report(remap, out / "report.html", png=out / "report.png", movie=out / "preview.webm",
                           exr=str(exrs))
     st = result.stats
@@ -81,9 +83,10 @@ def run_demo(out: Path, say=print) -> dict[str, Path]:
     say(f"target keypoints  {keypoints}/  (OpenPose BODY_25, read back into {round_trip})")
     say(f"remap             {remap}  ({st['jumps']} jumps, longest freeze {st['longest_freeze']}, "
         f"{st['stutters']} stutters; checked) and {remap_json}")
-    say(f"EXR sequence      {exrs}  ({done['written'] + done['skipped']} frames from 1001)")
+    say(f"EXR sequence      {exrs}  ({done['written'] + done['skipped']} frames from 1001, as filmed)")
+    say(f"placed sequence   {placed}  (the same frames where the target is: render --place target)")
     say(f"report            {report['html']}  (and {report['png']}, preview movie {report['movie']})")
     return {"report": report["html"], "report_png": report["png"], "movie": report["movie"],
             "footage": Path(pattern), "source": source_path, "target": target_path,
             "keypoints": keypoints, "target_from_keypoints": round_trip, "remap": remap,
-            "remap_json": remap_json, "exr": exrs}
+            "remap_json": remap_json, "exr": exrs, "exr_placed": placed}
