@@ -200,8 +200,8 @@ def _library(args, page, folder: Path, takes: list, tgt: Path) -> None:
     pairs = [b["seconds"] / a["seconds"] for a, b in zip(runs["one"], runs["takes"])]
     ratio = statistics.median(pairs)
     print(f"library: {len(takes)} takes of {SIZES['library'][0] // len(takes):,} frames / one source of "
-          f"{SIZES['library'][0]:,} frames (CLI, 9,000 target frames), median of {len(pairs)} "
-          f"alternated pairs = {ratio:.3f} (pairs {', '.join(f'{r:.2f}' for r in pairs)})")
+          f"{SIZES['library'][0]:,} frames (CLI, 9,000 target frames), the median ratio of {len(pairs)} "
+          f"pairs run back to back = {ratio:.3f} (pairs {', '.join(f'{r:.2f}' for r in pairs)})")
     page.goal(f"{len(takes)} takes of 5,400 x 9,000: time / one 54,000-frame source's", f"{ratio:.3f}",
               "<= 1.05", ratio <= 1.05)
 
