@@ -278,6 +278,16 @@ def test_takes_that_do_not_make_one_library_are_refused(takes, tmp_path, cli, ch
         code, _, err = cli(*command)
         assert code != 0 and said in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "lib.usda").exists() and not (tmp_path / "remap.usda").exists()
+    # a library that became inconsistent after it was made: check says so
+    from usdsprite.formats.library import write_library
+    from usdsprite.formats.usdcheck import check_file
+    fine = _variant(takes, tmp_path, "fine")
+    write_library([walk, fine], tmp_path / "later.usda")
+    assert check_file(tmp_path / "later.usda") == []
+    shutil.copy(other, fine)
+    problems = [p for p in check_file(tmp_path / "later.usda") if "off whole frames" not in p]
+    want = "runs at 30 fps and the library at 24 fps" if "fps" in said else said
+    assert len(problems) == 1 and want in problems[0], problems
 
 
 def test_another_skeleton_layout_is_refused(takes, tmp_path, cli):

@@ -231,7 +231,32 @@ def check_file(path) -> list[str]:
     root = stage.GetDefaultPrim()
     if root and root.HasAPI(fmt.REMAP_API):
         problems += remap_problems(stage, path)
+    from usdsprite.formats.library import is_library
+    if is_library(stage):
+        problems += library_problems(path)
     return problems
+
+
+def library_problems(path) -> list[str]:
+    """A library's takes, as ``match`` reads them: each there and readable, and together one
+    library (one skeleton layout, frame rate and image size, each footage once)."""
+    from usdsprite.errors import MatchError
+    from usdsprite.formats.library import read_takes, refs_of
+    from usdsprite.match.takes import library
+    stage = fmt.open_stage(path)
+    rate = stage.GetTimeCodesPerSecond()
+    for prim in stage.GetDefaultPrim().GetChildren():
+        for spec in prim.GetPrimStack()[1:]:  # the referenced takes' own layers
+            own = spec.layer.timeCodesPerSecond
+            if spec.layer.HasTimeCodesPerSecond() and own != rate:
+                return [f"take {prim.GetName()!r} runs at {own:g} fps and the library at {rate:g} fps "
+                        f"(USD retimes the take to fit): make the library again"]
+    try:
+        takes = read_takes(refs_of([path]))
+        library([(t.ref.name, t.sequence) for t in takes], 1)
+    except (UsdSpriteError, MatchError) as exc:
+        return [str(exc)]
+    return []
 
 
 def _joint_frames(seq, mask) -> dict:
