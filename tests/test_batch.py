@@ -44,7 +44,7 @@ def _manifest(tmp_path, out="out"):
 [[shot]]
 name = "{name}"
 source = {{ footage = "plates/plate.####.png", init = "init.json" }}
-target = {{ bvh = "{MOCAP / bvh}", fps = 12, image_size = [480, 270] }}
+target = {{ bvh = "{MOCAP / bvh}", fps = 12, image_size = [480, 270], first_frame = 1001 }}
 output = "{out}/{name}"
 render = {{ chunk = 10 }}
 """)
