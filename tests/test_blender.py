@@ -46,6 +46,17 @@ def _fit(a, b):
     return lambda p: (p - ca) @ r * k + cb
 
 
+def _frame_exact(doc, stage_path, frames):
+    """(usd-core's joint positions at ``frames``, the figure's size, and per frame whether
+    Blender's ``doc`` shows the same to 1e-5 of the size, Blender's Z up fitted away)."""
+    got = np.array([doc["frames"][str(f)] for f in frames])
+    want = _usd_positions(stage_path, frames, doc["bones"])
+    to_blender = _fit(want.reshape(-1, 3), got.reshape(-1, 3))  # Blender turns Y up into Z up
+    err = np.linalg.norm(to_blender(want.reshape(-1, 3)).reshape(got.shape) - got, axis=2)
+    size = np.ptp(got.reshape(-1, 3), axis=0).max()
+    return want, size, err.max(axis=1) < 1e-5 * size
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["source.usda", "target.usda", "remap.usda"])
 def test_blender_plays_the_demo_stages_frame_exact(demo_output, tmp_path, name):
@@ -56,12 +67,7 @@ def test_blender_plays_the_demo_stages_frame_exact(demo_output, tmp_path, name):
     stage = Usd.Stage.Open(str(out / name))
     assert (doc["frame_start"], doc["frame_end"]) == (stage.GetStartTimeCode(), stage.GetEndTimeCode())
     frames = list(range(doc["frame_start"], doc["frame_end"] + 1))
-    got = np.array([doc["frames"][str(f)] for f in frames])
-    want = _usd_positions(out / name, frames, doc["bones"])
-    to_blender = _fit(want.reshape(-1, 3), got.reshape(-1, 3))  # Blender turns Y up into Z up
-    err = np.linalg.norm(to_blender(want.reshape(-1, 3)).reshape(got.shape) - got, axis=2)
-    size = np.ptp(got.reshape(-1, 3), axis=0).max()
-    exact = (err.max(axis=1) < 1e-5 * size)
+    _, size, exact = _frame_exact(doc, out / name, frames)
     assert exact.sum() == len(frames), f"{exact.sum()} of {len(frames)} frames exact in Blender"
     if name == "remap.usda":
         remap = read_remap_stage(out / name)

@@ -329,10 +329,9 @@ def test_the_same_footage_twice_and_a_missing_take_are_refused(takes, tmp_path, 
     assert code != 0 and "file does not exist" in err and good.read_text() == "keep me"
 
 
-def test_a_batch_shot_takes_several_sources(takes, tmp_path):
-    from usdsprite.batch.manifest import load_manifest
-    from usdsprite.batch.tasks import match_task
-    d, walk, jumps, target = takes
+def _two_take_manifest(takes, tmp_path, more: str = ""):
+    """A manifest of one shot whose source is the walk and the jumps, pinned into the jumps."""
+    _, walk, jumps, target = takes
     manifest = tmp_path / "shots.toml"
     manifest.write_text(f"""
 [[shot]]
@@ -341,8 +340,15 @@ source = [{{ stage = "{walk}" }}, {{ stage = "{jumps}" }}]
 target = {{ stage = "{target}" }}
 output = "out/sh010"
 match = {{ pins = [[1100, 300, "jumps"]] }}
-""")
-    (shot,) = load_manifest(manifest)
+""" + more)
+    return manifest
+
+
+def test_a_batch_shot_takes_several_sources(takes, tmp_path):
+    from usdsprite.batch.manifest import load_manifest
+    from usdsprite.batch.tasks import match_task
+    d, walk, jumps, target = takes
+    (shot,) = load_manifest(_two_take_manifest(takes, tmp_path))
     assert len(shot.source) == 2
     remap = read_remap_stage(match_task(shot, str(target), str(walk), str(jumps)))
     assert [t.name for t in remap.takes] == ["walk", "jumps"]
@@ -353,17 +359,13 @@ match = {{ pins = [[1100, 300, "jumps"]] }}
 def test_blender_plays_a_remap_of_two_takes_frame_exact(matched, takes, tmp_path):
     """Blender plays the library's remap as usd-core does, and every frame shows its take's
     joints at the picked frame."""
-    from test_blender import _blender, _fit, _usd_positions
+    from test_blender import _blender, _frame_exact, _usd_positions
     out, remap = matched
     _, walk, jumps, _ = takes
     doc = _blender(out / "remap.usda", tmp_path)
     frames = remap.target_frames.tolist()
-    got = np.array([doc["frames"][str(f)] for f in frames])
-    want = _usd_positions(out / "remap.usda", frames, doc["bones"])
-    to_blender = _fit(want.reshape(-1, 3), got.reshape(-1, 3))
-    err = np.linalg.norm(to_blender(want.reshape(-1, 3)).reshape(got.shape) - got, axis=2)
-    size = np.ptp(got.reshape(-1, 3), axis=0).max()
-    assert (err.max(axis=1) < 1e-5 * size).all()
+    want, size, exact = _frame_exact(doc, out / "remap.usda", frames)
+    assert exact.all()
     for k, stage in enumerate((walk, jumps)):
         mine = remap.source_takes == k
         take = _usd_positions(stage, remap.source_frames[mine].tolist(), doc["bones"])
@@ -374,19 +376,7 @@ def test_blender_plays_a_remap_of_two_takes_frame_exact(matched, takes, tmp_path
 def test_a_batch_on_a_local_cluster_renders_a_shot_of_two_takes(takes, tmp_path, cli):
     """On a real Dask cluster: the shot's two takes matched as one library, and every EXR
     shows its take's frame."""
-    d, walk, jumps, target = takes
-    manifest = tmp_path / "shots.toml"
-    manifest.write_text(f"""
-[[shot]]
-name = "sh010"
-source = [{{ stage = "{walk}" }}, {{ stage = "{jumps}" }}]
-target = {{ stage = "{target}" }}
-output = "out/sh010"
-match = {{ pins = [[1100, 300, "jumps"]] }}
-render = {{ chunk = 80 }}
-report = false
-""")
-    code, _, err = cli("batch", manifest)
+    code, _, err = cli("batch", _two_take_manifest(takes, tmp_path, 'render = { chunk = 80 }\nreport = false\n'))
     assert code == 0, err
     remap = read_remap_stage(tmp_path / "out" / "sh010" / "remap.usda")
     assert remap.take_of(1100 - 1001) == "jumps"

@@ -170,7 +170,7 @@ def target_task(shot: Shot) -> str:
 
 def match_task(shot: Shot, target: str, *sources: str) -> str:
     """The remap stage and its JSON, against every take of the source."""
-    from usdsprite.formats.library import read_takes, refs_of
+    from usdsprite.formats.library import takes_of
     from usdsprite.formats.remap import write_remap_json, write_remap_stage
     from usdsprite.formats.usdskel import read_skeleton_stage
     from usdsprite.match import MatchSettings
@@ -180,7 +180,7 @@ def match_task(shot: Shot, target: str, *sources: str) -> str:
     if _fresh(out, key) and (shot.output / "remap.json").exists():
         return str(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    takes = read_takes(refs_of(sources))
+    takes = takes_of(sources)
     tgt, _ = read_skeleton_stage(target)
     settings = MatchSettings.from_dict({k: (list(v) if isinstance(v, tuple) else v) for k, v in shot.match.items()})
     result, _ = match_takes([(t.ref.name, t.sequence) for t in takes], tgt, settings)

@@ -60,7 +60,7 @@ def _warm_matcher() -> None:
 def cmd_match(args) -> None:
     import threading
 
-    from usdsprite.formats.library import read_takes, refs_of
+    from usdsprite.formats.library import takes_of
     from usdsprite.formats.remap import write_remap_json, write_remap_stage
     from usdsprite.formats.usdskel import open_layer, read_skeleton_stage
     from usdsprite.match.review import review_remap
@@ -81,10 +81,10 @@ def cmd_match(args) -> None:
         target, target_footage = read_skeleton_stage(args.target)
     except errors.UsdSpriteError:
         parse.join()
-        read_takes(refs_of(args.source))  # of two bad inputs the source is said first
+        takes_of(args.source)  # of two bad inputs the source is said first
         raise
     parse.join()
-    takes = read_takes(refs_of(args.source))
+    takes = takes_of(args.source)
     warm.join()
     from usdsprite.match.takes import match_takes
     if all(t.footage is None for t in takes) and target_footage is not None:

@@ -65,13 +65,22 @@ def take_name(path: Path) -> str:
     return Tf.MakeValidIdentifier(Path(path).name.split(".")[0])
 
 
-def refs_of(paths) -> list[TakeRef]:
+def _opened(path, stages: dict) -> Usd.Stage:
+    """The stage at ``path``, opened once per ``stages`` (a cache the caller keeps)."""
+    path = Path(path)
+    if path not in stages:
+        stages[path] = fmt.open_stage(path)
+    return stages[path]
+
+
+def refs_of(paths, stages: dict | None = None) -> list[TakeRef]:
     """The takes named by ``paths``: a take stage is one take; a library stage gives its
-    children, in order."""
+    children, in order. ``stages``: the stages opened, kept for :func:`read_takes`."""
+    stages = {} if stages is None else stages
     out = []
     for path in paths:
         path = Path(path)
-        stage = fmt.open_stage(path)
+        stage = _opened(path, stages)
         if is_library(stage):
             children = [c for c in stage.GetDefaultPrim().GetChildren()]
             if not children:
@@ -83,27 +92,52 @@ def refs_of(paths) -> list[TakeRef]:
     return out
 
 
-def read_takes(refs: list[TakeRef], need_footage: bool = False) -> list[Take]:
-    """Every take of ``refs`` read, each stage opened once. Refused in one line: a take
-    missing on disk, two takes of one name, or the same footage in two takes."""
-    stages: dict[Path, Usd.Stage] = {}
+def _root(ref: TakeRef, stages: dict) -> Usd.Prim:
+    stage = _opened(ref.stage, stages)
+    if not ref.prim:
+        return fmt.find_skel_root(stage, ref.stage)
+    root = stage.GetPrimAtPath(ref.prim)
+    if not root or not root.IsA(UsdSkel.Root):
+        raise InputError(f"take {ref.name!r} is not there: no SkelRoot at <{ref.prim}>", path=ref.stage)
+    return root
+
+
+def _needed(footage, ref: TakeRef, root: Usd.Prim):
+    if footage is None:
+        raise InputError(f"take {ref.name!r} records no footage (SpriteFootageAPI): track it "
+                         "from footage first", path=ref.stage, where=f"<{root.GetPath()}>")
+    return footage
+
+
+def read_takes(refs: list[TakeRef], need_footage: bool = False, stages: dict | None = None) -> list[Take]:
+    """Every take of ``refs`` read, each stage opened once (``stages``: those already open).
+    Refused in one line: a take missing on disk, two takes of one name, or the same footage
+    in two takes."""
+    stages = {} if stages is None else stages
     takes = []
     for ref in refs:
-        stage = stages.get(ref.stage) or stages.setdefault(ref.stage, fmt.open_stage(ref.stage))
-        if ref.prim:
-            root = stage.GetPrimAtPath(ref.prim)
-            if not root or not root.IsA(UsdSkel.Root):
-                raise InputError(f"take {ref.name!r} is not there: no SkelRoot at <{ref.prim}>",
-                                 path=ref.stage)
-        else:
-            root = fmt.find_skel_root(stage, ref.stage)
+        root = _root(ref, stages)
         seq, footage = fmt.read_skeleton_root(root, ref.stage)
-        if need_footage and footage is None:
-            raise InputError(f"take {ref.name!r} records no footage (SpriteFootageAPI): track it "
-                             "from footage first", path=ref.stage, where=f"<{root.GetPath()}>")
-        takes.append(Take(ref, seq, footage))
+        takes.append(Take(ref, seq, _needed(footage, ref, root) if need_footage else footage))
     _check_distinct(takes)
     return takes
+
+
+def takes_of(paths, need_footage: bool = False) -> list[Take]:
+    """Every take the stages ``paths`` name (takes or libraries), read; each stage opened once."""
+    stages: dict = {}
+    return read_takes(refs_of(paths, stages), need_footage, stages)
+
+
+def footage_of(refs: list[TakeRef]) -> list[Footage]:
+    """The footage each take records, without reading its skeletons (what render and the
+    exports need of a remap's takes)."""
+    stages: dict = {}
+    out = []
+    for ref in refs:
+        root = _root(ref, stages)
+        out.append(_needed(fmt.read_footage(root), ref, root))
+    return out
 
 
 def _check_distinct(takes: list[Take]) -> None:
@@ -137,11 +171,12 @@ def write_library(paths, out_path, command: str = "") -> list[Take]:
     out_path = Path(out_path)
     if out_path.suffix.lower() not in fmt.WRITABLE_SUFFIXES:
         raise OutputError(f"output must end in {', '.join(fmt.WRITABLE_SUFFIXES)}", path=out_path)
-    refs = refs_of(paths)
+    stages: dict = {}
+    refs = refs_of(paths, stages)
     if any(r.stage.resolve() == out_path.resolve() for r in refs):
         raise InputError("the library would replace one of its own takes: write it elsewhere",
                          path=out_path)
-    takes = read_takes(refs, need_footage=True)
+    takes = read_takes(refs, True, stages)
     try:
         library([(t.ref.name, t.sequence) for t in takes], 1)
     except MatchError as exc:

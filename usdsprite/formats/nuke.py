@@ -82,9 +82,8 @@ def placement_curves(remap, footage: list, x) -> tuple[np.ndarray, np.ndarray, n
     m = np.asarray(remap.placement, dtype=np.float64)
     s, dx, dy = m[:, 0, 0], m[:, 0, 2], m[:, 1, 2]
     h_target = remap.target_image_size[1]
-    h_source = np.array([footage[int(k)].resolution[1] for k in
-                         (getattr(remap, "source_takes", None) if getattr(remap, "source_takes", None)
-                          is not None else np.zeros(len(s), np.int64))], dtype=np.float64)
+    heights = np.array([f.resolution[1] for f in footage], dtype=np.float64)
+    h_source = heights[np.asarray(remap.source_takes, dtype=np.int64)]
     return dx + 0.5 * (1 - s), h_target - s * h_source - dy + 0.5 * (s - 1), s
 
 

@@ -309,20 +309,15 @@ def _read_takes(root, source: Path, n_frames: int, n_segments: int, path, where,
     return refs, which, seg
 
 
-def remap_takes(remap: RemapFile, need_footage: bool = False):
-    """The remap's takes, read (:class:`~usdsprite.formats.library.Take`)."""
-    from usdsprite.formats.library import read_takes
-    return read_takes(list(remap.takes), need_footage)
-
-
 def review_of(remap: RemapFile):
     """The remap's takes, their skeletons as one :class:`~usdsprite.match.takes.Library`, the
     picks as positions in its sequence, and the :class:`~usdsprite.match.review.Review`
     (what ``match`` warned of), for ``report`` and ``inspect``."""
     from usdsprite.match.review import review_remap
     from usdsprite.match.settings import MatchSettings
+    from usdsprite.formats.library import read_takes
     from usdsprite.match.takes import gap_for, library
-    takes = remap_takes(remap)
+    takes = read_takes(list(remap.takes))
     known = {k: v for k, v in remap.settings.items() if k in ("max_skip", "stutter_window")}
     lib = library([(t.ref.name, t.sequence) for t in takes], gap_for(MatchSettings(**known)))
     index = {(int(k), int(f)): i for i, (k, f) in enumerate(zip(*lib.local(np.arange(lib.sequence.n_frames))))}
@@ -340,4 +335,5 @@ def review_of(remap: RemapFile):
 
 def take_footage(remap: RemapFile) -> list:
     """The footage each of the remap's takes was tracked from (``SpriteFootageAPI``)."""
-    return [t.footage for t in remap_takes(remap, need_footage=True)]
+    from usdsprite.formats.library import footage_of
+    return footage_of(list(remap.takes))

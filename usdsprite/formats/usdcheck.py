@@ -182,8 +182,8 @@ def remap_problems(stage: Usd.Stage, path) -> list[str]:
     here = Path(path).resolve().parent
     project = here.parent
     takes_attr = root.GetAttribute(ATTRS["takes"])
-    assets = list(takes_attr.Get() or []) if takes_attr and takes_attr.Get() is not None else [asset]
-    key = "takes" if takes_attr and takes_attr.Get() is not None else "source"
+    recorded = takes_attr.Get() if takes_attr else None
+    assets, key = (list(recorded), "takes") if recorded is not None else ([asset], "source")
     named = [("source", asset, remap.source)] + [(key, a, ref.stage) for a, ref in zip(assets, remap.takes)
                                                  if key == "takes"]
     for name, a, file in named:
@@ -241,7 +241,7 @@ def library_problems(path) -> list[str]:
     """A library's takes, as ``match`` reads them: each there and readable, and together one
     library (one skeleton layout, frame rate and image size, each footage once)."""
     from usdsprite.errors import MatchError
-    from usdsprite.formats.library import read_takes, refs_of
+    from usdsprite.formats.library import takes_of
     from usdsprite.match.takes import library
     stage = fmt.open_stage(path)
     rate = stage.GetTimeCodesPerSecond()
@@ -252,7 +252,7 @@ def library_problems(path) -> list[str]:
                 return [f"take {prim.GetName()!r} runs at {own:g} fps and the library at {rate:g} fps "
                         f"(USD retimes the take to fit): make the library again"]
     try:
-        takes = read_takes(refs_of([path]))
+        takes = takes_of([path])
         library([(t.ref.name, t.sequence) for t in takes], 1)
     except (UsdSpriteError, MatchError) as exc:
         return [str(exc)]
@@ -306,10 +306,10 @@ def inspect_file(path) -> dict:
 
 def _library_info(path: Path) -> dict | None:
     """For a library of takes: each take's frames, rate, image and footage; else None."""
-    from usdsprite.formats.library import is_library, read_takes, refs_of
+    from usdsprite.formats.library import is_library, takes_of
     if not is_library(fmt.open_stage(path)):
         return None
-    takes = read_takes(refs_of([path]))
+    takes = takes_of([path])
     return {"file": str(path), "library": [
         {"name": t.ref.name, "frames": [int(t.sequence.frames[0]), int(t.sequence.frames[-1])],
          "count": t.sequence.n_frames, "fps": t.sequence.fps, "image_size": list(t.sequence.image_size),
