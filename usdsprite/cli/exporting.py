@@ -31,16 +31,17 @@ def cmd_export_otio(args) -> None:
     from usdsprite.formats.timeline import write_timeline
     kind = _format(args, ("otio", "edl"))
     remap, footage = common.remap_and_footage(args.remap)
-    write_timeline(remap, footage, args.output, kind, args.first_frame)
-    common.say(args, f"wrote {args.output} ({len(remap.target_frames)} frames, {kind})")
+    clips = write_timeline(remap, footage, args.output, kind, args.first_frame)
+    common.say(args, f"wrote {args.output} ({len(remap.target_frames)} frames in {clips} clips, {kind})")
 
 
 def cmd_export_nuke(args) -> None:
     from usdsprite.formats.nuke import write_nuke
     kind = _format(args, ("nk", "chan"))
     remap, footage = common.remap_and_footage(args.remap)
-    write_nuke(remap, footage, args.output, kind, args.first_frame, args.place)
-    common.say(args, f"wrote {args.output} ({len(remap.target_frames)} keys, {kind})")
+    keys = write_nuke(remap, footage, args.output, kind, args.first_frame, args.place)
+    what = "lines" if kind == "chan" else "retime keys"
+    common.say(args, f"wrote {args.output} ({len(remap.target_frames)} frames, {keys} {what}, {kind})")
 
 
 def add_parsers(sub) -> None:
