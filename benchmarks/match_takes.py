@@ -48,11 +48,11 @@ def detections(clip: str):
 
 def score(lib, picks, target) -> dict:
     """Error (degrees), jumps and stutters of ``picks`` (positions in ``lib.sequence``)."""
-    from harness.evaluation import _mean_gap
+    from usdsprite.match.features import mean_gap
     from usdsprite.match.features import limb_angles
     from usdsprite.match.stats import remap_stats
     seq = lib.sequence
-    err = _mean_gap(limb_angles(seq.positions[picks], seq.topology),
+    err = mean_gap(limb_angles(seq.positions[picks], seq.topology),
                     limb_angles(target.positions, target.topology))
     return {"error": float(np.mean(err)), **remap_stats(picks, lib.sequence.frames, 3, 10)}
 
@@ -92,9 +92,9 @@ def _run(args, page) -> None:
     alone, _, _ = run(takes, ["27"], target)
     det27 = library([("27", detections("27"))], 13)
     nn = score(det27, nearest_neighbour(pose_costs(det27.sequence, target)), target)
-    from harness.evaluation import _mean_gap
+    from usdsprite.match.features import mean_gap
     from usdsprite.match.features import limb_angles
-    gaps = _mean_gap(limb_angles(takes["27"].positions, takes["27"].topology)[None],
+    gaps = mean_gap(limb_angles(takes["27"].positions, takes["27"].topology)[None],
                      limb_angles(target.positions, target.topology)[:, None])
     floor = score(library([("27", takes["27"])], 13), np.argmin(gaps, axis=1), target)
     print(_row("take 27 -> clip 32's detections", alone))

@@ -383,3 +383,67 @@ def test_a_render_of_another_remap_is_refused(shot, cli, tmp_path):  # noqa: F81
                        d / "other" / "s.####.exr")
     assert code == 3 and "shows no target frame of this remap" in err, err
     assert len(err.strip().splitlines()) == 1 and not (tmp_path / "r.html").exists()
+
+
+# --- why a remap glitches, and what would help ---------------------------------------------
+
+def _figure(angles):
+    """A HUMAN15 figure per frame from its limbs' on-screen angles (radians, ``(F, 14)``),
+    every limb 10 px long, the head at (100, 100)."""
+    from usdsprite.core.skeleton import HUMAN15
+    n = len(angles)
+    pos = np.zeros((n, 15, 2))
+    pos[:, 0] = 100
+    for k, (a, b) in enumerate(HUMAN15.limbs.tolist()):  # parents come first
+        pos[:, b] = pos[:, a] + 10 * np.stack([np.cos(angles[:, k]), np.sin(angles[:, k])], axis=1)
+    return SkeletonSequence(HUMAN15, np.arange(1001, 1001 + n), pos, np.ones((n, 15)),
+                            np.ones((n, 15), bool), 24, (200, 200))
+
+
+def _swinging(n, phase=0.0):
+    """Every limb swinging 30 degrees either side of its rest direction."""
+    rest = np.linspace(0, 2 * np.pi, 14, endpoint=False)
+    t = np.arange(n)[:, None] / 5.0 + phase
+    return rest + np.radians(30) * np.sin(t + np.arange(14))
+
+
+def test_advice_says_why_and_what_would_help():
+    from usdsprite.match.review import advise, pick_degrees
+    src = _figure(_swinging(120))
+    # the target: the source's own poses (frames 10-89), except target frames 1031-1040 with
+    # both arms pointing against every direction they ever take in the source
+    angles = _swinging(120)[10:90].copy()
+    angles[30:40, 2:4] += np.pi
+    angles[30:40, 5:7] += np.pi
+    tgt = _figure(angles)
+    picks = np.arange(10, 90)
+    picks[60:66] = picks[60]  # a hold where the right frames were there: a pin helps at 1061-1066
+    frames = tgt.frames
+    review = review_remap(frames, picks, np.ones(80), src, {})
+    degrees = pick_degrees(src, picks, tgt, frames)
+    assert degrees[:30].max() < 1e-9 and degrees[30:40].min() > 30  # 4 of 14 limbs ~180 off
+    lines = advise(review, frames, picks, src, tgt)
+    missing = [x for x in lines if "are not in the source" in x]
+    assert len(missing) == 1 and "frames 1031-1040" in missing[0], lines
+    for limb in ("r_shoulder-r_elbow", "l_elbow-l_wrist"):
+        assert limb in missing[0] or limb.replace("r_", "l_") in missing[0]
+    pins = [x for x in lines if x.startswith("help: --pin ")]
+    assert pins and all(1062 <= int(x.split()[2].split("=")[0]) <= 1066 for x in pins), lines
+    t, s = pins[0].split()[2].split("=")
+    assert int(s) == src.frames[10 + int(t) - 1001]  # the frame filmed for that target frame
+    assert not any("short" in x for x in lines)
+    # nothing wrong: no advice
+    clean = _figure(_swinging(120)[10:90])
+    assert advise(review_remap(frames, np.arange(10, 90), np.ones(80), src, {}), frames,
+                  np.arange(10, 90), src, clean) == []
+
+
+def test_advice_says_when_the_source_is_short():
+    from usdsprite.match.review import advise
+    src = _figure(_swinging(40))
+    tgt = _figure(_swinging(97, 0.3))
+    picks = np.r_[0:20, np.tile(np.arange(4), 10), 3:40]  # the dribbling shot: 0-3 over and over
+    review = review_remap(tgt.frames, picks, np.ones(97), src, {})
+    lines = advise(review, tgt.frames, picks, src, tgt)
+    assert any(x.startswith("why: the source is short for this target (40 source frames for 97 "
+                            "target frames)") and "more takes" in x for x in lines), lines

@@ -29,7 +29,7 @@ import numpy as np
 from usdsprite.core.projection import OrbitCamera, project_orbit
 from usdsprite.core.rigs import heading, joints15, turned_about_vertical
 from usdsprite.core.skeleton import HUMAN15, SkeletonSequence
-from usdsprite.match.features import limb_angles
+from usdsprite.match.features import limb_angles, mean_gap
 from usdsprite.match.settings import MatchSettings
 from usdsprite.match.stats import JUMP, classify_moves, remap_stats
 
@@ -240,17 +240,9 @@ def unseen_case(name: str, clips: list[np.ndarray], target_pts: np.ndarray, seed
                 sequence(clean, frames, cam.image_size, "truth"), clip_of_source=clip_of, tuned=tuned)
 
 
-def _mean_gap(da: np.ndarray, db: np.ndarray) -> np.ndarray:
-    """Degrees: the mean over the last axis (limbs) of how far apart two limb angles point,
-    over the limbs present in both."""
-    d = np.abs((da - db + np.pi) % (2 * np.pi) - np.pi)
-    both = np.isfinite(d)
-    return np.degrees(np.where(both, d, 0).sum(axis=-1) / np.maximum(both.sum(axis=-1), 1))
-
-
 def limb_direction_error(a: SkeletonSequence, b: SkeletonSequence) -> np.ndarray:
     """``(F,)`` degrees: mean over the limbs of how far apart they point on screen."""
-    return _mean_gap(limb_angles(a.positions, a.topology), limb_angles(b.positions, b.topology))
+    return mean_gap(limb_angles(a.positions, a.topology), limb_angles(b.positions, b.topology))
 
 
 def score(case: Case, index: np.ndarray, max_skip: int = 3, stutter_window: int = 10) -> dict:
@@ -283,7 +275,7 @@ def least_error(case: Case, rows: int = 2048) -> float:
     clean = limb_angles(case.truth.positions, case.truth.topology)
     best = np.full(len(clean), np.inf)
     for a in range(0, len(src), rows):
-        best = np.minimum(best, _mean_gap(clean[:, None, :], src[None, a:a + rows, :]).min(axis=1))
+        best = np.minimum(best, mean_gap(clean[:, None, :], src[None, a:a + rows, :]).min(axis=1))
     return float(best.mean())
 
 

@@ -74,6 +74,14 @@ def limb_angles(positions: np.ndarray, topology: Topology) -> np.ndarray:
     return np.arctan2(d[..., 1], d[..., 0])
 
 
+def mean_gap(da: np.ndarray, db: np.ndarray) -> np.ndarray:
+    """Degrees: the mean over the last axis (limbs) of how far apart two sets of limb angles
+    (:func:`limb_angles`) point, over the limbs present in both; broadcasts."""
+    d = np.abs((da - db + np.pi) % (2 * np.pi) - np.pi)
+    both = np.isfinite(d)
+    return np.degrees(np.where(both, d, 0).sum(axis=-1) / np.maximum(both.sum(axis=-1), 1))
+
+
 @dataclass(frozen=True)
 class PoseFeatures:
     """Features of every frame of one sequence: ``N`` terms (limb pairs, then limbs).

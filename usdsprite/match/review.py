@@ -189,3 +189,110 @@ def review_remap(target_frames, source_index, cost, source: SkeletonSequence, se
     counts = remap_stats(source_index, source.frames, int(s["max_skip"]), int(s["stutter_window"]))
     return Review(threshold, median, stretches, jumps, used, share, fallback, mask, rate, counts,
                   loops, warnings)
+
+
+#: A pose is "not in the source" where even its nearest source frame (time ignored) is this
+#: many degrees off on average, and twice as far as the shot's typical nearest frame.
+MISSING_POSE_DEGREES = 15.0
+#: A pin is worth suggesting where a source frame is this many degrees closer than the pick.
+PIN_GAIN_DEGREES = 8.0
+#: Target frames compared with every source frame for the advice (the worst ones, then evenly).
+ADVICE_FRAMES = 400
+
+
+def _common_limbs(source: SkeletonSequence, target: SkeletonSequence):
+    """Limb indices of both skeletons, by joint names, and the limbs' names."""
+    def named(seq):
+        n = seq.topology.names
+        return {(n[a], n[b]): k for k, (a, b) in enumerate(seq.topology.limbs.tolist())}
+    s, t = named(source), named(target)
+    both = [key for key in s if key in t]
+    return (np.array([s[k] for k in both], np.int64), np.array([t[k] for k in both], np.int64),
+            [f"{a}-{b}" for a, b in both])
+
+
+def pick_degrees(source: SkeletonSequence, picks, target: SkeletonSequence, target_frames):
+    """Per target frame, how far the pick's limbs point from the target's on screen: the
+    mean over the limbs both have, in degrees (the error a viewer sees; the pose cost is the
+    matcher's own scale). ``None`` if the two skeletons share no limb, or the target lacks
+    one of ``target_frames``."""
+    from usdsprite.match.features import limb_angles, mean_gap
+    ls, lt, _ = _common_limbs(source, target)
+    rows = np.searchsorted(target.frames, target_frames)
+    if not len(ls) or (rows >= target.n_frames).any() or (target.frames[np.minimum(rows, target.n_frames - 1)]
+                                                          != target_frames).any():
+        return None
+    a = limb_angles(source.positions[np.asarray(picks)], source.topology)[:, ls]
+    b = limb_angles(target.positions[rows], target.topology)[:, lt]
+    return mean_gap(a, b)
+
+
+def advise(review: Review, target_frames, picks, source: SkeletonSequence, target: SkeletonSequence,
+           name_of=None) -> list[str]:
+    """Why a remap glitches and what would help, one line each (see the module's
+    documentation): the source is short for the target; the target's poses at some frames are
+    not in the source (even the nearest source frame is far off there: which limbs, and that
+    footage of those poses would help); a pin where a source frame is much closer than the
+    pick. Empty when nothing is wrong."""
+    from usdsprite.match.features import limb_angles, mean_gap
+    name = name_of or str
+    target_frames = np.asarray(target_frames, dtype=np.int64)
+    picks = np.asarray(picks, dtype=np.int64)
+    n, s = len(target_frames), source.n_frames
+    out = []
+    glitches = review.counts["jumps"] + review.counts["stutters"]
+    if s < n and (review.loops or glitches > n / 20):
+        out.append(f"why: the source is short for this target ({s} source frames for {n} target "
+                   f"frames), so the match replays frames and jumps ({review.counts['jumps']} jumps, "
+                   f"{review.counts['stutters']} stutters, {len(review.loops)} loops); what would "
+                   "help: longer takes of these movements, or more takes (match --source A.usda "
+                   "--source B.usda)")
+    ls, lt, limb_names = _common_limbs(source, target)
+    rows = np.searchsorted(target.frames, target_frames)
+    if not len(ls) or (rows >= target.n_frames).any():
+        return out
+    picked = pick_degrees(source, picks, target, target_frames)
+    if picked is None:
+        return out
+    # the target frames to look at: the worst picks first, then evenly over the shot
+    worst = np.argsort(-np.nan_to_num(picked))[:ADVICE_FRAMES // 2]
+    even = np.linspace(0, n - 1, min(n, ADVICE_FRAMES // 2)).round().astype(np.int64)
+    look = np.unique(np.r_[worst, even])
+    src = limb_angles(source.positions, source.topology)[:, ls]
+    tgt = limb_angles(target.positions[rows[look]], target.topology)[:, lt]
+    best = np.empty(len(look))
+    nearest = np.empty(len(look), np.int64)
+    chunk = max(1, 2_000_000 // max(s * len(ls), 1))
+    for a in range(0, len(look), chunk):
+        gaps = mean_gap(tgt[a:a + chunk, None, :], src[None, :, :])
+        nearest[a:a + chunk] = np.argmin(gaps, axis=1)
+        best[a:a + chunk] = gaps[np.arange(len(gaps)), nearest[a:a + chunk]]
+    typical = float(np.median(best))
+    missing = look[best > max(MISSING_POSE_DEGREES, 2 * typical)]
+    if len(missing):
+        per_limb = np.abs((src[nearest[np.isin(look, missing)]] - tgt[np.isin(look, missing)] + np.pi)
+                          % (2 * np.pi) - np.pi)
+        off = np.degrees(np.nanmean(per_limb, axis=0))
+        limbs = ", ".join(f"{limb_names[k]} {off[k]:.0f}°" for k in np.argsort(-np.nan_to_num(off))[:3])
+        spacing = max(MERGE_GAP, n // max(len(even), 1))
+        runs = []
+        for a, b in ranges_of(target_frames[missing]):  # samples close together are one stretch
+            if runs and a - runs[-1][1] <= spacing:
+                runs[-1] = (runs[-1][0], b)
+            else:
+                runs.append((a, b))
+        ranges = format_ranges(runs)
+        out.append(f"why: the target's poses at frames {ranges} are not in the source: even the "
+                   f"nearest source frame is {float(np.median(best[np.isin(look, missing)])):.0f}° off "
+                   f"there (most off: {limbs}), against {typical:.0f}° over the shot; what would "
+                   "help: footage of those poses")
+    gain = picked[look] - best
+    for k in np.argsort(-gain)[:3]:
+        if gain[k] < PIN_GAIN_DEGREES or look[k] in missing:
+            continue
+        i = int(look[k])
+        out.append(f"help: --pin {int(target_frames[i])}={name(int(source.frames[nearest[k]]))} (that "
+                   f"source frame is {best[k]:.0f}° off the pose at target frame {int(target_frames[i])}, "
+                   f"the pick {name(int(source.frames[picks[i]]))} {picked[i]:.0f}°: the time model "
+                   "chose it to spare a jump)")
+    return out

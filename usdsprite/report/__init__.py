@@ -40,7 +40,9 @@ from usdsprite.core.skeleton import format_ranges
 from usdsprite.errors import InputError, OutputError
 from usdsprite.io.atomic import atomic_output, output_folder
 from usdsprite.io.capture import captured_output
+from usdsprite.match.review import advise, pick_degrees
 from usdsprite.report.plots import BG, FG, plot_cost, plot_remap, text
+from usdsprite.report.sheet import ADVICE, WARN, Sheet
 
 TILE_HEIGHT = 260
 TILE_ASPECT = 0.75    # width / height of each half of a tile
@@ -48,7 +50,8 @@ MOST_JUMPS = 100      # jumps shown as tiles (every one is in the table)
 MOST_STRETCHES = 100  # stretches shown with a tile at their peak (every one is in the table)
 OVERVIEW = 8
 EXR_THUMBNAILS = 8
-EXR_HEIGHT = 150
+EXR_HEIGHT = 240
+PNG_TILES = 12        # worst-stretch tiles in the PNG (jump pairs: half as many)
 SOURCE_COLOUR = (80, 220, 80)
 TARGET_COLOUR = (255, 90, 230)  # BGR magenta: apart from skin, foliage and the green source
 
@@ -154,6 +157,10 @@ class _Remap:
         self.source = self.lib.sequence
         self.lib_frames = self.source.frames[self.picks]
         self.target, _ = read_skeleton_stage(r.target)
+        #: per target frame, the pick's mean on-screen limb-angle error (degrees), or None
+        self.degrees = pick_degrees(self.source, self.picks, self.target, r.target_frames)
+        self.advice = advise(self.review, r.target_frames, self.picks, self.source, self.target,
+                             self.lib.name_of)
         self.sources = [None if t.footage is None else
                         _Sources(open_footage(t.footage.path, t.footage.frame_range[0], t.footage.fps),
                                  t.footage.color_space or None) for t in self.takes]
@@ -162,6 +169,10 @@ class _Remap:
     @property
     def several(self) -> bool:
         return len(self.takes) > 1
+
+    def deg(self, i: int) -> str:
+        """Target position ``i``'s limb-angle error, ``" 6.1°"``, or nothing if not known."""
+        return "" if self.degrees is None else f"{float(self.degrees[i]):.1f}°"
 
     def name(self, i: int) -> str:
         """The source frame target position ``i`` shows: ``57``, or ``take32:57`` in a library."""
@@ -214,7 +225,8 @@ class _Remap:
         cv2.line(out, (size[0], 0), (size[0], height), (90, 90, 90), 1)
         text(out, f"target {t}", (4, 14), 0.42)
         text(out, f"source {self.name(i)}", (size[0] + 4, 14), 0.42, backing=True)
-        text(out, f"cost {float(r.cost[i]):.2f}" + (f"  {note}" if note else ""), (4, height - 6), 0.42)
+        text(out, f"cost {float(r.cost[i]):.2f}" + (f" = {self.deg(i)} off" if self.deg(i) else "")
+             + (f"  {note}" if note else ""), (4, height - 6), 0.42)
         return out
 
 
@@ -286,6 +298,7 @@ STYLE = """body{font:14px system-ui,sans-serif;background:#1e1e1e;color:#ddd;mar
 img.plot{max-width:100%;display:block;margin:8px 0} table{border-collapse:collapse;margin:6px 0}
 td,th{border:1px solid #444;padding:2px 8px;text-align:left} .n{font-size:22px;font-weight:bold}
 #warnings{border:2px solid #c84;background:#3a2a1a;padding:6px 14px;margin:10px 0}
+#advice{border:1px solid #6a6;background:#1f2a1f;padding:6px 14px;margin:10px 0}
 #warnings li{margin:4px 0} .ok{border:1px solid #4a4;background:#1a2a1a;padding:6px 14px}
 .tiles{display:flex;flex-wrap:wrap;gap:10px} figure{margin:0} figcaption{font-size:12px;color:#bbb}
 .pair{display:flex;gap:2px} tr.differs td{background:#3a3a10} video{width:900px;max-width:100%}
@@ -319,7 +332,7 @@ def _stretch_section(rep: _Remap) -> tuple[str, list[np.ndarray]]:
                 f"(median {rv.median_cost:.2f}).</p>"), []
     rows = "".join(f"<tr><td>W{k + 1}</td><td>{format_ranges([(x.first, x.last)])}</td><td>{x.length}</td>"
                    f"<td>{x.peak_cost:.2f} at {int(rep.remap.target_frames[x.peak])}</td>"
-                   f"<td>{x.mean_cost:.2f}</td></tr>" for k, x in enumerate(rv.stretches))
+                   f"<td>{rep.deg(x.peak)}</td><td>{x.mean_cost:.2f}</td></tr>" for k, x in enumerate(rv.stretches))
     tiles, figs = [], []
     for k, x in enumerate(rv.stretches[:MOST_STRETCHES]):
         img = rep.tile(x.peak, f"W{k + 1} peak")
@@ -331,7 +344,7 @@ def _stretch_section(rep: _Remap) -> tuple[str, list[np.ndarray]]:
     return (f"<p>Frames costing more than {rv.threshold:.2f} (3&times; the median {rv.median_cost:.2f}, "
             f"at least the cost of every limb 20&deg; off), worst first.</p>"
             f'<table id="stretches"><tr><th></th><th>target frames</th><th>frames</th><th>peak</th>'
-            f'<th>mean cost</th></tr>{rows}</table><div class="tiles" id="peak-tiles">{"".join(figs)}'
+            f'<th>limb-angle error at the peak</th><th>mean cost</th></tr>{rows}</table><div class="tiles" id="peak-tiles">{"".join(figs)}'
             f"</div>{more}"), tiles
 
 
@@ -341,7 +354,8 @@ def _jump_section(rep: _Remap) -> tuple[str, list[np.ndarray]]:
         return "<p>No jumps: every move holds or plays on within a clip.</p>", []
     rows = "".join(f"<tr><td>J{k + 1}</td><td>{int(r.target_frames[j])} &rarr; {int(r.target_frames[j + 1])}"
                    f"</td><td>{_e(rep.name(j))} &rarr; {_e(rep.name(j + 1))}</td>"
-                   f"<td>{float(r.cost[j + 1]):.2f}</td></tr>" for k, j in enumerate(rv.jumps.tolist()))
+                   f"<td>{float(r.cost[j + 1]):.2f}</td><td>{rep.deg(j + 1)}</td></tr>"
+                   for k, j in enumerate(rv.jumps.tolist()))
     figs, tiles = [], []
     for k, j in enumerate(rv.jumps[:MOST_JUMPS].tolist()):
         before, after = rep.tile(j, "before"), rep.tile(j + 1, "after")
@@ -353,7 +367,7 @@ def _jump_section(rep: _Remap) -> tuple[str, list[np.ndarray]]:
     more = (f"<p>Tiles for the first {MOST_JUMPS}; the other {len(rv.jumps) - MOST_JUMPS} are in the "
             "table.</p>" if len(rv.jumps) > MOST_JUMPS else "")
     return (f'<table id="jump-table"><tr><th></th><th>target frames</th><th>source frames</th>'
-            f'<th>cost after</th></tr>{rows}</table>'
+            f'<th>cost after</th><th>limb-angle error after</th></tr>{rows}</table>'
             f'<div class="tiles" id="jump-tiles">{"".join(figs)}</div>{more}'), tiles
 
 
@@ -418,7 +432,13 @@ def _exr_section(rep: _Remap, exr: str | None, page: Path) -> tuple[str, list[np
     note = (f"<p>Not on disk: frames {', '.join(map(str, missing))}.</p>" if missing else "")
     return (f"<p>{_e(_rel(exr, page))}, through the OCIO config's default display and view, "
             f'over mid grey.</p><div class="tiles" id="exr-strip">{figs}</div>{note}'), \
-        [img for _, img in present], warnings
+        [_labelled(img, f"frame {f}") for f, img in present], warnings
+
+
+def _labelled(img: np.ndarray, label: str) -> np.ndarray:
+    out = img.copy()
+    text(out, label, (5, 17), 0.5, FG, backing=True)
+    return out
 
 
 def _movie_section(movie: Path | None, page: Path) -> str:
@@ -439,21 +459,15 @@ def _counts(rep: _Remap) -> dict:
             "frames above threshold": sum(x.length for x in rv.stretches),
             "bridged frames": sum(b - a + 1 for a, b in rv.fallback),
             "median cost": f"{rv.median_cost:.3f}", "mean cost": f"{float(np.mean(cost)):.3f}",
+            **({} if rep.degrees is None else {
+                "median limb-angle error": f"{float(np.median(rep.degrees)):.1f}°",
+                "mean limb-angle error": f"{float(np.mean(rep.degrees)):.1f}°"}),
             "flagged joints in frames used": f"{100 * rv.flag_rate:.1f} %"}
 
 
 def _page(title: str, body: str) -> str:
     return (f'<!doctype html>\n<html lang="en"><head><meta charset="utf-8"><title>{_e(title)}</title>'
             f"<style>{STYLE}</style></head>\n<body>\n{body}\n</body></html>\n")
-
-
-def _stack(images: list[np.ndarray], columns: int = 1) -> np.ndarray:
-    """Images in rows of ``columns``, left-aligned, for the PNG."""
-    rows = [images[i:i + columns] for i in range(0, len(images), columns)]
-    rows = [np.concatenate([np.pad(x, ((0, max(y.shape[0] for y in row) - x.shape[0]), (0, 8), (0, 0)))
-                            for x in row], axis=1) for row in rows]
-    w = max(r.shape[1] for r in rows)
-    return np.concatenate([np.pad(r, ((0, 8), (0, w - r.shape[1]), (0, 0))) for r in rows], axis=0)
 
 
 def build_report(remap_path, out_html, png=None, movie=None, exr=None) -> dict:
@@ -468,6 +482,9 @@ def build_report(remap_path, out_html, png=None, movie=None, exr=None) -> dict:
     plot = plot_remap(r.target_frames, rep.lib_frames, ends, rep.lib_segments(), stretches, jumps,
                       rv.flagged_mask.sum(axis=1), rep.source.frames, takes=rep.take_bands())
     cost = plot_cost(r.target_frames, r.cost, rv.threshold, stretches, jumps)
+    degrees = (None if rep.degrees is None else
+               plot_cost(r.target_frames, rep.degrees, None, stretches, jumps,
+                         ylabel="limb-angle error (deg)"))
     stretch_html, stretch_tiles = _stretch_section(rep)
     jump_html, jump_tiles = _jump_section(rep)
     overview_html, overview_tiles = _overview(rep)
@@ -485,6 +502,7 @@ target <a href="{_e(_rel(r.target, out_html))}">{_e(_rel(r.target, out_html))}</
 {len(r.target_frames)} target frames ({int(r.target_frames[0])}-{int(r.target_frames[-1])}) at {r.fps:g} fps;
 usdsprite {_e(usdsprite.__version__)}</p>
 {_warnings_html(rv.warnings + exr_warnings)}
+{_advice_html(rep.advice)}
 <div id="counts"><span class="n" id="jumps">{rep.review.counts['jumps']}</span> jumps &nbsp;
 <span class="n" id="freeze">{rep.review.counts['longest_freeze']}</span> longest freeze &nbsp;
 <span class="n" id="stutters">{rep.review.counts['stutters']}</span> stutters &nbsp;
@@ -497,7 +515,10 @@ jumps</span><span>red strip on the source axis: frames with joints the tracker f
 <img class="plot" id="plot" alt="source frame per target frame" src="{_uri(plot)}">
 {_movements_html(rep)}
 <h2>Pose cost per target frame</h2>
+<p>The matcher's own scale. Below it, what a viewer sees: how far the chosen frame's limbs point
+from the target's on screen, the mean over the limbs, in degrees.</p>
 <img class="plot" id="cost" alt="cost per frame" src="{_uri(cost)}">
+{"" if degrees is None else f'<img class="plot" id="degrees" alt="limb-angle error per frame" src="{_uri(degrees)}">'}
 <h2>Worst stretches</h2>{stretch_html}
 <h2>Jumps</h2><p>Each: the frame before the jump, then the frame after. In every tile the target
 skeleton (magenta) alone, then the chosen source frame with its tracked skeleton (green; joints the
@@ -509,10 +530,43 @@ tracker flagged circled red) and the target's laid over it, aligned by centre an
     with atomic_output(out_html) as tmp:
         tmp.write_text(_page(f"usdsprite report: {r.path.name}", body), encoding="utf-8")
     if png:
-        _write_png(Path(png), [plot, cost, _stack(stretch_tiles + jump_tiles + overview_tiles
-                                                  + exr_tiles, 3)])
+        sheet = Sheet(plot.shape[1])
+        sheet.title(f"usdsprite report: {r.path.name}")
+        sheet.lines([f"source {_rel(r.source, Path(png))}  ->  target {_rel(r.target, Path(png))}",
+                     f"{len(r.target_frames)} target frames ({int(r.target_frames[0])}-"
+                     f"{int(r.target_frames[-1])}) at {r.fps:g} fps; " + "; ".join(
+                         f"{k} {v}" for k, v in _counts(rep).items())])
+        sheet.lines(rv.warnings + exr_warnings or ["nothing suspect found"],
+                    WARN if rv.warnings or exr_warnings else FG, bullet="- ")
+        sheet.lines(rep.advice, ADVICE, bullet="- ")
+        sheet.section("Chosen source frame per target frame (yellow); bands M: movements; "
+                      "W: worst stretches; J: jumps")
+        sheet.image(plot)
+        sheet.section("Pose cost per target frame" + ("" if degrees is None else
+                                                      ", and the limb-angle error in degrees"))
+        sheet.image(cost)
+        if degrees is not None:
+            sheet.image(degrees)
+        for label, tiles, per_row, most in (
+                ("Worst stretches: the frame at each peak", stretch_tiles, 3, PNG_TILES),
+                ("Jumps: the frame before, then after", jump_tiles, 1, PNG_TILES // 2),
+                ("Over the shot", overview_tiles, 4, OVERVIEW),
+                ("Rendered frames", exr_tiles, 4, EXR_THUMBNAILS)):
+            if tiles:
+                more = f" (the first {most} of {len(tiles)}; every one is on the HTML page)" \
+                    if len(tiles) > most else ""
+                sheet.section(label + more)
+                sheet.rows(tiles[:most], per_row)
+        _write_png(Path(png), sheet.render())
         written["png"] = Path(png)
     return written
+
+
+def _advice_html(advice: list[str]) -> str:
+    if not advice:
+        return ""
+    items = "".join(f"<li>{_e(a)}</li>" for a in advice)
+    return f'<div id="advice"><strong>why, and what would help:</strong><ul>{items}</ul></div>'
 
 
 def _check_exr(exr) -> None:
@@ -534,9 +588,7 @@ def _check_outputs(*paths) -> None:
                          path=paths[2])
 
 
-def _write_png(path: Path, parts: list[np.ndarray]) -> None:
-    w = max(p.shape[1] for p in parts)
-    img = np.concatenate([np.pad(p, ((0, 8), (0, w - p.shape[1]), (0, 0))) for p in parts], axis=0)
+def _write_png(path: Path, img: np.ndarray) -> None:
     with atomic_output(path) as tmp:
         if not cv2.imwrite(str(tmp), img):
             raise OutputError("cannot write the PNG", path=path)
@@ -598,7 +650,21 @@ frames for <span id="differ">{differ}</span> of them; usdsprite {_e(usdsprite.__
         tmp.write_text(_page(f"usdsprite: {ra.path.name} vs {rb.path.name}", body), encoding="utf-8")
     written = {"html": out_html}
     if png:
-        _write_png(Path(png), [plot, cost] + ([_stack(tiles, 1)] if tiles else []))
+        sheet = Sheet(plot.shape[1])
+        sheet.title(f"usdsprite: {ra.path.name} (A) vs {rb.path.name} (B)")
+        sheet.lines([f"target {_rel(ra.target, Path(png))}, {len(ra.target_frames)} frames; the two "
+                     f"pick different source frames for {differ} of them"] +
+                    [f"{k}: A {ca[k]}, B {cb[k]}" for k in ca])
+        sheet.lines([f"A: {w}" for w in a.review.warnings] + [f"B: {w}" for w in b.review.warnings],
+                    WARN, bullet="- ")
+        sheet.section("Chosen source frame per target frame: A yellow, B blue")
+        sheet.image(plot)
+        sheet.section("Pose cost per target frame: A yellow, B blue")
+        sheet.image(cost)
+        if tiles:
+            sheet.section("Where they differ most: A, then B")
+            sheet.rows(tiles, 1)
+        _write_png(Path(png), sheet.render())
         written["png"] = Path(png)
     return written
 

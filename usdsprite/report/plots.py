@@ -175,13 +175,14 @@ def plot_remap(target_frames, picks, source_range, segments, stretches=(), jumps
 
 
 def plot_cost(target_frames, cost, threshold=None, stretches=(), jumps=(), cost_b=None,
-              size=(1000, 240)) -> np.ndarray:
-    """Pose cost per target frame, the peak threshold dashed, stretches and jumps marked."""
+              size=(1000, 240), ylabel: str = "pose cost") -> np.ndarray:
+    """Pose cost per target frame (or another per-frame value, ``ylabel``), the peak threshold
+    dashed, stretches and jumps marked."""
     t = np.asarray(target_frames)
     curves = [np.nan_to_num(np.asarray(c, dtype=np.float64)) for c in (cost, cost_b) if c is not None]
     top = max(max(float(np.percentile(c, 99.5)) for c in curves) * 1.1,
               (threshold or 0) * 1.25, 1e-6)
-    ax = Axes(size, (t[0], t[-1] + 1), (0, top), "target frame", "pose cost", integer_y=False)
+    ax = Axes(size, (t[0], t[-1] + 1), (0, top), "target frame", ylabel, integer_y=False)
     for first, last, label in stretches:
         ax.span(first, last, STRETCH, label)
     ax.jump_marks([j for j, _ in jumps], ["" for _ in jumps])
