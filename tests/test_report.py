@@ -159,9 +159,14 @@ def test_report_files_relative_paths_tiles_and_movies(shot, cli, tmp_path):  # n
                 f"source {int(remap.source_frames[j])} -&gt; {int(remap.source_frames[j + 1])}") in text
     # the rendered frames (numbered from 101 by --start), 8 of them
     strip = _images(text, "exr-strip")
-    assert len(strip) == 8 and all(img.shape[0] == 150 for img in strip)
+    assert len(strip) == 8 and all(img.shape[0] == 240 for img in strip)
     assert "frame 101<" in text
-    assert cv2.imread(str(d / "report.png")) is not None
+    sheet = cv2.imread(str(d / "report.png"))
+    assert sheet.shape[1] == 1000  # the plots' width, every row scaled to it
+    assert (sheet == 0).all(axis=2).mean() < 0.001  # nothing black: it all stands on the background
+    empty = (np.abs(sheet.astype(int) - 30).max(axis=2) < 4).all(axis=1)  # rows of background only
+    runs = np.diff(np.flatnonzero(np.r_[True, ~empty, True])) - 1
+    assert runs.max() <= 40 and empty.mean() < 0.2, (runs.max(), empty.mean())  # no dead space
     assert 'id="warnings-ok"' in text or "rendered frames are not" not in text
     # a frame of the sequence that shows another pick (an older render): warned at the top
     last = len(remap.target_frames) - 1
@@ -292,7 +297,7 @@ def test_report_page_shows_what_matters_in_chromium(demo_output, tmp_path):
         page.screenshot(path=str(shot_path), full_page=True)
         screen = cv2.imread(str(shot_path))
         boxes = {}
-        for sel in ("#warnings", "#count-table", "#plot", "#cost", "#stretches", "#peak-tiles",
+        for sel in ("#warnings", "#advice", "#count-table", "#plot", "#cost", "#degrees", "#stretches", "#peak-tiles",
                     "#jump-tiles", "#overview", "#exr-strip", "#movie", "#settings"):
             loc = page.locator(sel)
             assert loc.is_visible(), sel
@@ -306,6 +311,9 @@ def test_report_page_shows_what_matters_in_chromium(demo_output, tmp_path):
         assert boxes["#warnings"]["y"] < boxes["#count-table"]["y"] < boxes["#plot"]["y"]
         assert boxes["#warnings"]["y"] < 300  # in the first screen, not below the fold
         assert "cost more than" in page.locator("#warnings").inner_text()
+        assert boxes["#warnings"]["y"] < boxes["#advice"]["y"] < boxes["#count-table"]["y"]
+        assert "are not in the source" in page.locator("#advice").inner_text()
+        assert "limb-angle error" in page.locator("#count-table").inner_text()
         for img in page.locator("img").all():
             assert img.evaluate("i => i.complete && i.naturalWidth > 0")
         duration = page.evaluate("document.getElementById('movie').duration")
@@ -447,3 +455,24 @@ def test_advice_says_when_the_source_is_short():
     lines = advise(review, tgt.frames, picks, src, tgt)
     assert any(x.startswith("why: the source is short for this target (40 source frames for 97 "
                             "target frames)") and "more takes" in x for x in lines), lines
+
+
+def test_the_png_sheet_fills_its_rows_and_wraps_its_text():
+    from usdsprite.report.plots import BG
+    from usdsprite.report.sheet import Sheet
+    sheet = Sheet(600)
+    sheet.title("shot010")
+    sheet.lines(["word " * 80], bullet="- ")  # wraps to several lines, none past the page
+    tiles = [np.full((100, 150, 3), 200, np.uint8) for _ in range(5)]
+    sheet.rows(tiles, 3)
+    img = sheet.render()
+    assert img.shape[1] == 600
+    words = np.concatenate(sheet.parts[:2])
+    assert words.shape[0] > 44 + 3 * 21  # several lines
+    written = np.flatnonzero((words != BG).any(axis=2).any(axis=0))
+    assert written.max() < 600 - 8  # the text keeps inside the page
+    full = sheet.parts[-2]  # the row of three fills the width (to the rounding)
+    lit = np.flatnonzero((full == 200).all(axis=2).any(axis=0))
+    assert lit.max() >= 600 - 2 and lit.min() == 0
+    short = sheet.parts[-1]  # the last row of two keeps the size of the row above
+    assert abs((short == 200).all(axis=2).any(axis=1).sum() - (full == 200).all(axis=2).any(axis=1).sum()) <= 1
