@@ -476,3 +476,40 @@ def test_the_png_sheet_fills_its_rows_and_wraps_its_text():
     assert lit.max() >= 600 - 2 and lit.min() == 0
     short = sheet.parts[-1]  # the last row of two keeps the size of the row above
     assert abs((short == 200).all(axis=2).any(axis=1).sum() - (full == 200).all(axis=2).any(axis=1).sum()) <= 1
+
+
+def test_report_shows_the_sprite_where_the_target_is(shot, cli, tmp_path):  # noqa: F811
+    """--place target (or frames rendered so): every tile and movie frame is the chosen frame
+    moved by the remap's placement, its skeleton with it; as filmed otherwise."""
+    from dataclasses import replace
+
+    from usdsprite.formats.usdskel import read_skeleton_stage
+    from usdsprite.report import _Remap
+    d, _ = shot
+    source, _ = read_skeleton_stage(d / "src.usda")
+    target = source.take(np.r_[5:15, 30:38])  # the target 12 px right and 5 down of the source
+    target = replace(target, frames=np.arange(1001, 1019), positions=target.positions + [12, 5])
+    write_skeleton_stage(target, d / "moved.usda")
+    write_remap_stage(match(source, target, MatchSettings(refine=False)), d / "src.usda", d / "moved.usda",
+                      d / "remap.usda", target_image_size=(64, 48))
+    remap = read_remap_stage(d / "remap.usda")
+    assert np.median(remap.placement[:, 0, 2]) > 5 and np.median(remap.placement[:, 1, 2]) > 2
+    rep = _Remap(d / "remap.usda")
+    filmed = rep.frame_image(3)
+    pos = rep.source.positions[rep.picks[3]]
+    rep.placed("target")
+    m = np.asarray(remap.placement[3], dtype=np.float64)
+    w, h = remap.target_image_size
+    moved = cv2.warpAffine(filmed, m[:2], (w, h), borderMode=cv2.BORDER_CONSTANT, borderValue=(30, 30, 30))
+    np.testing.assert_array_equal(rep.frame_image(3), moved)
+    np.testing.assert_allclose(rep._moved(3, pos), pos @ m[:2, :2].T + m[:2, 2])
+    # the page follows how the --exr frames were rendered, and --place overrides it
+    assert cli("render", d / "remap.usda", "-o", d / "placed" / "s.####.exr", "--place", "target")[0] == 0
+    for extra, shown in (([], "placed where the target is"), (["--place", "source"], "where it was filmed")):
+        code, _, err = cli("report", d / "remap.usda", "-o", tmp_path / "r.html", "--exr",
+                           d / "placed" / "s.####.exr", *extra)
+        assert code == 0, err
+        assert shown in (tmp_path / "r.html").read_text().split('id="place">')[1].split("</p>")[0]
+    # the strip shows a placed frame inside its display window (the target's image)
+    strip = _images((tmp_path / "r.html").read_text(), "exr-strip")
+    assert strip[0].shape[1] == round(240 * w / h)

@@ -25,11 +25,12 @@ def cmd_report(args) -> None:
     if len(args.remap) > 2:
         raise errors.UsageError("report takes one remap, or two to compare")
     if len(args.remap) == 2:
-        if args.movie or args.exr:
-            raise errors.UsageError("--movie and --exr are for the report of one remap")
+        if args.movie or args.exr or args.place:
+            raise errors.UsageError("--movie, --exr and --place are for the report of one remap")
         out = build_comparison(*args.remap, args.output, png=args.png)
     else:
-        out = build_report(args.remap[0], args.output, png=args.png, movie=args.movie, exr=args.exr)
+        out = build_report(args.remap[0], args.output, png=args.png, movie=args.movie, exr=args.exr,
+                           place=args.place)
     for kind, path in out.items():
         common.say(args, f"wrote {kind} {path}")
 
@@ -86,4 +87,8 @@ def add_report_parser(sub) -> None:
                    "frames: .webm plays in the page, .mp4 (MPEG-4 part 2) is linked")
     p.add_argument("--exr", metavar="PATTERN", help="the rendered sequence (e.g. "
                    "'exr/sprite.####.exr'): a strip of its frames through the OCIO view")
+    p.add_argument("--place", choices=("source", "target"),
+                   help="tiles and movie with each frame where it was filmed (source) or placed "
+                        "where the target is (target, as render --place target); default: as the "
+                        "--exr frames were rendered, else source")
     p.set_defaults(func=cmd_report)

@@ -165,6 +165,23 @@ class _Remap:
                         _Sources(open_footage(t.footage.path, t.footage.frame_range[0], t.footage.fps),
                                  t.footage.color_space or None) for t in self.takes]
         self.tindex = {int(f): i for i, f in enumerate(self.target.frames)}
+        self.place = "source"
+
+    def placed(self, place: str) -> None:
+        """Show every frame as ``render --place`` ``place`` renders it: ``target`` moves each
+        chosen frame onto the target's image by the remap's placement."""
+        if place == "target" and (self.remap.placement is None or not self.remap.target_image_size):
+            raise InputError("the remap records no placement (written by an older usdsprite): "
+                             "match again to show the sprite where the target is",
+                             path=self.remap.path)
+        self.place = place
+
+    def _moved(self, i: int, pos: np.ndarray) -> np.ndarray:
+        """Source-image points of target position ``i`` where its frame is shown."""
+        if self.place != "target":
+            return pos
+        m = np.asarray(self.remap.placement[i], dtype=np.float64)
+        return pos @ m[:2, :2].T + m[:2, 2]
 
     @property
     def several(self) -> bool:
@@ -193,23 +210,37 @@ class _Remap:
         return [(t.ref.name, int(f[st[k]]), int(f[st[k + 1] - 1])) for k, t in enumerate(self.takes)]
 
     def frame_image(self, i: int) -> np.ndarray:
-        """The footage frame target position ``i`` shows, 8-bit."""
+        """The footage frame target position ``i`` shows, 8-bit: where it was filmed, or with
+        :meth:`placed` ``target`` moved onto the target's image (the report's background
+        around it)."""
         take = int(self.remap.source_takes[i])
         if self.sources[take] is None:
             w, h = self.source.image_size
-            return np.full((h, w, 3), 0, np.uint8)
-        pixels, _, space = self.sources[take].pixels(int(self.remap.source_frames[i]))
-        return _to_8bit(pixels, space)
+            img = np.full((h, w, 3), 0, np.uint8)
+        else:
+            pixels, _, space = self.sources[take].pixels(int(self.remap.source_frames[i]))
+            img = _to_8bit(pixels, space)
+        if self.place != "target":
+            return img
+        w, h = self.remap.target_image_size
+        m = np.asarray(self.remap.placement[i], dtype=np.float64)[:2]
+        return cv2.warpAffine(img, m, (int(w), int(h)), flags=cv2.INTER_LINEAR,
+                              borderMode=cv2.BORDER_CONSTANT, borderValue=BG)
 
     def tile(self, i: int, note: str = "", height: int = TILE_HEIGHT) -> np.ndarray:
         """Target frame at position ``i``: the target skeleton alone, then the chosen source
         frame cropped to the figure with its skeleton and the target's laid over it."""
         r = self.remap
         t = int(r.target_frames[i])
-        spos = self.source.positions[self.picks[i]]
+        spos = self._moved(i, self.source.positions[self.picks[i]])
         tpos = self.target.positions[self.tindex[t]]
         size = (int(round(height * TILE_ASPECT)), height)
-        right, k, off = _crop(self.frame_image(i), _window(_box(spos), self.source.image_size), size)
+        placed = self.place == "target"
+        # placed: cropped around the target's figure, the target skeleton where it is (how
+        # well the sprite lands); as filmed: around the source's, the target's aligned to it
+        window = (_window(_box(tpos), self.target.image_size) if placed
+                  else _window(_box(spos), self.source.image_size))
+        right, k, off = _crop(self.frame_image(i), window, size)
         limbs = self.source.topology.limbs
         _draw_skeleton(right, spos, limbs, k, off, SOURCE_COLOUR, 2)
         flagged = self.review.flagged_mask[self.picks[i]] & np.isfinite(spos).all(axis=1)
@@ -217,7 +248,8 @@ class _Remap:
             cv2.circle(right, tuple(np.rint(spos[j] * k + off).astype(int)), 6, (60, 60, 235), 1,
                        cv2.LINE_AA)
         if self.target.topology == self.source.topology:
-            _draw_skeleton(right, _aligned(tpos, spos), limbs, k, off, TARGET_COLOUR, 2)
+            _draw_skeleton(right, tpos if placed else _aligned(tpos, spos), limbs, k, off,
+                           TARGET_COLOUR, 2)
         left = np.full((height, size[0], 3), BG, np.uint8)
         _, tk, toff = _crop(left, _window(_box(tpos), self.target.image_size), size)
         _draw_skeleton(left, tpos, self.target.topology.limbs, tk, toff, TARGET_COLOUR, 2)
@@ -265,10 +297,13 @@ def _frames_on_disk(pattern: str):
 
 def thumbnail(buf, space: str, height: int = TILE_HEIGHT) -> np.ndarray:
     """``buf`` (premultiplied RGBA or RGB, colour space ``space``) as BGR uint8 for the page:
-    over mid grey, through the OCIO config's default display and view."""
+    its display window over mid grey, through the OCIO config's default display and view."""
     import OpenImageIO as oiio
 
     from usdsprite.formats import colour
+    if buf.roi != buf.roi_full:  # a placed frame: its data window shown inside its display window
+        buf = oiio.ImageBufAlgo.crop(buf, buf.roi_full)
+        buf.set_origin(buf.roi_full.xbegin, buf.roi_full.ybegin)
     spec = buf.spec()
     px = buf.get_pixels(oiio.FLOAT).reshape(spec.height, spec.width, spec.nchannels)
     rgb = np.repeat(px[..., :1], 3, axis=2) if spec.nchannels < 3 else px[..., :3].copy()
@@ -470,12 +505,16 @@ def _page(title: str, body: str) -> str:
             f"<style>{STYLE}</style></head>\n<body>\n{body}\n</body></html>\n")
 
 
-def build_report(remap_path, out_html, png=None, movie=None, exr=None) -> dict:
-    """Write the HTML report (and optionally a PNG of it and a preview movie)."""
+def build_report(remap_path, out_html, png=None, movie=None, exr=None, place: str | None = None) -> dict:
+    """Write the HTML report (and optionally a PNG of it and a preview movie). ``place``:
+    ``target`` shows the tiles and the movie with each frame placed where the target is
+    (``render --place target``), ``source`` where it was filmed; by default as the ``exr``
+    frames were rendered (their ``usdsprite:place``), else ``source``."""
     out_html = Path(out_html)
     _check_exr(exr)
     _check_outputs(out_html, png, movie)
     rep = _Remap(remap_path)
+    rep.placed(place or _exr_place(exr) or "source")
     r, rv = rep.remap, rep.review
     stretches, jumps = _marks(rep)
     ends = (int(rep.source.frames[0]), int(rep.source.frames[-1]))
@@ -523,7 +562,7 @@ from the target's on screen, the mean over the limbs, in degrees.</p>
 <h2>Jumps</h2><p>Each: the frame before the jump, then the frame after. In every tile the target
 skeleton (magenta) alone, then the chosen source frame with its tracked skeleton (green; joints the
 tracker flagged circled red) and the target's laid over it, aligned by centre and size.</p>{jump_html}
-<h2>Over the shot</h2>{overview_html}
+<h2>Over the shot</h2><p id="place">{_e(_PLACE_NOTE[rep.place])}</p>{overview_html}
 <h2>Rendered frames</h2>{exr_html}
 <h2>Preview movie</h2>{_movie_section(written.get("movie"), out_html)}
 <h2>Settings</h2><table id="settings">{settings}</table>"""
@@ -562,11 +601,28 @@ tracker flagged circled red) and the target's laid over it, aligned by centre an
     return written
 
 
+_PLACE_NOTE = {
+    "source": "Tiles and movie show each chosen frame where it was filmed (render --place source); "
+              "the target skeleton is laid over it aligned by centre and size.",
+    "target": "Tiles and movie show each chosen frame placed where the target is (render --place "
+              "target), the target skeleton where it is: how well the sprite lands on it."}
+
+
 def _advice_html(advice: list[str]) -> str:
     if not advice:
         return ""
     items = "".join(f"<li>{_e(a)}</li>" for a in advice)
     return f'<div id="advice"><strong>why, and what would help:</strong><ul>{items}</ul></div>'
+
+
+def _exr_place(exr) -> str | None:
+    """How the ``exr`` sequence was rendered (its first frame's ``usdsprite:place``)."""
+    if not exr:
+        return None
+    from usdsprite.formats.media import frame_path
+    from usdsprite.render.exr import header_value
+    on_disk = sorted(_frames_on_disk(exr))
+    return header_value(frame_path(exr, on_disk[0]), "usdsprite:place") if on_disk else None
 
 
 def _check_exr(exr) -> None:
@@ -695,7 +751,10 @@ def _movie_frame(rep: _Remap, i: int, height: int) -> np.ndarray:
     src = rep.frame_image(i)
     k = height / src.shape[0]
     right = cv2.resize(src, (max(1, int(src.shape[1] * k)), height), interpolation=cv2.INTER_AREA)
-    _draw_skeleton(right, rep.source.positions[rep.picks[i]], rep.source.topology.limbs, k)
+    _draw_skeleton(right, rep._moved(i, rep.source.positions[rep.picks[i]]), rep.source.topology.limbs, k)
+    if rep.place == "target" and rep.target.topology == rep.source.topology:
+        _draw_skeleton(right, rep.target.positions[rep.tindex[t]], rep.target.topology.limbs, k,
+                       colour=TARGET_COLOUR, width=1)
     tw, th = rep.target.image_size
     tk = height / th
     left = np.full((height, max(1, int(tw * tk)), 3), BG, np.uint8)
