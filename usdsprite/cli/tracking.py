@@ -44,6 +44,8 @@ def cmd_track(args) -> None:
                          provenance={"command": args.command_line, "track": settings.as_dict()})
     common.say(args, f"wrote {args.output} ({seq.n_frames} frames {seq.frames[0]}-{seq.frames[-1]}, "
                f"{seq.image_size[0]}x{seq.image_size[1]}, {seq.fps:g} fps)")
+    if result.note:
+        common.say(args, result.note)
     if result.stats.get("start_frame") is not None:
         common.say(args, f"the person detector found nobody before frame {result.stats['start_frame']}: "
                          "tracking starts there (the frames before it are tracked back from it)")

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from usdsprite.core.footage import constant_rate_grid, grid_note, is_variable, steady_rate
 from usdsprite.errors import InputError
 
 VIDEO_SUFFIXES = (".mp4", ".mov", ".avi", ".mkv", ".m4v", ".webm", ".mpg", ".mpeg")
@@ -33,6 +34,10 @@ class FootageFile:
     kind: str  # "video" or "sequence"
     files: dict[int, str] = field(default_factory=dict)
     first_frame: int = 0
+    #: a variable-rate video on a constant-rate grid: per frame, the decoded frame it shows
+    #: (presentation order); None when frames are decoded one per frame
+    decoded: list[int] | None = None
+    note: str = ""  #: one line on how the frames were placed on the grid, when they were
 
     @property
     def frame_range(self) -> tuple[int, int]:
@@ -72,10 +77,9 @@ def open_footage(path, first_frame: int = 0, fps: float | None = None) -> Footag
     if p.suffix.lower() not in VIDEO_SUFFIXES:
         raise InputError(f"not a video ({', '.join(VIDEO_SUFFIXES)}) nor an image-sequence pattern "
                          "such as frame.####.exr, frame.%04d.png or frame.$F4.jpg", path=path)
-    _refuse_variable_rate(path)
     import cv2
 
-    cap = cv2.VideoCapture(path)
+    cap = cv2.VideoCapture(path)  # OpenCV turns frames upright as the rotation metadata says
     try:
         if not cap.isOpened():
             raise InputError("cannot open the video (unreadable or not a video)", path=path)
@@ -87,6 +91,17 @@ def open_footage(path, first_frame: int = 0, fps: float | None = None) -> Footag
             raise InputError("the video has no decodable frame", path=path)
     finally:
         cap.release()
+    timing = video_times(path)
+    if timing is not None and is_variable(timing[0]):
+        times, end = timing
+        if len(times) != count:
+            raise InputError(f"the video's sample table has {len(times)} frames, its decoder "
+                             f"{count}: " + _CONSTANT_RATE, path=path)
+        rate = fps or steady_rate(times)
+        decoded = constant_rate_grid(times, end, rate)
+        frames = list(range(first_frame, first_frame + len(decoded)))
+        return FootageFile(path, frames, (w, h), rate, "video", first_frame=first_frame,
+                           decoded=decoded.tolist(), note=grid_note(decoded, len(times), rate, first_frame))
     return FootageFile(path, list(range(first_frame, first_frame + count)), (w, h), rate, "video",
                        first_frame=first_frame)
 
@@ -110,9 +125,10 @@ def _boxes(f, start: int, end: int):
         pos += size
 
 
-def video_sample_durations(path) -> tuple[list[tuple[int, int]], int] | None:
-    """The video track's ``stts`` table of an MP4 / MOV file: ``[(count, duration), ...]`` in
-    ``timescale`` units, and that timescale; None for other containers or when not found."""
+def _video_tables(path) -> dict | None:
+    """The video track's ``stts`` (decode durations) and ``ctts`` (composition offsets)
+    tables of an MP4 / MOV file, as ``[(count, value), ...]``, and its ``timescale``; None for
+    other containers or when not found."""
     import struct
     try:
         with open(path, "rb") as f:
@@ -138,35 +154,53 @@ def video_sample_durations(path) -> tuple[list[tuple[int, int]], int] | None:
                 stbl = {k: (x, y) for k, x, y in _boxes(f, *minf["stbl"])} if "stbl" in minf else {}
                 if "stts" not in stbl:
                     continue
-                f.seek(stbl["stts"][0] + 4)
-                n = struct.unpack(">I", f.read(4))[0]
-                if n > (stbl["stts"][1] - stbl["stts"][0] - 8) // 8:
-                    return None
-                data = f.read(8 * n)
-                return [struct.unpack(">II", data[8 * i:8 * i + 8]) for i in range(n)], timescale
+                out = {"timescale": timescale, "ctts": []}
+                for name in ("stts", "ctts"):
+                    if name not in stbl:
+                        continue
+                    f.seek(stbl[name][0])
+                    signed = f.read(1)[0] == 1 and name == "ctts"
+                    f.seek(stbl[name][0] + 4)
+                    n = struct.unpack(">I", f.read(4))[0]
+                    if n > (stbl[name][1] - stbl[name][0] - 8) // 8:
+                        return None
+                    data = f.read(8 * n)
+                    out[name] = [struct.unpack(">Ii" if signed else ">II", data[8 * i:8 * i + 8])
+                                 for i in range(n)]
+                return out
     except (OSError, struct.error, IndexError, TypeError):
         return None
     return None
 
 
+def video_sample_durations(path) -> tuple[list[tuple[int, int]], int] | None:
+    """The video track's ``stts`` table of an MP4 / MOV file: ``[(count, duration), ...]`` in
+    ``timescale`` units, and that timescale; None for other containers or when not found."""
+    tables = _video_tables(path)
+    return None if tables is None else (tables["stts"], tables["timescale"])
+
+
+def video_times(path) -> tuple[np.ndarray, float] | None:
+    """Every frame's presentation time of an MP4 / MOV's video track, in seconds from the
+    first, ascending (the order frames decode in), and the track's end (the last frame's
+    time plus its duration); None for other containers."""
+    tables = _video_tables(path)
+    if tables is None or not tables["timescale"]:
+        return None
+    durations = np.concatenate([np.full(c, d, np.int64) for c, d in tables["stts"]] or [np.zeros(0, np.int64)])
+    if not len(durations):
+        return None
+    dts = np.r_[0, np.cumsum(durations)[:-1]]
+    offsets = np.concatenate([np.full(c, o, np.int64) for c, o in tables["ctts"]] or [np.zeros(0, np.int64)])
+    pts = dts + (offsets[:len(dts)] if len(offsets) >= len(dts) else 0)
+    order = np.argsort(pts, kind="stable")
+    pts = pts[order] - pts.min()
+    end = float(pts[-1] + durations[order[-1]]) / tables["timescale"]
+    return pts / tables["timescale"], end
+
+
 _CONSTANT_RATE = ("convert it to a constant rate first (ffmpeg -i IN -fps_mode cfr -r RATE OUT.mp4) "
                   "or to an image sequence")
-
-
-def _refuse_variable_rate(path: str) -> None:
-    """Variable-frame-rate video is refused: tracking numbers frames as they are decoded and
-    rendering seeks by frame number, and with frames of different durations the two need
-    not agree (a patched MP4 showed frames 6 later than their headers said)."""
-    table = video_sample_durations(path)
-    if not table:
-        return
-    entries, timescale = table
-    body = entries[:-1] if len(entries) > 1 and entries[-1][0] == 1 else entries  # a last odd frame
-    durations = sorted({d for c, d in body if c > 0})
-    if len(durations) > 1 and timescale > 0:
-        ms = [1000.0 * d / timescale for d in (durations[0], durations[-1])]
-        raise InputError(f"variable frame rate video: frames last {ms[0]:.1f} to {ms[1]:.1f} ms; "
-                         + _CONSTANT_RATE, path=path)
 
 
 def _open_sequence(pattern: str, fps: float | None) -> FootageFile:
@@ -285,16 +319,69 @@ def color_frames(footage: FootageFile):
             yield f, img
         return
     cap = cv2.VideoCapture(footage.path)
-    clock = _Clock(cap, footage.path)
     try:
-        for f in footage.frames:
-            ok, img = cap.read()
-            if not ok:
-                raise InputError(f"the video ends at frame {f} (truncated?)", path=footage.path)
-            clock.check(f)
-            yield f, img
+        yield from _on_grid(cap, footage)
     finally:
         cap.release()
+
+
+def _on_grid(cap, footage: FootageFile):
+    """``(frame number, image)`` of every footage frame from ``cap``: the decoded frames one
+    per frame, their times checked to be even (:class:`_Clock`); or, for a variable-rate
+    video on a grid, each frame's decoded frame (skipping those dropped, repeating as a copy
+    those repeated)."""
+    clock = None if footage.decoded else _Clock(cap, footage.path)
+    read, img = -1, None
+    for i, f in enumerate(footage.frames):
+        want = footage.decoded[i] if footage.decoded else i
+        if want == read:
+            yield f, img.copy()
+            continue
+        while read < want:
+            ok, img = cap.read()
+            if not ok:
+                raise InputError(f"the video ends at frame {f} of {footage.frames[0]}-"
+                                 f"{footage.frames[-1]} (truncated?)", path=footage.path)
+            read += 1
+        if clock is not None:
+            clock.check(f)
+        yield f, img
+
+
+class VideoReader:
+    """Any frame of a video by its footage frame number. A constant-rate video seeks; a
+    variable-rate one on a grid reads on from where it is (OpenCV's seeks count frames at
+    the average rate, wrong for uneven ones), from the start again for an earlier frame."""
+
+    def __init__(self, footage: FootageFile):
+        self.foot, self.cap, self.read, self.last = footage, None, -1, None
+
+    def frame(self, frame: int) -> np.ndarray | None:
+        """BGR uint8, or None if it does not decode."""
+        import cv2
+
+        i = frame - self.foot.first_frame
+        if self.foot.decoded is None:
+            if self.cap is None:
+                self.cap = cv2.VideoCapture(self.foot.path)
+            self.cap.set(cv2.CAP_PROP_POS_FRAMES, i)
+            ok, img = self.cap.read()
+            return img if ok else None
+        want = self.foot.decoded[i]
+        if self.cap is None or want < self.read:
+            self.close()
+            self.cap, self.read = cv2.VideoCapture(self.foot.path), -1
+        while self.read < want:
+            ok, self.last = self.cap.read()
+            if not ok:
+                return None
+            self.read += 1
+        return self.last.copy()
+
+    def close(self) -> None:
+        if self.cap is not None:
+            self.cap.release()
+            self.cap = None
 
 
 def grey_frames(footage: FootageFile):
@@ -312,21 +399,15 @@ def grey_frames(footage: FootageFile):
     cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)  # "treated as 8UC1"
     cap = cv2.VideoCapture(footage.path)
     cap.set(cv2.CAP_PROP_CONVERT_RGB, 0)
-    luma = None  # (scale, offset) from the decoder's luma plane to grey, when it gives one
+    ok, first = cap.read()
+    cap.release()
+    # (scale, offset) from the decoder's luma plane to grey, when it gives one; else converted
+    luma = _luma_mapping(footage.path, first) if ok else None
+    cap = cv2.VideoCapture(footage.path)
+    if luma is not None:
+        cap.set(cv2.CAP_PROP_CONVERT_RGB, 0)
     try:
-        for i, f in enumerate(footage.frames):
-            ok, img = cap.read()
-            if not ok:
-                raise InputError(f"the video ends at frame {f} of {footage.frames[0]}-"
-                                 f"{footage.frames[-1]} (truncated?)", path=footage.path)
-            if i == 0:
-                luma = _luma_mapping(footage.path, img)
-                if luma is None:  # not a plain luma plane: decode again, converting
-                    cap.release()
-                    cap = cv2.VideoCapture(footage.path)
-                    ok, img = cap.read()
-                clock = _Clock(cap, footage.path)
-            clock.check(f)
+        for f, img in _on_grid(cap, footage):
             if luma is None:
                 yield f, cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
             else:

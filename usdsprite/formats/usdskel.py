@@ -57,6 +57,7 @@ FOOTAGE_ATTRS = {
     "fps": "sprite:footage:fps",
     "matte_path": "sprite:footage:mattePath",
     "color_space": "sprite:footage:colorSpace",
+    "decoded": "sprite:footage:decodedFrames",
 }
 
 #: Image height in scene units; the pixel scale k is this over the height in pixels.
@@ -188,6 +189,9 @@ def author_footage(prim: Usd.Prim, footage: Footage) -> None:
         prim.CreateAttribute(FOOTAGE_ATTRS["matte_path"], Sdf.ValueTypeNames.String, variability=uni).Set(footage.matte_path)
     if footage.color_space:
         prim.CreateAttribute(FOOTAGE_ATTRS["color_space"], Sdf.ValueTypeNames.String, variability=uni).Set(footage.color_space)
+    if footage.decoded:
+        prim.CreateAttribute(FOOTAGE_ATTRS["decoded"], Sdf.ValueTypeNames.IntArray,
+                             variability=uni).Set(Vt.IntArray([int(v) for v in footage.decoded]))
 
 
 def _local_to_skel_space(local: np.ndarray, parents: np.ndarray) -> np.ndarray:
@@ -407,7 +411,8 @@ def read_footage(prim: Usd.Prim) -> Footage | None:
     matte_path = str(_authored_dir(prim, "matte_path") / matte) if matte else ""
     try:
         return Footage(resolved, tuple(get("frame_range")), tuple(get("resolution")),
-                       get("fps"), matte_path, get("color_space") or "")
+                       get("fps"), matte_path, get("color_space") or "",
+                       tuple(int(v) for v in (get("decoded") or ())))
     except (TypeError, InputError) as exc:
         raise InputError(f"incomplete footage data: {exc}", where=where) from exc
 

@@ -25,7 +25,7 @@ import usdsprite
 from usdsprite.errors import InputError, OutputError, UsageError
 from usdsprite.io.atomic import output_folder
 from usdsprite.io.locks import sequence_lock
-from usdsprite.formats.media import frame_path
+from usdsprite.formats.media import VideoReader, frame_path
 from usdsprite.formats import colour
 from usdsprite.render import exr
 
@@ -266,13 +266,10 @@ class _Sources:
             space = (colour.resolve(self.colour_space) if self.colour_space is not None
                      else colour.of_image(spec, self.foot.files[frame]))
             return pixels, spec, space
-        import cv2
-
         if self.cap is None:
-            self.cap = cv2.VideoCapture(self.foot.path)
-        self.cap.set(cv2.CAP_PROP_POS_FRAMES, frame - self.foot.first_frame)
-        ok, img = self.cap.read()
-        if not ok:
+            self.cap = VideoReader(self.foot)
+        img = self.cap.frame(frame)
+        if img is None:
             raise InputError(f"cannot decode source frame {frame}", path=self.foot.path)
         rgb = img[..., ::-1].astype(np.float32) / 255
         w, h = self.foot.size
@@ -490,6 +487,11 @@ def _prepare(remap_path, settings: RenderSettings, frames):
             + "): one sequence is one size", path=remap.path)
     foot = [open_footage(f.path, f.frame_range[0], f.fps) if k in used else None
             for k, f in enumerate(footage)]
+    for k in used:
+        if tuple(foot[k].decoded or ()) != tuple(footage[k].decoded):
+            raise InputError("the video's frames are not where tracking placed them on its frame-"
+                             "rate grid (re-encoded since, or tracked at another --fps): track it "
+                             "again", path=footage[k].path)
     space = [settings.input_colorspace or f.color_space or None for f in footage]
     effective = effective_settings(settings, foot[used[0]], space[used[0]])
     if len(used) > 1 and len({space[k] for k in used}) > 1:

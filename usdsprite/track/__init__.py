@@ -28,6 +28,7 @@ class TrackResult:
     footage: Footage
     flagged: list[tuple[int, str]]  # (frame, joint) pairs that need a look
     stats: dict = None  # with a model: model_share, side_swaps
+    note: str = ""  # how a variable-rate video was placed on its grid, if it was
 
 
 def read_joints(path, topology=HUMAN15) -> tuple[int | None, np.ndarray]:
@@ -240,9 +241,10 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
     frames.join()
     seq, flagged = _sequence(tracks, foot, index, key_pos, occl, settings, footage_path)
     record = Footage(str(footage_path), foot.frame_range, foot.size, foot.fps,
-                     color_space=footage_colour_space(foot, color_space))
+                     color_space=footage_colour_space(foot, color_space),
+                     decoded=tuple(foot.decoded or ()))
     flags = [(int(foot.frames[i]), HUMAN15.names[j]) for i, j in np.argwhere(flagged)]
-    return TrackResult(seq, record, flags, stats)
+    return TrackResult(seq, record, flags, stats, foot.note)
 
 
 def _user_keys(foot: FootageFile, index: dict, given) -> dict[int, np.ndarray]:
