@@ -280,9 +280,11 @@ def test_init_from_a_skeleton_stage(synthetic, tmp_path, cli):
 
 
 def test_footage_too_large_for_memory_is_refused_before_decoding(tmp_path, cli, monkeypatch):
-    """Every grey frame is held while tracking (the passes go back over them): footage that
-    would not fit is one line naming the figure and the footage, exit 3, no output, and a
-    stage already there is left as it was."""
+    """What tracking holds does not grow with the footage (frames are streamed): footage
+    whose frames would not fit is one line naming the figure and the footage, exit 3, no
+    output, and a stage already there is left as it was."""
+    from dataclasses import replace
+
     from usdsprite.formats import media as footage_io
     from usdsprite.track import memory_needed
     img = np.full((1080, 1920, 3), 90, np.uint8)
@@ -290,8 +292,15 @@ def test_footage_too_large_for_memory_is_refused_before_decoding(tmp_path, cli, 
     pattern = tmp_path / "plates" / "plate.####.png"
     init = _joints_json(tmp_path / "init.json", 1001, np.tile([[900.0, 500.0]], (15, 1)))
     foot = footage_io.open_footage(str(pattern))
-    assert memory_needed(foot, False) == 3 * 1920 * 1080
-    assert memory_needed(foot, True) == 3 * 1920 * 1080 + 33 * 1920 * 1080 * 3 + (300 << 20)
+    one = 1920 * 1080
+    assert memory_needed(foot, False) == 3 * one + 3 * 15 * 8 * 12
+    assert memory_needed(foot, True) == 3 * 4 * one + 3 * 15 * 8 * 12 + (300 << 20)
+    long = [replace(foot, frames=list(range(n))) for n in (1000, 20000)]
+    for model in (False, True):
+        short_need, long_need = (memory_needed(f, model) for f in long)
+        assert long_need <= 1.1 * short_need and long_need < 1.5 * (1 << 30)
+        k4 = replace(long[1], size=(3840, 2160))
+        assert memory_needed(k4, model) < 3 * (1 << 30)
     out = tmp_path / "src.usda"
     out.write_text("#usda 1.0\n")
     decoded = []
@@ -303,13 +312,13 @@ def test_footage_too_large_for_memory_is_refused_before_decoding(tmp_path, cli, 
     assert out.read_text() == "#usda 1.0\n" and not decoded
     monkeypatch.setenv("USDSPRITE_MAX_MEMORY", "200M")  # with the model: its frames and itself
     code, _, err = cli("track", pattern, "-o", out)
-    assert code == 3 and "needs about 502 MiB, more than the 200 MiB --max-memory" in err, err
+    assert code == 3 and "needs about 324 MiB, more than the 200 MiB --max-memory" in err, err
 
 
 def test_the_model_path_decodes_a_frame_only_when_it_is_asked_for(tmp_path, monkeypatch):
     """With the landmark model the decoder does not run beside it: a frame is decoded when
-    the tracker asks for it (``on_demand``); without, it runs ahead; ``join`` finishes a
-    decoder whose last frames were never asked for."""
+    the tracker asks for it (``on_demand``); without, it runs ahead, never more than
+    ``ahead`` frames."""
     import time
 
     from usdsprite import track as track_mod
@@ -319,25 +328,24 @@ def test_the_model_path_decodes_a_frame_only_when_it_is_asked_for(tmp_path, monk
     foot = footage_io.open_footage(str(tmp_path / "plates" / "plate.####.png"))
 
     def decoded_after_asking_for(n, **kw):
-        dec = footage_io.DecodedFrames(foot, colour=True, **kw)
+        dec = footage_io.StreamedFrames(foot, colour=True, **kw)
         for i in range(n):
             assert dec.colour(i).mean() == pytest.approx(10 * i)
         time.sleep(0.3)  # room for a decoder running ahead
-        have = len(dec._frames)
+        have = dec.decoded
         dec.join()
-        assert len(dec._frames) == 12
         return have
 
     assert decoded_after_asking_for(3, on_demand=True) == 3
-    assert decoded_after_asking_for(3) == 12
+    assert decoded_after_asking_for(3, ahead=4) == 3 + 4  # up to 4 past the last asked for
     seen = []
-    real = footage_io.DecodedFrames
+    real = footage_io.StreamedFrames
 
     class Spy(real):
         def __init__(self, *a, **kw):
             seen.append(kw.get("on_demand", False))
             super().__init__(*a, **kw)
-    monkeypatch.setattr(track_mod, "DecodedFrames", Spy)
+    monkeypatch.setattr(track_mod, "StreamedFrames", Spy)
     init = _joints_json(tmp_path / "init.json", 1001, np.tile([[48.0, 32.0]], (15, 1)) + np.arange(15)[:, None])
     pattern = tmp_path / "plates" / "plate.####.png"
     track_footage(pattern, init, settings=TrackSettings(model="blazepose-full"))

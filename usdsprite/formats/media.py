@@ -444,104 +444,210 @@ def _luma_mapping(path: str, raw: np.ndarray):
     return float(scale), float(offset)
 
 
-#: Colour frames :class:`DecodedFrames` decodes ahead of the reader.
+#: Frames :class:`StreamedFrames` decodes ahead of the reader going forward.
 AHEAD = 32
+#: Bytes of frames :class:`StreamedFrames` decodes at once for a pass going back.
+CHUNK_BYTES = 384 << 20
 
 
-class DecodedFrames:
-    """The grey frames of footage as a sequence, decoded by a background thread.
+def frame_bytes(footage: FootageFile, colour: bool) -> int:
+    """What one decoded frame holds: its grey image, and its BGR one with ``colour``."""
+    w, h = footage.size
+    return w * h * (4 if colour else 1)
 
-    ``frames[i]`` waits until frame ``i`` is decoded, so tracking starts on the first
-    frames while the rest decode (OpenCV releases the interpreter lock in both). A
-    decoding error is raised to the reader.
 
-    With ``on_demand`` (colour only) a frame is decoded only once it is asked for, while the
-    reader waits: the landmark model's two threads then have both cores to themselves (a
-    decoder running ahead beside them slows the model more than it gains); the flow alone
-    keeps decoding ahead, which it overlaps with.
+def _frames_from(footage: FootageFile, start: int, colour: bool, luma):
+    """``(grey, BGR or None)`` of footage frames ``start``, ``start + 1`` ... in order: a
+    sequence's files read by number, a video sought to ``start`` and decoded on (a
+    variable-rate one read from its first frame, as :class:`VideoReader` does)."""
+    import cv2
+
+    if footage.kind == "sequence":
+        for f in footage.frames[start:]:
+            path = footage.files[f]
+            bgr = None
+            if colour:
+                bgr = cv2.imread(path, cv2.IMREAD_COLOR) if Path(path).suffix.lower() in _CV2_IMAGES else None
+                grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY) if bgr is not None else read_image(path, f)
+                if bgr is None:
+                    bgr = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
+            else:
+                grey = read_image(path, f)
+            if (grey.shape[1], grey.shape[0]) != footage.size:
+                raise InputError(f"frame {f} is {grey.shape[1]}x{grey.shape[0]}, the sequence "
+                                 f"{footage.size[0]}x{footage.size[1]}", path=path)
+            yield grey, bgr
+        return
+    raw = not colour and luma is not None
+    cap = cv2.VideoCapture(footage.path)
+    if raw:
+        cap.set(cv2.CAP_PROP_CONVERT_RGB, 0)
+    try:
+        if footage.decoded:  # a grid: read from the first decoded frame, up to ``start``
+            pieces = _on_grid(cap, footage)
+            for _ in range(start):
+                next(pieces)
+        else:
+            if start:
+                cap.set(cv2.CAP_PROP_POS_FRAMES, start)
+            pieces = _on_grid(cap, FootageFile(footage.path, footage.frames[start:], footage.size,
+                                               footage.fps, "video", first_frame=footage.frames[start]))
+        for f, img in pieces:
+            if (img.shape[1], img.shape[0]) != footage.size:
+                raise InputError(f"frame {f} is {img.shape[1]}x{img.shape[0]}, the footage "
+                                 f"{footage.size[0]}x{footage.size[1]}", path=footage.path)
+            if raw:
+                yield cv2.convertScaleAbs(img, alpha=luma[0], beta=luma[1]), None
+            else:
+                yield cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), (img if colour else None)
+    finally:
+        cap.release()
+
+
+class StreamedFrames:
+    """The grey (and with ``colour`` the BGR) frames of footage by index, decoded as they
+    are asked for, in memory that does not grow with the footage's length.
+
+    Going forward, a background thread decodes ahead of the reader (``ahead`` frames; with
+    ``on_demand`` only the frame asked for, so that the landmark model's two threads have
+    both cores), and frames more than one behind the reader are let go. Going back (a pass
+    from a start frame towards the footage's first, or from a key back to the one before),
+    the chunk of frames before the one asked for (``CHUNK_BYTES`` of them) is decoded at
+    once, from a seek, and the reader goes down through it. So tracking holds about
+    ``ahead`` frames and one chunk, whatever the length; a pass that goes over the footage
+    again decodes it again. A decoding error is raised to the reader.
     """
 
-    def __init__(self, footage: FootageFile, colour: bool = False, keep_before: int = 0,
-                 ahead: int = AHEAD, on_demand: bool = False):
+    def __init__(self, footage: FootageFile, colour: bool = False, ahead: int = AHEAD,
+                 on_demand: bool = False, chunk: int | None = None):
         import threading
 
-        self._on_demand, self._wanted = on_demand, -1
-        self._n = len(footage.frames)
-        self._frames: list = []
-        self._colour: dict = {}
-        self._keep_before, self._ahead = keep_before, ahead
-        self._error: BaseException | None = None
+        self.foot, self._n = footage, len(footage.frames)
+        self._with_colour, self._ahead, self._on_demand = colour, ahead, on_demand
+        self._chunk = chunk or max(8, min(self._n, CHUNK_BYTES // frame_bytes(footage, colour)))
+        self._grey: dict[int, np.ndarray] = {}
+        self._bgr: dict[int, np.ndarray] = {}
         self._cond = threading.Condition()
-        target = self._decode_colour if colour else self._decode
-        self._thread = threading.Thread(target=target, args=(footage,), daemon=True)
-        self._thread.start()
-
-    def _decode_colour(self, footage):
-        """Colour frames too, each held until :meth:`colour` takes it; the decoder waits
-        while ``ahead`` of them past ``keep_before`` are untaken (1080p BGR is 6 MB)."""
-        import cv2
-
-        try:
-            for i, (_, img) in enumerate(color_frames(footage)):
-                if (img.shape[1], img.shape[0]) != footage.size:
-                    raise InputError(f"frame {footage.frames[i]} is {img.shape[1]}x{img.shape[0]}, "
-                                     f"the footage {footage.size[0]}x{footage.size[1]}",
-                                     path=footage.path)
-                grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
-                with self._cond:
-                    while sum(k >= self._keep_before for k in self._colour) >= self._ahead:
-                        self._cond.wait()
-                    self._frames.append(grey)
-                    self._colour[i] = img
-                    self._cond.notify_all()
-                    while self._on_demand and self._wanted < len(self._frames) < self._n:
-                        self._cond.wait()  # until the reader asks for the next one
-        except BaseException as exc:  # handed to the reader
-            with self._cond:
-                self._error = exc
-                self._cond.notify_all()
-
-    def colour(self, i: int) -> np.ndarray:
-        """Frame ``i`` in colour (BGR), once: it is let go of after this."""
-        self[i]
-        with self._cond:
-            img = self._colour.pop(i)
-            self._cond.notify_all()
-        return img
-
-    def _decode(self, footage):
-        try:
-            for _, img in grey_frames(footage):
-                with self._cond:
-                    self._frames.append(img)
-                    self._cond.notify_all()
-        except BaseException as exc:  # handed to the reader
-            with self._cond:
-                self._error = exc
-                self._cond.notify_all()
+        self._job = 0                 # the worker's job; another number cancels it
+        self._span = (0, 0)           # the frames the current job decodes
+        self._next = 0                # the next frame it decodes
+        self._forward = True          # the job runs ahead of the reader (else: a chunk back)
+        self._wanted = -1             # the frame the reader waits for
+        self._last: int | None = None
+        self._back = False            # the reader goes down through the frames
+        self._error: BaseException | None = None
+        self._thread = None
+        self.decoded = 0              #: frames decoded so far (a pass going over them again counts again)
+        self._luma = None
+        if footage.kind == "video" and not colour:
+            import cv2
+            cap = cv2.VideoCapture(footage.path)
+            cap.set(cv2.CAP_PROP_CONVERT_RGB, 0)
+            ok, first = cap.read()
+            cap.release()
+            self._luma = _luma_mapping(footage.path, first) if ok else None
 
     def __len__(self) -> int:
         return self._n
 
-    def __getitem__(self, i: int) -> np.ndarray:
+    def _start(self, first: int, stop: int, forward: bool) -> None:
+        import threading
+
+        self._job += 1
+        self._span, self._next, self._forward = (first, stop), first, forward
+        job = self._job
+        self._thread = threading.Thread(target=self._work, args=(job, first, stop, forward), daemon=True)
+        self._thread.start()
+
+    def _work(self, job: int, first: int, stop: int, forward: bool) -> None:
+        try:
+            source = _frames_from(self.foot, first, self._with_colour, self._luma)
+            for j in range(first, stop):
+                with self._cond:
+                    while (self._job == job and forward
+                           and j > self._wanted + (0 if self._on_demand else self._ahead)):
+                        self._cond.wait()
+                    if self._job != job:
+                        return
+                grey, bgr = next(source)
+                with self._cond:
+                    if self._job != job:
+                        return
+                    self._grey[j] = grey
+                    if bgr is not None:
+                        self._bgr[j] = bgr
+                    self._next = j + 1
+                    self.decoded += 1
+                    self._cond.notify_all()
+        except StopIteration:
+            with self._cond:
+                self._error = InputError(f"the footage ends at frame {self.foot.frames[j]} of "
+                                         f"{self.foot.frames[0]}-{self.foot.frames[-1]} (truncated?)",
+                                         path=self.foot.path)
+                self._cond.notify_all()
+        except BaseException as exc:  # handed to the reader
+            with self._cond:
+                self._error = exc
+                self._cond.notify_all()
+
+    def _fetch(self, i: int) -> None:
+        """Wait until frame ``i`` is held, starting the job that brings it, and let go of
+        the frames the reader has passed."""
         if not 0 <= i < self._n:
             raise IndexError(i)
         with self._cond:
-            if i > self._wanted:
-                self._wanted = i
-                self._cond.notify_all()
-            while len(self._frames) <= i:
+            if self._last is not None and i != self._last:  # the same frame again keeps the way
+                self._back = i < self._last
+            self._last, back = i, self._back
+            if i not in self._grey:
+                first, stop = self._span
+                coming = (first <= i < stop and self._next <= i and self._error is None
+                          and (not self._forward or i <= self._next + self._ahead + 1))
+                if not coming:
+                    if back:
+                        self._start(max(0, i - self._chunk + 1), i + 1, forward=False)
+                    else:
+                        self._start(i, self._n, forward=True)
+            self._wanted = i
+            self._cond.notify_all()
+            while i not in self._grey:
                 if self._error is not None:
                     raise self._error
                 self._cond.wait()
-            return self._frames[i]
+            passed = ([k for k in self._grey if k > i + 1] if back
+                      else [k for k in self._grey if k < i - 1])
+            for k in passed:
+                del self._grey[k]
+                self._bgr.pop(k, None)
+
+    def __getitem__(self, i: int) -> np.ndarray:
+        self._fetch(i)
+        return self._grey[i]
+
+    def colour(self, i: int) -> np.ndarray:
+        """Frame ``i`` in colour (BGR), once: it is let go of after this."""
+        self._fetch(i)
+        with self._cond:
+            if i not in self._bgr:  # taken before: decode it again
+                self._grey.pop(i, None)
+                self._start(i, i + 1, forward=False)
+                while i not in self._bgr:
+                    if self._error is not None:
+                        raise self._error
+                    self._cond.wait()
+            return self._bgr.pop(i)
+
+    def held(self) -> int:
+        """Frames held now."""
+        with self._cond:
+            return len(self._grey)
 
     def join(self) -> None:
-        """Wait for the decoder, re-raising its error (an on-demand decoder decodes what is
-        left unasked)."""
+        """Stop the decoder, re-raising its error."""
         with self._cond:
-            self._wanted = self._n
+            self._job += 1
             self._cond.notify_all()
-        self._thread.join()
+        if self._thread is not None:
+            self._thread.join()
         if self._error is not None:
             raise self._error

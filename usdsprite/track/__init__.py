@@ -16,7 +16,7 @@ import numpy as np
 from usdsprite.core.footage import Footage
 from usdsprite.core.skeleton import FLAGGED_CONFIDENCE, HUMAN15, SkeletonSequence
 from usdsprite.errors import InputError
-from usdsprite.formats.media import AHEAD, DecodedFrames, FootageFile, open_footage
+from usdsprite.formats.media import AHEAD, CHUNK_BYTES, FootageFile, StreamedFrames, frame_bytes, open_footage
 from usdsprite.track.lk import TrackSettings, fill_occlusion, track
 
 __all__ = ["TrackSettings", "TrackResult", "track_footage", "read_joints", "parse_occlusion"]
@@ -188,14 +188,13 @@ def _check_box(box, size):
 
 
 def memory_needed(foot: FootageFile, model: bool) -> int:
-    """Bytes tracking ``foot`` holds: every grey frame (the passes go back over them), and
-    with a model the colour frames decoded ahead and the one in use, and the model's own
-    (about 0.3 GiB)."""
-    w, h = foot.size
-    need = len(foot.frames) * w * h
-    if model:
-        need += (AHEAD + 1) * w * h * 3 + (300 << 20)
-    return need
+    """Bytes tracking ``foot`` holds, whatever its length: the frames decoded ahead of the
+    tracker and one chunk for a pass going back (:class:`StreamedFrames`, colour too with
+    a model), the per-frame tracks, and with a model the model's own (about 0.3 GiB)."""
+    one = frame_bytes(foot, model)
+    frames = min(len(foot.frames), AHEAD + 2 + max(8, CHUNK_BYTES // one)) * one
+    per_frame = len(foot.frames) * 15 * 8 * 12  # positions, variances, flags of every pass
+    return frames + per_frame + ((300 << 20) if model else 0)
 
 
 def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSettings = TrackSettings(),
@@ -219,7 +218,7 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
     w, h = foot.size
     budget.require(memory_needed(foot, use_model),
                    f"tracking {len(foot.frames)} frames of {w}x{h}",
-                   "track the footage in parts (an image sequence's frames, or the video cut)",
+                   "give it more memory (--max-memory) or a smaller image",
                    max_memory, path=footage_path)
     index = {f: i for i, f in enumerate(foot.frames)}
     model = None
@@ -233,7 +232,7 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
     key_pos = _user_keys(foot, index, [*inits, *keys])
     occl = _occlusions(foot, occluded)
     if model is None:
-        frames = DecodedFrames(foot)
+        frames = StreamedFrames(foot)
         tracks, stats = track(frames, key_pos, settings, progress), {}
     else:
         frames, tracks, stats = _track_with_model(foot, model, key_pos, init is not None, init_box,
@@ -285,7 +284,7 @@ def _track_with_model(foot: FootageFile, model, key_pos: dict, clicked: bool, in
         start, found = min(key_pos), None
     else:
         start, found = _first_people(foot, init_box)
-    frames = DecodedFrames(foot, colour=True, keep_before=start, on_demand=settings.model != "none")
+    frames = StreamedFrames(foot, colour=True, on_demand=settings.model != "none")
     first = frames.colour(start)
     start_var, start_crop = 0.0, None
     if not clicked:

@@ -179,7 +179,7 @@ def track(frames, keys: dict[int, np.ndarray], settings: TrackSettings = TrackSe
           progress=None) -> Tracks:
     """Track joints through ``frames`` (a sequence of uint8 grey images) from ``keys``
     {frame index: (J, 2)}. Frames are visited in order from each key, so a sequence that
-    decodes on demand (:class:`usdsprite.formats.media.DecodedFrames`) works too."""
+    decodes on demand (:class:`usdsprite.formats.media.StreamedFrames`) works too."""
     if not keys:
         raise InputError("tracking needs the joints on at least one frame")
     n = len(frames)
