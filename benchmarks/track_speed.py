@@ -18,7 +18,13 @@ Medians of ``--repeat`` runs and the load average before and after are printed, 
 waiting for a quiet machine (see ``quiet.py``: a run that starts loaded is marked LOADED);
 goals: the flow at >= 0.5 of the decode rate, the model at >= 25 frames/s.
 
-    .venv/bin/python benchmarks/track_speed.py [--repeat 5]
+With ``--memory``, the peak resident memory of ``usdsprite track`` (the process's own
+``ru_maxrss``) as the footage grows: the clip looped to 1,000 and 20,000 frames of 1080p
+(stream copies, no re-encode) tracked by the flow, 1,000 and 5,000 by the default model, and
+1,000 frames scaled to 4K by both; goals: at most 1.5 GiB at 1080p, the longer clip within
+10 % of the shorter, at most 3 GiB at 4K.
+
+    .venv/bin/python benchmarks/track_speed.py [--repeat 5] [--memory]
 """
 
 from __future__ import annotations
@@ -73,13 +79,14 @@ def init_file(path: Path, folder: Path) -> Path:
     cap = cv2.VideoCapture(str(path))
     ok, img = cap.read()
     cap.release()
-    # 15 "joints": strong corners inside a person-sized box (500 x 900) at the frame's centre
+    # 15 "joints": strong corners inside a person-sized box (500 x 900 of 1080p) at the centre
     grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
     mask = grey * 0
-    mask[90:990, 710:1210] = 255
+    k = grey.shape[0] / 1080
+    mask[int(90 * k):int(990 * k), int(710 * k):int(1210 * k)] = 255
     corners = cv2.goodFeaturesToTrack(grey, 15, 0.01, 40, mask=mask)
     pts = corners.reshape(-1, 2)
-    out = folder / "init.json"
+    out = folder / f"init_{grey.shape[0]}.json"
     out.write_text(json.dumps({"frame": 0, "joints": {n: [float(x), float(y)]
                                                     for n, (x, y) in zip(HUMAN15.names, pts)}}))
     return out
@@ -95,6 +102,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeat", type=int, default=5)
     p.add_argument("--all-models", action="store_true", help="time lite, heavy and no mirror too")
+    p.add_argument("--memory", action="store_true", help="peak memory as the footage grows, and at 4K")
     quiet.add_arguments(p)
     markdown.add_argument(p, "track_speed")
     args = p.parse_args()
@@ -142,6 +150,60 @@ def _run(args, page) -> None:
     page.goal("track, flow alone / plain decoding", f"{flow:.2f}", ">= 0.5", flow >= 0.5)
     page.goal("track, the default model, frames/s", f"{med['track (model)']:.1f}", ">= 25",
               med["track (model)"] >= 25)
+    if args.memory:
+        _memory(page)
+
+
+PEAK = ("import resource, subprocess, sys\n"
+        "subprocess.run(sys.argv[1:], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)\n"
+        "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)\n")
+
+
+def peak_gib(cmd: list[str]) -> float:
+    """The peak resident memory of ``cmd`` (a process of its own), GiB."""
+    out = subprocess.run([sys.executable, "-c", PEAK, *cmd], check=True, capture_output=True, text=True)
+    return int(out.stdout.split()[-1]) / (1 << 20)  # ru_maxrss is KiB on Linux
+
+
+def _looped(video: Path, frames: int, folder: Path) -> Path:
+    out = folder / f"loop{frames}.mp4"
+    subprocess.run(["ffmpeg", "-v", "error", "-y", "-stream_loop", "-1", "-i", str(video), "-c", "copy",
+                    "-frames:v", str(frames), str(out)], check=True)
+    return out
+
+
+def _memory(page) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        video = long_clip(tmp)
+        k4 = tmp / "k4.mp4"
+        subprocess.run(["ffmpeg", "-v", "error", "-y", "-stream_loop", "-1", "-i", str(video), "-vf",
+                        "scale=3840:2160", "-c:v", "libx264", "-preset", "ultrafast", "-crf", "20",
+                        "-frames:v", "1000", str(k4)], check=True)
+        clips = {1000: _looped(video, 1000, tmp), 5000: _looped(video, 5000, tmp),
+                 20000: _looped(video, 20000, tmp)}
+        init = init_file(video, tmp)
+        init4 = init_file(k4, tmp)
+        peaks = {}
+        for name, clip, flags in (
+                ("1080p, 1,000 frames, flow", clips[1000], ["--init", str(init), "--model", "none"]),
+                ("1080p, 20,000 frames, flow", clips[20000], ["--init", str(init), "--model", "none"]),
+                ("1080p, 1,000 frames, model", clips[1000], []),
+                ("1080p, 5,000 frames, model", clips[5000], []),
+                ("4K, 1,000 frames, flow", k4, ["--init", str(init4), "--model", "none"]),
+                ("4K, 1,000 frames, model", k4, [])):
+            t = time.perf_counter()
+            peaks[name] = peak_gib([str(CLI), "-q", "track", str(clip), "-o", str(tmp / "m.usda"), *flags])
+            print(f"peak memory, {name:28} {peaks[name]:5.2f} GiB  ({time.perf_counter() - t:.0f} s)")
+    print(quiet.after())
+    hd = max(v for k, v in peaks.items() if k.startswith("1080p"))
+    page.goal("track, 1080p: peak memory, GiB (the most of the four runs)", f"{hd:.2f}", "<= 1.5", hd <= 1.5)
+    for kind, short, long in (("flow", 1000, 20000), ("model", 1000, 5000)):
+        a, b = peaks[f"1080p, {short:,} frames, {kind}"], peaks[f"1080p, {long:,} frames, {kind}"]
+        page.goal(f"track ({kind}), 1080p: peak memory at {long:,} frames / at {short:,}", f"{b / a:.3f}",
+                  "<= 1.1", b / a <= 1.1)
+    k = max(v for name, v in peaks.items() if name.startswith("4K"))
+    page.goal("track, 4K: peak memory, GiB (flow and model)", f"{k:.2f}", "<= 3", k <= 3)
 
 
 if __name__ == "__main__":

@@ -22,14 +22,19 @@ def _walks(n):
 
 
 def _check(foot, truth, number, chunk=16, ahead=5):
-    for walk in _walks(len(truth)):
-        frames = StreamedFrames(foot, ahead=ahead, chunk=chunk)
-        most = 0
-        for i in walk:
-            assert number(frames[i]) == truth[i], (walk[:5], i)
-            most = max(most, frames.held())
-        frames.join()
-        assert most <= chunk + ahead + 2, most
+    for colour in (False, True):
+        for walk in _walks(len(truth)):
+            frames = StreamedFrames(foot, colour=colour, ahead=ahead, chunk=chunk, on_demand=colour)
+            most, taken = 0, set()
+            for i in walk:
+                assert number(frames[i]) == truth[i], (walk[:5], i)
+                if colour and i not in taken:  # the model's look at each frame, once a pass
+                    bgr = frames.colour(i)
+                    assert bgr.ndim == 3 and abs(number(bgr[..., 1]) - truth[i]) <= 1
+                    taken.add(i)
+                most = max(most, frames.held())
+            frames.join()
+            assert most <= chunk + ahead + 2, most
 
 
 @needs_ffmpeg
