@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 from usdsprite.batch import tasks
 from usdsprite.batch.manifest import load_manifest
+from usdsprite.errors import UsdSpriteError
 
 __all__ = ["run_batch", "load_manifest", "ShotResult"]
 
@@ -140,9 +141,23 @@ def run_batch(manifest, scheduler: str | None = None, say=print,
         ident = {s.name: f"{s.name}-{_digest(s)}-{run}" for s in shots}
         for shot in shots:
             several = len(shot.source) > 1
-            srcs = [client.submit(tasks.source_task, shot, k, pure=False,
-                                  key=f"{ident[shot.name]}-source" + (f"-{k + 1}" if several else ""))
-                    for k in range(len(shot.source))]
+            srcs = []
+            for k in range(len(shot.source)):
+                name = f"{ident[shot.name]}-source" + (f"-{k + 1}" if several else "")
+                step = f"source take {k + 1}" if several else "source"
+                try:
+                    parts = tasks.track_spans(shot, k)
+                except UsdSpriteError:
+                    parts = None  # the source task meets the problem, and the shot says it
+                if parts:  # a long take: tracked in chunks over the workers, then stitched
+                    chunk_futures = [client.submit(tasks.track_chunk_task, shot, k, a, b, pure=False,
+                                                   key=f"{name}-track-{a}-{b}") for a, b in parts]
+                    for (a, b), fut in zip(parts, chunk_futures):
+                        track(fut, shot, f"{step} tracking {a}-{b}")
+                    srcs.append(client.submit(tasks.stitch_task, shot, k, *chunk_futures, pure=False,
+                                              key=name))
+                else:
+                    srcs.append(client.submit(tasks.source_task, shot, k, pure=False, key=name))
             tgt = client.submit(tasks.target_task, shot, key=f"{ident[shot.name]}-target", pure=False)
             for k, src in enumerate(srcs):
                 track(src, shot, f"source take {k + 1}" if several else "source")

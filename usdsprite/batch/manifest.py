@@ -7,6 +7,8 @@
     [[shot]]
     name = "sh010"
     source = { footage = "plates/sh010.####.exr", init = "sh010_init.json" }   # or { stage = "src.usda" }
+    # a long take is tracked in chunks over the farm's workers: track_chunk = 1500 frames each,
+    # track_overlap = 48 shared by consecutive chunks (with the landmark model, the default)
     # several takes, matched as one library: an array of such tables (a stage may be a library)
     # source = [{ stage = "takes/walk1.usda" }, { footage = "plates/walk2.####.exr", init = "w2.json" }]
     target = { bvh = "walk.bvh", fps = 24, view = "front" }                    # or keypoints / usdskel / stage
@@ -25,7 +27,7 @@ from pathlib import Path
 from usdsprite.errors import CheckFailed, InputError, UsdSpriteError
 
 SOURCE_KEYS = {"stage", "footage", "init", "keys", "occluded", "first_frame", "fps", "matte", "model",
-               "mirror", "colorspace"}
+               "mirror", "colorspace", "track_chunk", "track_overlap"}
 TARGET_KINDS = {"bvh", "keypoints", "usdskel", "stage"}
 TARGET_KEYS = TARGET_KINDS | {"fps", "view", "azimuth", "elevation", "projection", "image_size",
                               "joint_map", "format", "first_frame", "camera", "person", "video"}
@@ -123,6 +125,11 @@ def _source(raw: dict, label: str, base: Path, problems: list[str]) -> dict:
             problems.append(f"{label}: source.model: {exc}")
     if "mirror" in src and not isinstance(src["mirror"], bool):
         problems.append(f"{label}: source.mirror: must be true or false, got {str(src['mirror'])[:40]!r}")
+    from usdsprite.track.chunks import CHUNK_FRAMES, OVERLAP
+    chunk, overlap = src.get("track_chunk", CHUNK_FRAMES), src.get("track_overlap", OVERLAP)
+    if not (isinstance(chunk, int) and isinstance(overlap, int) and overlap >= 1 and chunk > 2 * overlap):
+        problems.append(f"{label}: source.track_chunk must be a whole number of frames over twice "
+                        f"source.track_overlap (a whole number, at least 1): got {chunk!r} and {overlap!r}")
     src = _paths(src, ("stage", "footage", "init", "matte"), base)
     _exist(src, ("stage", "init"), f"{label}: source", problems)
     return src

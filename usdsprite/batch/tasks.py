@@ -104,32 +104,102 @@ def finished(shot: Shot) -> list[str] | None:
 def source_task(shot: Shot, take: int = 0) -> str:
     """The skeleton stage of the source's ``take``: given, or tracked from the footage."""
     path, key = _source_step(shot, take)
-    if key is None:
+    if key is None or _fresh(Path(path), key):
         return path
+    from usdsprite.track import track_footage
+    src = shot.source[take]
+    result = track_footage(src["footage"], src["init"], _keys(src), src.get("occluded", ()),
+                           _track_settings(src), first_frame=src.get("first_frame", 0),
+                           fps=src.get("fps"), color_space=src.get("colorspace"))
+    return _write_source(shot, take, result.sequence, result.footage, key)
+
+
+def _keys(src: dict) -> list:
+    return [(int(f), str(Path(src["init"]).parent / p)) for f, p in src.get("keys", [])]
+
+
+def _track_settings(src: dict):
+    from usdsprite.track import TrackSettings
+    return TrackSettings(**{k: src[k] for k in ("model", "mirror") if k in src})
+
+
+def _write_source(shot: Shot, take: int, seq, footage, key: str) -> str:
+    """The tracked ``seq`` as the take's source stage, its footage (and matte) recorded."""
     import dataclasses
 
     from usdsprite.formats.usdskel import write_skeleton_stage
-    from usdsprite.track import track_footage, write_mattes
+    from usdsprite.track import write_mattes
+    path, _ = _source_step(shot, take)
     out = Path(path)
     src = shot.source[take]
-    if _fresh(out, key):
-        return str(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    keys = [(int(f), str(Path(src["init"]).parent / p)) for f, p in src.get("keys", [])]
-    from usdsprite.track import TrackSettings
-    settings = TrackSettings(**{k: src[k] for k in ("model", "mirror") if k in src})
-    result = track_footage(src["footage"], src["init"], keys, src.get("occluded", ()), settings,
-                           first_frame=src.get("first_frame", 0), fps=src.get("fps"),
-                           color_space=src.get("colorspace"))
-    footage = dataclasses.replace(result.footage, path=os.path.relpath(src["footage"], out.parent))
+    footage = dataclasses.replace(footage, path=os.path.relpath(src["footage"], out.parent))
     if src.get("matte"):
-        pattern = write_mattes(src["footage"], result.sequence, shot.output / "matte",
+        pattern = write_mattes(src["footage"], seq, shot.output / "matte",
                                src.get("first_frame", 0), src.get("fps"))
         footage = dataclasses.replace(footage, matte_path=os.path.relpath(pattern, out.parent))
-    write_skeleton_stage(result.sequence, out, footage=footage,
-                         provenance={"command": f"batch {shot.name}", "track": settings.as_dict()})
+    write_skeleton_stage(seq, out, footage=footage,
+                         provenance={"command": f"batch {shot.name}",
+                                     "track": _track_settings(src).as_dict()})
     _stamp(out, key)
     return str(out)
+
+
+def track_spans(shot: Shot, take: int = 0) -> list[tuple[int, int]] | None:
+    """The chunks the farm tracks the source's ``take`` in (:mod:`usdsprite.track.chunks`):
+    ``track_chunk`` frames each (sharing ``track_overlap``), or None for one task (a given
+    stage, footage no longer than one chunk, or the flow alone, which only clicks start)."""
+    from usdsprite.formats.media import open_footage
+    from usdsprite.track import TrackSettings
+    from usdsprite.track.chunks import CHUNK_FRAMES, OVERLAP, spans
+    src = shot.source[take]
+    if "stage" in src or src.get("model", TrackSettings().model) == "none":
+        return None
+    foot = open_footage(src["footage"], src.get("first_frame", 0), src.get("fps"))
+    parts = spans(foot.frames[0], foot.frames[-1], int(src.get("track_chunk", CHUNK_FRAMES)),
+                  int(src.get("track_overlap", OVERLAP)))
+    return parts if len(parts) > 1 else None
+
+
+def track_chunk_task(shot: Shot, take: int, first: int, last: int) -> str:
+    """Frames ``first``..``last`` of the take's footage tracked as a chunk of their own: a
+    skeleton stage under ``tracking/``, stamped like every step (a rerun redoes only the
+    chunks that are missing or stale)."""
+    from usdsprite.formats.usdskel import write_skeleton_stage
+    from usdsprite.track import track_footage
+    _, source_key = _source_step(shot, take)
+    out = shot.output / "tracking" / f"take{take + 1}" / f"chunk.{first}-{last}.usda"
+    key = _key("track chunk", {"source": source_key, "span": [first, last]}, [])
+    if _fresh(out, key):
+        return str(out)
+    src = shot.source[take]
+    result = track_footage(src["footage"], src["init"], _keys(src), src.get("occluded", ()),
+                           _track_settings(src), first_frame=src.get("first_frame", 0),
+                           fps=src.get("fps"), color_space=src.get("colorspace"), span=(first, last))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_skeleton_stage(result.sequence, out, provenance={"command": f"batch {shot.name}",
+                                                           "span": f"{first}-{last}"})
+    _stamp(out, key)
+    return str(out)
+
+
+def stitch_task(shot: Shot, take: int, *chunks: str) -> str:
+    """The take's source stage from its tracked ``chunks``, stitched in their overlaps."""
+    path, key = _source_step(shot, take)
+    if _fresh(Path(path), key):
+        return path
+    from usdsprite.core.footage import Footage
+    from usdsprite.formats.media import open_footage
+    from usdsprite.formats.usdskel import read_skeleton_stage
+    from usdsprite.track import footage_colour_space
+    from usdsprite.track.chunks import stitch
+    src = shot.source[take]
+    seq = stitch([read_skeleton_stage(c)[0] for c in chunks])
+    foot = open_footage(src["footage"], src.get("first_frame", 0), src.get("fps"))
+    footage = Footage(src["footage"], foot.frame_range, foot.size, foot.fps,
+                      color_space=footage_colour_space(foot, src.get("colorspace")),
+                      decoded=tuple(foot.decoded or ()))
+    return _write_source(shot, take, seq, footage, key)
 
 
 def target_task(shot: Shot) -> str:

@@ -43,6 +43,22 @@ class FootageFile:
     def frame_range(self) -> tuple[int, int]:
         return self.frames[0], self.frames[-1]
 
+    def part(self, start: int, stop: int | None = None) -> "FootageFile":
+        """Frames ``start`` to ``stop`` (indices, ``stop`` exclusive) as footage of their own,
+        numbered and decoded as here."""
+        frames = self.frames[start:stop]
+        return FootageFile(self.path, frames, self.size, self.fps, self.kind,
+                           {f: self.files[f] for f in frames} if self.files else {},
+                           self.first_frame, self.decoded[start:stop] if self.decoded else None,
+                           self.note)
+
+    def span(self, first: int, last: int) -> "FootageFile":
+        """Frame numbers ``first`` to ``last`` (inclusive, within the footage)."""
+        if first > last or first < self.frames[0] or last > self.frames[-1]:
+            raise InputError(f"frames {first}-{last} are not within the footage's "
+                             f"{self.frames[0]}-{self.frames[-1]}", path=self.path)
+        return self.part(self.frames.index(first), self.frames.index(last) + 1)
+
 
 def is_sequence_pattern(path: str) -> bool:
     return bool(_PATTERN.search(Path(path).name))
@@ -307,22 +323,8 @@ class _Clock:
 
 def color_frames(footage: FootageFile):
     """Yield ``(frame number, uint8 BGR image)`` for every frame, in order."""
-    import cv2
-
-    if footage.kind == "sequence":
-        for f in footage.frames:
-            path = footage.files[f]
-            img = cv2.imread(path, cv2.IMREAD_COLOR) if Path(path).suffix.lower() in _CV2_IMAGES else None
-            if img is None:
-                grey = read_image(path, f)
-                img = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
-            yield f, img
-        return
-    cap = cv2.VideoCapture(footage.path)
-    try:
-        yield from _on_grid(cap, footage)
-    finally:
-        cap.release()
+    for f, (_, bgr) in zip(footage.frames, _frames_from(footage, 0, True, None)):
+        yield f, bgr
 
 
 def _on_grid(cap, footage: FootageFile):
@@ -386,14 +388,14 @@ class VideoReader:
 
 def grey_frames(footage: FootageFile):
     """Yield ``(frame number, uint8 grey image)`` for every frame, in order."""
-    if footage.kind == "sequence":
-        for f in footage.frames:
-            img = read_image(footage.files[f], f)
-            if (img.shape[1], img.shape[0]) != footage.size:
-                raise InputError(f"frame {f} is {img.shape[1]}x{img.shape[0]}, the sequence "
-                                 f"{footage.size[0]}x{footage.size[1]}", path=footage.files[f])
-            yield f, img
-        return
+    for f, (grey, _) in zip(footage.frames, _frames_from(footage, 0, False, _luma_of(footage))):
+        yield f, grey
+
+
+def _luma_of(footage: FootageFile):
+    """The luma mapping of a video's unconverted frames (:func:`_luma_mapping`), or None."""
+    if footage.kind != "video":
+        return None
     import cv2
 
     cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)  # "treated as 8UC1"
@@ -401,19 +403,7 @@ def grey_frames(footage: FootageFile):
     cap.set(cv2.CAP_PROP_CONVERT_RGB, 0)
     ok, first = cap.read()
     cap.release()
-    # (scale, offset) from the decoder's luma plane to grey, when it gives one; else converted
-    luma = _luma_mapping(footage.path, first) if ok else None
-    cap = cv2.VideoCapture(footage.path)
-    if luma is not None:
-        cap.set(cv2.CAP_PROP_CONVERT_RGB, 0)
-    try:
-        for f, img in _on_grid(cap, footage):
-            if luma is None:
-                yield f, cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
-            else:
-                yield f, cv2.convertScaleAbs(img, alpha=luma[0], beta=luma[1])
-    finally:
-        cap.release()
+    return _luma_mapping(footage.path, first) if ok else None
 
 
 def _luma_mapping(path: str, raw: np.ndarray):
@@ -483,15 +473,11 @@ def _frames_from(footage: FootageFile, start: int, colour: bool, luma):
     if raw:
         cap.set(cv2.CAP_PROP_CONVERT_RGB, 0)
     try:
-        if footage.decoded:  # a grid: read from the first decoded frame, up to ``start``
-            pieces = _on_grid(cap, footage)
-            for _ in range(start):
-                next(pieces)
-        else:
-            if start:
-                cap.set(cv2.CAP_PROP_POS_FRAMES, start)
-            pieces = _on_grid(cap, FootageFile(footage.path, footage.frames[start:], footage.size,
-                                               footage.fps, "video", first_frame=footage.frames[start]))
+        # a grid's frames name their decoded frames, read on from the first; a constant rate
+        # seeks to the frame's own (frame numbers count decoded frames from first_frame)
+        if not footage.decoded and footage.frames[start] != footage.first_frame:
+            cap.set(cv2.CAP_PROP_POS_FRAMES, footage.frames[start] - footage.first_frame)
+        pieces = _on_grid(cap, footage.part(start))
         for f, img in pieces:
             if (img.shape[1], img.shape[0]) != footage.size:
                 raise InputError(f"frame {f} is {img.shape[1]}x{img.shape[0]}, the footage "
@@ -538,14 +524,7 @@ class StreamedFrames:
         self._error: BaseException | None = None
         self._thread = None
         self.decoded = 0              #: frames decoded so far (a pass going over them again counts again)
-        self._luma = None
-        if footage.kind == "video" and not colour:
-            import cv2
-            cap = cv2.VideoCapture(footage.path)
-            cap.set(cv2.CAP_PROP_CONVERT_RGB, 0)
-            ok, first = cap.read()
-            cap.release()
-            self._luma = _luma_mapping(footage.path, first) if ok else None
+        self._luma = None if colour else _luma_of(footage)
 
     def __len__(self) -> int:
         return self._n

@@ -200,7 +200,7 @@ def memory_needed(foot: FootageFile, model: bool) -> int:
 def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSettings = TrackSettings(),
                   first_frame: int = 0, fps: float | None = None, init_frame: int | None = None,
                   progress=None, init_box=None, color_space: str | None = None,
-                  max_memory: str | None = None) -> TrackResult:
+                  max_memory: str | None = None, span: tuple[int, int] | None = None) -> TrackResult:
     """Track the 15 joints through footage.
 
     ``init`` and each of ``keys`` are (frame or None, path); a None frame takes the one
@@ -210,10 +210,20 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
     (an OCIO name) is recorded with the footage; by default what its first file declares
     (a video: sRGB-encoded Rec.709). Footage whose frames would not fit in ``max_memory``
     (``8G``; by default what the system has available) is refused before any is decoded.
+    ``span`` (first, last frame numbers) tracks those frames alone, as a farm chunk does
+    (:mod:`usdsprite.track.chunks`): the clicks start it only if they fall in it (else the
+    person detector does), and the keys and occlusions in it are honoured.
     """
     from usdsprite.core import budget
 
     foot: FootageFile = open_footage(footage_path, first_frame, fps)
+    if span is not None:
+        foot = foot.span(*span)
+        named = lambda frame, path: frame if frame is not None else read_joints(path)[0]  # noqa: E731
+        if init is not None and named(init_frame, init) not in foot.frames:
+            init, init_frame = None, None
+        keys = [(f, p) for f, p in keys if named(f, p) in foot.frames]
+        occluded = [o for o in occluded if _overlaps(parse_occlusion(o), span)]
     use_model = settings.model != "none" or init is None  # the detector starts with the model
     w, h = foot.size
     budget.require(memory_needed(foot, use_model),
@@ -230,7 +240,7 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
         _check_box(init_box, foot.size)
     inits = [(init_frame, init)] if init is not None else []
     key_pos = _user_keys(foot, index, [*inits, *keys])
-    occl = _occlusions(foot, occluded)
+    occl = _occlusions(foot, occluded, cut=span is not None)
     if model is None:
         frames = StreamedFrames(foot)
         tracks, stats = track(frames, key_pos, settings, progress), {}
@@ -264,9 +274,17 @@ def _user_keys(foot: FootageFile, index: dict, given) -> dict[int, np.ndarray]:
     return key_pos
 
 
-def _occlusions(foot: FootageFile, occluded) -> list:
-    """``JOINT:FIRST-LAST`` strings as (joint indices, first, last), inside the footage."""
+def _overlaps(occlusion, span) -> bool:
+    _, a, b = occlusion
+    return a <= span[1] and b >= span[0]
+
+
+def _occlusions(foot: FootageFile, occluded, cut: bool = False) -> list:
+    """``JOINT:FIRST-LAST`` strings as (joint indices, first, last), inside the footage (with
+    ``cut``, a chunk's: cut to it)."""
     occl = [parse_occlusion(o) for o in occluded]
+    if cut:
+        occl = [(j, max(a, foot.frames[0]), min(b, foot.frames[-1])) for j, a, b in occl]
     for _, a, b in occl:
         if a < foot.frames[0] or b > foot.frames[-1]:
             raise InputError(f"occluded range {a}-{b} lies outside the footage "
