@@ -175,12 +175,22 @@ def track_chunk_task(shot: Shot, take: int, first: int, last: int) -> str:
     src = shot.source[take]
     result = track_footage(src["footage"], src["init"], _keys(src), src.get("occluded", ()),
                            _track_settings(src), first_frame=src.get("first_frame", 0),
-                           fps=src.get("fps"), color_space=src.get("colorspace"), span=(first, last))
+                           fps=src.get("fps"), color_space=src.get("colorspace"), span=(first, last),
+                           threads=_worker_threads())
     out.parent.mkdir(parents=True, exist_ok=True)
     write_skeleton_stage(result.sequence, out, provenance={"command": f"batch {shot.name}",
                                                            "span": f"{first}-{last}"})
     _stamp(out, key)
     return str(out)
+
+
+def _worker_threads() -> int:
+    """The threads of the Dask worker this runs on (its chunk's model uses as many), or 2."""
+    try:
+        from distributed import get_worker
+        return max(1, int(get_worker().state.nthreads))
+    except (ImportError, ValueError, AttributeError):
+        return 2
 
 
 def stitch_task(shot: Shot, take: int, *chunks: str) -> str:

@@ -200,7 +200,8 @@ def memory_needed(foot: FootageFile, model: bool) -> int:
 def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSettings = TrackSettings(),
                   first_frame: int = 0, fps: float | None = None, init_frame: int | None = None,
                   progress=None, init_box=None, color_space: str | None = None,
-                  max_memory: str | None = None, span: tuple[int, int] | None = None) -> TrackResult:
+                  max_memory: str | None = None, span: tuple[int, int] | None = None,
+                  threads: int = 2) -> TrackResult:
     """Track the 15 joints through footage.
 
     ``init`` and each of ``keys`` are (frame or None, path); a None frame takes the one
@@ -212,7 +213,8 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
     (``8G``; by default what the system has available) is refused before any is decoded.
     ``span`` (first, last frame numbers) tracks those frames alone, as a farm chunk does
     (:mod:`usdsprite.track.chunks`): the clicks start it only if they fall in it (else the
-    person detector does), and the keys and occlusions in it are honoured.
+    person detector does), and the keys and occlusions in it are honoured. ``threads``: the
+    landmark model's (a farm worker's own, there).
     """
     from usdsprite.core import budget
 
@@ -235,7 +237,7 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
     if use_model:
         from usdsprite.track.landmarks import LandmarkModel
         name = settings.model if settings.model != "none" else "blazepose-full"
-        model = LandmarkModel(name.split("-", 1)[1], threads=2, mirror=settings.mirror)
+        model = LandmarkModel(name.split("-", 1)[1], threads=threads, mirror=settings.mirror)
     if init_box is not None:
         _check_box(init_box, foot.size)
     inits = [(init_frame, init)] if init is not None else []
