@@ -2,6 +2,7 @@
 with Lucas-Kanade and keys, the real treadmill clips, the synthetic figure, bad input."""
 
 import hashlib
+from dataclasses import replace
 import json
 import shutil
 
@@ -430,3 +431,46 @@ def test_with_no_clicks_the_detector_looks_forward_past_black_frames(cli, tmp_pa
     code, _, err = cli("track", folder / "p.####.png", "-o", tmp_path / "t.usda")
     assert code == errors.EXIT_INPUT and "finds nobody in the footage" in err
     assert len(err.strip().splitlines()) == 1 and not (tmp_path / "t.usda").exists()
+
+
+def _placed_small(tmp_path, size, height, corner):
+    """Treadmill clip 27 shrunk to ``height`` pixels and placed at ``corner`` of a grey frame
+    of ``size``: a person a quarter of the frame high, far from its centre."""
+    cap = cv2.VideoCapture(str(shared_path("video", "treadmill") / TREADMILL["27"]))
+    path = tmp_path / f"small_{size[1]}.mp4"
+    out = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 23.976, size)
+    x, y = corner
+    while True:
+        ok, img = cap.read()
+        if not ok:
+            break
+        canvas = np.full((size[1], size[0], 3), 60, np.uint8)
+        canvas[y:y + height, x:x + height] = cv2.resize(img, (height, height), interpolation=cv2.INTER_AREA)
+        out.write(canvas)
+    out.release()
+    return path
+
+
+@pytest.mark.shared
+@pytest.mark.slow
+@pytest.mark.parametrize("size", [(1920, 1080), (3840, 2160)])
+def test_a_person_a_quarter_of_the_frame_high_is_found_anywhere(lags, size, tmp_path):
+    """The whole frame finds nobody; the tiles do, and the track from there is as good as on
+    the clip itself (in the clip's own pixels)."""
+    from usdsprite.track.landmarks import _detect_in, detect_people
+    height = size[1] // 4
+    corner = (size[0] - height - 20, size[1] - height - 20)
+    video = _placed_small(tmp_path, size, height, corner)
+    cap = cv2.VideoCapture(str(video))
+    first = cap.read()[1]
+    cap.release()
+    assert _detect_in(first) == []  # the detector's one look at the whole frame finds nobody
+    found = detect_people(first)
+    assert len(found) == 1
+    cx, cy = found[0].box[0] + found[0].box[2] / 2, found[0].box[1] + found[0].box[3] / 2
+    assert corner[0] <= cx <= corner[0] + height and corner[1] <= cy <= corner[1] + height
+    seq = track_footage(video, None).sequence
+    back = (seq.positions - np.asarray(corner)) * (720 / height)  # in the clip's own pixels
+    det = _detections("27")
+    e = _errors(replace(seq, positions=back), det, lags[0]["27"])
+    assert np.median(e) <= 8.0 and np.percentile(e, 90) <= 20.0, (np.median(e), np.percentile(e, 90))

@@ -46,6 +46,13 @@ def cmd_track(args) -> None:
                f"{seq.image_size[0]}x{seq.image_size[1]}, {seq.fps:g} fps)")
     if result.note:
         common.say(args, result.note)
+    if result.stats.get("people"):
+        people = result.stats["people"]
+        boxes = [",".join(f"{v:.0f}" for v in box) for box in people["boxes"]]
+        common.say(args, f"the person detector found {len(boxes)} people on frame {people['frame']} "
+                         f"(boxes X,Y,W,H: {'; '.join(boxes)}): tracking the most confident, the "
+                         f"first; to track another, give --init-box around them (e.g. "
+                         f"--init-box {boxes[1]}) or click their joints with --init")
     if result.stats.get("start_frame") is not None:
         common.say(args, f"the person detector found nobody before frame {result.stats['start_frame']}: "
                          "tracking starts there (the frames before it are tracked back from it)")

@@ -306,10 +306,13 @@ def _track_with_model(foot: FootageFile, model, key_pos: dict, clicked: bool, in
         start, found = _first_people(foot, init_box)
     frames = StreamedFrames(foot, colour=True, on_demand=settings.model != "none")
     first = frames.colour(start)
+    people = None
     start_var, start_crop = 0.0, None
     if not clicked:
         from usdsprite.track.landmarks import choose_detection
         person = choose_detection(found, init_box)
+        if init_box is None and len(found) > 1:  # said, with how to choose another
+            people = {"frame": int(foot.frames[start]), "boxes": [d.box for d in found]}
         found = model(first, person.crop)
         found = model(first, found.crop)  # a second look, on the crop the landmarks give
         key_pos[start] = found.joints
@@ -327,6 +330,8 @@ def _track_with_model(foot: FootageFile, model, key_pos: dict, clicked: bool, in
         del key_pos[start]  # the detection is a measurement, not a user's key
         if start:
             stats["start_frame"] = int(foot.frames[start])
+        if people:
+            stats["people"] = people
     return frames, tracks, stats
 
 

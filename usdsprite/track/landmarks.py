@@ -232,14 +232,43 @@ class Detection:
     crop: Crop
 
 
+#: Searching tiles when the whole frame finds nobody: squares of these shares of the frame's
+#: shorter side, each overlapping the next by half. A person a quarter of the frame high is
+#: at least a third of a tile's side in the smaller ones, where the detector finds them.
+TILE_SIDES = (0.75, 0.5)
+
+
 def detect_people(image: np.ndarray, min_score: float = 0.5, region=None) -> list[Detection]:
     """People in a BGR uint8 image, best first (after non-maximum suppression).
 
     The detector sees 224 x 224 pixels: the whole frame, or with ``region`` (x, y, w, h)
     a square 1.5 times the region's longer side around it, where a person who is small in
     the frame is large enough to be found (one of two people in a 1080p frame scored 0.37
-    on the whole frame and 0.97 there).
+    on the whole frame and 0.97 there). When the whole frame finds nobody, overlapping tiles
+    of :data:`TILE_SIDES` are searched, larger first, until some tile finds somebody (a
+    person a quarter of a 1080p or 4K frame high is found anywhere in it).
     """
+    found = _detect_in(image, min_score, region)
+    if found or region is not None:
+        return found
+    h, w = image.shape[:2]
+    for share in TILE_SIDES:
+        side = share * min(h, w)
+        xs = np.unique(np.r_[np.arange(0, max(w - side, 0) + 1, side / 2), max(w - side, 0)])
+        ys = np.unique(np.r_[np.arange(0, max(h - side, 0) + 1, side / 2), max(h - side, 0)])
+        for y in ys:
+            for x in xs:
+                for d in _detect_in(image, min_score, (x + side / 6, y + side / 6, side / 1.5, side / 1.5)):
+                    if not any(_iou(np.asarray(d.box), e.box) > 0.3 for e in found):
+                        found.append(d)
+        if found:
+            return sorted(found, key=lambda d: -d.score)
+    return found
+
+
+def _detect_in(image: np.ndarray, min_score: float = 0.5, region=None) -> list[Detection]:
+    """People the detector finds in one look: the whole frame, or the square 1.5 times
+    ``region``'s longer side around it, seen at 224 x 224 pixels."""
     it = _interpreter("pose_detection.tflite", 1)
     h, w = image.shape[:2]
     if region is None:
