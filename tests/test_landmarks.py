@@ -474,3 +474,30 @@ def test_a_person_a_quarter_of_the_frame_high_is_found_anywhere(lags, size, tmp_
     det = _detections("27")
     e = _errors(replace(seq, positions=back), det, lags[0]["27"])
     assert np.median(e) <= 8.0 and np.percentile(e, 90) <= 20.0, (np.median(e), np.percentile(e, 90))
+
+
+@pytest.mark.shared
+def test_everyone_on_the_first_frame_is_found_and_nobody_twice():
+    """The whole frame and the tiles together: the two people of the shared clip (one of them
+    small), one person on every other clip (a tile's look at a hand is not somebody else)."""
+    from usdsprite.track.landmarks import detect_people
+    counts = {}
+    for path in sorted(shared_path("video").glob("*/*.mp4")):
+        cap = cv2.VideoCapture(str(path))
+        img = cap.read()[1]
+        cap.release()
+        counts[path.name] = len(detect_people(img, everyone=True))
+    assert counts.pop("demo_skeleton.mp4") == 2 and set(counts.values()) == {1}, counts
+
+
+@pytest.mark.shared
+@pytest.mark.slow
+def test_several_people_are_said_with_how_to_choose(cli, tmp_path):
+    video = shared_path("video", "two_people") / "demo_skeleton.mp4"
+    code, out, err = cli("track", video, "-o", tmp_path / "s.usda")
+    assert code == 0, err
+    line = [x for x in out.splitlines() if "people on frame" in x]
+    assert len(line) == 1 and "found 2 people on frame 0" in line[0] and "--init-box" in line[0], out
+    box = line[0].split("e.g. --init-box ")[1].split(")")[0]
+    code, out, err = cli("track", video, "-o", tmp_path / "other.usda", "--init-box", box)
+    assert code == 0 and "people on frame" not in out, err

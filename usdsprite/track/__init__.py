@@ -344,6 +344,8 @@ def _first_people(foot: FootageFile, init_box) -> tuple[int, list]:
     from usdsprite.track.landmarks import detect_people
     for i, (_, img) in enumerate(color_frames(foot)):
         found = detect_people(img, region=init_box)
+        if found and init_box is None:  # everyone on it, to say so when there are several
+            return i, detect_people(img, everyone=True)
         if found or init_box is not None:
             return i, found
     raise InputError("the person detector finds nobody in the footage; give the joints of one "

@@ -236,33 +236,43 @@ class Detection:
 #: shorter side, each overlapping the next by half. A person a quarter of the frame high is
 #: at least a third of a tile's side in the smaller ones, where the detector finds them.
 TILE_SIDES = (0.75, 0.5)
+#: Beside someone the whole frame found, a tile's detection counts from this score (below it,
+#: tiles take a hand or a knee for another person's face: 0.52-0.79 on the shared clips; the
+#: second of the two people scores 0.97).
+TILE_EXTRA_SCORE = 0.9
 
 
-def detect_people(image: np.ndarray, min_score: float = 0.5, region=None) -> list[Detection]:
+def detect_people(image: np.ndarray, min_score: float = 0.5, region=None,
+                  everyone: bool = False) -> list[Detection]:
     """People in a BGR uint8 image, best first (after non-maximum suppression).
 
     The detector sees 224 x 224 pixels: the whole frame, or with ``region`` (x, y, w, h)
     a square 1.5 times the region's longer side around it, where a person who is small in
     the frame is large enough to be found (one of two people in a 1080p frame scored 0.37
-    on the whole frame and 0.97 there). When the whole frame finds nobody, overlapping tiles
-    of :data:`TILE_SIDES` are searched, larger first, until some tile finds somebody (a
-    person a quarter of a 1080p or 4K frame high is found anywhere in it).
+    on the whole frame and 0.97 there). When the whole frame finds nobody, or with
+    ``everyone``, overlapping tiles of :data:`TILE_SIDES` are searched too (larger first,
+    until a size finds somebody), so a person a quarter of a 1080p or 4K frame high is found
+    anywhere in it; those the whole frame found come first, best first, then the tiles'.
     """
     found = _detect_in(image, min_score, region)
-    if found or region is not None:
+    if region is not None or (found and not everyone):
         return found
     h, w = image.shape[:2]
     for share in TILE_SIDES:
         side = share * min(h, w)
         xs = np.unique(np.r_[np.arange(0, max(w - side, 0) + 1, side / 2), max(w - side, 0)])
         ys = np.unique(np.r_[np.arange(0, max(h - side, 0) + 1, side / 2), max(h - side, 0)])
+        more: list[Detection] = []
         for y in ys:
             for x in xs:
                 for d in _detect_in(image, min_score, (x + side / 6, y + side / 6, side / 1.5, side / 1.5)):
-                    if not any(_iou(np.asarray(d.box), e.box) > 0.3 for e in found):
-                        found.append(d)
-        if found:
-            return sorted(found, key=lambda d: -d.score)
+                    if found and d.score < TILE_EXTRA_SCORE:
+                        continue
+                    if not any(_same_person(d, e) for e in found + more):
+                        more.append(d)
+        found += sorted(more, key=lambda d: -d.score)
+        if more:
+            return found
     return found
 
 
@@ -301,6 +311,18 @@ def _detect_in(image: np.ndarray, min_score: float = 0.5, region=None) -> list[D
         found.append(Detection(float(scores[i]), tuple(float(v) for v in box),
                                crop_from_points(to_img(kp[0]), to_img(kp[1]))))
     return found
+
+
+def _same_person(a: Detection, b: Detection) -> bool:
+    """Two detections of one person: boxes that overlap much, or either's centre inside the
+    other's box (a tile sees the person at another size than the whole frame does)."""
+    def centre(d):
+        return d.box[0] + d.box[2] / 2, d.box[1] + d.box[3] / 2
+
+    def inside(p, box):
+        return box[0] <= p[0] <= box[0] + box[2] and box[1] <= p[1] <= box[1] + box[3]
+    return (_iou(np.asarray(a.box), b.box) > 0.3 or inside(centre(a), b.box)
+            or inside(centre(b), a.box))
 
 
 def _iou(a, b) -> float:
