@@ -6,7 +6,7 @@ person; encoded once with Debian's ``ffmpeg``), then:
 
 - ``one process``: ``usdsprite track CLIP -o OUT`` (the default landmark model, no clicks),
   the track every chunk is compared with;
-- the same clip's chunks (``batch``'s ``track_chunk_task``, 1,000 frames sharing 48) on a
+- the same clip's chunks (``batch``'s ``track_chunk_task``, its default 1,500 frames sharing 48) on a
   local cluster of one one-thread worker, then of two, each timed from the first chunk's
   submission to the stitched stage (worker start-up not included, the decoding is);
 - the stitched track against one process's: median and 90th percentile of every joint's
@@ -65,9 +65,10 @@ def farm(shot, parts, workers: int) -> tuple[float, Path]:
 
 
 def main() -> None:
+    from usdsprite.track.chunks import CHUNK_FRAMES
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--frames", type=int, default=3000)
-    p.add_argument("--chunk", type=int, default=1000)
+    p.add_argument("--chunk", type=int, default=CHUNK_FRAMES)
     p.add_argument("--repeat", type=int, default=2)
     quiet.add_arguments(p)
     markdown.add_argument(p, "track_farm")

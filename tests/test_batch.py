@@ -60,13 +60,17 @@ def test_manifest_errors_name_the_shot_and_key(tmp_path, cli):
                     '[[shot]]\nname = "b"\nsource = { stage = "s.usda" }\ntarget = {}\noutput = "o"\n'
                     'match = { freeze_penalty = -1 }\n'
                     '[[shot]]\nname = "c"\nsource = { stage = "s.usda", mirror = "no" }\n'
-                    'target = { bvh = "x.bvh" }\noutput = "o3"\n')
+                    'target = { bvh = "x.bvh" }\noutput = "o3"\n'
+                    '[[shot]]\nname = "d"\nsource = { stage = "s.usda", track_chunk = 90 }\n'
+                    'target = { bvh = "x.bvh" }\noutput = "o4"\n')
     code, _, err = cli("batch", path)
     assert code == errors.EXIT_CHECK
     for text in ("shot 'a': unknown key 'speed'", "shot 'a': source: unknown key 'colour'",
                  "shot 'a': source.stage: no such file", "shot 'b': target needs exactly one of",
                  "shot 'b': match: bad match settings: freeze_penalty",
-                 "shot 'c': source.mirror: must be true or false, got 'no'"):
+                 "shot 'c': source.mirror: must be true or false, got 'no'",
+                 "shot 'd': source.track_chunk must be a whole number of frames over twice "
+                 "source.track_overlap (a whole number, at least 1): got 90 and 48"):
         assert text in err, err
     path.write_text("not = [toml")
     code, _, err = cli("batch", path)
