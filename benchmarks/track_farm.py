@@ -80,10 +80,7 @@ def main() -> None:
 
 
 def _run(args, page) -> None:
-    import json
-
     from usdsprite.batch.manifest import load_manifest
-    from usdsprite.core.skeleton import HUMAN15
     from usdsprite.formats.usdskel import read_skeleton_stage
     from usdsprite.track.chunks import OVERLAP, spans
     print(quiet.before(args))
@@ -94,12 +91,10 @@ def _run(args, page) -> None:
         subprocess.run([str(CLI), "-q", "track", str(take), "-o", str(tmp / "one.usda")], check=True)
         one_seconds = time.perf_counter() - t
         one, _ = read_skeleton_stage(tmp / "one.usda")
-        (tmp / "init.json").write_text(json.dumps({"frame": 0, "joints": {
-            n: [float(x), float(y)] for n, (x, y) in zip(HUMAN15.names, one.positions[0])}}))
-        manifest = tmp / "farm.toml"
+        manifest = tmp / "farm.toml"  # no clicks: the detector starts every chunk, as it starts one process
         manifest.write_text(f"""[[shot]]
 name = "long"
-source = {{ footage = "take.mp4", init = "init.json", track_chunk = {args.chunk} }}
+source = {{ footage = "take.mp4", track_chunk = {args.chunk} }}
 target = {{ bvh = "{ROOT / 'usdsprite' / 'demo' / 'mocap' / '01_01.bvh'}" }}
 output = "out"
 """)

@@ -1,7 +1,6 @@
 """Tracking a long take on the farm: chunks tracked apart on a real Dask cluster and stitched,
 against one process; the spans and the stitch on constructed tracks."""
 
-import json
 import shutil
 import subprocess
 
@@ -69,14 +68,12 @@ def test_a_long_take_tracked_in_chunks_on_a_cluster_matches_one_process(tmp_path
     from usdsprite.formats.usdskel import read_skeleton_stage
     from usdsprite.track import track_footage
     _loop(tmp_path / "take.mp4", 1200)
-    one = track_footage(tmp_path / "take.mp4", None).sequence
-    (tmp_path / "init.json").write_text(json.dumps({"frame": 0, "joints": {
-        n: [float(x), float(y)] for n, (x, y) in zip(HUMAN15.names, one.positions[0])}}))
+    one = track_footage(tmp_path / "take.mp4", None).sequence  # no clicks: the detector starts it
     manifest = tmp_path / "farm.toml"
     manifest.write_text(f"""
 [[shot]]
 name = "long"
-source = {{ footage = "take.mp4", init = "init.json", track_chunk = 450, track_overlap = 48 }}
+source = {{ footage = "take.mp4", track_chunk = 450, track_overlap = 48 }}
 target = {{ bvh = "{MOCAP / '01_01.bvh'}", fps = 24, image_size = [720, 720] }}
 output = "out"
 report = false

@@ -7,6 +7,7 @@
     [[shot]]
     name = "sh010"
     source = { footage = "plates/sh010.####.exr", init = "sh010_init.json" }   # or { stage = "src.usda" }
+    # (without init the person detector and the landmark model start the tracking)
     # a long take is tracked in chunks over the farm's workers: track_chunk = 1500 frames each,
     # track_overlap = 48 shared by consecutive chunks (with the landmark model, the default)
     # several takes, matched as one library: an array of such tables (a stage may be a library)
@@ -109,8 +110,9 @@ def _source(raw: dict, label: str, base: Path, problems: list[str]) -> dict:
     src = _table(raw, "source", SOURCE_KEYS, label, problems)
     if ("stage" in src) == ("footage" in src):
         problems.append(f"{label}: source needs exactly one of 'stage' or 'footage' (+ 'init')")
-    if "footage" in src and "init" not in src:
-        problems.append(f"{label}: source: 'footage' needs 'init'")
+    if "footage" in src and "init" not in src and src.get("model") == "none":
+        problems.append(f"{label}: source: 'footage' tracked by the flow alone (model = \"none\") "
+                        "needs 'init' (without it the person detector and the model start it)")
     if "colorspace" in src:
         from usdsprite.formats import colour
         try:
@@ -132,6 +134,14 @@ def _source(raw: dict, label: str, base: Path, problems: list[str]) -> dict:
                         f"source.track_overlap (a whole number, at least 1): got {chunk!r} and {overlap!r}")
     src = _paths(src, ("stage", "footage", "init", "matte"), base)
     _exist(src, ("stage", "init"), f"{label}: source", problems)
+    if "keys" in src:  # [frame, file] pairs, the file relative to init's folder, else the manifest's
+        home = Path(src["init"]).parent if "init" in src else base
+        pairs = src["keys"] if isinstance(src["keys"], list) else None
+        if pairs is None or not all(isinstance(k, list) and len(k) == 2 and isinstance(k[0], int)
+                                    and isinstance(k[1], str) for k in pairs):
+            problems.append(f"{label}: source.keys: give [frame, file] pairs, e.g. [[1040, \"k1040.json\"]]")
+        else:
+            src["keys"] = [[f, str(home / p)] for f, p in pairs]
     return src
 
 

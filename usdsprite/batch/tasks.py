@@ -56,7 +56,7 @@ def _source_step(shot: Shot, take: int = 0) -> tuple[str, str | None]:
     src = shot.source[take]
     if "stage" in src:
         return src["stage"], None
-    inputs = [src["footage"], src["init"]] + [k for _, k in src.get("keys", [])]
+    inputs = [src["footage"]] + ([src["init"]] if "init" in src else []) + [k for _, k in src.get("keys", [])]
     name = "source.usda" if len(shot.source) == 1 else f"takes/take{take + 1}.usda"
     return str(shot.output / name), _key("track", src, inputs)
 
@@ -108,14 +108,14 @@ def source_task(shot: Shot, take: int = 0) -> str:
         return path
     from usdsprite.track import track_footage
     src = shot.source[take]
-    result = track_footage(src["footage"], src["init"], _keys(src), src.get("occluded", ()),
+    result = track_footage(src["footage"], src.get("init"), _keys(src), src.get("occluded", ()),
                            _track_settings(src), first_frame=src.get("first_frame", 0),
                            fps=src.get("fps"), color_space=src.get("colorspace"))
     return _write_source(shot, take, result.sequence, result.footage, key)
 
 
 def _keys(src: dict) -> list:
-    return [(int(f), str(Path(src["init"]).parent / p)) for f, p in src.get("keys", [])]
+    return [(int(f), str(p)) for f, p in src.get("keys", [])]  # the manifest made them absolute
 
 
 def _track_settings(src: dict):
@@ -173,7 +173,7 @@ def track_chunk_task(shot: Shot, take: int, first: int, last: int) -> str:
     if _fresh(out, key):
         return str(out)
     src = shot.source[take]
-    result = track_footage(src["footage"], src["init"], _keys(src), src.get("occluded", ()),
+    result = track_footage(src["footage"], src.get("init"), _keys(src), src.get("occluded", ()),
                            _track_settings(src), first_frame=src.get("first_frame", 0),
                            fps=src.get("fps"), color_space=src.get("colorspace"), span=(first, last),
                            threads=_worker_threads())
