@@ -351,3 +351,21 @@ def test_the_model_path_decodes_a_frame_only_when_it_is_asked_for(tmp_path, monk
     track_footage(pattern, init, settings=TrackSettings(model="blazepose-full"))
     track_footage(pattern, init, settings=TrackSettings(model="none"))
     assert seen == [True, False]
+
+def test_a_span_tracks_its_frames_with_the_keys_and_occlusions_in_it(synthetic, tmp_path):
+    """A farm chunk: only its frames; the clicks start it where they fall in it, a key in it
+    is exact, keys and occlusions outside it are left out (not refused)."""
+    frames, truth, _, _ = synthetic
+    _write_sequence(tmp_path / "plates", frames)
+    pattern = tmp_path / "plates" / "plate.####.png"
+    init = _joints_json(tmp_path / "init.json", 1001, truth[0])
+    key = _joints_json(tmp_path / "k.json", 1010, truth[9] + 3.0)  # a key 3 px off the truth
+    far = _joints_json(tmp_path / "far.json", 1001 + len(frames) - 1, truth[-1])
+    flow = TrackSettings(model="none")
+    whole = track_footage(pattern, init, keys=[(None, key)], settings=flow).sequence
+    part = track_footage(pattern, init, keys=[(None, key), (None, far)], settings=flow, span=(1001, 1015),
+                         occluded=["l_wrist:1012-1100"]).sequence
+    assert part.frames.tolist() == list(range(1001, 1016))
+    assert np.array_equal(part.positions[9], truth[9] + 3.0)  # the key, exactly
+    assert not part.visible[11:, HUMAN15.index("l_wrist")].any() and part.visible[:11].all()
+    assert np.abs(part.positions[:9] - whole.positions[:9]).max() < 1e-9  # before the key: as one process
