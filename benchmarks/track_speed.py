@@ -103,6 +103,8 @@ def main() -> None:
     p.add_argument("--repeat", type=int, default=5)
     p.add_argument("--all-models", action="store_true", help="time lite, heavy and no mirror too")
     p.add_argument("--memory", action="store_true", help="peak memory as the footage grows, and at 4K")
+    p.add_argument("--against", metavar="CHECKOUT", help="another checkout of usdsprite (the code "
+                   "before a change): its track against this one's, alternated, on the same clip")
     quiet.add_arguments(p)
     markdown.add_argument(p, "track_speed")
     args = p.parse_args()
@@ -152,6 +154,37 @@ def _run(args, page) -> None:
               med["track (model)"] >= 25)
     if args.memory:
         _memory(page)
+    if args.against:
+        _against(args, page)
+
+
+def _against(args, page) -> None:
+    """This checkout's ``track`` against another's, run alternately (each a fresh process,
+    the other checkout's package first on the path): the median of each, and their ratio."""
+    import os
+    env = {**os.environ, "PYTHONPATH": str(Path(args.against).resolve())}
+    rev = subprocess.run(["git", "-C", args.against, "rev-parse", "--short", "HEAD"], capture_output=True,
+                         text=True).stdout.strip() or Path(args.against).name
+    entry = [sys.executable, "-c", "import sys; from usdsprite.cli import main; sys.exit(main(sys.argv[1:]))"]
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        video = long_clip(tmp)
+        init = init_file(video, tmp)
+        n = frame_count(video)
+        for kind, flags in (("flow", ["--init", str(init), "--model", "none"]), ("model", [])):
+            cmd = [*entry, "-q", "track", str(video), "-o", str(tmp / "o.usda"), *flags]
+            times = {"this": [], "before": []}
+            for _ in range(args.repeat):
+                for who in ("before", "this"):
+                    t = time.perf_counter()
+                    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                   env=env if who == "before" else None)
+                    times[who].append(time.perf_counter() - t)
+            a, b = statistics.median(times["this"]), statistics.median(times["before"])
+            print(f"track ({kind}): this checkout {n / a:.1f} frames/s, {rev} {n / b:.1f} frames/s "
+                  f"(medians of {args.repeat}, alternated): time ratio {a / b:.3f}")
+            page.goal(f"track ({kind}), {n} frames: time / the code at {rev}'s", f"{a / b:.3f}",
+                      "<= 1.1", a / b <= 1.1)
 
 
 PEAK = ("import resource, subprocess, sys\n"
