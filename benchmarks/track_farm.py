@@ -39,12 +39,8 @@ CLI = Path(sys.executable).with_name("usdsprite")
 
 
 def long_take(path: Path, frames: int) -> Path:
-    graph = ("[0:v]split[a][b];[b]reverse[r];[a][r]concat=n=2:v=1:a=0[p];"
-             f"[p]loop=loop={frames // 180 + 1}:size=180:start=0[v]")
-    subprocess.run(["ffmpeg", "-v", "error", "-y", "-i", str(CLIP), "-filter_complex", graph, "-map", "[v]",
-                    "-c:v", "libx264", "-preset", "veryfast", "-crf", "18", "-pix_fmt", "yuv420p",
-                    "-frames:v", str(frames), str(path)], check=True)
-    return path
+    from harness.clips import forward_and_back
+    return forward_and_back(CLIP, path, period=180, loops=frames // 180 + 1, frames=frames)
 
 
 def farm(shot, parts, workers: int) -> tuple[float, Path]:

@@ -56,13 +56,8 @@ def long_clip(folder: Path) -> Path:
     """576 frames of 1920x1080 H.264: the clip forward and back, four times."""
     if shutil.which("ffmpeg") is None:
         sys.exit("needs Debian's ffmpeg (apt-get install ffmpeg) to encode the 576-frame clip")
-    out = folder / "long.mp4"
-    graph = ("[0:v]split[a][b];[b]reverse[r];[a][r]concat=n=2:v=1:a=0[p];"
-             "[p]loop=loop=3:size=144:start=0[v]")
-    subprocess.run(["ffmpeg", "-v", "error", "-y", "-i", str(SOURCE), "-filter_complex", graph,
-                    "-map", "[v]", "-c:v", "libx264", "-preset", "veryfast", "-crf", "18",
-                    "-pix_fmt", "yuv420p", str(out)], check=True)
-    return out
+    from harness.clips import forward_and_back
+    return forward_and_back(SOURCE, folder / "long.mp4", period=144, loops=3)
 
 
 def frame_count(path: Path) -> int:

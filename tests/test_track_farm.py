@@ -2,7 +2,6 @@
 against one process; the spans and the stitch on constructed tracks."""
 
 import shutil
-import subprocess
 
 import numpy as np
 import pytest
@@ -49,12 +48,9 @@ def test_stitch_crossfades_each_overlap_without_a_jump():
 
 def _loop(path, frames):
     """Treadmill clip 27 played forward and back until ``frames`` long (one person)."""
-    graph = ("[0:v]split[a][b];[b]reverse[r];[a][r]concat=n=2:v=1:a=0[p];"
-             f"[p]loop=loop={frames // 180 + 1}:size=180:start=0[v]")
-    subprocess.run(["ffmpeg", "-v", "error", "-y", "-i",
-                    str(shared_path("video", "treadmill") / "27_Tennage_Hooligan.mp4"), "-filter_complex",
-                    graph, "-map", "[v]", "-c:v", "libx264", "-preset", "veryfast", "-crf", "18",
-                    "-pix_fmt", "yuv420p", "-frames:v", str(frames), str(path)], check=True)
+    from harness.clips import forward_and_back
+    return forward_and_back(shared_path("video", "treadmill") / "27_Tennage_Hooligan.mp4", path,
+                            period=180, loops=frames // 180 + 1, frames=frames)
 
 
 @pytest.mark.slow

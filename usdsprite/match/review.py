@@ -228,12 +228,13 @@ def pick_degrees(source: SkeletonSequence, picks, target: SkeletonSequence, targ
 
 
 def advise(review: Review, target_frames, picks, source: SkeletonSequence, target: SkeletonSequence,
-           name_of=None) -> list[str]:
+           name_of=None, degrees=None) -> list[str]:
     """Why a remap glitches and what would help, one line each (see the module's
     documentation): the source is short for the target; the target's poses at some frames are
     not in the source (even the nearest source frame is far off there: which limbs, and that
     footage of those poses would help); a pin where a source frame is much closer than the
-    pick. Empty when nothing is wrong."""
+    pick. Empty when nothing is wrong. ``degrees``: :func:`pick_degrees` of the picks, if
+    already known."""
     from usdsprite.match.features import limb_angles, mean_gap
     name = name_of or str
     target_frames = np.asarray(target_frames, dtype=np.int64)
@@ -251,7 +252,7 @@ def advise(review: Review, target_frames, picks, source: SkeletonSequence, targe
     rows = np.searchsorted(target.frames, target_frames)
     if not len(ls) or (rows >= target.n_frames).any():
         return out
-    picked = pick_degrees(source, picks, target, target_frames)
+    picked = degrees if degrees is not None else pick_degrees(source, picks, target, target_frames)
     if picked is None:
         return out
     # the target frames to look at: the worst picks first, then evenly over the shot

@@ -160,7 +160,7 @@ class _Remap:
         #: per target frame, the pick's mean on-screen limb-angle error (degrees), or None
         self.degrees = pick_degrees(self.source, self.picks, self.target, r.target_frames)
         self.advice = advise(self.review, r.target_frames, self.picks, self.source, self.target,
-                             self.lib.name_of)
+                             self.lib.name_of, self.degrees)
         self.sources = [None if t.footage is None else
                         _Sources(open_footage(t.footage.path, t.footage.frame_range[0], t.footage.fps),
                                  t.footage.color_space or None) for t in self.takes]
