@@ -323,7 +323,7 @@ class _Clock:
 
 def color_frames(footage: FootageFile):
     """Yield ``(frame number, uint8 BGR image)`` for every frame, in order."""
-    for f, (_, bgr) in zip(footage.frames, _frames_from(footage, 0, True, None)):
+    for f, (_, bgr) in zip(footage.frames, _frames_from(footage, 0, True, None, grey=False)):
         yield f, bgr
 
 
@@ -446,27 +446,32 @@ def frame_bytes(footage: FootageFile, colour: bool) -> int:
     return w * h * (4 if colour else 1)
 
 
-def _frames_from(footage: FootageFile, start: int, colour: bool, luma):
+def _frames_from(footage: FootageFile, start: int, colour: bool, luma, grey: bool = True):
     """``(grey, BGR or None)`` of footage frames ``start``, ``start + 1`` ... in order: a
     sequence's files read by number, a video sought to ``start`` and decoded on (a
-    variable-rate one read from its first frame, as :class:`VideoReader` does)."""
+    variable-rate one read from its first frame, as :class:`VideoReader` does). With
+    ``colour`` and not ``grey``, the grey image is None (not converted)."""
     import cv2
 
     if footage.kind == "sequence":
         for f in footage.frames[start:]:
             path = footage.files[f]
             bgr = None
+            g = None
             if colour:
                 bgr = cv2.imread(path, cv2.IMREAD_COLOR) if Path(path).suffix.lower() in _CV2_IMAGES else None
-                grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY) if bgr is not None else read_image(path, f)
                 if bgr is None:
-                    bgr = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
+                    g = read_image(path, f)
+                    bgr = cv2.cvtColor(g, cv2.COLOR_GRAY2BGR)
+                elif grey:
+                    g = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
             else:
-                grey = read_image(path, f)
-            if (grey.shape[1], grey.shape[0]) != footage.size:
-                raise InputError(f"frame {f} is {grey.shape[1]}x{grey.shape[0]}, the sequence "
+                g = read_image(path, f)
+            shape = (bgr if g is None else g).shape
+            if (shape[1], shape[0]) != footage.size:
+                raise InputError(f"frame {f} is {shape[1]}x{shape[0]}, the sequence "
                                  f"{footage.size[0]}x{footage.size[1]}", path=path)
-            yield grey, bgr
+            yield (g if grey else None), bgr
         return
     raw = not colour and luma is not None
     cap = cv2.VideoCapture(footage.path)
@@ -485,7 +490,7 @@ def _frames_from(footage: FootageFile, start: int, colour: bool, luma):
             if raw:
                 yield cv2.convertScaleAbs(img, alpha=luma[0], beta=luma[1]), None
             else:
-                yield cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), (img if colour else None)
+                yield (cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if grey else None), (img if colour else None)
     finally:
         cap.release()
 
