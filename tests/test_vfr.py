@@ -176,6 +176,8 @@ def test_track_and_render_follow_the_grid(phone, cli, tmp_path):
     assert len(line) == 1 and "placed on a 24 fps grid of 36" in line[0], out
     seq, footage = read_skeleton_stage(tmp_path / "src.usda")
     assert list(footage.decoded) == foot.decoded and seq.n_frames == 36
+    code, _, err = cli("check", tmp_path / "src.usda")  # USD's validators and usdsprite's own
+    assert code == 0, err
     n = seq.n_frames
     pick = np.r_[np.arange(20, 36), np.arange(0, 10)]  # on, then back to the start
     tgt = SkeletonSequence(HUMAN15, np.arange(1001, 1001 + len(pick)), seq.positions[pick],
