@@ -98,12 +98,14 @@ def _client(scheduler: str | None, tls: dict | None = None, worker_logs: bool = 
 
 def run_batch(manifest, scheduler: str | None = None, say=print,
               tls: dict | None = None, worker_logs: bool = False,
-              dashboard: bool = False, progress=None) -> list[ShotResult]:
+              dashboard: bool = False, progress=None, approved_only: bool = False) -> list[ShotResult]:
     """Run every shot of ``manifest``; return their results (status ``done`` or ``failed``).
     ``say``: a line for what needs telling (a step that failed, one not run, a shot already
     complete); ``progress(done, total, text)``: after every task that finished (the total grows
     as render chunks are known); ``tls``: ``tls_ca_file``, ``tls_cert``, ``tls_key`` paths for a
-    TLS scheduler; ``worker_logs``: let the local cluster's workers print their own logs."""
+    TLS scheduler; ``worker_logs``: let the local cluster's workers print their own logs;
+    ``approved_only``: render and report only shots whose remap holds an approval
+    (``usdsprite steer``'s Approve); the others are matched and ``held``."""
     from distributed import as_completed
 
     shots = load_manifest(manifest)
@@ -184,6 +186,12 @@ def run_batch(manifest, scheduler: str | None = None, say=print,
                     progress(done, len(futures), f"{shot.name}: {step} done")
                 if step == "match":
                     res.outputs.append(value)
+                    why = _unapproved(value) if approved_only else ""
+                    if why:
+                        res.status, res.error = "held", f"not rendered: {why}"
+                        say(f"{shot.name}: held, not rendered: {why}")
+                        res.seconds = time.perf_counter() - res.started
+                        continue
                     parts = [client.submit(tasks.render_task, shot, value, a, b,
                                            key=f"{ident[shot.name]}-render-{a}-{b}", pure=False)
                              for a, b in tasks.chunks(shot, value)]
@@ -195,7 +203,7 @@ def run_batch(manifest, scheduler: str | None = None, say=print,
                                             key=f"{ident[shot.name]}-report", pure=False), shot, "report")
                 elif step == "report":
                     res.outputs.append(value)
-            if outstanding[shot.name] == 0 and res.status != "failed":
+            if outstanding[shot.name] == 0 and res.status not in ("failed", "held"):
                 misplaced = _misplaced(shot, res.outputs)
                 if misplaced:
                     res.status, res.error = "failed", f"outputs not where the manifest says: {misplaced}"
@@ -207,6 +215,18 @@ def run_batch(manifest, scheduler: str | None = None, say=print,
         if cluster is not None:
             cluster.close()
     return list(results.values())
+
+
+def _unapproved(remap: str) -> str:
+    """Why ``remap`` is not approved, or nothing if it is."""
+    from usdsprite.steer.steering import approval_of
+    approval = approval_of(remap)
+    if approval is None:
+        return f"{remap} is not approved (usdsprite steer {remap}, then Approve)"
+    if not approval["holds"]:
+        return (f"{remap} was matched again since {approval['by']} approved it on "
+                f"{approval['at']}: approve it again")
+    return ""
 
 
 def _digest(shot) -> str:

@@ -14,6 +14,9 @@
     # source = [{ stage = "takes/walk1.usda" }, { footage = "plates/walk2.####.exr", init = "w2.json" }]
     target = { bvh = "walk.bvh", fps = 24, view = "front" }                    # or keypoints / usdskel / stage
     output = "out/sh010"
+    # steering = "out/sh010/remap.steering.json"  # what usdsprite steer saved: the shot is
+    # matched with its settings (and no match table of its own), as the page saved it
+    # approved_only: see `usdsprite batch --approved-only`
 
 The whole manifest is checked before anything runs; every problem is reported with the
 shot and the key. Relative paths are relative to the manifest's folder.
@@ -32,7 +35,7 @@ SOURCE_KEYS = {"stage", "footage", "init", "keys", "occluded", "first_frame", "f
 TARGET_KINDS = {"bvh", "keypoints", "usdskel", "stage"}
 TARGET_KEYS = TARGET_KINDS | {"fps", "view", "azimuth", "elevation", "projection", "image_size",
                               "joint_map", "format", "first_frame", "camera", "person", "video"}
-SHOT_KEYS = {"name", "source", "target", "output", "match", "render", "report"}
+SHOT_KEYS = {"name", "source", "target", "output", "match", "render", "report", "steering"}
 
 
 @dataclass(frozen=True)
@@ -44,6 +47,9 @@ class Shot:
     match: dict = field(default_factory=dict)
     render: dict = field(default_factory=dict)
     report: bool = True
+    steering: str | None = None  #: the steering file the match settings come from
+
+
 
 
 def _paths(d: dict, keys, base: Path) -> dict:
@@ -160,6 +166,26 @@ def _exist(d: dict, keys, where: str, problems: list[str]) -> None:
             problems.append(f"{where}.{k}: no such file {d[k]!r}")
 
 
+def _steering(raw: dict, label: str, base: Path, problems: list[str]) -> tuple[str | None, dict | None]:
+    """The shot's steering file and the match settings it holds (None, None without one)."""
+    from usdsprite.steer.steering import read_steering
+    given = raw.get("steering")
+    if given is None:
+        return None, None
+    if not isinstance(given, str) or not given:
+        problems.append(f"{label}: 'steering' must name a steering file")
+        return None, None
+    path = str(base / given) if not Path(given).is_absolute() else given
+    if "match" in raw:
+        problems.append(f"{label}: give 'steering' or a 'match' table, not both (the steering "
+                        "file holds the match settings)")
+    try:
+        return path, read_steering(path).as_dict()
+    except UsdSpriteError as exc:
+        problems.append(f"{label}: steering: {exc}")
+        return None, None
+
+
 def _settings(raw: dict, defaults: dict, label: str, problems: list[str]) -> tuple[dict, dict]:
     """The shot's match and render settings (its own over the defaults), each checked by
     the settings class it becomes."""
@@ -235,9 +261,11 @@ def load_manifest(path) -> list[Shot]:
         src = _sources(raw, label, base, problems)
         tgt = _target(raw, label, base, problems)
         match, render = _settings(raw, defaults, label, problems)
+        steering, steered = _steering(raw, label, base, problems)
         output = _output(raw, label, base, allow_outside, outputs, problems)
         if output is not None:
-            shots.append(Shot(name, src, tgt, output, match, render, bool(raw.get("report", True))))
+            shots.append(Shot(name, src, tgt, output, steered if steered is not None else match,
+                              render, bool(raw.get("report", True)), steering))
     if problems:
         raise CheckFailed(problems, path=path)
     return shots

@@ -249,12 +249,14 @@ def target_task(shot: Shot) -> str:
 
 
 def match_task(shot: Shot, target: str, *sources: str) -> str:
-    """The remap stage and its JSON, against every take of the source."""
+    """The remap stage and its JSON, against every take of the source; a steered shot's
+    records the command that remakes it (:func:`usdsprite.steer.steering.command`)."""
     from usdsprite.formats.library import takes_of
-    from usdsprite.formats.remap import write_remap_json, write_remap_stage
+    from usdsprite.formats.remap import write_remap
     from usdsprite.formats.usdskel import read_skeleton_stage
     from usdsprite.match import MatchSettings
     from usdsprite.match.takes import match_takes
+    from usdsprite.steer import steering
     out = shot.output / "remap.usda"
     key = _key("match", shot.match, [*sources, target])
     if _fresh(out, key) and (shot.output / "remap.json").exists():
@@ -264,9 +266,10 @@ def match_task(shot: Shot, target: str, *sources: str) -> str:
     tgt, _ = read_skeleton_stage(target)
     settings = MatchSettings.from_dict({k: (list(v) if isinstance(v, tuple) else v) for k, v in shot.match.items()})
     result, _ = match_takes([(t.ref.name, t.sequence) for t in takes], tgt, settings)
-    write_remap_stage(result, [t.ref for t in takes], target, out, command=f"batch {shot.name}",
-                      target_image_size=tgt.image_size)
-    write_remap_json(result, shot.output / "remap.json")
+    json_path = shot.output / "remap.json"
+    command = (steering.command(sources, target, out, shot.steering, json_path) if shot.steering
+               else f"batch {shot.name}")
+    write_remap(result, [t.ref for t in takes], target, out, command, tgt.image_size, json_path)
     _stamp(out, key)
     return str(out)
 

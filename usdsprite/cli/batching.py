@@ -18,9 +18,9 @@ def cmd_batch(args) -> int:
     with common.progress_bar(args, "batch") as progress:  # on a terminal; failures are said anyway
         results = run_batch(args.manifest, args.scheduler, say=lambda t: common.say(args, t), tls=tls,
                             worker_logs=args.traceback, dashboard=args.dashboard,
-                            progress=progress)
+                            progress=progress, approved_only=args.approved_only)
     print(table(results))
-    return errors.EXIT_OK if all(r.status == "done" for r in results) else errors.EXIT_BATCH
+    return errors.EXIT_OK if all(r.status in ("done", "held") for r in results) else errors.EXIT_BATCH
 
 
 def add_parser(sub) -> None:
@@ -35,6 +35,9 @@ def add_parser(sub) -> None:
     p.add_argument("--tls-cert", metavar="PEM", help="with a tls:// --scheduler: this client's "
                    "certificate")
     p.add_argument("--tls-key", metavar="PEM", help="with a tls:// --scheduler: this client's key")
+    p.add_argument("--approved-only", action="store_true", help="render and report only shots "
+                   "whose remap is approved (usdsprite steer, Approve) and still as approved; the "
+                   "others are matched and held (status 'held', not a failure)")
     p.add_argument("--dashboard", action="store_true", help="serve Dask's pages (the dashboard, "
                    "if bokeh is installed) for the local cluster on a free 127.0.0.1 port")
     p.set_defaults(func=cmd_batch)

@@ -38,6 +38,14 @@ def _settings_options(p: argparse.ArgumentParser) -> None:
 def _settings_from(args):
     from usdsprite.match import MatchSettings
     changes = {k[4:]: v for k, v in vars(args).items() if k.startswith("set_") and v is not None}
+    if args.steering:
+        from usdsprite.steer.steering import read_steering
+        if changes:
+            name = sorted(changes)[0]
+            flag = _REPEATED[name][0] if name in _REPEATED else f"--{name.replace('_', '-')}"
+            raise errors.UsageError(f"{flag}: the steering file {args.steering} holds the match "
+                                    "settings; change them there (usdsprite steer), not beside it")
+        return read_steering(args.steering)
     return MatchSettings(**{k: tuple(v) if isinstance(v, list) else v for k, v in changes.items()})
 
 
@@ -61,10 +69,14 @@ def cmd_match(args) -> None:
     import threading
 
     from usdsprite.formats.library import takes_of
-    from usdsprite.formats.remap import write_remap_json, write_remap_stage
+    from usdsprite.formats.remap import write_remap
     from usdsprite.formats.usdskel import open_layer, read_skeleton_stage
     from usdsprite.match.review import review_remap
     settings = _settings_from(args)
+    command = args.command_line
+    if args.steering:  # every steered remap records the one command that makes it
+        from usdsprite.steer import steering
+        command = steering.command(args.source, args.target, args.output, args.steering, args.json)
     common.check_outputs(args.output, args.json)  # before a long match, not after
     # numba and the matcher's cached kernels load (0.15 s and 0.4 s) while USD parses the
     # stages, which lets go of the interpreter; imported here, after USD's modules, so that
@@ -98,20 +110,8 @@ def cmd_match(args) -> None:
     except errors.MatchError as exc:
         exc.path = exc.path or f"{' + '.join(map(str, args.source))} -> {args.target}"
         raise
-    refs = [t.ref for t in takes]
-    if args.json:  # both or neither: the JSON is renamed into place only once the stage is
-        from usdsprite.io.atomic import atomic_output
-        with atomic_output(args.json) as tmp:
-            try:
-                write_remap_json(result, tmp)
-            except errors.OutputError as exc:
-                exc.path = str(args.json)  # the user's name, not the temporary's
-                raise
-            write_remap_stage(result, refs, args.target, args.output, command=args.command_line,
-                              target_image_size=target.image_size)
-    else:
-        write_remap_stage(result, refs, args.target, args.output, command=args.command_line,
-                              target_image_size=target.image_size)
+    write_remap(result, [t.ref for t in takes], args.target, args.output, command,
+                target.image_size, args.json)
     del source_layers, target_layer
     st = result.stats
     review = review_remap(result.target_frames, result.source_index, result.cost, lib.sequence,
@@ -139,6 +139,9 @@ def add_parser(sub) -> None:
     p.add_argument("--json", help="also write the remap as JSON here")
     p.add_argument("--max-memory", metavar="SIZE", help="refuse a match that would need more "
                    "than this (8G, 512M; default: what the system has available)")
+    p.add_argument("--steering", metavar="FILE", help="match with the settings of a steering file "
+                   "(`usdsprite steer`'s Save: pins, excludes, weights and the rest); the remap "
+                   "then records the command that remakes it byte for byte")
     _settings_options(p)
     p.set_defaults(func=cmd_match)
 
@@ -158,3 +161,32 @@ def add_library_parser(sub) -> None:
     p.add_argument("takes", nargs="+", metavar="TAKE", help="tracked source stages (or libraries)")
     p.add_argument("-o", "--output", required=True, help="library stage to write (.usda/.usdc)")
     p.set_defaults(func=cmd_library)
+
+
+def cmd_steer(args) -> None:
+    from usdsprite.steer.server import serve
+    from usdsprite.steer.session import Session
+    app = Session(args.remap, exr=args.exr, steering_path=args.steering)
+    server = serve(app, args.port)
+    host, port = server.server_address[:2]
+    print(f"steering {args.remap} ({len(app.remap.target_frames)} target frames): open "
+          f"http://{host}:{port}/?token={server.token} - Save writes {app.steering_path} and the "
+          f"remap, for `usdsprite match ... --steering {app.steering_path}` (Ctrl-C stops)", flush=True)
+    try:
+        server.serve_forever()
+    finally:
+        server.server_close()
+
+
+def add_steer_parser(sub) -> None:
+    """``steer``: the steering page."""
+    p = sub.add_parser("steer", help="steer a match in the browser: pin, exclude, weigh, re-match, "
+                                     "save and approve")
+    p.add_argument("remap", help="remap stage to steer (it is rewritten on Save and Approve, the "
+                                 "previous one kept as REMAP.undo.usda)")
+    p.add_argument("--exr", metavar="PATTERN", help="the rendered frames (sprite.####.exr), shown "
+                                                    "where the pick is still the one rendered")
+    p.add_argument("--steering", metavar="FILE", help="where Save writes the steering "
+                   "(default: REMAP.steering.json beside the remap)")
+    p.add_argument("--port", type=int, default=0, help="port on 127.0.0.1 (0: any free one)")
+    p.set_defaults(func=cmd_steer)

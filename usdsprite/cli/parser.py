@@ -24,6 +24,7 @@ EXAMPLES = {
     "match": "usdsprite match --source source.usda --target target.usda -o remap.usda --json remap.json\n"
              "  usdsprite match --source takes.usda --target target.usda -o remap.usda --pin 1010=take2:57",
     "library": "usdsprite library takes/*.usda -o takes.usda",
+    "steer": "usdsprite steer remap.usda --exr 'exr/sprite.####.exr'",
     "render": "usdsprite render remap.usda -o out/sprite.####.exr --frames 1001-1050",
     "report": "usdsprite report remap.usda -o report.html --exr 'exr/sprite.####.exr' --movie preview.webm",
     "batch": "usdsprite batch shots.toml --scheduler tls://farm:8786 --tls-ca-file ca.pem "
@@ -177,6 +178,7 @@ def build_parser() -> Parser:
     tracking.add_annotate_parser(sub)
     matching.add_parser(sub)
     matching.add_library_parser(sub)
+    matching.add_steer_parser(sub)
     rendering.add_render_parser(sub)
     rendering.add_report_parser(sub)
     batching.add_parser(sub)

@@ -213,6 +213,22 @@ def write_remap_json(result, out_path) -> Path:
     return out_path
 
 
+def write_remap(result, takes, target_path, out_path, command: str = "", target_image_size=None,
+                json_path=None) -> None:
+    """The remap stage and, with ``json_path``, its JSON: both or neither (the JSON is renamed
+    into place only once the stage is). What ``match``, ``batch`` and ``steer`` all write."""
+    if not json_path:
+        write_remap_stage(result, takes, target_path, out_path, command, target_image_size)
+        return
+    with atomic_output(json_path) as tmp:
+        try:
+            write_remap_json(result, tmp)
+        except OutputError as exc:
+            exc.path = str(json_path)  # the user's name, not the temporary's
+            raise
+        write_remap_stage(result, takes, target_path, out_path, command, target_image_size)
+
+
 def read_remap_stage(path) -> RemapFile:
     """Read a remap stage back (for rendering and reports)."""
     path = Path(path)

@@ -328,7 +328,8 @@ def _remap_info(path: Path) -> dict | None:
     r = read_remap_stage(path)
     takes, lib, _, review = review_of(r)
     used = np.bincount(r.source_takes, minlength=len(takes))
-    return {"source": str(r.source), "target": str(r.target) if r.target else None,
+    from usdsprite.steer.steering import approval_of
+    return {"approval": approval_of(path, r), "source": str(r.source), "target": str(r.target) if r.target else None,
             "target_frames": len(r.target_frames), "source_frames_used": review.used,
             "source_frames": lib.sequence.n_frames, **review.counts, "warnings": review.warnings,
             "takes": [{"name": t.ref.name, "stage": os.path.normpath(t.ref.stage), "prim": t.ref.prim,
@@ -379,6 +380,13 @@ def format_inspection(info: dict) -> str:
                 lines.append(f"  take {t['name']:<9}{t['target_frames']} target frames from its "
                              f"{t['frames']} ({t['stage']}{'<' + t['prim'] + '>' if t['prim'] else ''})")
         lines.extend(f"warning     {w}" for w in rm["warnings"])
+        ap = rm.get("approval")
+        if ap:
+            lines.append(f"approved    by {ap['by']} on {ap['at']} (settings sha256 "
+                         f"{ap['settings_sha256'][:12]}…)" + ("" if ap["holds"] else
+                         ": NO LONGER HOLDS, the remap was matched again since; approve it again"))
+        else:
+            lines.append("approved    no (usdsprite steer, Approve)")
     ft = info["footage"]
     if ft:
         lines.append(f"footage     {ft['path']} frames {ft['frame_range'][0]}-{ft['frame_range'][1]}, "

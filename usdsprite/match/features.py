@@ -311,6 +311,26 @@ def cost_reference(fa: PoseFeatures, fb: PoseFeatures, settings: MatchSettings |
     return out
 
 
+def term_names(topology: Topology, settings: MatchSettings) -> list[str]:
+    """The name of every term of :func:`pose_features`, in its order: a pair of limbs
+    ``"l_elbow: l_shoulder/l_wrist"`` (its joint first), a limb ``"l_elbow-l_wrist"``."""
+    n = topology.names
+    names = []
+    if settings.angle_weight + settings.ratio_weight > 0:
+        names += [f"{n[j]}: {n[a]}/{n[b]}" for j, a, b in limb_pairs(topology).tolist()]
+    if settings.direction_weight > 0:
+        names += [f"{n[a]}-{n[b]}" for a, b in topology.limbs.tolist()]
+    return names
+
+
+def term_costs(fa: PoseFeatures, i: int, fb: PoseFeatures, j: int) -> np.ndarray:
+    """``float64 (N,)``: what each term adds to the pose cost of frame ``i`` of ``fa`` against
+    frame ``j`` of ``fb`` (they sum to :func:`cost_reference`'s entry: the cost split per limb)."""
+    both = fa.mask[i] & fb.mask[j]
+    d = ((fa.values[i] - fb.values[j]) ** 2).sum(axis=-1)
+    return fa.weights * np.where(both, d, fa.missing)
+
+
 def embed(feat: PoseFeatures, side: str, compact: bool = False) -> np.ndarray:
     """``float32 (F, E)`` vectors whose products plus :attr:`PoseFeatures.constant` give the cost.
 

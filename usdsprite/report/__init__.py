@@ -56,7 +56,7 @@ SOURCE_COLOUR = (80, 220, 80)
 TARGET_COLOUR = (255, 90, 230)  # BGR magenta: apart from skin, foliage and the green source
 
 
-def _to_8bit(pixels: np.ndarray, space: str) -> np.ndarray:
+def to_8bit(pixels: np.ndarray, space: str) -> np.ndarray:
     """BGR uint8 for the page: ``pixels`` in colour space ``space`` shown as sRGB (OCIO)."""
     from usdsprite.formats import colour
     if pixels.shape[2] < 3:
@@ -219,7 +219,7 @@ class _Remap:
             img = np.full((h, w, 3), 0, np.uint8)
         else:
             pixels, _, space = self.sources[take].pixels(int(self.remap.source_frames[i]))
-            img = _to_8bit(pixels, space)
+            img = to_8bit(pixels, space)
         if self.place != "target":
             return img
         w, h = self.remap.target_image_size
