@@ -164,7 +164,7 @@ def add_library_parser(sub) -> None:
 
 
 def cmd_steer(args) -> None:
-    from usdsprite.steer.server import serve
+    from usdsprite.steer.server import close, serve
     from usdsprite.steer.session import Session
     app = Session(args.remap, exr=args.exr, steering_path=args.steering)
     server = serve(app, args.port)
@@ -175,7 +175,7 @@ def cmd_steer(args) -> None:
     try:
         server.serve_forever()
     finally:
-        server.server_close()
+        close(server)
 
 
 def add_steer_parser(sub) -> None:

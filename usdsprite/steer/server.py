@@ -27,12 +27,15 @@ def make_handler(app: Session, token: str) -> type[door.DoorHandler]:
                 return self.send_body((STATIC / "app.js").read_bytes(), "text/javascript; charset=utf-8")
             if path == "/api/state":
                 return self.send_json(app.state())
-            for prefix, serve in (("/api/source/", app.source_jpeg), ("/api/sprite/", app.sprite_jpeg)):
-                if path.startswith(prefix):
-                    try:
-                        return self.send_body(serve(int(path[len(prefix):].split(".")[0])), "image/jpeg")
-                    except (ValueError, KeyError):
-                        return self.send_json({"error": f"no frame {path[:60]}"}, HTTPStatus.NOT_FOUND)
+            try:
+                if path.startswith("/api/source/"):  # /api/source/PICK.jpg: a library frame
+                    return self.send_body(app.source_jpeg(int(path[12:].split(".")[0])), "image/jpeg")
+                if path.startswith("/api/frame/"):  # /api/frame/I/PICK.jpg: what position I shows
+                    i, pick = path[11:].split(".")[0].split("/")
+                    data, kind = app.frame_jpeg(int(i), int(pick))
+                    return self.send_body(data, "image/jpeg", headers={"X-Usdsprite-Shown": kind})
+            except (ValueError, KeyError):
+                return self.send_json({"error": f"no frame {path[:60]}"}, HTTPStatus.NOT_FOUND)
             return super().get(path)
 
         def post(self, path, doc):
@@ -47,12 +50,21 @@ def make_handler(app: Session, token: str) -> type[door.DoorHandler]:
 
 
 def serve(app: Session, port: int = 0):
-    """The page on 127.0.0.1 (``port`` 0: any free one), the opened picks' frames encoded
-    ahead in a thread; call ``serve_forever`` on the server, its ``token`` is the launch
-    token."""
+    """The page on 127.0.0.1 (``port`` 0: any free one), the frames around the page's encoded
+    ahead in a thread; call ``serve_forever`` on the server (its ``token`` is the launch
+    token), then :func:`close` it."""
     token = door.launch_token()
     server = door.serve(make_handler(app, token), port)
     server.token = token
-    server.warming = threading.Thread(target=app.warm, daemon=True)
+    server.stop = threading.Event()
+    server.warming = threading.Thread(target=app.warm, args=(server.stop,), daemon=True)
     server.warming.start()
     return server
+
+
+def close(server) -> None:
+    """Stop the encoding ahead (waiting for the frame it is on: a thread left inside
+    OpenImageIO at exit aborts the process) and the server's socket."""
+    server.stop.set()
+    server.warming.join(10)
+    server.server_close()

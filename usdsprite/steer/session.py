@@ -24,8 +24,10 @@ from usdsprite.match.settings import MatchSettings
 from usdsprite.steer import steering
 from usdsprite.web.door import Refused
 
-#: Frames shown are JPEGs at most this high (the page scales them to its panel).
-FRAME_HEIGHT = 540
+#: Frames shown are JPEGs at most this high (the page's panel is as high).
+FRAME_HEIGHT = 360
+#: Target positions whose frames are encoded ahead of the one last asked for (and behind it).
+WARM_AHEAD, WARM_BEHIND = 96, 24
 #: What the frame cache may hold, bytes of JPEG.
 CACHE_BYTES = 256 << 20
 #: Candidates shown per target frame, and how far apart (source frames) two may lie.
@@ -126,6 +128,9 @@ class Session:
         self.lock = threading.Lock()  # saves and approvals, one at a time
         self.revision = steering.file_hash(self.path)
         self.opened = self._picks_of(remap)
+        self.shown = self.opened  # the picks the page shows last: what is encoded ahead
+        self.asked = 0            # the target position the page asked for last
+        self.moved = threading.Event()
 
     # --- what the page loads ------------------------------------------------------------
     def _picks_of(self, remap) -> np.ndarray:
@@ -269,7 +274,22 @@ class Session:
 
     def rematch(self, doc: dict) -> dict:
         result, picks = self.result(self.settings_of(doc))
+        self.shown = picks
+        self.moved.set()
         return self._result_doc(picks, result.cost, result.stats)
+
+    def _showing(self, settings) -> None:
+        """The page shows the result of ``settings`` (an undo or redo goes back to one): its
+        frames are the ones to encode ahead."""
+        import json
+        if settings == MatchSettings.from_dict(self.remap.settings):
+            picks = self.opened
+        else:
+            kept = self.results.get(json.dumps(settings.as_dict(), sort_keys=True))
+            picks = self.shown if kept is None else kept[1]
+        if picks is not self.shown:
+            self.shown = picks
+            self.moved.set()
 
     def _features(self, settings):
         """(target features, library features) under ``settings``' weights (the roll off the
@@ -301,6 +321,7 @@ class Session:
         if not 0 <= i < len(self.remap.target_frames) or not 0 <= pick < len(self.take_of):
             raise _bad(f"no target position {i} or library frame {pick}")
         settings = self.settings_of({k: v for k, v in doc.items() if k not in ("i", "pick")})
+        self._showing(settings)
         tfeat, sfeat = self._features(settings)
         row = int(np.searchsorted(self.target.frames, self.remap.target_frames[i]))
         split = term_costs(tfeat, row, sfeat, pick)
@@ -380,15 +401,45 @@ class Session:
             img = cv2.resize(img, (int(round(w * FRAME_HEIGHT / h)), FRAME_HEIGHT), interpolation=cv2.INTER_AREA)
         return cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 85])[1].tobytes()
 
-    def warm(self, stop: threading.Event | None = None) -> None:
-        """Encode the opened picks' frames ahead, in target order, until the cache is full."""
-        for index in dict.fromkeys(self.opened.tolist()):
-            if (stop is not None and stop.is_set()) or self.cache.size >= self.cache.limit:
-                return
+    def frame_jpeg(self, i: int, pick: int) -> tuple[bytes, str]:
+        """(JPEG, ``"sprite"`` or ``"footage"``) of target position ``i`` showing library
+        frame ``pick``: the rendered sprite while the pick there is the one rendered
+        (``--exr``), else the footage frame; the frames from there on are encoded ahead."""
+        if not 0 <= i < len(self.opened) or not 0 <= pick < len(self.take_of):
+            raise KeyError(i)
+        self.asked = i
+        self.moved.set()
+        return self._shown_jpeg(i, pick)
+
+    def _shown_jpeg(self, i: int, pick: int) -> tuple[bytes, str]:
+        if self.exr and pick == int(self.opened[i]):
             try:
-                self.source_jpeg(int(index))
-            except Exception:  # noqa: BLE001 - a frame that fails says so when it is asked for
-                pass
+                return self.sprite_jpeg(i), "sprite"
+            except KeyError:
+                pass  # not rendered (yet): the footage
+        return self.source_jpeg(pick), "footage"
+
+    def warm(self, stop: threading.Event | None = None) -> None:
+        """Encode the frames around the one the page asked for last, ahead first (scrubbing
+        goes forward more than back); then wait for the page to move. The matcher's kernels
+        are loaded first, so that the first re-match does not wait for them."""
+        from usdsprite.match.matcher import warm_up
+        warm_up()
+        stop = stop or threading.Event()
+        while not stop.is_set():
+            self.moved.clear()
+            at, shown = self.asked, self.shown
+            n = len(shown)
+            order = [*range(at, min(n, at + WARM_AHEAD + 1)), *range(at - 1, max(-1, at - WARM_BEHIND - 1), -1)]
+            for i in order:
+                if self.moved.is_set() or stop.is_set():
+                    break
+                try:
+                    self._shown_jpeg(i, int(shown[i]))
+                except Exception:  # noqa: BLE001 - a frame that fails says so when it is asked for
+                    pass
+            else:
+                self.moved.wait(0.5)
 
     # --- save and approve --------------------------------------------------------------
     def _unchanged(self, doc: dict) -> None:

@@ -74,9 +74,11 @@ class DoorHandler(BaseHTTPRequestHandler):
     def log_message(self, *args):  # quiet: the terminal is the user's
         pass
 
-    def send_body(self, body: bytes, kind: str, status=HTTPStatus.OK):
+    def send_body(self, body: bytes, kind: str, status=HTTPStatus.OK, headers: dict | None = None):
         self.send_response(status)
         self.send_header("Content-Type", kind)
+        for name, value in (headers or {}).items():
+            self.send_header(name, value)
         self.send_header("Content-Length", str(len(body)))
         self.send_header("Cache-Control", "no-store")
         self.send_header("X-Content-Type-Options", "nosniff")

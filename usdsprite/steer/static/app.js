@@ -119,24 +119,33 @@ function showFrame() {
   $("pickCost").textContent = res.cost[app.i].toFixed(2) +
     (res.degrees ? ` = ${res.degrees[app.i].toFixed(1)}° off` : "");
   drawTarget();
-  // the rendered sprite while the pick is the one rendered, else the footage as filmed
-  const sprite = app.S.exr && pick === app.history[0].result.picks[app.i];
-  const img = $("sourceImg");
-  const url = sprite ? `/api/sprite/${app.i}.jpg?token=${encodeURIComponent(TOKEN)}`
-                     : `/api/source/${pick}.jpg?token=${encodeURIComponent(TOKEN)}`;
-  $("shownFrom").textContent = sprite ? "(rendered)" : "(footage as filmed)";
-  if (img.dataset.url !== url) {
-    const asked = performance.now();
-    img.onload = () => {
-      app.frameTimes.push(performance.now() - asked);
-      img.dataset.kind = sprite ? "sprite" : "source";
-      drawOverlay();
-    };
-    img.dataset.url = url;
-    img.src = url;
-  }
+  loadFrame(app.i, pick);
   drawPlots();
   askWhy();
+}
+
+// the frame through fetch: the server says whether it is the rendered sprite or the footage
+let frameAsked = 0, frameUrl = "";
+async function loadFrame(i, pick) {
+  const url = `/api/frame/${i}/${pick}.jpg`;
+  if (url === frameUrl) return;
+  frameUrl = url;
+  const ticket = ++frameAsked, asked = performance.now();
+  try {
+    const r = await fetch(url, { headers: { "X-Usdsprite-Token": TOKEN } });
+    if (!r.ok) throw new Error(`frame ${app.S.target.frames[i]}: ${r.status}`);
+    const kind = r.headers.get("X-Usdsprite-Shown"), blob = await r.blob();
+    if (ticket !== frameAsked) return;  // a later frame was asked for meanwhile
+    const img = $("sourceImg"), old = img.src;
+    img.onload = () => {
+      app.frameTimes.push(performance.now() - asked);
+      if (old.startsWith("blob:")) URL.revokeObjectURL(old);
+      drawOverlay();
+    };
+    img.dataset.kind = kind;
+    $("shownFrom").textContent = kind === "sprite" ? "(rendered)" : "(footage as filmed)";
+    img.src = URL.createObjectURL(blob);
+  } catch (e) { status(e.message, true); }
 }
 
 let whyAsked = 0;
