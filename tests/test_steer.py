@@ -372,3 +372,174 @@ def test_a_second_page_is_told_its_save_would_lose_an_edit(server):
         assert "changed since this page loaded it" in two.locator("#status").text_content()
         browser.close()
     assert (d / "remap.usda").read_bytes() == saved
+
+
+# --- the demo in the page, and the farm --------------------------------------------------------
+def _demo_copy(demo_output, tmp_path) -> Path:
+    """The demo's stages and remap in a folder of their own (its footage, mattes and EXRs
+    linked), so that saving does not touch the session's demo."""
+    out, code, _, err = demo_output
+    assert code == 0, err
+    d = tmp_path / "demo"
+    d.mkdir()
+    for name in ("footage", "matte", "exr"):
+        (d / name).symlink_to(out / name)
+    for name in ("remap.usda", "remap.json", "source.usda", "target.usda"):
+        shutil.copy(out / name, d / name)
+    return d
+
+
+def _plot_pixel(page, i, j):
+    """Where target position ``i`` and library frame ``j`` are on the pick plot, on screen."""
+    return page.evaluate("""([i, j]) => {
+        const c = document.getElementById("pickPlot"), r = c.getBoundingClientRect();
+        const x = plotX(c, i), y = plotY(c, j, -0.5, window.steer.S.source.frame.length - 0.5);
+        return [r.left + x * r.width / c.width, r.top + y * r.height / c.height];
+    }""", [i, j])
+
+
+def test_the_demo_steered_in_the_page_and_remade_on_the_farm(demo_output, tmp_path, cli, monkeypatch):
+    """The issue's own walk: open the demo's remap, pin one frame through a candidate,
+    exclude a source range by dragging over it, re-match; the remap changes at those frames
+    and near them only; Save; ``match --steering`` remakes it byte for byte; Approve, and
+    ``inspect`` shows it. No console error, nothing from the network."""
+    from playwright.sync_api import sync_playwright
+
+    from usdsprite.steer.server import close, serve
+    d = _demo_copy(demo_output, tmp_path)
+    app = Session(d / "remap.usda", exr=str(d / "exr" / "sprite.####.exr"))
+    srv = serve(app, 0)
+    threading.Thread(target=srv.serve_forever, daemon=True).start()
+    url = f"http://127.0.0.1:{srv.server_address[1]}"
+    old = app.opened.copy()
+    n = len(old)
+    # a stretch late in the shot that plays the source on, far from the pin: its source
+    # frames are the ones excluded
+    late = next(np.arange(t, t + 10) for t in range(int(n * 0.6), int(n * 0.9))
+                if ((np.diff(old[t:t + 10]) >= 0) & (np.diff(old[t:t + 10]) <= 3)).all()
+                and 8 <= old[t + 9] - old[t] <= 24)
+    lo, hi = int(old[late].min()), int(old[late].max())
+    try:
+        with sync_playwright() as p:
+            browser = _browser(p)
+            page = browser.new_page(viewport={"width": 1300, "height": 1000})
+            problems = _watched(page, url)
+            page.goto(f"{url}/?token={srv.token}")
+            page.wait_for_selector("body[data-ready='1']")
+            page.fill("#scrub", "40")
+            page.dispatch_event("#scrub", "input")
+            page.wait_for_function("window.steer.why && window.steer.why.i === 40")
+            assert page.locator("#shownFrom").text_content() == "(rendered)"
+            page.wait_for_selector(".candidate")
+            cands = page.locator(".candidate")
+            k = next(k for k in range(cands.count())
+                     if int(cands.nth(k).get_attribute("data-index")) != old[40]
+                     and not lo - 2 <= int(cands.nth(k).get_attribute("data-index")) <= hi + 2)
+            pinned = int(cands.nth(k).get_attribute("data-index"))
+            cands.nth(k).click()
+            x0, y0 = _plot_pixel(page, int(late[0]), hi)
+            _, y1 = _plot_pixel(page, int(late[0]), lo)
+            page.mouse.move(x0, y0 - 2)
+            page.mouse.down()
+            page.mouse.move(x0, y1 + 2, steps=5)
+            page.mouse.up()
+            steer = page.evaluate("window.steer.steer")
+            page.click("#rematch")
+            page.wait_for_function("document.getElementById('status').textContent.startsWith('re-matched')")
+            new = np.array(page.evaluate("window.steer.history[1].result.picks"))
+            page.keyboard.press("ArrowRight")
+            page.wait_for_function("window.steer.why && window.steer.why.i === 41")
+            assert page.locator("#shownFrom").text_content() == "(footage as filmed)"  # a new pick
+            page.screenshot(path=str(tmp_path / "steer.png"), full_page=True)
+            page.click("#save")
+            page.wait_for_function("document.getElementById('status').textContent.startsWith('saved')")
+            page.click("#approve")
+            page.wait_for_function("document.getElementById('status').textContent.startsWith('approved')")
+            browser.close()
+    finally:
+        srv.shutdown()
+        close(srv)
+    assert problems == []
+    frames = app.frame_of
+    assert steer["pins"] == [[1041, int(frames[pinned])]]
+    (a, b), = steer["exclude"]
+    assert a <= frames[lo] and frames[hi] <= b
+    assert new[40] == pinned
+    assert not ((frames[new] >= a) & (frames[new] <= b)).any()
+    # changed at the pin and where the excluded frames were shown, and near them only
+    changed = np.flatnonzero(new != old)
+    hit = np.flatnonzero((frames[old] >= a) & (frames[old] <= b))
+    assert 40 in changed and set(hit) <= set(changed)
+    def apart(frames):  # from the pin and from every frame that showed an excluded one
+        return np.abs(np.asarray(frames)[:, None] - np.r_[40, hit][None, :]).min(axis=1)
+    assert apart(changed).max() <= 30, (changed, hit)
+    far = np.flatnonzero(apart(np.arange(n)) > 30)
+    assert len(far) and (new[far] == old[far]).all()
+    # the saved remap is what the page showed, and the farm's command remakes it
+    saved = (d / "remap.usda").read_bytes()
+    remap = read_remap_stage(d / "remap.usda")
+    np.testing.assert_array_equal(remap.source_frames, frames[new])
+    code, out, _ = cli("inspect", d / "remap.usda")
+    assert "approved    by" in out and "NO LONGER" not in out
+    shutil.copy(d / "remap.usda", tmp_path / "approved.usda")
+    command = json.loads(json.dumps(remap.settings))  # recorded with the stage
+    assert command["pins"] == steer["pins"]
+    undo = (d / "remap.undo.usda").read_bytes()
+    (d / "remap.usda").unlink()
+    monkeypatch.chdir(d)
+    from pxr import Sdf
+    recorded = Sdf.Layer.OpenAsAnonymous(str(tmp_path / "approved.usda")).customLayerData["usdsprite"]["command"]
+    code, _, err = cli(*shlex.split(recorded)[1:])
+    assert code == 0, err
+    # byte for byte: the remap as saved (the approval is the one thing Approve added after)
+    assert (d / "remap.usda").read_bytes() == undo
+    assert undo != saved
+    assert len(set(undo.splitlines()) ^ set(saved.splitlines())) <= 14  # the approval's lines
+
+
+@pytest.mark.slow
+def test_the_farm_remakes_a_steered_shot_and_renders_approved_shots_only(shot, cli):  # noqa: F811
+    """batch: a shot's steering file is matched as the page saved it (the same bytes), an
+    unapproved shot is held (matched, not rendered) with --approved-only, an approved one
+    renders."""
+    d, _ = shot
+    manifest = d / "shots.toml"
+    body = f"""
+[[shot]]
+name = "sh010"
+source = {{ stage = "src.usda" }}
+target = {{ stage = "tgt.usda" }}
+output = "out/sh010"
+render = {{ chunk = 10 }}
+"""
+    manifest.write_text(body)
+    code, out, err = cli("batch", manifest)
+    assert code == 0, out + err
+    remap = d / "out" / "sh010" / "remap.usda"
+    app = Session(remap)
+    assert app.json_path == remap.with_suffix(".json")
+    app.save({"pins": [[1003, 30]], "exclude": [[8, 12]], "revision": app.revision})
+    saved, saved_json = remap.read_bytes(), remap.with_suffix(".json").read_bytes()
+    exr = d / "out" / "sh010" / "exr"
+    rendered = {p: p.stat().st_mtime_ns for p in exr.glob("*.exr")}
+    assert len(rendered) == 18
+    remap.unlink()
+    manifest.write_text(body + 'steering = "out/sh010/remap.steering.json"\n')
+    code, out, err = cli("batch", manifest, "--approved-only")
+    assert code == 0, out + err
+    assert remap.read_bytes() == saved and remap.with_suffix(".json").read_bytes() == saved_json
+    assert "sh010: held, not rendered" in out and "is not approved" in out
+    assert {p: p.stat().st_mtime_ns for p in exr.glob("*.exr")} == rendered  # not rendered again
+    steering.approve(remap, "supervisor")
+    code, out, err = cli("batch", manifest, "--approved-only")
+    assert code == 0, out + err
+    import OpenEXR
+    picks = read_remap_stage(remap).source_frames
+    assert picks[2] == 30
+    for k, s in enumerate(picks.tolist()):  # every frame rendered from the approved picks
+        assert OpenEXR.File(str(exr / f"sprite.{1001 + k:04d}.exr")).header()["usdsprite:sourceFrame"] == s
+    assert steering.approval_of(remap)["holds"]  # the batch did not match it again
+    # a steering file beside a match table of the shot's own is refused before anything runs
+    manifest.write_text(body + 'steering = "out/sh010/remap.steering.json"\nmatch = { max_skip = 2 }\n')
+    code, out, err = cli("batch", manifest)
+    assert code == errors.EXIT_CHECK and "give 'steering' or a 'match' table, not both" in out + err

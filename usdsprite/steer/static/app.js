@@ -280,7 +280,7 @@ function plotPoint(ev) {  // (target position, library index) under the pointer
   const n = app.S.target.frames.length, m = app.S.source.frame.length;
   const i = Math.round((x - PAD.l) / (c.width - PAD.l - PAD.r) * n - 0.5);
   const j = Math.round((c.height - PAD.b - yy) / (c.height - PAD.t - PAD.b) * m - 0.5);
-  return [Math.max(0, Math.min(n - 1, i)), Math.max(0, Math.min(m - 1, j)), yy];
+  return [Math.max(0, Math.min(n - 1, i)), Math.max(0, Math.min(m - 1, j)), ev.clientY];
 }
 
 let drag = null;
@@ -289,7 +289,7 @@ $("pickPlot").addEventListener("mouseup", (ev) => {
   if (!drag) return;
   const [i0, j0, y0] = drag, [, j1, y1] = plotPoint(ev);
   drag = null;
-  if (Math.abs(y1 - y0) < 5) return pin(app.S.target.frames[i0], j0);
+  if (Math.abs(y1 - y0) < 4) return pin(app.S.target.frames[i0], j0);  // screen pixels: a click
   // a drag: the source range under it, inside the take it started in
   const k = app.S.source.take[j0];
   const within = (j) => app.S.source.take[j] === k;
