@@ -24,8 +24,8 @@ from usdsprite.match.settings import MatchSettings
 from usdsprite.steer import steering
 from usdsprite.web.door import Refused
 
-#: Frames shown are JPEGs at most this high (the page's panel is as high).
-FRAME_HEIGHT = 360
+#: Frames are served as JPEGs at most the page's panel, width and height.
+PANEL = (480, 360)
 #: Target positions whose frames are encoded ahead of the one last asked for (and behind it).
 WARM_AHEAD, WARM_BEHIND = 96, 24
 #: What the frame cache may hold, bytes of JPEG.
@@ -39,6 +39,13 @@ RESULTS_KEPT = 8
 MAX_WEIGHT = 2.0
 MAX_PRICE = 10.0
 PRICES = ("jump_penalty", "freeze_penalty")
+
+
+def _fit(size) -> tuple[int, int]:
+    """(width, height) of an image of ``size`` made to fit :data:`PANEL` (never larger)."""
+    w, h = size
+    k = min(PANEL[0] / w, PANEL[1] / h, 1.0)
+    return max(1, int(round(w * k))), max(1, int(round(h * k)))
 
 
 def _bad(reason: str) -> Refused:
@@ -355,7 +362,7 @@ class Session:
 
     # --- frames ------------------------------------------------------------------------
     def source_jpeg(self, index: int) -> bytes:
-        """Library frame ``index`` as filmed, a JPEG at most :data:`FRAME_HEIGHT` high."""
+        """Library frame ``index`` as filmed, a JPEG the size of the page's panel (:data:`PANEL`)."""
         from usdsprite.report import to_8bit
         if not 0 <= index < len(self.take_of):
             raise KeyError(index)
@@ -363,13 +370,14 @@ class Session:
         if hit is not None:
             return hit
         take, frame = int(self.take_of[index]), int(self.frame_of[index])
-        w, h = self.lib.sequence.image_size
+        w, h = _fit(self.lib.sequence.image_size)
         if self.readers[take] is None:
             img = np.zeros((h, w, 3), np.uint8)
         else:
             with self.decode:
                 pixels, _, space = self.readers[take].pixels(frame)
-            img = to_8bit(pixels, space)
+            # made small first, then shown: the conversion costs per pixel
+            img = to_8bit(cv2.resize(pixels, (w, h), interpolation=cv2.INTER_AREA), space)
         data = self._jpeg(img)
         self.cache.put(("source", index), data)
         return data
@@ -389,16 +397,15 @@ class Session:
         if not Path(path).exists():
             raise KeyError(i)
         buf = oiio.ImageBuf(str(path))
-        space = buf.spec().get_string_attribute("oiio:ColorSpace") or "lin_rec709_scene"
-        data = self._jpeg(thumbnail(buf, space, min(FRAME_HEIGHT, buf.spec().full_height or FRAME_HEIGHT)))
+        spec = buf.spec()
+        space = spec.get_string_attribute("oiio:ColorSpace") or "lin_rec709_scene"
+        data = self._jpeg(thumbnail(buf, space, _fit((spec.full_width or spec.width,
+                                                      spec.full_height or spec.height))[1]))
         self.cache.put(("sprite", i), data)
         return data
 
     @staticmethod
     def _jpeg(img: np.ndarray) -> bytes:
-        h, w = img.shape[:2]
-        if h > FRAME_HEIGHT:
-            img = cv2.resize(img, (int(round(w * FRAME_HEIGHT / h)), FRAME_HEIGHT), interpolation=cv2.INTER_AREA)
         return cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 85])[1].tobytes()
 
     def frame_jpeg(self, i: int, pick: int) -> tuple[bytes, str]:

@@ -87,17 +87,20 @@ function drawTarget() {
   skeleton(ctx, pos, TARGET, k, ox, oy, 3);
 }
 
-function imageFit() {  // the source image's pixels on the 480 x 360 panel (object-fit: contain)
-  const [w, h] = app.S.source.image_size, c = $("overlay");
-  const k = Math.min(c.width / w, c.height / h);
+function imageFit(w, h) {  // (scale, x, y) of a w x h image contained in the source panel
+  const c = $("sourceView"), k = Math.min(c.width / w, c.height / h);
   return [k, (c.width - k * w) / 2, (c.height - k * h) / 2];
 }
 
-function drawOverlay() {
-  const c = $("overlay"), ctx = c.getContext("2d");
-  ctx.clearRect(0, 0, c.width, c.height);
-  if (!app.why || app.why.i !== app.i || $("sourceImg").dataset.kind === "sprite") return;
-  const [k, ox, oy] = imageFit();
+function drawSource() {  // the frame shown, the source skeleton and the target's laid over it
+  const c = $("sourceView"), ctx = c.getContext("2d");
+  ctx.fillStyle = "#000"; ctx.fillRect(0, 0, c.width, c.height);
+  if (app.bitmap) {
+    const [k, ox, oy] = imageFit(app.bitmap.width, app.bitmap.height);
+    ctx.drawImage(app.bitmap, ox, oy, app.bitmap.width * k, app.bitmap.height * k);
+  }
+  if (!app.why || app.why.i !== app.i || app.shownKind === "sprite") return;
+  const [k, ox, oy] = imageFit(...app.S.source.image_size);
   const spos = app.why.pick.positions;
   skeleton(ctx, spos, SOURCE, k, ox, oy, 2);
   // the target's skeleton laid over it, by centre and size (not rotated: directions count)
@@ -110,6 +113,7 @@ function drawOverlay() {
 }
 
 function showFrame() {
+  clearTimeout(candidateTimer);
   const n = app.S.target.frames.length;
   app.i = Math.max(0, Math.min(n - 1, app.i));
   $("scrub").value = app.i;
@@ -134,17 +138,15 @@ async function loadFrame(i, pick) {
   try {
     const r = await fetch(url, { headers: { "X-Usdsprite-Token": TOKEN } });
     if (!r.ok) throw new Error(`frame ${app.S.target.frames[i]}: ${r.status}`);
-    const kind = r.headers.get("X-Usdsprite-Shown"), blob = await r.blob();
+    const kind = r.headers.get("X-Usdsprite-Shown");
+    const bitmap = await createImageBitmap(await r.blob());  // decoded off the page's thread
     if (ticket !== frameAsked) return;  // a later frame was asked for meanwhile
-    const img = $("sourceImg"), old = img.src;
-    img.onload = () => {
-      app.frameTimes.push(performance.now() - asked);
-      if (old.startsWith("blob:")) URL.revokeObjectURL(old);
-      drawOverlay();
-    };
-    img.dataset.kind = kind;
+    if (app.bitmap) app.bitmap.close();
+    app.bitmap = bitmap;
+    app.shownKind = kind;
     $("shownFrom").textContent = kind === "sprite" ? "(rendered)" : "(footage as filmed)";
-    img.src = URL.createObjectURL(blob);
+    drawSource();
+    app.frameTimes.push(performance.now() - asked);
   } catch (e) { status(e.message, true); }
 }
 
@@ -156,7 +158,7 @@ async function askWhy() {
     if (ticket !== whyAsked) return;  // a later frame was asked for meanwhile
     app.why = doc;
     showWhy();
-    drawOverlay();
+    drawSource();
   } catch (e) { status(`why: ${e.message}`, true); }
 }
 
@@ -167,8 +169,16 @@ function showWhy() {
     li.textContent = `${name}: ${cost.toFixed(3)}`;
     return li;
   }));
-  $("candidates").replaceChildren(...w.candidates.map((c) => candidate(c)));
+  const shown = w.candidates.map((c) => candidate(c));
+  $("candidates").replaceChildren(...shown);
+  clearTimeout(candidateTimer);
+  candidateTimer = setTimeout(() => shown.forEach((div) => div.picture()), CANDIDATES_AFTER_MS);
 }
+
+// the candidates' pictures wait until the page rests on a frame: while scrubbing, the
+// server's time goes to the frames shown
+const CANDIDATES_AFTER_MS = 250;
+let candidateTimer = 0;
 
 function candidate(c) {
   const div = document.createElement("div");
@@ -177,16 +187,18 @@ function candidate(c) {
   div.title = `pin target ${app.S.target.frames[app.i]} to source ${sourceName(c.index)}`;
   const cv = document.createElement("canvas");
   cv.width = 96; cv.height = 128;
-  const img = new Image();
-  img.onload = () => {  // cropped to the figure, its skeleton over it
-    const ctx = cv.getContext("2d");
-    const [k0] = [img.naturalWidth / app.S.source.image_size[0]];
-    const [k, ox, oy] = fitted(c.positions, cv.width, cv.height, 0.08);
-    ctx.fillStyle = "#000"; ctx.fillRect(0, 0, cv.width, cv.height);
-    ctx.drawImage(img, ox, oy, img.naturalWidth * k / k0, img.naturalHeight * k / k0);
-    skeleton(ctx, c.positions, SOURCE, k, ox, oy, 1);
+  const ctx = cv.getContext("2d"), [k, ox, oy] = fitted(c.positions, cv.width, cv.height, 0.08);
+  ctx.fillStyle = "#000"; ctx.fillRect(0, 0, cv.width, cv.height);
+  skeleton(ctx, c.positions, SOURCE, k, ox, oy, 1);
+  div.picture = () => {  // cropped to the figure, its skeleton over it
+    const img = new Image();
+    img.onload = () => {
+      const k0 = img.naturalWidth / app.S.source.image_size[0];
+      ctx.drawImage(img, ox, oy, img.naturalWidth * k / k0, img.naturalHeight * k / k0);
+      skeleton(ctx, c.positions, SOURCE, k, ox, oy, 1);
+    };
+    img.src = `/api/source/${c.index}.jpg?token=${encodeURIComponent(TOKEN)}`;
   };
-  img.src = `/api/source/${c.index}.jpg?token=${encodeURIComponent(TOKEN)}`;
   const label = document.createElement("div");
   label.textContent = `${sourceName(c.index)} · ${c.cost.toFixed(2)}` +
     (c.degrees !== null ? ` · ${c.degrees.toFixed(0)}°` : "");
