@@ -504,13 +504,13 @@ def test_the_farm_remakes_a_steered_shot_and_renders_approved_shots_only(shot, c
     renders."""
     d, _ = shot
     manifest = d / "shots.toml"
-    body = f"""
+    body = """
 [[shot]]
 name = "sh010"
-source = {{ stage = "src.usda" }}
-target = {{ stage = "tgt.usda" }}
+source = { stage = "src.usda" }
+target = { stage = "tgt.usda" }
 output = "out/sh010"
-render = {{ chunk = 10 }}
+render = { chunk = 10 }
 """
     manifest.write_text(body)
     code, out, err = cli("batch", manifest)
