@@ -58,7 +58,7 @@ ROWS = _benchmark_rows()
 def test_every_benchmark_has_rows_in_the_readme():
     pages = {p for p, _ in ROWS}
     for name in ("match_quality", "match_bound", "match_speed", "render_speed", "track_quality",
-                 "track_speed"):
+                 "track_speed", "steer_speed"):
         assert f"docs/benchmarks/{name}.md" in pages, name
 
 

@@ -13,6 +13,7 @@ import pytest
 
 from test_annotate_door import request
 from test_render import _poses, shot  # noqa: F401  (the fixture: plates, stages, a remap)
+from test_takes import takes  # noqa: F401  (two takes of CMU captures and a target)
 from usdsprite import errors
 from usdsprite.formats.remap import read_remap_stage
 from usdsprite.match import MatchSettings
@@ -543,3 +544,66 @@ render = { chunk = 10 }
     manifest.write_text(body + 'steering = "out/sh010/remap.steering.json"\nmatch = { max_skip = 2 }\n')
     code, out, err = cli("batch", manifest)
     assert code == errors.EXIT_CHECK and "give 'steering' or a 'match' table, not both" in out + err
+
+
+# --- a library of takes, and the command itself ---------------------------------------------
+def test_a_library_is_steered_take_by_take(takes, tmp_path, cli, monkeypatch):  # noqa: F811
+    d, walk, jumps, target = takes
+    assert cli("library", walk, jumps, "-o", tmp_path / "takes.usda")[0] == 0
+    assert cli("match", "--source", tmp_path / "takes.usda", "--target", target, "-o",
+               tmp_path / "remap.usda")[0] == 0
+    app = Session(tmp_path / "remap.usda")
+    state = app.state()
+    assert state["takes"] == ["walk", "jumps"]
+    with pytest.raises(Refused) as info:
+        app.rematch({"pins": [[1050, 100]]})
+    assert "must name its take (of walk, jumps)" in str(info.value)
+    doc = {"pins": [[1050, 100, "jumps"]], "exclude": [[40, 80, "walk"]]}
+    res = app.rematch(doc)
+    take, frame = np.array(state["source"]["take"]), np.array(state["source"]["frame"])
+    picks = np.array(res["picks"])
+    row = list(app.remap.target_frames).index(1050)
+    assert (take[picks[row]], frame[picks[row]]) == (1, 100)
+    assert not ((take[picks] == 0) & (frame[picks] >= 40) & (frame[picks] <= 80)).any()
+    out = app.save({**doc, "revision": app.revision})
+    assert "--source takes.usda" in out["command"]
+    saved = (tmp_path / "remap.usda").read_bytes()
+    remap = read_remap_stage(tmp_path / "remap.usda")
+    assert remap.settings["pins"] == [[1050, 100, "jumps"]]
+    monkeypatch.chdir(tmp_path)
+    assert cli(*shlex.split(out["command"])[1:])[0] == 0
+    assert (tmp_path / "remap.usda").read_bytes() == saved
+
+
+def test_the_steer_command_prints_its_address_and_stops_cleanly(shot):  # noqa: F811
+    import signal
+    import subprocess
+    import sys
+    import urllib.request
+    d, _ = shot
+    exe = Path(sys.executable).parent / "usdsprite"
+    proc = subprocess.Popen([str(exe), "steer", str(d / "remap.usda")], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        assert line.startswith(f"steering {d / 'remap.usda'} (18 target frames): open http://127.0.0.1:")
+        address = line.split("open ")[1].split()[0]
+        assert "?token=" in address and "remap.steering.json" in line
+        base, token = address.split("/?token=")
+        req = urllib.request.Request(f"{base}/api/state", headers={"X-Usdsprite-Token": token})
+        with urllib.request.urlopen(req, timeout=30) as r:
+            assert json.loads(r.read())["target"]["frames"][0] == 1001
+    finally:
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130
+    assert err.strip() == "usdsprite: interrupted", err  # no traceback, no abort
+
+
+def test_a_remap_that_is_no_remap_is_one_line(shot, cli):  # noqa: F811
+    d, _ = shot
+    before = _files(d)
+    code, _, err = cli("steer", d / "src.usda")
+    assert code == errors.EXIT_INPUT and "this is a skeleton stage, not a remap" in err
+    assert len(err.strip().splitlines()) == 1
+    assert _files(d) == before
