@@ -430,7 +430,7 @@ def test_the_demo_steered_in_the_page_and_remade_on_the_farm(demo_output, tmp_pa
             page.fill("#scrub", "40")
             page.dispatch_event("#scrub", "input")
             page.wait_for_function("window.steer.why && window.steer.why.i === 40")
-            assert page.locator("#shownFrom").text_content() == "(rendered)"
+            page.wait_for_function("document.getElementById('shownFrom').textContent === '(rendered)'")
             page.wait_for_selector(".candidate")
             cands = page.locator(".candidate")
             k = next(k for k in range(cands.count())
@@ -448,9 +448,10 @@ def test_the_demo_steered_in_the_page_and_remade_on_the_farm(demo_output, tmp_pa
             page.click("#rematch")
             page.wait_for_function("document.getElementById('status').textContent.startsWith('re-matched')")
             new = np.array(page.evaluate("window.steer.history[1].result.picks"))
-            page.keyboard.press("ArrowRight")
-            page.wait_for_function("window.steer.why && window.steer.why.i === 41")
-            assert page.locator("#shownFrom").text_content() == "(footage as filmed)"  # a new pick
+            moved = int(np.flatnonzero(new != old)[0])  # a frame whose pick is new: not rendered
+            page.fill("#scrub", str(moved))
+            page.dispatch_event("#scrub", "input")
+            page.wait_for_function("document.getElementById('shownFrom').textContent === '(footage as filmed)'")
             page.screenshot(path=str(tmp_path / "steer.png"), full_page=True)
             page.click("#save")
             page.wait_for_function("document.getElementById('status').textContent.startsWith('saved')")
