@@ -90,8 +90,10 @@ def every_nth(video: Path, lag: int, step: int, folder: Path) -> str:
 
 
 def detections(clip: str):
+    from usdsprite.core.skeleton import HUMAN15
     from usdsprite.importers import import_openpose
-    return import_openpose(DATA / f"openpose_json_{clip}", fps=23.976, image_size=(720, 720))
+    # the body's 15 joints, which the tracker tracks (OpenPose's feet are left out)
+    return import_openpose(DATA / f"openpose_json_{clip}", fps=23.976, image_size=(720, 720)).on(HUMAN15)
 
 
 def fast_motion(tmp: Path, lags: dict) -> None:

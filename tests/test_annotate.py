@@ -92,7 +92,7 @@ def test_the_model_proposes_the_joints_and_the_user_corrects_one(tmp_path):
         ok, img = cap.read()
         cv2.imwrite(str(plates / f"plate.{i:04d}.png"), img)
     cap.release()
-    det = import_openpose(root / "openpose_json_27")  # JSON 0 shows decoded frame 3
+    det = import_openpose(root / "openpose_json_27").on(HUMAN15)  # JSON 0 shows decoded frame 3
     app = Annotator(plates / "plate.####.png", tmp_path / "notes")
     srv = serve(app, 0)
     threading.Thread(target=srv.serve_forever, daemon=True).start()

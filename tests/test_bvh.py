@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from conftest import SAMPLES, shared_path
+from usdsprite.core.skeleton import level_of
 from usdsprite.core.projection import OrbitCamera
 from usdsprite.core.rigs import detect_joint_map, load_joint_map
 from usdsprite.errors import InputError
@@ -127,7 +128,17 @@ def test_every_shared_bvh_imports(name, tmp_path):
     assert seq.n_frames == motion.n_frames
     assert seq.fps == (30.0 if "bandai" in name else 120.0)
     w, h = seq.image_size
-    assert (seq.positions >= 0).all() and (seq.positions[..., 0] <= w).all() and (seq.positions[..., 1] <= h).all()
+    body = seq.positions[:, :15]  # every body joint is there; a detail joint the rig lacks is not
+    assert (body >= 0).all() and (body[..., 0] <= w).all() and (body[..., 1] <= h).all()
+    there = ~seq.missing
+    assert (seq.positions[there] >= 0).all()
+    # what each rig gives below the ankles and wrists: toes where the rig has them, never a heel
+    # (no rig here has one: missing, not guessed)
+    level = "body" if "pymo" in name else "body+feet" if "bandai" in name else "body+feet+hands"
+    assert level_of(seq.topology) == level
+    if level != "body":
+        assert seq.missing[:, [seq.topology.index("l_heel"), seq.topology.index("r_heel")]].all()
+        assert not seq.missing[:, [seq.topology.index("l_toe"), seq.topology.index("r_toe")]].any()
     # An upright performer: the head is above the ankles in most frames.
     head_y = seq.positions[:, 0, 1]
     ankle_y = seq.positions[:, [11, 14], 1].mean(axis=1)

@@ -31,7 +31,9 @@ def test_import_bvh_inspect_check_export(cli, tmp_path):
     assert code == 0 and "1001-" in stdout and "24" in stdout and "r_wrist" in stdout
     code, stdout, _ = cli("inspect", out, "--json")
     info = json.loads(stdout)
-    assert info["frames"]["first"] == 1001 and info["visible_share_all"] == 1.0
+    assert info["frames"]["first"] == 1001 and info["level"] == "body+feet+hands"
+    assert all(v == 1.0 for j, v in info["visible_share"].items() if "heel" not in j)
+    assert info["visible_share"]["l_heel"] == 0.0  # the rig has no heel: missing, not guessed
 
     assert cli("check", out)[0] == 0
     code, stdout, _ = cli("export", "keypoints", out, "-o", tmp_path / "op")

@@ -106,7 +106,7 @@ def test_the_model_cannot_make_the_synthetic_figure_worse():
 def _detections(clip):
     from usdsprite.importers import import_openpose
     return import_openpose(shared_path("video", "treadmill") / f"openpose_json_{clip}",
-                           fps=23.976, image_size=(720, 720))
+                           fps=23.976, image_size=(720, 720)).on(HUMAN15)  # the body the tracker tracks
 
 
 def _errors(seq, det, lag, skip=()):

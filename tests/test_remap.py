@@ -146,7 +146,8 @@ def test_different_topologies_are_refused(cli, stages, tmp_path):
     other = tmp_path / "other.usda"
     text = (stages / "src.usda").read_text()
     # rename one joint: a different skeleton
-    other.write_text(text.replace('"head/neck/pelvis', '"head/neck/hips').replace('"pelvis"', '"hips"'))
+    other.write_text(text.replace('"head/neck/pelvis', '"head/neck/hips').replace('"pelvis"', '"hips"')
+                     .replace('uniform token sprite:level = "body+feet+hands"', ''))
     code, _, err = cli("match", "--source", other, "--target", stages / "tgt.usda", "-o", tmp_path / "r.usda")
     assert code == errors.EXIT_MATCH and "skeletons differ" in err
     assert not (tmp_path / "r.usda").exists()

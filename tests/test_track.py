@@ -164,7 +164,7 @@ def test_treadmill_against_the_detector(clip, tmp_path):
     from usdsprite.importers import import_openpose
     video, lag = TREADMILL[clip]
     root = shared_path("video", "treadmill")
-    det = import_openpose(root / f"openpose_json_{clip}", fps=23.976, image_size=(720, 720))
+    det = import_openpose(root / f"openpose_json_{clip}", fps=23.976, image_size=(720, 720)).on(HUMAN15)
     keys = []
     for i in range(8, 90 - lag, 8):
         if not det.missing[i].any():

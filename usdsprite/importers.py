@@ -11,27 +11,28 @@ from pathlib import Path
 
 import numpy as np
 
-from usdsprite.core.keypoints import (follow_person, gather, keypoints_to_joints, layout_spec,
-                                      repair_side_swaps)
+from usdsprite.core.keypoints import (follow_person, gather, keypoints_to_joints, layout_level,
+                                      layout_spec, repair_side_swaps)
 from usdsprite.core.motion3d import Motion3D
 from usdsprite.core.projection import OrbitCamera, project_orbit, project_pinhole
-from usdsprite.core.rigs import JointMap, detect_joint_map, mapped_positions
-from usdsprite.core.skeleton import HUMAN15, SkeletonSequence
+from usdsprite.core.rigs import JointMap, detect_joint_map, level_for, mapped_positions
+from usdsprite.core.skeleton import HUMAN15, SkeletonSequence, human_topology, level_of
 from usdsprite.errors import InputError
 
 
 def _sequence_from_motion(motion: Motion3D, jmap: JointMap | None, frames, project, image_size,
                           origin: str, source) -> SkeletonSequence:
     jmap = jmap or detect_joint_map(motion.names, source=str(source))
-    try:
-        pts = mapped_positions(motion, jmap)
+    try:  # every level of detail the map gives of the rig (toes, fingers, thumbs)
+        topology = human_topology(level_for(jmap, motion.names))
+        pts = mapped_positions(motion, jmap, topology)
     except InputError as exc:
         exc.path = exc.path or str(source)
         raise
     px = project(pts)
     missing = np.isnan(px).any(axis=2)
     try:
-        return SkeletonSequence(HUMAN15, frames, px, np.where(missing, 0.0, 1.0),
+        return SkeletonSequence(topology, frames, px, np.where(missing, 0.0, 1.0),
                                 ~missing, motion.fps, image_size, origin)
     except InputError as exc:
         exc.path = exc.path or str(source)
@@ -104,14 +105,28 @@ def import_usdskel(path, *, camera: OrbitCamera | str = OrbitCamera(), image_siz
                                  f"usdskel:{Path(path).name}", path)
 
 
+def _detected_level(topology, mapped) -> str:
+    """The most detailed level, up to ``topology``'s, whose last part a detector found at
+    least once in the file (BODY_25 files whose foot keypoints are all zero are the body's)."""
+    from usdsprite.core.skeleton import DETAIL, LEVELS
+    order = list(LEVELS)
+    level = "body"
+    for name in order[1:order.index(level_of(topology)) + 1]:
+        joints = [topology.names.index(j) for j, _ in DETAIL[LEVELS[name][-1]]]
+        if any((c[..., joints] > 0).any() for _, c in mapped):
+            level = name
+    return level
+
+
 def _keypoint_sequence(frames, pos, conf, hidden, person, ids, fps, image_size, origin,
-                       source, repair_swaps: bool, notes: dict | None) -> SkeletonSequence:
+                       source, repair_swaps: bool, notes: dict | None, topology=HUMAN15) -> SkeletonSequence:
     chosen = follow_person(pos, conf, ids, person)
     positions = gather(pos, chosen, np.nan)
     confidence = gather(conf, chosen, 0.0)
     hid = gather(hidden, chosen, False)
     if repair_swaps:
-        positions, (confidence, hid), swaps = repair_side_swaps(frames, positions, confidence, hid)
+        positions, (confidence, hid), swaps = repair_side_swaps(frames, positions, confidence, hid,
+                                                                names=topology.names)
         if notes is not None:  # frame numbers
             notes["side_swaps"] = {group: np.asarray(frames)[i] for group, i in swaps.items()}
     visible = (confidence > 0) & ~hid
@@ -121,7 +136,7 @@ def _keypoint_sequence(frames, pos, conf, hidden, person, ids, fps, image_size, 
         hi = np.nanmax(positions.reshape(-1, 2), axis=0)
         image_size = (int(np.ceil(hi[0])) + 1, int(np.ceil(hi[1])) + 1)
     try:
-        return SkeletonSequence(HUMAN15, frames, positions, confidence, visible, fps, image_size,
+        return SkeletonSequence(topology, frames, positions, confidence, visible, fps, image_size,
                                 origin)
     except InputError as exc:
         exc.path = exc.path or str(source)
@@ -142,12 +157,16 @@ def import_openpose(folder, *, fps: float = 30.0, image_size=None,
     from usdsprite.formats.openpose import read_folder
 
     frames, people, ids, layout = read_folder(folder)
-    spec = layout_spec(layout)
-    mapped = [keypoints_to_joints(p, spec) for p in people]
+    topology = human_topology(layout_level(layout))  # BODY_25: the feet too, if detected
+    mapped = [keypoints_to_joints(p, layout_spec(layout, topology)) for p in people]
+    level = _detected_level(topology, mapped)
+    if level != level_of(topology):
+        topology = human_topology(level)
+        mapped = [keypoints_to_joints(p, layout_spec(layout, topology)) for p in people]
     hidden = [np.zeros(m[1].shape, dtype=bool) for m in mapped]
     return _keypoint_sequence(frames, [m[0] for m in mapped], [m[1] for m in mapped], hidden,
                               person, ids, fps, image_size, f"openpose:{Path(folder).name}", folder,
-                              repair_swaps, notes)
+                              repair_swaps, notes, topology)
 
 
 def import_coco(path, *, fps: float = 30.0, image_size=None, person: int | None = None,
@@ -161,9 +180,15 @@ def import_coco(path, *, fps: float = 30.0, image_size=None, person: int | None 
     from usdsprite.formats.coco import read_coco
 
     frames, people, ids, names, hidden, size = read_coco(path, video)
-    spec = layout_spec(names)
-    mapped = [keypoints_to_joints(p, spec) for p in people]
-    hid = [np.stack([h[:, list(idx)].any(axis=1) for idx in spec], axis=1) for h in hidden]
+    topology = human_topology(layout_level(names))  # COCO-WholeBody: the feet and hands too
+    mapped = [keypoints_to_joints(p, layout_spec(names, topology)) for p in people]
+    level = _detected_level(topology, mapped)
+    if level != level_of(topology):
+        topology = human_topology(level)
+        mapped = [keypoints_to_joints(p, layout_spec(names, topology)) for p in people]
+    spec = layout_spec(names, topology)
+    hid = [np.stack([h[:, list(idx)].any(axis=1) if idx else np.zeros(len(h), bool) for idx in spec], axis=1)
+           for h in hidden]
     return _keypoint_sequence(frames, [m[0] for m in mapped], [m[1] for m in mapped], hid,
                               person, ids, fps, image_size or size, f"coco:{Path(path).name}", path,
-                              repair_swaps, notes)
+                              repair_swaps, notes, topology)

@@ -19,6 +19,8 @@ from usdsprite.errors import InputError
 BODY_25 = ("Nose", "Neck", "RShoulder", "RElbow", "RWrist", "LShoulder", "LElbow", "LWrist",
            "MidHip", "RHip", "RKnee", "RAnkle", "LHip", "LKnee", "LAnkle", "REye", "LEye",
            "REar", "LEar", "LBigToe", "LSmallToe", "LHeel", "RBigToe", "RSmallToe", "RHeel")
+#: The feet's detail joints in BODY_25: the big toe is the toe (OpenPose's foot keypoints).
+BODY_25_FEET = {"r_heel": "RHeel", "r_toe": "RBigToe", "l_heel": "LHeel", "l_toe": "LBigToe"}
 OPENPOSE_COCO_18 = ("Nose", "Neck", "RShoulder", "RElbow", "RWrist", "LShoulder", "LElbow",
                     "LWrist", "RHip", "RKnee", "RAnkle", "LHip", "LKnee", "LAnkle", "REye",
                     "LEye", "REar", "LEar")
@@ -43,10 +45,41 @@ def _normalise(name: str) -> str:
     return n
 
 
-def layout_spec(names) -> list[tuple[int, ...]]:
-    """For each of the 15 joints, the keypoint indices (averaged) that give it.
+#: Keypoint names (normalised) that give each detail joint: OpenPose's and COCO-WholeBody's
+#: big toe and heel, and the tips of the thumb and index of a 21-point hand (``lhand4``,
+#: ``lhand8``: :func:`wholebody_names`).
+_DETAIL_RULES = {"r_heel": "rheel", "r_toe": "rbigtoe", "l_heel": "lheel", "l_toe": "lbigtoe",
+                 "r_thumb": "rhand4", "r_index": "rhand8", "l_thumb": "lhand4", "l_index": "lhand8"}
 
-    Raises :class:`InputError` naming the joints the layout cannot provide.
+
+def wholebody_names(body, feet: bool, hands: bool) -> tuple[str, ...]:
+    """COCO-WholeBody's keypoint names after ``body``: its six foot points, then 21 a hand."""
+    names = list(body)
+    if feet:
+        names += ["left_big_toe", "left_small_toe", "left_heel", "right_big_toe",
+                  "right_small_toe", "right_heel"]
+    if hands:
+        names += [f"{side}_hand_{k}" for side in ("left", "right") for k in range(21)]
+    return tuple(names)
+
+
+def layout_level(names) -> str:
+    """The most detailed level of detail a keypoint layout gives (feet: a big toe or a
+    heel; hands: a thumb's or index's tip)."""
+    have = {_normalise(n) for n in names}
+    level = "body"
+    if any(_DETAIL_RULES[j] in have for j in ("r_heel", "r_toe", "l_heel", "l_toe")):
+        level = "body+feet"
+    if any(_DETAIL_RULES[j] in have for j in ("r_thumb", "r_index", "l_thumb", "l_index")):
+        level = "body+feet+hands"
+    return level
+
+
+def layout_spec(names, topology=None) -> list[tuple[int, ...]]:
+    """For each joint of ``topology`` (the 15 by default), the keypoint indices (averaged)
+    that give it; a detail joint the layout has not gets none (missing, never guessed).
+
+    Raises :class:`InputError` naming the body joints the layout cannot provide.
     """
     index = {_normalise(n): i for i, n in enumerate(names)}
     spec, lost = [], []
@@ -62,21 +95,26 @@ def layout_spec(names) -> list[tuple[int, ...]]:
     if lost:
         raise InputError(f"keypoint layout ({', '.join(list(names)[:6])}, ...) has no "
                          f"{', '.join(lost)}")
+    for joint in (topology.names[len(HUMAN_JOINTS):] if topology is not None else ()):
+        key = _DETAIL_RULES.get(joint)
+        spec.append((index[key],) if key in index else ())
     return spec
 
 
 def keypoints_to_joints(kp: np.ndarray, spec) -> tuple[np.ndarray, np.ndarray]:
-    """Map keypoints ``(..., K, 3)`` (x, y, confidence) to 15 joints.
+    """Map keypoints ``(..., K, 3)`` (x, y, confidence) to the joints of ``spec``
+    (:func:`layout_spec`).
 
-    Returns positions ``float64 (..., 15, 2)`` (NaN where missing) and
-    confidence ``float32 (..., 15)``. A joint made of several keypoints is
+    Returns positions ``float64 (..., J, 2)`` (NaN where missing) and
+    confidence ``float32 (..., J)``. A joint made of several keypoints is
     missing unless all of them are present; its confidence is their minimum.
     """
     kp = np.asarray(kp, dtype=np.float64)
     conf = np.clip(kp[..., 2], 0.0, 1.0)
     xy = np.where((conf > 0)[..., None], kp[..., :2], np.nan)
-    pos = np.stack([xy[..., list(idx), :].mean(axis=-2) for idx in spec], axis=-2)
-    c = np.stack([conf[..., list(idx)].min(axis=-1) for idx in spec], axis=-1)
+    none = np.full(xy.shape[:-2] + (2,), np.nan)
+    pos = np.stack([xy[..., list(idx), :].mean(axis=-2) if idx else none for idx in spec], axis=-2)
+    c = np.stack([conf[..., list(idx)].min(axis=-1) if idx else none[..., 0] * 0 for idx in spec], axis=-1)
     c = np.where(np.isnan(pos[..., 0]), 0.0, c)
     return pos, c.astype(np.float32)
 
@@ -346,7 +384,13 @@ SIDE_GROUPS = {
 SWAP_RATIO = 0.5
 
 
-def repair_side_swaps(frames: np.ndarray, positions: np.ndarray, *arrays: np.ndarray
+#: The detail joints that go with each group when a skeleton has them.
+SIDE_DETAIL = {"legs": (("r_heel", "r_toe"), ("l_heel", "l_toe")),
+               "arms": (("r_index", "r_thumb"), ("l_index", "l_thumb"))}
+
+
+def repair_side_swaps(frames: np.ndarray, positions: np.ndarray, *arrays: np.ndarray,
+                      names=HUMAN_JOINTS
                       ) -> tuple[np.ndarray, tuple[np.ndarray, ...], dict[str, np.ndarray]]:
     """Single frames in which a detector gave the left legs (or arms) for the right ones and
     the right for the left, as OpenPose does, put back.
@@ -361,17 +405,27 @@ def repair_side_swaps(frames: np.ndarray, positions: np.ndarray, *arrays: np.nda
     mean either way round, and a limb moving fast is far from it either way round. Two
     swapped frames in a row are left as they are.
 
+    ``names``: the joints of ``positions`` (the human skeleton at any level of detail: a
+    group's feet or hands go with it).
+
     Returns the positions, the ``arrays`` and, per group, the indices of the frames repaired.
     """
-    idx = {name: i for i, name in enumerate(HUMAN_JOINTS)}
+    idx = {name: i for i, name in enumerate(names)}
     pos = positions.copy()
     out = [a.copy() for a in arrays]
     repaired = {}
     step = np.diff(np.asarray(frames)) == 1
     for group, (right, left) in SIDE_GROUPS.items():
+        # the body's joints decide; the feet (or hands) go with their legs (or arms)
         r = np.array([idx[j] for j in right])
         l_ = np.array([idx[j] for j in left])
-        both, exchanged = np.r_[r, l_], np.r_[l_, r]
+        both = np.r_[r, l_]
+        dr, dl = SIDE_DETAIL[group]
+        extra_r = [idx[j] for j in dr if j in idx]
+        extra_l = [idx[j] for j in dl if j in idx]
+        moved = np.r_[r, extra_r, l_, extra_l].astype(np.int64)
+        moved_to = np.r_[l_, extra_l, r, extra_r].astype(np.int64)
+        exchanged = np.r_[l_, r]
         done = []
         for t in range(1, len(pos) - 1):
             if not (step[t - 1] and step[t]):
@@ -386,9 +440,9 @@ def repair_side_swaps(frames: np.ndarray, positions: np.ndarray, *arrays: np.nda
             keep = np.linalg.norm(p[1, use] - mid, axis=1).sum()
             swap = np.linalg.norm(pos[t, exchanged[use]] - mid, axis=1).sum()
             if swap < SWAP_RATIO * keep:
-                pos[t, both] = pos[t, exchanged]
+                pos[t, moved] = pos[t, moved_to]
                 for a in out:
-                    a[t, both] = a[t, exchanged]
+                    a[t, moved] = a[t, moved_to]
                 done.append(t)
         repaired[group] = np.array(done, dtype=np.int64)
     return pos, tuple(out), repaired

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from usdsprite.core.motion3d import Motion3D
-from usdsprite.core.skeleton import HUMAN15, Topology
+from usdsprite.core.skeleton import DETAIL, HUMAN15, LEVELS, Topology, human_topology
 from usdsprite.errors import InputError
 
 BUILTIN_DIR = Path(__file__).resolve().parent.parent / "rigs"
@@ -37,9 +37,13 @@ class JointMap:
 
     name: str
     joints: dict
+    #: a detail joint (toe, heel, index, thumb) the map names and the rig lacks is refused;
+    #: the built-in maps, each for several rigs, leave it missing instead
+    strict: bool = True
 
     def resolve(self, rig_names, topology: Topology = HUMAN15) -> list[list[int]]:
-        """Rig joint indices for each target joint, in ``topology`` order.
+        """Rig joint indices for each target joint, in ``topology`` order (none for a detail
+        joint the map does not name: it is missing, never guessed).
 
         Rig names match by full name or, for UsdSkel paths, by the last path
         element when that is unique. Raises :class:`InputError` listing every
@@ -53,8 +57,11 @@ class JointMap:
         out, problems = [], []
         for target in topology.names:
             sources = self.joints.get(target)
+            detail = target in DETAIL_JOINTS
             if sources is None:
-                problems.append(f"{target} (not in the map)")
+                if not detail:
+                    problems.append(f"{target} (not in the map)")
+                out.append([])
                 continue
             idx = []
             for s in sources:
@@ -64,8 +71,11 @@ class JointMap:
                     idx.append(leaf[s][0])
                 elif s in leaf:
                     problems.append(f"{target} -> {s} (ambiguous, give the full path)")
+                elif not detail or self.strict:
+                    problems.append(f"{target} -> {s}" + (" (a detail joint the rig lacks)" if detail else ""))
                 else:
-                    problems.append(f"{target} -> {s}")
+                    idx = []
+                    break
             out.append(idx)
         if problems:
             raise InputError(f"joint map {self.name!r} does not fit this rig; missing: "
@@ -78,6 +88,25 @@ class JointMap:
         except InputError:
             return False
         return True
+
+
+DETAIL_JOINTS = frozenset(j for part in DETAIL.values() for j, _ in part)
+
+
+def level_for(jmap: JointMap, rig_names) -> str:
+    """The most detailed level ``jmap`` gives of a rig: the parts of which it finds at least
+    one joint (the rest of a part is missing)."""
+    found = set()
+    for level in LEVELS:
+        topo = human_topology(level)
+        for name, idx in zip(topo.names, jmap.resolve(rig_names, topo)):
+            if idx and name in DETAIL_JOINTS:
+                found.add(name)
+    best = "body"
+    for level, parts in LEVELS.items():
+        if parts and any(j in found for j, _ in DETAIL[parts[-1]]):
+            best = level
+    return best
 
 
 def joint_map_from_dict(data, name: str) -> JointMap:
@@ -112,7 +141,8 @@ def load_joint_map(path) -> JointMap:
 
 
 def builtin_joint_maps() -> list[JointMap]:
-    return [load_joint_map(p) for p in sorted(BUILTIN_DIR.glob("*.json"))]
+    import dataclasses
+    return [dataclasses.replace(load_joint_map(p), strict=False) for p in sorted(BUILTIN_DIR.glob("*.json"))]
 
 
 def detect_joint_map(rig_names, topology: Topology = HUMAN15, source: str | None = None) -> JointMap:
@@ -128,19 +158,21 @@ def detect_joint_map(rig_names, topology: Topology = HUMAN15, source: str | None
 def mapped_positions(motion: Motion3D, jmap: JointMap, topology: Topology = HUMAN15) -> np.ndarray:
     """``float64 (F, J, 3)``: the motion's positions at ``topology``'s joints."""
     index = jmap.resolve(motion.names, topology)
-    return np.stack([motion.positions[:, idx].mean(axis=1) for idx in index], axis=1)
+    nothing = np.full(motion.positions.shape[:1] + (3,), np.nan)
+    return np.stack([motion.positions[:, idx].mean(axis=1) if idx else nothing for idx in index], axis=1)
 
 
-def joints15(motion: Motion3D, jmap: JointMap | None = None) -> np.ndarray:
-    """``(F, 15, 3)`` world positions of the 15 joints, Y up."""
+def joints15(motion: Motion3D, jmap: JointMap | None = None, topology: Topology = HUMAN15) -> np.ndarray:
+    """``(F, J, 3)`` world positions of ``topology``'s joints (the 15 by default), Y up,
+    facing the camera (NaN where the rig has no such detail joint)."""
     jmap = jmap or detect_joint_map(motion.names)
-    pts = mapped_positions(motion, jmap)
+    pts = mapped_positions(motion, jmap, topology)
     if motion.up_axis == "Z":
         pts = np.stack([pts[..., 0], pts[..., 2], -pts[..., 1]], axis=-1)
     return facing_front(pts)
 
 
-def heading(pts: np.ndarray) -> np.ndarray:
+def heading(pts: np.ndarray) -> np.ndarray:  # the hips: the first 15 joints of every level
     """``(F,)`` radians: where the performer faces, about the vertical (0 = +Z)."""
     hips = pts[:, HUMAN15.index("l_hip")] - pts[:, HUMAN15.index("r_hip")]
     return np.arctan2(-hips[:, 2], hips[:, 0])  # facing is perpendicular to the hips

@@ -131,6 +131,66 @@ class Topology:
 
 HUMAN15 = Topology.from_parents(HUMAN_JOINTS, _HUMAN_PARENTS)
 
+#: The detail below the 15 joints, by part: (joint, its parent). A level's topology is the 15
+#: joints in their order, then its parts' joints as children of the ankles and wrists, so a
+#: stage with more detail is still a stage of the 15-joint skeleton to a reader that knows
+#: only those (it finds every one of them at its path).
+DETAIL = {
+    "feet": (("r_heel", "r_ankle"), ("r_toe", "r_ankle"), ("l_heel", "l_ankle"), ("l_toe", "l_ankle")),
+    "hands": (("r_index", "r_wrist"), ("r_thumb", "r_wrist"), ("l_index", "l_wrist"), ("l_thumb", "l_wrist")),
+}
+#: The named levels of detail, each with the parts it adds.
+LEVELS = {"body": (), "body+feet": ("feet",), "body+feet+hands": ("feet", "hands")}
+
+
+def human_topology(level: str = "body") -> Topology:
+    """The human skeleton at ``level`` (one of :data:`LEVELS`)."""
+    if level not in LEVELS:
+        raise InputError(f"unknown skeleton level {level!r} (levels: {', '.join(LEVELS)})")
+    names, parents = list(HUMAN_JOINTS), list(_HUMAN_PARENTS)
+    for part in LEVELS[level]:
+        for joint, parent in DETAIL[part]:
+            names.append(joint)
+            parents.append(HUMAN_JOINTS.index(parent))
+    return Topology.from_parents(names, parents)
+
+
+HUMAN_FEET = human_topology("body+feet")
+HUMAN_FULL = human_topology("body+feet+hands")
+_DETAIL_PARENT = {j: p for part in DETAIL.values() for j, p in part}
+
+
+def level_of(topology: Topology) -> str:
+    """The level ``topology`` is (``"body"``, ``"body+feet"``, ``"body+feet+hands"``), or
+    ``""`` for a skeleton that is none of them (a rig's own)."""
+    for level in LEVELS:
+        if topology == human_topology(level):
+            return level
+    return ""
+
+
+def shared_level(a: Topology, b: Topology) -> str:
+    """The most detailed level both skeletons are at or above (``""`` if either is no level)."""
+    la, lb = level_of(a), level_of(b)
+    if not la or not lb:
+        return ""
+    order = list(LEVELS)
+    return order[min(order.index(la), order.index(lb))]
+
+
+def check_detail(topology: Topology) -> None:
+    """:class:`TopologyError` naming a detail joint (``l_toe``, ``r_thumb`` ...) that is not
+    below its parent joint: a stage like that is no stage of a level."""
+    names = topology.names
+    for i, name in enumerate(names):
+        want = _DETAIL_PARENT.get(name)
+        if want is None:
+            continue
+        p = int(topology.parents[i])
+        if p < 0 or names[p] != want:
+            raise TopologyError(f"detail joint {name!r} is below {names[p] if p >= 0 else 'nothing'!r}, "
+                                f"not {want!r}: a skeleton's {name} hangs from its {want}")
+
 
 def _as_array(name, value, dtype, shape):
     arr = np.array(value, dtype=dtype, copy=True)
@@ -253,6 +313,15 @@ class SkeletonSequence:
         return SkeletonSequence(
             self.topology, self.frames[idx], self.positions[idx], self.confidence[idx],
             self.visible[idx], self.fps, self.image_size, self.origin)
+
+    def on(self, topology: Topology) -> "SkeletonSequence":
+        """The same frames on ``topology``, whose joints this one has (by name): a level of
+        detail's sequence seen at a lower level."""
+        if topology == self.topology:
+            return self
+        idx = [self.topology.index(n) for n in topology.names]
+        return SkeletonSequence(topology, self.frames, self.positions[:, idx], self.confidence[:, idx],
+                                self.visible[:, idx], self.fps, self.image_size, self.origin)
 
     def renumbered(self, first_frame: int) -> "SkeletonSequence":
         """The same skeletons with frame numbers shifted to start at ``first_frame``."""

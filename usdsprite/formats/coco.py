@@ -1,4 +1,4 @@
-"""COCO-style keypoint annotation JSON (COCO, PoseTrack, JHMDB layouts).
+"""COCO-style keypoint annotation JSON (COCO, PoseTrack, JHMDB, COCO-WholeBody layouts).
 
 ``images`` give file names (the frame number is the last number in the
 name), ``annotations`` flat ``keypoints`` triples with visibility flags
@@ -13,7 +13,7 @@ from pathlib import Path, PurePosixPath
 
 import numpy as np
 
-from usdsprite.core.keypoints import COCO_17
+from usdsprite.core.keypoints import COCO_17, wholebody_names
 from usdsprite.errors import InputError
 from usdsprite.formats.openpose import _finite_keypoints, frame_number, read_json
 
@@ -36,6 +36,12 @@ def read_coco(path, video: str | None = None):
         raise InputError("not a COCO keypoint file (needs 'images' and 'annotations' lists)", path=path)
     cats = doc.get("categories") or [{}]
     names = tuple(cats[0].get("keypoints") or COCO_17)
+    # COCO-WholeBody keeps the feet and hands in fields of their own beside the body's 17
+    anns_list = [a for a in doc["annotations"] if isinstance(a, dict)]
+    feet = any(a.get("foot_kpts") for a in anns_list)
+    hands = any(a.get("lefthand_kpts") or a.get("righthand_kpts") for a in anns_list)
+    body = len(names)
+    names = wholebody_names(names, feet, hands)
     images = {}
     for img in doc["images"]:
         if not isinstance(img, dict) or "id" not in img or "file_name" not in img:
@@ -71,9 +77,19 @@ def read_coco(path, video: str | None = None):
         poses, pids, hid, flag_list = [], [], [], []
         for n, ann in anns[iid]:
             kp = _finite_keypoints(ann.get("keypoints"), path, f"annotation {n}'s keypoints")
-            if len(kp) != len(names):
+            if len(kp) != body:
                 raise InputError(f"annotation {n} has {len(kp)} keypoints, the category names "
-                                 f"{len(names)}", path=path)
+                                 f"{body}", path=path)
+            for field, count, wanted in (("foot_kpts", 6, feet), ("lefthand_kpts", 21, hands),
+                                         ("righthand_kpts", 21, hands)):
+                if not wanted:
+                    continue
+                more = (_finite_keypoints(ann[field], path, f"annotation {n}'s {field}")
+                        if ann.get(field) else np.zeros((count, 3)))
+                if len(more) != count:
+                    raise InputError(f"annotation {n}'s {field} has {len(more)} keypoints, "
+                                     f"COCO-WholeBody's {count}", path=path)
+                kp = np.concatenate([kp, more])
             flags = kp[:, 2].copy()
             kp[:, 2] = np.where(flags > 0, 1.0, 0.0)
             poses.append(kp)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from usdsprite.core.keypoints import BODY_25, OPENPOSE_COCO_18
+from usdsprite.core.keypoints import BODY_25, BODY_25_FEET, OPENPOSE_COCO_18
 from usdsprite.core.skeleton import SkeletonSequence
 from usdsprite.errors import InputError, OutputError
 from usdsprite.io.atomic import output_folder, temporary_beside
@@ -117,29 +117,61 @@ def read_folder(folder) -> tuple[list[int], list[np.ndarray], list[list[int | No
     return frames, people, ids, layout
 
 
-def write_folder(seq: SkeletonSequence, folder, prefix: str = "") -> list[Path]:
-    """Write ``seq`` (15 human joints) as BODY_25 files ``<prefix>_<frame:012d>_keypoints.json``.
+#: OpenPose's 21 hand keypoints: the wrist is 0, the thumb's tip 4, the index's tip 8.
+HAND_KEYPOINTS = {"wrist": 0, "thumb": 4, "index": 8}
 
-    Missing joints and BODY_25's ten extra keypoints are written as (0, 0, 0),
+
+def _hand(seq: SkeletonSequence, i: int, side: str) -> list[float]:
+    """Frame ``i``'s OpenPose hand keypoints of one side: wrist, thumb and index where the
+    skeleton has its hand's detail, the rest (0, 0, 0); none without it."""
+    s = side[0]
+    if f"{s}_index" not in seq.topology.names:
+        return []
+    kp = np.zeros((21, 3))
+    for part, slot in HAND_KEYPOINTS.items():
+        j = seq.topology.index(f"{s}_{part}")
+        if not np.isnan(seq.positions[i, j, 0]):
+            kp[slot] = (*seq.positions[i, j], max(float(seq.confidence[i, j]), 1e-3))
+    return [round(float(v), 5) for v in kp.ravel()]
+
+
+def write_folder(seq: SkeletonSequence, folder, prefix: str = "") -> list[Path]:
+    """Write ``seq`` (the human skeleton, any level) as BODY_25 files
+    ``<prefix>_<frame:012d>_keypoints.json``: the feet's big toes and heels filled where it has
+    feet, the hands' wrist, thumb and index where it has hands.
+
+    Missing joints and the keypoints the skeleton has not are written as (0, 0, 0),
     as OpenPose does. Files appear complete or not at all: each is written to
     a temporary name and renamed.
     """
-    if not seq.topology.is_human15():
-        raise OutputError("OpenPose BODY_25 needs the 15-joint human skeleton; this one has "
-                          f"joints {', '.join(seq.topology.names[:5])}, ...", path=folder)
+    from usdsprite.core.skeleton import level_of
+    if not level_of(seq.topology):
+        raise OutputError("OpenPose BODY_25 needs the human skeleton (at any level of detail); "
+                          f"this one has joints {', '.join(seq.topology.names[:5])}, ...", path=folder)
+    # the body's 15 keypoints, and the feet's big toes and heels where the skeleton has them
+    # (small toes, eyes and ears are (0, 0, 0): not detected)
+    slots = list(range(15))
+    for joint, keypoint in BODY_25_FEET.items():
+        if joint in seq.topology.names:
+            slots.append(BODY_25.index(keypoint))
+    joints = [seq.topology.index(n) for n in seq.topology.names[:15]] + [
+        seq.topology.index(j) for j in BODY_25_FEET if j in seq.topology.names]
     folder = Path(folder)
     output_folder(folder, folder)
     prefix = prefix or "frame"
     written = []
     for i, frame in enumerate(seq.frames.tolist()):
         kp = np.zeros((len(BODY_25), 3))
-        present = ~np.isnan(seq.positions[i, :, 0])
-        kp[:15, :2] = np.where(present[:, None], seq.positions[i], 0.0)
-        kp[:15, 2] = np.where(present, np.maximum(seq.confidence[i], 1e-3), 0.0)
+        pos, conf = seq.positions[i, joints], seq.confidence[i, joints]
+        present = ~np.isnan(pos[:, 0])
+        kp[slots, :2] = np.where(present[:, None], pos, 0.0)
+        kp[slots, 2] = np.where(present, np.maximum(conf, 1e-3), 0.0)
+        hands = {side: _hand(seq, i, side) for side in ("left", "right")}
         doc = {"version": 1.3, "people": [{
             "person_id": [-1],
             "pose_keypoints_2d": [round(float(v), 5) for v in kp.ravel()],
-            "face_keypoints_2d": [], "hand_left_keypoints_2d": [], "hand_right_keypoints_2d": [],
+            "face_keypoints_2d": [], "hand_left_keypoints_2d": hands["left"],
+            "hand_right_keypoints_2d": hands["right"],
             "pose_keypoints_3d": [], "face_keypoints_3d": [], "hand_left_keypoints_3d": [],
             "hand_right_keypoints_3d": []}]}
         target = folder / f"{prefix}_{frame:012d}_keypoints.json"

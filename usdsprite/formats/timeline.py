@@ -236,6 +236,21 @@ def remap_from_timeline(timeline, footage_fps: float | None = None) -> tuple[lis
     return target, source
 
 
+def _cover_trimmed_ranges(timeline) -> None:
+    """OpenTimelineIO's CMX writer names an image sequence's frames by a clip's trimmed range
+    taken as source frames, the speed left out: a slowed clip near the footage's end then
+    names frames past it, and the writer gives up. For the EDL alone (the .otio keeps the
+    footage's true range), each sequence's available range is made to cover that reading."""
+    import opentimelineio as otio
+    for clip in timeline.tracks[0].find_clips():
+        ref = clip.media_reference
+        if not isinstance(ref, otio.schema.ImageSequenceReference) or ref.available_range is None:
+            continue
+        have, need = ref.available_range, clip.trimmed_range()
+        end = max(have.end_time_exclusive(), need.end_time_exclusive())
+        ref.available_range = otio.opentime.range_from_start_end_time(have.start_time, end)
+
+
 def write_timeline(remap, footage: list[Footage], out_path, fmt: str = "otio",
                    first_frame: int | None = None) -> int:
     """Write the retime as ``.otio`` (``fmt`` ``otio``) or a CMX 3600 EDL (``edl``); ``footage``
@@ -247,6 +262,8 @@ def write_timeline(remap, footage: list[Footage], out_path, fmt: str = "otio",
         raise OutputError(f"unknown timeline format {fmt!r}; use {' or '.join(FORMATS)}", path=out_path)
     rel = [os.path.relpath(Path(f.path).resolve(), out_path.resolve().parent) for f in footage]
     timeline = build_timeline(remap, footage, rel, first_frame=first_frame)
+    if fmt == "edl":
+        _cover_trimmed_ranges(timeline)
     with atomic_output(out_path) as tmp:
         try:
             text = otio.adapters.write_to_string(timeline, adapter_name=FORMATS[fmt])

@@ -17,7 +17,7 @@ import numpy as np
 from pxr import Usd, UsdSkel, UsdValidation
 
 import usdsprite.formats.usd_schema  # noqa: F401  (the schema, known before any stage opens)
-from usdsprite.core.skeleton import Topology
+from usdsprite.core.skeleton import Topology, level_of
 from usdsprite.errors import UsdSpriteError
 from usdsprite.formats import usdskel as fmt
 
@@ -280,6 +280,7 @@ def inspect_file(path) -> dict:
     info = {
         "file": str(path),
         "origin": seq.origin,
+        "level": level_of(seq.topology),
         "joints": list(seq.topology.names),
         "joint_paths": list(seq.topology.paths),
         "frames": {"first": int(seq.frames[0]), "last": int(seq.frames[-1]),
@@ -394,7 +395,8 @@ def format_inspection(info: dict) -> str:
                      + (f", matte {ft['matte_path']}" if ft["matte_path"] else ""))
     else:
         lines.append("footage     none")
-    lines.append(f"joints      {len(info['joints'])}")
+    lines.append(f"joints      {len(info['joints'])}" + (f", level {info['level']}" if info.get("level") else
+                                                            ", a rig's own (no level)"))
     for name, share in info["visible_share"].items():
         lines.append(f"  {name:<14}visible {100 * share:5.1f}%")
     return "\n".join(lines)

@@ -33,7 +33,7 @@ from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt
 import usdsprite.formats.usd_schema  # noqa: F401  (the schema, known before any stage opens)
 import usdsprite
 from usdsprite.core.footage import Footage
-from usdsprite.core.skeleton import SkeletonSequence, Topology
+from usdsprite.core.skeleton import SkeletonSequence, Topology, check_detail, level_of
 from usdsprite.errors import InputError, OutputError, UsdSpriteError
 from usdsprite.io.atomic import atomic_output
 
@@ -48,6 +48,7 @@ REMAP_API = "SpriteRemapAPI"
 ATTR_IMAGE_SIZE = "sprite:imageSize"
 ATTR_PIXEL_SCALE = "sprite:pixelScale"
 ATTR_ORIGIN = "sprite:origin"
+ATTR_LEVEL = "sprite:level"
 ATTR_CONFIDENCE = "sprite:confidence"
 ATTR_VISIBILITY = "sprite:visibility"
 FOOTAGE_ATTRS = {
@@ -138,6 +139,9 @@ def author_skeleton(stage: Usd.Stage, seq: SkeletonSequence, *, root_name: str =
     rprim.CreateAttribute(ATTR_IMAGE_SIZE, Sdf.ValueTypeNames.Int2, variability=Sdf.VariabilityUniform).Set(Gf.Vec2i(w, h))
     rprim.CreateAttribute(ATTR_PIXEL_SCALE, Sdf.ValueTypeNames.Double, variability=Sdf.VariabilityUniform).Set(k)
     rprim.CreateAttribute(ATTR_ORIGIN, Sdf.ValueTypeNames.String, variability=Sdf.VariabilityUniform).Set(seq.origin)
+    level = level_of(seq.topology)
+    if level:  # a rig's own skeleton has no level, and says nothing
+        rprim.CreateAttribute(ATTR_LEVEL, Sdf.ValueTypeNames.Token, variability=Sdf.VariabilityUniform).Set(level)
     if footage is not None:
         author_footage(rprim, footage)
 
@@ -515,8 +519,14 @@ def read_skeleton_root(root: Usd.Prim, path) -> tuple[SkeletonSequence, Footage 
     where = f"<{skel.GetPath()}>"
     try:
         topo = Topology(tuple(skel.GetJointsAttr().Get() or ()))
+        check_detail(topo)
     except UsdSpriteError as exc:
         raise InputError(f"bad joint topology: {exc}", path=path, where=where) from exc
+    level_attr = root.GetAttribute(ATTR_LEVEL)
+    said = str(level_attr.Get() or "") if level_attr else ""
+    if said and said != level_of(topo):
+        raise InputError(f"{ATTR_LEVEL} says {said!r}, and the joints are "
+                         f"{level_of(topo) or 'no level'!r}", path=path, where=f"<{root.GetPath()}>")
     cache = UsdSkel.Cache()
     query = cache.GetSkelQuery(skel)
     if not query:

@@ -57,6 +57,18 @@ def limb_pairs(topology: Topology) -> np.ndarray:
     return np.array(pairs, dtype=np.int64).reshape(-1, 3)
 
 
+def _part_weights(topology: Topology, settings: MatchSettings) -> np.ndarray:
+    """Per joint, the weight of the part of detail it belongs to (``foot_weight`` for heels
+    and toes, ``hand_weight`` for index and thumb), 1 for the body's joints."""
+    from usdsprite.core.skeleton import DETAIL
+    w = np.ones(topology.n_joints)
+    for part, weight in (("feet", settings.foot_weight), ("hands", settings.hand_weight)):
+        for joint, _ in DETAIL[part]:
+            if joint in topology.names:
+                w[topology.names.index(joint)] = weight
+    return w
+
+
 def _joint_weights(topology: Topology, joint_weights=()) -> np.ndarray:
     w = np.ones(topology.n_joints)
     for name, value in joint_weights:
@@ -235,7 +247,8 @@ def _frame_values(pos, ok, topology, pair_terms, settings, roll, rho_median):
     if pair_terms is not None:
         cos, sin, rho, mask = pair_terms
         rho = rho - rho_median  # this body's proportions taken out
-        values.append(np.stack([np.sqrt(aw) * cos, np.sqrt(aw) * sin, np.sqrt(rw) * rho], axis=-1))
+        with np.errstate(invalid="ignore"):  # where a pair is missing (masked below)
+            values.append(np.stack([np.sqrt(aw) * cos, np.sqrt(aw) * sin, np.sqrt(rw) * rho], axis=-1))
         masks.append(mask)
     if dw > 0 and len(limbs):
         phi = limb_angles(pos, topology) - roll
@@ -257,6 +270,7 @@ def pose_features(seq: SkeletonSequence, settings: MatchSettings, roll: float = 
     if len(pairs) == 0 and aw + rw > 0:
         raise MatchError("the skeleton has no two adjacent limbs to compare")
     jw = _joint_weights(seq.topology, settings.joint_weights)
+    part = _part_weights(seq.topology, settings)
     ok = _usable_joints(seq, settings)
     pos = seq.positions
     blocks = range(0, seq.n_frames, ROWS)
@@ -266,11 +280,15 @@ def pose_features(seq: SkeletonSequence, settings: MatchSettings, roll: float = 
         terms = [_pair_terms(pos[b:b + ROWS], ok[b:b + ROWS], pairs) for b in blocks]
         rho_median = _median_where(np.concatenate([t[2] for t in terms]),
                                    np.concatenate([t[3] for t in terms]))
-        weights.append(jw[pairs].min(axis=1))
+        factor = np.ones(len(pairs))  # a pair with a detail joint weighs that part's weight
+        for k in range(3):
+            detail = part[pairs[:, k]] != 1
+            factor[detail] = part[pairs[detail, k]]
+        weights.append(jw[pairs].min(axis=1) * factor)
         missing.append(np.full(len(pairs), settings.missing_cost * (aw + rw)))
         columns.append(np.tile([True, True, rw > 0], (len(pairs), 1)))
     if dw > 0 and len(limbs):
-        weights.append(jw[limbs].min(axis=1))
+        weights.append(jw[limbs].min(axis=1) * part[limbs[:, 1]])
         missing.append(np.full(len(limbs), settings.missing_cost * dw))
         columns.append(np.tile([True, True, False], (len(limbs), 1)))
     if not weights:

@@ -273,7 +273,9 @@ def advise(review: Review, target_frames, picks, source: SkeletonSequence, targe
     if len(missing):
         per_limb = np.abs((src[nearest[np.isin(look, missing)]] - tgt[np.isin(look, missing)] + np.pi)
                           % (2 * np.pi) - np.pi)
-        off = np.degrees(np.nanmean(per_limb, axis=0))
+        seen = np.isfinite(per_limb)  # a limb missing throughout (a heel the rig lacks) says nothing
+        off = np.degrees(np.where(seen, per_limb, 0).sum(axis=0) / np.maximum(seen.sum(axis=0), 1))
+        off[~seen.any(axis=0)] = np.nan
         limbs = ", ".join(f"{limb_names[k]} {off[k]:.0f}°" for k in np.argsort(-np.nan_to_num(off))[:3])
         spacing = max(MERGE_GAP, n // max(len(even), 1))
         runs = []

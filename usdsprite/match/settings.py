@@ -69,6 +69,13 @@ class MatchSettings:
     joint_weights: tuple = _doc(
         "(joint, weight) pairs; a limb pair weighs the smallest weight of its joints "
         "(all 1 by default; 0 on the legs matches the upper body only)", default=())
+    foot_weight: float = _doc(
+        "weight of the feet's joints (heels, toes) where both skeletons have them, times their "
+        "joint weights: the directions the feet point count as much as a limb's at 1",
+        default=1.0)
+    hand_weight: float = _doc(
+        "weight of the hands' joints (index, thumb) where both skeletons have them, times "
+        "their joint weights", default=1.0)
 
     # --- time model --------------------------------------------------------
     max_skip: int = _doc(
@@ -137,7 +144,8 @@ class MatchSettings:
 
     def __post_init__(self):
         problems = []
-        for name in ("angle_weight", "ratio_weight", "direction_weight", "missing_cost", "skip_penalty", "hold_penalty", "freeze_penalty",
+        for name in ("angle_weight", "ratio_weight", "direction_weight", "foot_weight", "hand_weight",
+                     "missing_cost", "skip_penalty", "hold_penalty", "freeze_penalty",
                      "jump_penalty", "jump_noise_frames", "jump_distance_weight", "stutter_penalty",
                      "large_jump_penalty", "cost_cap", "cost_cap_scale"):
             if not getattr(self, name) >= 0:

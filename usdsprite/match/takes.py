@@ -24,7 +24,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from usdsprite.core.skeleton import SkeletonSequence
+from usdsprite.core.skeleton import LEVELS, SkeletonSequence, human_topology, level_of
 from usdsprite.errors import MatchError
 
 
@@ -145,14 +145,29 @@ def gap_for(settings) -> int:
     return max(settings.max_skip, settings.stutter_window) + 2
 
 
+def at_shared_level(takes: list[tuple[str, SkeletonSequence]], target: SkeletonSequence):
+    """(takes, target, level): every sequence at the most detailed level of detail all of
+    them have (the target's feet are left out against a source without them), or as they
+    are when they share one skeleton, or when one is no level (the match refuses that)."""
+    seqs = [seq for _, seq in takes] + [target]
+    levels = [level_of(s.topology) for s in seqs]
+    if all(s.topology == target.topology for s in seqs) or not all(levels):
+        return takes, target, levels[-1]
+    level = min(levels, key=list(LEVELS).index)
+    topo = human_topology(level)
+    return [(n, s.on(topo)) for n, s in takes], target.on(topo), level
+
+
 def match_takes(takes: list[tuple[str, SkeletonSequence]], target: SkeletonSequence, settings,
                 max_memory: str | None = None, progress=None):
     """:func:`usdsprite.match.match` against a library of takes: (the result, whose source
     frames are each take's own, with ``source_takes`` and ``segment_takes`` saying whose; the
     :class:`Library`, in whose sequence ``source_index`` points)."""
     from usdsprite.match.matcher import match
+    takes, target, level = at_shared_level(takes, target)
     lib = library(takes, gap_for(settings))
     result = match(lib.sequence, target, lib.on_library(settings), max_memory, progress)
+    result.stats["level"] = level
     take, frames = lib.local(result.source_index)
     seg_pos = np.searchsorted(lib.sequence.frames, result.segments[:, 0]) if len(result.segments) \
         else np.zeros(0, np.int64)
