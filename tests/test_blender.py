@@ -69,6 +69,8 @@ def test_blender_plays_the_demo_stages_frame_exact(demo_output, tmp_path, name):
     frames = list(range(doc["frame_start"], doc["frame_end"] + 1))
     _, size, exact = _frame_exact(doc, out / name, frames)
     assert exact.sum() == len(frames), f"{exact.sum()} of {len(frames)} frames exact in Blender"
+    if name == "target.usda":  # the rig's feet and hands: bones below the ankles and wrists
+        assert {"l_toe", "r_toe", "l_index", "r_thumb"} <= set(doc["bones"]), doc["bones"]
     if name == "remap.usda":
         remap = read_remap_stage(out / name)
         assert len(frames) == len(remap.target_frames) == 221

@@ -114,6 +114,7 @@ def cmd_match(args) -> None:
                 target.image_size, args.json)
     del source_layers, target_layer
     st = result.stats
+    _say_level(args, st.get("level", ""), target, takes)
     review = review_remap(result.target_frames, result.source_index, result.cost, lib.sequence,
                           result.settings.as_dict(), st["fallback_frames"], lib.name_of)
     for warning in review.warnings:
@@ -125,6 +126,17 @@ def cmd_match(args) -> None:
          + f", {st['jumps']} jumps, longest freeze {st['longest_freeze']}, "
          f"{st['stutters']} stutters" + (f", {len(st['fallback_frames'])} frames without usable joints"
                                          if st["fallback_frames"] else ""))
+
+
+def _say_level(args, used: str, target, takes) -> None:
+    """One line when one side has detail (feet, hands) the other lacks: what was matched on."""
+    from usdsprite.core.skeleton import level_of
+    for who, level in [("target", level_of(target.topology))] + [
+            (f"source {t.ref.name}" if len(takes) > 1 else "source", level_of(t.sequence.topology)) for t in takes]:
+        if used and level and level != used:
+            print(f"usdsprite: warning: the {who}'s skeleton is {level}, the other side's {used}: "
+                  f"matched on {used} alone [{args.output}]", file=sys.stderr)
+            return
 
 
 def add_parser(sub) -> None:

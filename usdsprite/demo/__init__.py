@@ -25,7 +25,8 @@ from usdsprite.formats.remap import write_remap_json, write_remap_stage
 from usdsprite.formats.usdcheck import check_file
 from usdsprite.formats.usdskel import write_skeleton_stage
 from usdsprite.importers import import_bvh, import_openpose
-from usdsprite.match import match
+from usdsprite.match import MatchSettings
+from usdsprite.match.takes import match_takes
 from usdsprite.render import RenderSettings, render
 from usdsprite.report import build_report
 from usdsprite.track import track_footage, write_mattes
@@ -64,7 +65,8 @@ def run_demo(out: Path, say=print) -> dict[str, Path]:
     back = import_openpose(keypoints, fps=target.fps, image_size=target.image_size)
     round_trip = write_skeleton_stage(back, out / "target_from_keypoints.usda", provenance=provenance)
 
-    result = match(tracked.sequence, target)
+    # the target has the rig's feet and hands, the tracked source the body: matched on the body
+    result, _ = match_takes([("source", tracked.sequence)], target, MatchSettings())
     remap = write_remap_stage(result, source_path, target_path, out / "remap.usda",
                               command="usdsprite demo", target_image_size=target.image_size)
     remap_json = write_remap_json(result, out / "remap.json")

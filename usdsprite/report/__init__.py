@@ -36,7 +36,7 @@ import cv2
 import numpy as np
 
 import usdsprite
-from usdsprite.core.skeleton import format_ranges
+from usdsprite.core.skeleton import format_ranges, level_of, shared_level
 from usdsprite.errors import InputError, OutputError
 from usdsprite.io.atomic import atomic_output, output_folder
 from usdsprite.io.capture import captured_output
@@ -165,6 +165,11 @@ class _Remap:
                         _Sources(open_footage(t.footage.path, t.footage.frame_range[0], t.footage.fps),
                                  t.footage.color_space or None) for t in self.takes]
         self.tindex = {int(f): i for i, f in enumerate(self.target.frames)}
+        #: the target at the source's level of detail, to lay over the source (None: not one skeleton)
+        self.target_over = (self.target if self.target.topology == self.source.topology else
+                            self.target.on(self.source.topology)
+                            if shared_level(self.target.topology, self.source.topology)
+                            == level_of(self.source.topology) != "" else None)
         self.place = "source"
 
     def placed(self, place: str) -> None:
@@ -247,8 +252,9 @@ class _Remap:
         for j in np.flatnonzero(flagged):
             cv2.circle(right, tuple(np.rint(spos[j] * k + off).astype(int)), 6, (60, 60, 235), 1,
                        cv2.LINE_AA)
-        if self.target.topology == self.source.topology:
-            _draw_skeleton(right, tpos if placed else _aligned(tpos, spos), limbs, k, off,
+        if self.target_over is not None:
+            over = self.target_over.positions[self.tindex[t]]
+            _draw_skeleton(right, over if placed else _aligned(over, spos), limbs, k, off,
                            TARGET_COLOUR, 2)
         left = np.full((height, size[0], 3), BG, np.uint8)
         _, tk, toff = _crop(left, _window(_box(tpos), self.target.image_size), size)
@@ -752,8 +758,8 @@ def _movie_frame(rep: _Remap, i: int, height: int) -> np.ndarray:
     k = height / src.shape[0]
     right = cv2.resize(src, (max(1, int(src.shape[1] * k)), height), interpolation=cv2.INTER_AREA)
     _draw_skeleton(right, rep._moved(i, rep.source.positions[rep.picks[i]]), rep.source.topology.limbs, k)
-    if rep.place == "target" and rep.target.topology == rep.source.topology:
-        _draw_skeleton(right, rep.target.positions[rep.tindex[t]], rep.target.topology.limbs, k,
+    if rep.place == "target" and rep.target_over is not None:
+        _draw_skeleton(right, rep.target_over.positions[rep.tindex[t]], rep.source.topology.limbs, k,
                        colour=TARGET_COLOUR, width=1)
     tw, th = rep.target.image_size
     tk = height / th

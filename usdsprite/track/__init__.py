@@ -38,8 +38,10 @@ def read_joints(path, topology=HUMAN15) -> tuple[int | None, np.ndarray]:
     if path.suffix.lower() in (".usda", ".usdc", ".usd", ".usdz"):
         from usdsprite.formats.usdskel import read_skeleton_stage
         seq, _ = read_skeleton_stage(path)
-        if seq.topology != topology:
+        from usdsprite.core.skeleton import level_of
+        if seq.topology != topology and not (level_of(seq.topology) and topology == HUMAN15):
             raise InputError("the stage's skeleton is not the 15-joint one tracking uses", path=path)
+        seq = seq.on(topology)  # a stage with feet or hands: its body
         full = np.flatnonzero(~seq.missing.any(axis=1))
         if not len(full):
             raise InputError("no frame of the stage has every joint", path=path)
