@@ -55,10 +55,24 @@ def sample(pts: np.ndarray, fps: float, times: np.ndarray) -> np.ndarray:
     return pts[i0] * (1 - w) + pts[i1] * w
 
 
+def topology_of(n_joints: int):
+    """The human skeleton of ``n_joints`` joints: the body, with feet, with feet and hands."""
+    from usdsprite.core.skeleton import HUMAN_FEET, HUMAN_FULL
+    return {15: HUMAN15, HUMAN_FEET.n_joints: HUMAN_FEET, HUMAN_FULL.n_joints: HUMAN_FULL}[n_joints]
+
+
+def body_scales(rng, body: float, n_joints: int) -> np.ndarray:
+    """Per joint, how much longer its limb is in another body: 15 draws for the body's joints
+    (the same draws whatever the level), a detail joint's limb as its parent's."""
+    scales = 1 + rng.uniform(-body, body, 15)
+    topo = topology_of(n_joints)
+    return np.r_[scales, scales[topo.parents[15:]]]
+
+
 def other_body(pts: np.ndarray, scales: np.ndarray) -> np.ndarray:
     """Change every limb's length by ``scales[j]`` (per child joint), keeping the angles."""
     out = pts.copy()
-    for j, p in enumerate(HUMAN15.parents):
+    for j, p in enumerate(topology_of(pts.shape[1]).parents):
         if p >= 0:
             out[:, j] = out[:, p] + (pts[:, j] - pts[:, p]) * scales[j]
     return out
@@ -80,9 +94,9 @@ def project(pts: np.ndarray, camera: OrbitCamera, roll_deg: float = 0.0, scale: 
 
 def sequence(px: np.ndarray, frames, image_size=(1280, 720), origin="case",
              confidence=None) -> SkeletonSequence:
-    n = len(px)
-    conf = np.ones((n, 15)) if confidence is None else confidence
-    return SkeletonSequence(HUMAN15, np.asarray(frames), px, conf, conf > 0, FPS, image_size, origin)
+    conf = np.ones(px.shape[:2]) if confidence is None else confidence
+    return SkeletonSequence(topology_of(px.shape[1]), np.asarray(frames), px, conf, conf > 0, FPS,
+                            image_size, origin)
 
 
 @dataclass(frozen=True)
@@ -152,9 +166,13 @@ def _through_openpose(px: np.ndarray, conf: np.ndarray, shots: list[tuple[int, i
     at another size in each shot, a smaller bystander in every other shot, written as
     OpenPose BODY_25 files and read back by the importer that users run. With no
     ``bystander``, the target as it is, through the same files and importer."""
+    from usdsprite.core.keypoints import BODY_25, BODY_25_FEET
     from usdsprite.importers import import_openpose
 
     w, h = 1280, 720
+    names = topology_of(px.shape[1]).names  # the feet go to BODY_25's big toes and heels
+    slots = list(range(15)) + [BODY_25.index(BODY_25_FEET[n]) for n in names[15:] if n in BODY_25_FEET]
+    joints = list(range(15)) + [names.index(n) for n in names[15:] if n in BODY_25_FEET]
     placed = px.copy()
     by = np.full_like(px, np.nan)
     for k, (a, b) in enumerate(shots if bystander is not None else ()):
@@ -169,13 +187,14 @@ def _through_openpose(px: np.ndarray, conf: np.ndarray, shots: list[tuple[int, i
     with tempfile.TemporaryDirectory() as tmp:
         for t in range(len(px)):
             people = []
-            for pose, cf in ((placed[t], conf[t]), (by[t], np.full(15, 0.7))):
+            for pose, cf in ((placed[t], conf[t]), (by[t], np.full(len(names), 0.7))):
                 if np.isnan(pose).all():
                     continue
                 kp = np.zeros((25, 3))
+                pose, cf = pose[joints], cf[joints]
                 seen = ~np.isnan(pose[:, 0]) & (cf > 0)
-                kp[:15, :2] = np.where(seen[:, None], pose, 0.0)
-                kp[:15, 2] = np.where(seen, cf, 0.0)
+                kp[slots, :2] = np.where(seen[:, None], pose, 0.0)
+                kp[slots, 2] = np.where(seen, cf, 0.0)
                 people.append({"person_id": [-1], "pose_keypoints_2d": kp.ravel().tolist()})
             if t % 2:
                 people.reverse()  # the detector's order says nothing
@@ -205,8 +224,8 @@ def retimed_case(name: str, clips: list[np.ndarray], segments, seed: int = 0,
         pts_t.append(sample(clips[clip], FPS, times))
         true_f.append(starts[clip] + np.rint(times * FPS).astype(int))
         true_c.append(np.full(len(times), clip))
-    scales = 1 + rng.uniform(-body, body, 15)
-    pts = other_body(np.concatenate(pts_t), scales)
+    pts = np.concatenate(pts_t)
+    pts = other_body(pts, body_scales(rng, body, pts.shape[1]))
     cam_t = OrbitCamera(azimuth=turn_deg, elevation=turn_deg / 2, image_size=(1280, 720))
     frames = 1001 + np.arange(len(pts))
     truth = sequence(project(pts, cam_t, 0.0, 0.8, (40, -25)), frames, cam_t.image_size, "truth")
@@ -312,9 +331,9 @@ def goals_missed(case: Case, res: dict) -> list[str]:
 
 # --- the standard cases (real motion capture in ../shared/data/mocap) ----------------------
 
-def _clip(mocap, rel, jmap=None):
+def _clip(mocap, rel, jmap=None, topology=HUMAN15):
     from usdsprite.formats.bvh import read_bvh
-    return joints15(read_bvh(mocap / rel).resampled(FPS), jmap)
+    return joints15(read_bvh(mocap / rel).resampled(FPS), jmap, topology)
 
 
 CMU_CLIPS = ("cmu_131/131_01.bvh", "cmu_131/131_03.bvh", "cmu_01/01_01.bvh")

@@ -182,7 +182,7 @@ def turned_about_vertical(pts: np.ndarray, angle: np.ndarray) -> np.ndarray:
     """Each frame of ``(F, J, 3)`` Y-up positions turned by ``-angle[f]`` radians about the
     vertical through its joints' centre."""
     c, s = np.cos(-angle)[:, None], np.sin(-angle)[:, None]
-    centre = pts.mean(axis=1, keepdims=True)
+    centre = np.nanmean(pts, axis=1, keepdims=True)  # a detail joint the rig lacks is NaN
     d = pts - centre
     out = d.copy()
     out[..., 0] = c * d[..., 0] + s * d[..., 2]

@@ -17,7 +17,7 @@ import numpy as np
 from pxr import Usd, UsdSkel, UsdValidation
 
 import usdsprite.formats.usd_schema  # noqa: F401  (the schema, known before any stage opens)
-from usdsprite.core.skeleton import Topology, level_of
+from usdsprite.core.skeleton import Topology, check_detail, level_of
 from usdsprite.errors import UsdSpriteError
 from usdsprite.formats import usdskel as fmt
 
@@ -114,7 +114,12 @@ def sprite_problems(stage: Usd.Stage) -> list[str]:
             where = f"<{prim.GetPath()}>"
             joints = skel.GetJointsAttr().Get() or []
             try:
-                Topology(tuple(joints))
+                topo = Topology(tuple(joints))
+                check_detail(topo)
+                said = root.GetAttribute(fmt.ATTR_LEVEL).Get() if root.GetAttribute(fmt.ATTR_LEVEL) else ""
+                if said and said != level_of(topo):
+                    problems.append(f"{rwhere}.{fmt.ATTR_LEVEL} says {said!r}, and the joints are "
+                                    f"{level_of(topo) or 'no level'!r}")
             except UsdSpriteError as exc:
                 problems.append(f"{where}.joints: {exc}")
             for name in ("bindTransforms", "restTransforms"):

@@ -102,7 +102,7 @@ class Session:
         from usdsprite.formats.media import open_footage
         from usdsprite.formats.remap import read_remap_stage
         from usdsprite.formats.usdskel import read_skeleton_stage
-        from usdsprite.match.takes import gap_for, library
+        from usdsprite.match.takes import at_shared_level, gap_for, library
         from usdsprite.render import _Sources
         self.path = Path(remap_path)
         self.remap = remap = read_remap_stage(self.path)
@@ -116,9 +116,11 @@ class Session:
             raise InputError(f"the remap's takes ({', '.join(t.name for t in remap.takes)}) are not "
                              f"its sources' takes now ({', '.join(names)}): match again",
                              path=self.path)
-        self.target, _ = read_skeleton_stage(remap.target)
+        target, _ = read_skeleton_stage(remap.target)
         self.base = MatchSettings.from_dict(remap.settings)
-        self.lib = library([(t.ref.name, t.sequence) for t in self.takes], gap_for(self.base))
+        # at the level of detail both sides have, as the match takes them
+        shared, self.target, _ = at_shared_level([(t.ref.name, t.sequence) for t in self.takes], target)
+        self.lib = library(shared, gap_for(self.base))
         self.take_of, self.frame_of = (a.astype(np.int64) for a in
                                        self.lib.local(np.arange(self.lib.sequence.n_frames)))
         self.index = {(int(k), int(f)): i for i, (k, f) in enumerate(zip(self.take_of, self.frame_of))}
