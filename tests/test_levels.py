@@ -217,3 +217,22 @@ def test_a_sequence_seen_at_a_lower_level_keeps_its_body():
     assert body.topology == HUMAN15
     np.testing.assert_array_equal(body.positions, seq.positions[:, :15])
     assert isinstance(body, SkeletonSequence) and body.on(HUMAN15) is body
+
+
+def test_openpose_export_writes_the_hands_wrist_thumb_and_index(tmp_path):
+    from usdsprite.formats.openpose import write_folder
+    seq = _feet_walk(3)
+    write_folder(seq, tmp_path / "op", prefix="walk")
+    doc = json.loads(sorted((tmp_path / "op").glob("*.json"))[1].read_text())
+    person = doc["people"][0]
+    for side in ("left", "right"):
+        hand = np.array(person[f"hand_{side}_keypoints_2d"]).reshape(21, 3)
+        s = side[0]
+        for part, slot in (("wrist", 0), ("thumb", 4), ("index", 8)):
+            np.testing.assert_allclose(hand[slot, :2], seq.positions[1, seq.topology.index(f"{s}_{part}")],
+                                       atol=1e-4)
+            assert hand[slot, 2] > 0
+        assert (hand[[k for k in range(21) if k not in (0, 4, 8)], 2] == 0).all()  # not guessed
+    body25 = np.array(person["pose_keypoints_2d"]).reshape(25, 3)
+    np.testing.assert_allclose(body25[19, :2], seq.positions[1, seq.topology.index("l_toe")], atol=1e-4)
+    assert body25[21, 2] == 0  # no heel in the rig: OpenPose's (0, 0, 0)
