@@ -42,8 +42,10 @@ CLIPS = {"27": ("27_Tennage_Hooligan.mp4", 3), "32": ("32_SCUBA_Diver.mp4", 4),
 
 
 def detections(clip: str):
+    from usdsprite.core.skeleton import HUMAN15
     from usdsprite.importers import import_openpose
-    return import_openpose(TREADMILL / f"openpose_json_{clip}", fps=23.976, image_size=(720, 720))
+    # the body the tracked takes have (OpenPose's feet are left out, as the match leaves them)
+    return import_openpose(TREADMILL / f"openpose_json_{clip}", fps=23.976, image_size=(720, 720)).on(HUMAN15)
 
 
 def score(lib, picks, target) -> dict:

@@ -114,6 +114,7 @@ def test_real_footage_tracked_against_its_own_detections():
     90 picks are the very frame and 25 the one after.)"""
     import numpy as np
 
+    from usdsprite.core.skeleton import HUMAN15
     from usdsprite.importers import import_openpose
     from usdsprite.match import MatchSettings
     from usdsprite.match.takes import match_takes
@@ -123,7 +124,8 @@ def test_real_footage_tracked_against_its_own_detections():
              "95": ("95_Collapsing.mp4", 9)}
     takes = [(clip, track_footage(root / video, None).sequence) for clip, (video, _) in clips.items()]
     for k, (clip, (_, lag)) in enumerate(clips.items()):
-        target = import_openpose(root / f"openpose_json_{clip}", fps=23.976, image_size=(720, 720))
+        # the body the tracked takes have (OpenPose's feet would be left out by the match)
+        target = import_openpose(root / f"openpose_json_{clip}", fps=23.976, image_size=(720, 720)).on(HUMAN15)
         result, lib = match_takes(takes, target, MatchSettings())
         assert np.all(result.source_takes == k), clip
         own = np.searchsorted(lib.sequence.frames, np.minimum(target.frames + lag, 89) + lib.offsets[k])
@@ -136,8 +138,8 @@ def test_real_footage_tracked_against_its_own_detections():
     # at most 7 jumps and no stutter; beside take 95 no worse (13.22, 3 jumps)
     from harness.baselines import nearest_neighbour, pose_costs
     from usdsprite.match.stats import remap_stats
-    target = import_openpose(root / "openpose_json_32", fps=23.976, image_size=(720, 720))
-    det27 = import_openpose(root / "openpose_json_27", fps=23.976, image_size=(720, 720))
+    target = import_openpose(root / "openpose_json_32", fps=23.976, image_size=(720, 720)).on(HUMAN15)
+    det27 = import_openpose(root / "openpose_json_27", fps=23.976, image_size=(720, 720)).on(HUMAN15)
     nn = _direction_error(det27.positions[nearest_neighbour(pose_costs(det27, target))], target)
     errors = []
     for names in (["27"], ["27", "95"]):
