@@ -236,3 +236,15 @@ def test_openpose_export_writes_the_hands_wrist_thumb_and_index(tmp_path):
     body25 = np.array(person["pose_keypoints_2d"]).reshape(25, 3)
     np.testing.assert_allclose(body25[19, :2], seq.positions[1, seq.topology.index("l_toe")], atol=1e-4)
     assert body25[21, 2] == 0  # no heel in the rig: OpenPose's (0, 0, 0)
+
+
+def test_takes_of_different_levels_are_refused_in_one_line(tmp_path, cli):
+    """The remap bakes every take's animation onto one skeleton: takes must share it."""
+    seq = _feet_walk(40)
+    write_skeleton_stage(seq, tmp_path / "feet.usda")
+    write_skeleton_stage(seq.on(HUMAN15).renumbered(500), tmp_path / "body.usda")
+    write_skeleton_stage(seq.take(np.arange(20)).renumbered(1001), tmp_path / "tgt.usda")
+    code, _, err = cli("match", "--source", tmp_path / "feet.usda", "--source", tmp_path / "body.usda",
+                       "--target", tmp_path / "tgt.usda", "-o", tmp_path / "r.usda")
+    assert code == errors.EXIT_MATCH and "another skeleton layout" in err
+    assert len(err.strip().splitlines()) == 1 and not (tmp_path / "r.usda").exists()

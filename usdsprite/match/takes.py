@@ -146,13 +146,16 @@ def gap_for(settings) -> int:
 
 
 def at_shared_level(takes: list[tuple[str, SkeletonSequence]], target: SkeletonSequence):
-    """(takes, target, level): every sequence at the most detailed level of detail all of
-    them have (the target's feet are left out against a source without them), or as they
-    are when they share one skeleton, or when one is no level (the match refuses that)."""
-    seqs = [seq for _, seq in takes] + [target]
-    levels = [level_of(s.topology) for s in seqs]
-    if all(s.topology == target.topology for s in seqs) or not all(levels):
-        return takes, target, levels[-1]
+    """(takes, target, level): the target and the takes at the most detailed level of detail
+    both sides have (a target's feet are left out against takes without them, and the takes'
+    against a target without them). Takes of different skeletons, or skeletons that are no
+    level, are left as they are (the library and the match refuse them: the remap bakes every
+    take's animation onto one skeleton)."""
+    first = takes[0][1].topology if takes else target.topology
+    levels = [level_of(first), level_of(target.topology)]
+    if (any(s.topology != first for _, s in takes) or first == target.topology
+            or not all(levels)):
+        return takes, target, level_of(target.topology) if first == target.topology else ""
     level = min(levels, key=list(LEVELS).index)
     topo = human_topology(level)
     return [(n, s.on(topo)) for n, s in takes], target.on(topo), level
