@@ -198,6 +198,12 @@ def test_matching_uses_the_detail_both_sides_have_and_says_when_one_lacks_it(tmp
     assert code == 0 and "matched on" not in err
     from usdsprite.formats.remap import read_remap_stage
     assert read_remap_stage(tmp_path / "both.usda").stats["level"] == "body+feet+hands"
+    # the remap carries the source's detail: its skeleton plays the picks' feet and hands
+    played, _ = read_skeleton_stage(tmp_path / "both.usda")
+    assert level_of(played.topology) == "body+feet+hands"
+    picks = read_remap_stage(tmp_path / "both.usda").source_frames
+    np.testing.assert_allclose(played.positions, source.positions[np.searchsorted(source.frames, picks)],
+                               atol=1 / 128, equal_nan=True)
     code, _, err = cli("match", "--source", tmp_path / "body.usda", "--target", tmp_path / "tgt.usda",
                        "-o", tmp_path / "body_remap.usda")
     assert code == 0
