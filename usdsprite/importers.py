@@ -1,8 +1,9 @@
 """Importers: motion capture, detector keypoints and DCC skeletons to 2D skeleton sequences.
 
 Every importer returns a :class:`~usdsprite.core.skeleton.SkeletonSequence` on
-the 15-joint human skeleton, which the CLI writes as the same kind of
-skeleton stage (:func:`usdsprite.formats.usdskel.write_skeleton_stage`).
+the human skeleton at the most detailed level its input gives (the 15 joints, and the feet
+and hands where the format has them: :data:`~usdsprite.core.skeleton.LEVELS`), which the CLI
+writes as the same kind of skeleton stage (:func:`usdsprite.formats.usdskel.write_skeleton_stage`).
 """
 
 from __future__ import annotations

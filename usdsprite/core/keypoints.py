@@ -1,4 +1,5 @@
-"""2D detector keypoints: layouts, mapping onto the 15 joints, following one person.
+"""2D detector keypoints: layouts, mapping onto the 15 joints (and the feet and hands a layout
+has), following one person.
 
 Detector formats name their keypoints differently (OpenPose BODY_25 and
 COCO-18, COCO-17, PoseTrack, JHMDB); each of the 15 human joints is found by

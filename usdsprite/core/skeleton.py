@@ -7,7 +7,8 @@ in-memory hierarchy and the one in a ``.usda`` file cannot disagree.
 
 The default human skeleton has 15 joints in the order of OpenPose BODY_25
 keypoints 0-14 and 14 limbs; rooting the tree at the head keeps both that
-order and the parents-first rule.
+order and the parents-first rule. Its levels of detail add heels and toes below
+the ankles and index and thumb below the wrists (:data:`LEVELS`).
 """
 
 from __future__ import annotations
