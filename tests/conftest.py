@@ -24,6 +24,18 @@ DATA = Path(__file__).resolve().parent / "data"
 # the benchmarks' harness (matching cases with known answers, the peers): not in the product
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
+#: Debian's Chromium, which the browser tests drive through Playwright.
+CHROMIUM = Path(__import__("shutil").which("chromium") or "/usr/bin/chromium")
+needs_chromium = pytest.mark.skipif(not CHROMIUM.exists(), reason="needs Debian's chromium package")
+
+
+def launch_chromium(playwright, *extra: str):
+    """Headless Chromium that fetches nothing of its own (no updates, sync or background
+    requests), so that what the page loads is all the page's."""
+    return playwright.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=[
+        "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync", *extra])
+
 
 def pytest_collection_modifyitems(config, items):
     """A test that needs the demo's outputs (the whole pipeline, run once a session: a minute

@@ -1,18 +1,16 @@
 """The annotator end to end in headless Chromium (Debian's package), driven by Playwright."""
 
 import json
-import shutil
 import threading
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
+from conftest import launch_chromium, needs_chromium
 from usdsprite.core.skeleton import HUMAN15
 
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="needs Debian's chromium package")
+pytestmark = needs_chromium
 
 
 def test_click_joints_mark_occlusion_save_and_track(annotate_server, tmp_path, cli, annotate_footage):
@@ -20,9 +18,7 @@ def test_click_joints_mark_occlusion_save_and_track(annotate_server, tmp_path, c
     url, notes, token = annotate_server
     clicks = [(100 + 25 * i, 60 + 15 * i) for i in range(15)]  # image pixels
     with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=[
-            "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-            "--disable-background-networking", "--disable-component-update", "--disable-sync"])
+        browser = launch_chromium(p)
         page = browser.new_page(viewport={"width": 1200, "height": 800})
         page.goto(f"{url}/?token={token}")
         page.wait_for_selector("body[data-ready='1']")
@@ -98,8 +94,7 @@ def test_the_model_proposes_the_joints_and_the_user_corrects_one(tmp_path):
     threading.Thread(target=srv.serve_forever, daemon=True).start()
     try:
         with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=[
-                "--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-background-networking"])
+            browser = launch_chromium(p)
             page = browser.new_page(viewport={"width": 1200, "height": 900})
             page.goto(f"http://127.0.0.1:{srv.server_address[1]}/?token={app.token}")
             page.wait_for_selector("body[data-ready='1']")

@@ -14,6 +14,7 @@ import numpy as np
 import OpenImageIO as oiio
 import pytest
 
+from conftest import launch_chromium, needs_chromium
 from test_render import _poses, shot  # noqa: F401  (the fixture: plates, stages, a remap)
 from usdsprite.core.footage import Footage
 from usdsprite.core.skeleton import FLAGGED_CONFIDENCE, SkeletonSequence
@@ -24,8 +25,7 @@ from usdsprite.match.review import review_remap, stretches_above
 from usdsprite.report import _window, thumbnail
 from usdsprite.report.plots import JUMP, LINE, MARGINS, STRETCH, nice_ticks, plot_cost, plot_remap
 
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-needs_chromium = pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="needs Debian's chromium package")
+
 
 
 def _images(html: str, container: str) -> list[np.ndarray]:
@@ -284,10 +284,7 @@ def test_report_page_shows_what_matters_in_chromium(demo_output, tmp_path):
     out, code, _, err = demo_output
     assert code == 0, err
     with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=[
-            "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-            "--disable-background-networking", "--disable-component-update", "--disable-sync",
-            "--autoplay-policy=no-user-gesture-required"])
+        browser = launch_chromium(p, "--autoplay-policy=no-user-gesture-required")
         page = browser.new_page(viewport={"width": 1280, "height": 900})
         requests = []
         page.on("request", lambda r: requests.append(r.url))

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import launch_chromium, needs_chromium
 from test_annotate_door import request
 from test_render import _poses, shot  # noqa: F401  (the fixture: plates, stages, a remap)
 from test_takes import takes  # noqa: F401  (two takes of CMU captures and a target)
@@ -21,8 +22,6 @@ from usdsprite.steer import steering
 from usdsprite.steer.session import Session
 from usdsprite.web.door import Refused
 
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-needs_chromium = pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="needs Debian's chromium package")
 
 
 def _files(folder: Path) -> dict:
@@ -281,12 +280,6 @@ def test_the_server_saves_and_approves_through_the_door(server, cli):
 
 
 # --- the page ----------------------------------------------------------------------------------
-def _browser(p):
-    return p.chromium.launch(executable_path=CHROMIUM, headless=True, args=[
-        "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-        "--disable-background-networking", "--disable-component-update", "--disable-sync"])
-
-
 def _watched(page, url):
     """Console errors and any request that leaves this server, as they come."""
     problems = []
@@ -324,7 +317,7 @@ def test_the_page_pins_excludes_rematches_undoes_saves_and_approves(server):
     from playwright.sync_api import sync_playwright
     url, token, app, d = server
     with sync_playwright() as p:
-        browser = _browser(p)
+        browser = launch_chromium(p)
         page = browser.new_page(viewport={"width": 1300, "height": 1000})
         problems = _watched(page, url)
         page.goto(f"{url}/?token={token}")
@@ -360,7 +353,7 @@ def test_a_second_page_is_told_its_save_would_lose_an_edit(server):
     from playwright.sync_api import sync_playwright
     url, token, app, d = server
     with sync_playwright() as p:
-        browser = _browser(p)
+        browser = launch_chromium(p)
         one, two = browser.new_page(), browser.new_page()
         for page in (one, two):
             page.goto(f"{url}/?token={token}")
@@ -422,7 +415,7 @@ def test_the_demo_steered_in_the_page_and_remade_on_the_farm(demo_output, tmp_pa
     lo, hi = int(old[late].min()), int(old[late].max())
     try:
         with sync_playwright() as p:
-            browser = _browser(p)
+            browser = launch_chromium(p)
             page = browser.new_page(viewport={"width": 1300, "height": 1000})
             problems = _watched(page, url)
             page.goto(f"{url}/?token={srv.token}")

@@ -119,6 +119,18 @@ def _detected_level(topology, mapped) -> str:
     return level
 
 
+def _mapped(layout, people) -> tuple:
+    """(topology, spec, each frame's (positions, confidence)): the keypoints of ``people`` on
+    the most detailed level the layout has and the file detected (a level's joints are the
+    next one's first, so a lower level is a cut of the higher's arrays)."""
+    topology = human_topology(layout_level(layout))
+    spec = layout_spec(layout, topology)
+    mapped = [keypoints_to_joints(p, spec) for p in people]
+    topology = human_topology(_detected_level(topology, mapped))
+    n = topology.n_joints
+    return topology, spec[:n], [(pos[..., :n, :], conf[..., :n]) for pos, conf in mapped]
+
+
 def _keypoint_sequence(frames, pos, conf, hidden, person, ids, fps, image_size, origin,
                        source, repair_swaps: bool, notes: dict | None, topology=HUMAN15) -> SkeletonSequence:
     chosen = follow_person(pos, conf, ids, person)
@@ -158,12 +170,7 @@ def import_openpose(folder, *, fps: float = 30.0, image_size=None,
     from usdsprite.formats.openpose import read_folder
 
     frames, people, ids, layout = read_folder(folder)
-    topology = human_topology(layout_level(layout))  # BODY_25: the feet too, if detected
-    mapped = [keypoints_to_joints(p, layout_spec(layout, topology)) for p in people]
-    level = _detected_level(topology, mapped)
-    if level != level_of(topology):
-        topology = human_topology(level)
-        mapped = [keypoints_to_joints(p, layout_spec(layout, topology)) for p in people]
+    topology, _, mapped = _mapped(layout, people)  # BODY_25: the feet too, if detected
     hidden = [np.zeros(m[1].shape, dtype=bool) for m in mapped]
     return _keypoint_sequence(frames, [m[0] for m in mapped], [m[1] for m in mapped], hidden,
                               person, ids, fps, image_size, f"openpose:{Path(folder).name}", folder,
@@ -181,13 +188,7 @@ def import_coco(path, *, fps: float = 30.0, image_size=None, person: int | None 
     from usdsprite.formats.coco import read_coco
 
     frames, people, ids, names, hidden, size = read_coco(path, video)
-    topology = human_topology(layout_level(names))  # COCO-WholeBody: the feet and hands too
-    mapped = [keypoints_to_joints(p, layout_spec(names, topology)) for p in people]
-    level = _detected_level(topology, mapped)
-    if level != level_of(topology):
-        topology = human_topology(level)
-        mapped = [keypoints_to_joints(p, layout_spec(names, topology)) for p in people]
-    spec = layout_spec(names, topology)
+    topology, spec, mapped = _mapped(names, people)  # COCO-WholeBody: the feet and hands too
     hid = [np.stack([h[:, list(idx)].any(axis=1) if idx else np.zeros(len(h), bool) for idx in spec], axis=1)
            for h in hidden]
     return _keypoint_sequence(frames, [m[0] for m in mapped], [m[1] for m in mapped], hid,

@@ -124,13 +124,9 @@ def make_handler(app: Annotator) -> type[door.DoorHandler]:
     class Handler(door.DoorHandler):
         command_name = "annotate"
         token = app.token
-        public = frozenset({"/app.js"})
+        static = STATIC
 
         def get(self, path):
-            if path in ("/", "/index.html"):
-                return self.send_body((STATIC / "index.html").read_bytes(), "text/html; charset=utf-8")
-            if path == "/app.js":
-                return self.send_body((STATIC / "app.js").read_bytes(), "text/javascript; charset=utf-8")
             if path == "/api/info":
                 return self.send_json(app.info())
             if path == "/api/annotations":

@@ -113,9 +113,10 @@ def keypoints_to_joints(kp: np.ndarray, spec) -> tuple[np.ndarray, np.ndarray]:
     kp = np.asarray(kp, dtype=np.float64)
     conf = np.clip(kp[..., 2], 0.0, 1.0)
     xy = np.where((conf > 0)[..., None], kp[..., :2], np.nan)
-    none = np.full(xy.shape[:-2] + (2,), np.nan)
+    none = np.full(xy.shape[:-2] + (2,), np.nan)  # a joint the layout has not: missing
     pos = np.stack([xy[..., list(idx), :].mean(axis=-2) if idx else none for idx in spec], axis=-2)
-    c = np.stack([conf[..., list(idx)].min(axis=-1) if idx else none[..., 0] * 0 for idx in spec], axis=-1)
+    c = np.stack([conf[..., list(idx)].min(axis=-1) if idx else np.zeros(xy.shape[:-2]) for idx in spec],
+                 axis=-1)
     c = np.where(np.isnan(pos[..., 0]), 0.0, c)
     return pos, c.astype(np.float32)
 

@@ -96,12 +96,9 @@ DETAIL_JOINTS = frozenset(j for part in DETAIL.values() for j, _ in part)
 def level_for(jmap: JointMap, rig_names) -> str:
     """The most detailed level ``jmap`` gives of a rig: the parts of which it finds at least
     one joint (the rest of a part is missing)."""
-    found = set()
-    for level in LEVELS:
-        topo = human_topology(level)
-        for name, idx in zip(topo.names, jmap.resolve(rig_names, topo)):
-            if idx and name in DETAIL_JOINTS:
-                found.add(name)
+    topo = human_topology("body+feet+hands")
+    found = {name for name, idx in zip(topo.names, jmap.resolve(rig_names, topo))
+             if idx and name in DETAIL_JOINTS}
     best = "body"
     for level, parts in LEVELS.items():
         if parts and any(j in found for j, _ in DETAIL[parts[-1]]):

@@ -150,12 +150,9 @@ def write_folder(seq: SkeletonSequence, folder, prefix: str = "") -> list[Path]:
                           f"this one has joints {', '.join(seq.topology.names[:5])}, ...", path=folder)
     # the body's 15 keypoints, and the feet's big toes and heels where the skeleton has them
     # (small toes, eyes and ears are (0, 0, 0): not detected)
-    slots = list(range(15))
-    for joint, keypoint in BODY_25_FEET.items():
-        if joint in seq.topology.names:
-            slots.append(BODY_25.index(keypoint))
-    joints = [seq.topology.index(n) for n in seq.topology.names[:15]] + [
-        seq.topology.index(j) for j in BODY_25_FEET if j in seq.topology.names]
+    feet = [j for j in BODY_25_FEET if j in seq.topology.names]  # a level's body is its first 15
+    slots = list(range(15)) + [BODY_25.index(BODY_25_FEET[j]) for j in feet]
+    joints = list(range(15)) + [seq.topology.index(j) for j in feet]
     folder = Path(folder)
     output_folder(folder, folder)
     prefix = prefix or "frame"

@@ -116,10 +116,9 @@ def sprite_problems(stage: Usd.Stage) -> list[str]:
             try:
                 topo = Topology(tuple(joints))
                 check_detail(topo)
-                said = root.GetAttribute(fmt.ATTR_LEVEL).Get() if root.GetAttribute(fmt.ATTR_LEVEL) else ""
-                if said and said != level_of(topo):
-                    problems.append(f"{rwhere}.{fmt.ATTR_LEVEL} says {said!r}, and the joints are "
-                                    f"{level_of(topo) or 'no level'!r}")
+                wrong = fmt.level_mismatch(root, topo)
+                if wrong:
+                    problems.append(f"{rwhere}.{wrong}")
             except UsdSpriteError as exc:
                 problems.append(f"{where}.joints: {exc}")
             for name in ("bindTransforms", "restTransforms"):

@@ -512,6 +512,16 @@ def read_skeleton_stage(path) -> tuple[SkeletonSequence, Footage | None]:
     return read_skeleton_root(find_skel_root(stage, path), path)
 
 
+def level_mismatch(root: Usd.Prim, topo: Topology) -> str:
+    """What is wrong with the SkelRoot's ``sprite:level`` for joints ``topo`` (nothing when
+    it is their level, or not recorded, as in a stage older than the levels)."""
+    attr = root.GetAttribute(ATTR_LEVEL)
+    said = str(attr.Get() or "") if attr else ""
+    if said and said != level_of(topo):
+        return f"{ATTR_LEVEL} says {said!r}, and the joints are {level_of(topo) or 'no level'!r}"
+    return ""
+
+
 def read_skeleton_root(root: Usd.Prim, path) -> tuple[SkeletonSequence, Footage | None]:
     """:func:`read_skeleton_stage` of one SkelRoot of an open stage (a take of a library)."""
     stage = root.GetStage()
@@ -522,11 +532,9 @@ def read_skeleton_root(root: Usd.Prim, path) -> tuple[SkeletonSequence, Footage 
         check_detail(topo)
     except UsdSpriteError as exc:
         raise InputError(f"bad joint topology: {exc}", path=path, where=where) from exc
-    level_attr = root.GetAttribute(ATTR_LEVEL)
-    said = str(level_attr.Get() or "") if level_attr else ""
-    if said and said != level_of(topo):
-        raise InputError(f"{ATTR_LEVEL} says {said!r}, and the joints are "
-                         f"{level_of(topo) or 'no level'!r}", path=path, where=f"<{root.GetPath()}>")
+    wrong = level_mismatch(root, topo)
+    if wrong:
+        raise InputError(wrong, path=path, where=f"<{root.GetPath()}>")
     cache = UsdSkel.Cache()
     query = cache.GetSkelQuery(skel)
     if not query:

@@ -166,10 +166,10 @@ class _Remap:
                                  t.footage.color_space or None) for t in self.takes]
         self.tindex = {int(f): i for i, f in enumerate(self.target.frames)}
         #: the target at the source's level of detail, to lay over the source (None: not one skeleton)
-        self.target_over = (self.target if self.target.topology == self.source.topology else
-                            self.target.on(self.source.topology)
-                            if shared_level(self.target.topology, self.source.topology)
-                            == level_of(self.source.topology) != "" else None)
+        shared = shared_level(self.target.topology, self.source.topology)
+        self.target_over = (self.target.on(self.source.topology)
+                            if self.target.topology == self.source.topology
+                            or (shared and shared == level_of(self.source.topology)) else None)
         self.place = "source"
 
     def placed(self, place: str) -> None:

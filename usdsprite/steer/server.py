@@ -18,13 +18,9 @@ STATIC = Path(__file__).resolve().parent / "static"
 def make_handler(app: Session, token: str) -> type[door.DoorHandler]:
     class Handler(door.DoorHandler):
         command_name = "steer"
-        public = frozenset({"/app.js"})
+        static = STATIC
 
         def get(self, path):
-            if path in ("/", "/index.html"):
-                return self.send_body((STATIC / "index.html").read_bytes(), "text/html; charset=utf-8")
-            if path == "/app.js":
-                return self.send_body((STATIC / "app.js").read_bytes(), "text/javascript; charset=utf-8")
             if path == "/api/state":
                 return self.send_json(app.state())
             try:

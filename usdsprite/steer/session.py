@@ -117,10 +117,9 @@ class Session:
                              f"its sources' takes now ({', '.join(names)}): match again",
                              path=self.path)
         target, _ = read_skeleton_stage(remap.target)
-        self.base = MatchSettings.from_dict(remap.settings)
         # at the level of detail both sides have, as the match takes them
         shared, self.target, _ = at_shared_level([(t.ref.name, t.sequence) for t in self.takes], target)
-        self.lib = library(shared, gap_for(self.base))
+        self.lib = library(shared, gap_for(MatchSettings.from_dict(remap.settings)))
         self.take_of, self.frame_of = (a.astype(np.int64) for a in
                                        self.lib.local(np.arange(self.lib.sequence.n_frames)))
         self.index = {(int(k), int(f)): i for i, (k, f) in enumerate(zip(self.take_of, self.frame_of))}
@@ -135,29 +134,45 @@ class Session:
         self.results: OrderedDict = OrderedDict()
         self.features: OrderedDict = OrderedDict()
         self.lock = threading.Lock()  # saves and approvals, one at a time
-        self.revision = steering.file_hash(self.path)
-        self.opened = self._picks_of(remap)
+        self._load(remap)
         self.shown = self.opened  # the picks the page shows last: what is encoded ahead
         self.asked = 0            # the target position the page asked for last
         self.moved = threading.Event()
 
     # --- what the page loads ------------------------------------------------------------
+    def _load(self, remap=None) -> None:
+        """The remap as it is on disk (``remap``: just read): its picks, settings and SHA-256
+        (what a save compares)."""
+        from usdsprite.formats.remap import read_remap_stage
+        self.revision = steering.file_hash(self.path)
+        self.remap = remap or read_remap_stage(self.path)
+        self.on_disk = MatchSettings.from_dict(self.remap.settings)
+        try:
+            self.opened = self._picks_of(self.remap)
+        except KeyError:
+            raise InputError("the remap on disk now picks frames its takes had not when steer "
+                             "started: start usdsprite steer again", path=self.path) from None
+
     def _picks_of(self, remap) -> np.ndarray:
         return np.array([self.index[(int(k), int(s))] for k, s in
                          zip(remap.source_takes.tolist(), remap.source_frames.tolist())], np.int64)
 
-    def steering_of(self, settings) -> dict:
-        """What the page steers, of ``settings``."""
-        d = settings.as_dict()
-        return {"pins": d["pins"], "exclude": d["exclude"], "joint_weights": d["joint_weights"],
-                "settings": {k: d[k] for k in PRICES}}
+    @staticmethod
+    def steering_of(settings) -> dict:
+        """What the page steers, of ``settings``: the steering file's, its prices alone."""
+        doc = steering.steering_doc(settings)
+        del doc[steering.FORMAT_KEY]
+        doc["settings"] = {k: doc["settings"][k] for k in PRICES}
+        return doc
 
     def state(self) -> dict:
         """Everything the page draws from: both skeletons, the source's frames and takes, the
-        steering and picks of the remap as it is on disk."""
-        from usdsprite.formats.remap import read_remap_stage
-        remap = read_remap_stage(self.path)
-        picks = self._picks_of(remap)
+        steering and picks of the remap as it is on disk (read again when another page or a
+        rerun changed it, so that reloading the page goes on from there)."""
+        with self.lock:
+            if steering.file_hash(self.path) != self.revision:
+                self._load()
+            remap, picks, settings = self.remap, self.opened, self.on_disk
         topo = self.target.topology
         rows = np.searchsorted(self.target.frames, remap.target_frames)
         return {
@@ -169,9 +184,9 @@ class Session:
                        "positions": np.round(np.nan_to_num(self.target.positions[rows], nan=-1e4), 1).tolist()},
             "source": {"take": self.take_of.tolist(), "frame": self.frame_of.tolist(),
                        "image_size": list(self.lib.sequence.image_size),
-                       "usable": self._features(MatchSettings.from_dict(remap.settings))[1].usable.tolist()},
+                       "usable": self._features(settings)[1].usable.tolist()},
             "exr": bool(self.exr), "limits": {"weight": MAX_WEIGHT, "price": MAX_PRICE},
-            "steering": self.steering_of(MatchSettings.from_dict(remap.settings)),
+            "steering": self.steering_of(settings),
             "result": self._result_doc(picks, remap.cost, remap.stats),
         }
 
@@ -252,7 +267,7 @@ class Session:
                 raise _bad(f"settings: {str(k)[:40]!r} is not steered here ({', '.join(PRICES)})")
             changes[k] = _number(v, k, 0.0, MAX_PRICE)
         try:
-            return self.base.replace(pins=tuple(got_pins), exclude=tuple(got_ex),
+            return self.on_disk.replace(pins=tuple(got_pins), exclude=tuple(got_ex),
                                      joint_weights=tuple(got_w), **changes)
         except MatchError as exc:
             raise _bad(str(exc)) from None
@@ -291,7 +306,7 @@ class Session:
         """The page shows the result of ``settings`` (an undo or redo goes back to one): its
         frames are the ones to encode ahead."""
         import json
-        if settings == MatchSettings.from_dict(self.remap.settings):
+        if settings == self.on_disk:
             picks = self.opened
         else:
             kept = self.results.get(json.dumps(settings.as_dict(), sort_keys=True))
@@ -460,7 +475,7 @@ class Session:
     def save(self, doc: dict) -> dict:
         """Write the steering file and the remap matched with it (the previous remap kept as
         its undo file), recording the command that remakes it."""
-        from usdsprite.formats.remap import read_remap_stage, write_remap
+        from usdsprite.formats.remap import write_remap
         settings = self.settings_of(doc)
         result, picks = self.result(settings)
         command = steering.command(self.sources, self.remap.target, self.path, self.steering_path,
@@ -471,9 +486,7 @@ class Session:
             undo = steering.keep_previous(self.path)
             write_remap(result, [t.ref for t in self.takes], self.remap.target, self.path, command,
                         self.target.image_size, self.json_path)
-            self.revision = steering.file_hash(self.path)
-            self.remap = read_remap_stage(self.path)
-            self.opened = picks
+            self._load()
         return {"saved": [str(self.path), str(self.steering_path)] + ([str(self.json_path)] if self.json_path else []),
                 "undo": str(undo) if undo else None, "revision": self.revision, "command": command}
 

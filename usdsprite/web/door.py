@@ -55,15 +55,22 @@ def parse_body(body: bytes) -> dict:
     return doc
 
 
+#: A page's own files, served from its :attr:`DoorHandler.static` folder: path -> (file, type).
+PAGE_FILES = {"/": ("index.html", "text/html; charset=utf-8"),
+              "/index.html": ("index.html", "text/html; charset=utf-8"),
+              "/app.js": ("app.js", "text/javascript; charset=utf-8")}
+
+
 class DoorHandler(BaseHTTPRequestHandler):
     """A request handler behind the door. A page's handler sets :attr:`command_name` (for log
-    lines and messages), :attr:`token` and :attr:`public` (paths served without the token),
-    and answers in :meth:`get` and :meth:`post` (a ``UsdSpriteError`` there is a 400 with its
-    message)."""
+    lines and messages), :attr:`token`, :attr:`static` (the folder of its ``index.html`` and
+    ``app.js``: the page, with the token; its script, without) and answers the rest in
+    :meth:`get` and :meth:`post` (a ``UsdSpriteError`` there is a 400 with its message)."""
 
     command_name = "usdsprite"
     token = ""
-    public: frozenset = frozenset()
+    static = None
+    public: frozenset = frozenset({"/app.js"})
 
     def get(self, path: str) -> None:
         self.send_json({"error": "not found"}, HTTPStatus.NOT_FOUND)
@@ -135,6 +142,9 @@ class DoorHandler(BaseHTTPRequestHandler):
             self._door(need_token=path not in self.public)
         except Refused as exc:
             return self._refuse(exc)
+        if self.static is not None and path in PAGE_FILES:
+            name, kind = PAGE_FILES[path]
+            return self.send_body((self.static / name).read_bytes(), kind)
         return self.get(path)
 
     def do_POST(self):  # noqa: N802
