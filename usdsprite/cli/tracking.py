@@ -14,7 +14,7 @@ def cmd_track(args) -> None:
 
     from usdsprite.track import TrackSettings, summarise_flags, track_footage
     settings = TrackSettings(window=args.window, levels=args.levels, fb_threshold=args.fb_threshold,
-                             model=args.model, mirror=not args.no_mirror)
+                             model=args.model, mirror=not args.no_mirror, detail=args.detail)
     keys, occluded = list(args.key or ()), list(args.occluded or ())
     if args.annotations:
         from usdsprite.annotate import load_annotations
@@ -87,6 +87,7 @@ def cmd_annotate(args) -> None:
 
 def add_track_parser(sub) -> None:
     """``track``."""
+    from usdsprite.core.skeleton import LEVELS
     p = sub.add_parser("track", help="track the joints through footage into a source skeleton stage")
     p.add_argument("footage", help="video (mp4, mov, avi, mkv) or image sequence (frame.####.exr, "
                                    "frame.%%04d.png, frame.$F4.jpg)")
@@ -102,6 +103,10 @@ def add_track_parser(sub) -> None:
     p.add_argument("--no-mirror", action="store_true",
                    help="run the model once a frame, not also on the mirrored crop (1.4-1.6 times "
                         "faster with the full model, 0.5-0.9 px more error on the treadmill clips)")
+    p.add_argument("--detail", default="body", choices=LEVELS, metavar="LEVEL",
+                   help="the skeleton's level: body (15 joints, the default), body+feet (heels "
+                        "and toes too) or body+feet+hands (index and thumb tips too); joints the "
+                        "--init file has not start from the landmark model")
     p.add_argument("--colorspace", metavar="NAME",
                    help="what the footage's pixels are (an OCIO name: sRGB, linear, ACEScg, ...); "
                         "default: what the files declare, sRGB for a video")

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from usdsprite.core.footage import Footage
-from usdsprite.core.skeleton import FLAGGED_CONFIDENCE, HUMAN15, SkeletonSequence
+from usdsprite.core.skeleton import FLAGGED_CONFIDENCE, HUMAN15, LEVELS, SkeletonSequence, human_topology, level_of
 from usdsprite.errors import InputError
 from usdsprite.formats.media import AHEAD, CHUNK_BYTES, FootageFile, StreamedFrames, frame_bytes, open_footage
 from usdsprite.track.lk import TrackSettings, fill_occlusion, track
@@ -33,19 +33,25 @@ class TrackResult:
 
 def read_joints(path, topology=HUMAN15) -> tuple[int | None, np.ndarray]:
     """Joints on one frame from ``path``: ``{"frame": N, "joints": {name: [x, y]}}``, an
-    OpenPose JSON (frame from the file name) or a skeleton stage (its first frame)."""
+    OpenPose JSON (frame from the file name) or a skeleton stage (its first frame with the
+    whole body), as ``(J, 2)`` positions of ``topology`` (a level of the human skeleton).
+    The body's 15 joints are required; a detail joint (a heel, a thumb) the file has not is
+    NaN, for the landmark model to give."""
     path = Path(path)
     if path.suffix.lower() in (".usda", ".usdc", ".usd", ".usdz"):
         from usdsprite.formats.usdskel import read_skeleton_stage
         seq, _ = read_skeleton_stage(path)
-        from usdsprite.core.skeleton import level_of
-        if seq.topology != topology and not (level_of(seq.topology) and topology == HUMAN15):
-            raise InputError("the stage's skeleton is not the 15-joint one tracking uses", path=path)
-        seq = seq.on(topology)  # a stage with feet or hands: its body
-        full = np.flatnonzero(~seq.missing.any(axis=1))
+        if not level_of(seq.topology):
+            raise InputError("the stage's skeleton is not the human one tracking uses", path=path)
+        body = seq.on(HUMAN15)
+        full = np.flatnonzero(~body.missing.any(axis=1))
         if not len(full):
             raise InputError("no frame of the stage has every joint", path=path)
-        return int(seq.frames[full[0]]), seq.positions[full[0]]
+        pos = np.full((topology.n_joints, 2), np.nan)
+        for j, name in enumerate(topology.names):
+            if name in seq.topology.names:
+                pos[j] = seq.positions[full[0], seq.topology.index(name)]
+        return int(seq.frames[full[0]]), pos
     from usdsprite.formats.openpose import frame_number, read_json
     doc = read_json(path)
     if isinstance(doc, dict) and "people" in doc:
@@ -57,8 +63,8 @@ def read_joints(path, topology=HUMAN15) -> tuple[int | None, np.ndarray]:
         if not people:
             raise InputError("no person in the OpenPose file", path=path)
         best = max(people, key=lambda p: p[:, 2].sum())
-        pos, conf = keypoints_to_joints(best, layout_spec(LAYOUTS[len(best)]))
-        lost = [topology.names[j] for j in np.flatnonzero(conf == 0)]
+        pos, conf = keypoints_to_joints(best, layout_spec(LAYOUTS[len(best)], topology))
+        lost = [topology.names[j] for j in np.flatnonzero(conf[:HUMAN15.n_joints] == 0)]
         if lost:
             raise InputError(f"joints not detected: {', '.join(lost)}; give them by hand", path=path)
         return frame_number(path), pos
@@ -67,22 +73,25 @@ def read_joints(path, topology=HUMAN15) -> tuple[int | None, np.ndarray]:
 
 def joints_from_doc(doc, topology=HUMAN15, path=None) -> tuple[int | None, np.ndarray]:
     """The frame and ``(J, 2)`` positions of a joints document ``{"frame": N, "joints":
-    {name: [x, y]}}``: every joint of ``topology``, two finite numbers each."""
+    {name: [x, y]}}``: every body joint of ``topology``, two finite numbers each (a detail
+    joint may be left out: NaN; one of a level above ``topology`` is not read)."""
     if not isinstance(doc, dict) or not isinstance(doc.get("joints"), dict):
         raise InputError('expected {"frame": N, "joints": {"head": [x, y], ...}}', path=path)
     joints = doc["joints"]
-    unknown = sorted(set(joints) - set(topology.names))
+    known = human_topology(list(LEVELS)[-1]).names  # a level's detail left out: not tracked
+    unknown = sorted(set(joints) - set(known))
     if unknown:
         raise InputError(f"unknown joint {str(unknown[0])[:40]!r}; joints are "
-                         f"{', '.join(topology.names)}", path=path)
-    missing = [n for n in topology.names if n not in joints]
+                         f"{', '.join(known)}", path=path)
+    missing = [n for n in HUMAN15.names if n not in joints]
     if missing:
         raise InputError(f"joints missing: {', '.join(missing)}", path=path)
     try:
-        pos = np.array([[float(v) for v in joints[n]] for n in topology.names])
+        pos = np.array([[float(v) for v in joints.get(n, (np.nan, np.nan))] for n in topology.names])
     except (TypeError, ValueError, OverflowError):
         raise InputError("every joint must be [x, y] in pixels", path=path) from None
-    if pos.shape != (topology.n_joints, 2) or not np.isfinite(pos).all():
+    given = [n in joints for n in topology.names]
+    if pos.shape != (topology.n_joints, 2) or not np.isfinite(pos[given]).all():
         raise InputError("every joint must be two finite numbers [x, y]", path=path)
     frame = doc.get("frame")
     if frame is not None and (not isinstance(frame, int) or isinstance(frame, bool)):
@@ -102,12 +111,12 @@ def parse_occlusion(text: str, topology=HUMAN15) -> tuple[list[int], int, int]:
     return joints, a, b
 
 
-def _check_inside(pos, size, where):
+def _check_inside(pos, size, where, topology=HUMAN15):
     w, h = size
     out = (pos[:, 0] < 0) | (pos[:, 0] >= w) | (pos[:, 1] < 0) | (pos[:, 1] >= h)
     if out.any():
         j = int(np.flatnonzero(out)[0])
-        raise InputError(f"joint {HUMAN15.names[j]!r} at ({pos[j, 0]:g}, {pos[j, 1]:g}) lies outside "
+        raise InputError(f"joint {topology.names[j]!r} at ({pos[j, 0]:g}, {pos[j, 1]:g}) lies outside "
                          f"the {w}x{h} image", where=where)
 
 
@@ -204,7 +213,8 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
                   progress=None, init_box=None, color_space: str | None = None,
                   max_memory: str | None = None, span: tuple[int, int] | None = None,
                   threads: int = 2) -> TrackResult:
-    """Track the 15 joints through footage.
+    """Track the joints of ``settings.detail`` (the body's 15, or with the feet or the hands
+    too) through footage.
 
     ``init`` and each of ``keys`` are (frame or None, path); a None frame takes the one
     the file names. With ``init`` None the person detector finds the person on the
@@ -221,13 +231,14 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
     from usdsprite.core import budget
 
     foot: FootageFile = open_footage(footage_path, first_frame, fps)
+    topology = human_topology(settings.detail)
     if span is not None:
         foot = foot.span(*span)
         named = lambda frame, path: frame if frame is not None else read_joints(path)[0]  # noqa: E731
         if init is not None and named(init_frame, init) not in foot.frames:
             init, init_frame = None, None
         keys = [(f, p) for f, p in keys if named(f, p) in foot.frames]
-        occluded = [o for o in occluded if _overlaps(parse_occlusion(o), span)]
+        occluded = [o for o in occluded if _overlaps(parse_occlusion(o, topology), span)]
     use_model = settings.model != "none" or init is None  # the detector starts with the model
     w, h = foot.size
     budget.require(memory_needed(foot, use_model),
@@ -239,33 +250,36 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
     if use_model:
         from usdsprite.track.landmarks import LandmarkModel
         name = settings.model if settings.model != "none" else "blazepose-full"
-        model = LandmarkModel(name.split("-", 1)[1], threads=threads, mirror=settings.mirror)
+        model = LandmarkModel(name.split("-", 1)[1], threads=threads, mirror=settings.mirror,
+                              level=settings.detail)
     if init_box is not None:
         _check_box(init_box, foot.size)
     inits = [(init_frame, init)] if init is not None else []
-    key_pos = _user_keys(foot, index, [*inits, *keys])
-    occl = _occlusions(foot, occluded, cut=span is not None)
+    key_pos = _user_keys(foot, index, [*inits, *keys], topology)
+    occl = _occlusions(foot, occluded, topology, cut=span is not None)
     if model is None:
+        _check_whole(key_pos, foot, topology)
         frames = StreamedFrames(foot)
         tracks, stats = track(frames, key_pos, settings, progress), {}
     else:
         frames, tracks, stats = _track_with_model(foot, model, key_pos, init is not None, init_box,
                                                   settings, progress)
     frames.join()
-    seq, flagged = _sequence(tracks, foot, index, key_pos, occl, settings, footage_path)
+    seq, flagged = _sequence(tracks, foot, index, key_pos, occl, settings, footage_path, topology)
     record = Footage(str(footage_path), foot.frame_range, foot.size, foot.fps,
                      color_space=footage_colour_space(foot, color_space),
                      decoded=tuple(foot.decoded or ()))
-    flags = [(int(foot.frames[i]), HUMAN15.names[j]) for i, j in np.argwhere(flagged)]
+    flags = [(int(foot.frames[i]), topology.names[j]) for i, j in np.argwhere(flagged)]
     return TrackResult(seq, record, flags, stats, foot.note)
 
 
-def _user_keys(foot: FootageFile, index: dict, given) -> dict[int, np.ndarray]:
-    """The joints the user gave, ``{frame index: (15, 2) pixels}``, from ``given``'s
-    (frame or None, path) pairs, each checked against the footage."""
+def _user_keys(foot: FootageFile, index: dict, given, topology=HUMAN15) -> dict[int, np.ndarray]:
+    """The joints the user gave, ``{frame index: (J, 2) pixels}`` (NaN for a detail joint
+    not given), from ``given``'s (frame or None, path) pairs, each checked against the
+    footage."""
     key_pos: dict[int, np.ndarray] = {}
     for frame, path in given:
-        named, pos = read_joints(path)
+        named, pos = read_joints(path, topology)
         frame = frame if frame is not None else named
         if frame is None:
             raise InputError("the file does not say which frame it is; give it (--init-frame, "
@@ -273,7 +287,7 @@ def _user_keys(foot: FootageFile, index: dict, given) -> dict[int, np.ndarray]:
         if frame not in index:
             raise InputError(f"frame {frame} is outside the footage ({foot.frames[0]}-{foot.frames[-1]})",
                              path=path)
-        _check_inside(pos, foot.size, f"@{path}@ frame {frame}")
+        _check_inside(pos, foot.size, f"@{path}@ frame {frame}", topology)
         key_pos[index[frame]] = pos
     return key_pos
 
@@ -283,10 +297,20 @@ def _overlaps(occlusion, span) -> bool:
     return a <= span[1] and b >= span[0]
 
 
-def _occlusions(foot: FootageFile, occluded, cut: bool = False) -> list:
+def _check_whole(key_pos: dict, foot: FootageFile, topology) -> None:
+    """Without the landmark model every joint tracked must be given at every key."""
+    for k, pos in sorted(key_pos.items()):
+        lost = [topology.names[j] for j in np.flatnonzero(~np.isfinite(pos).all(axis=1))]
+        if lost:
+            raise InputError(f"frame {foot.frames[k]}: {', '.join(lost)} not given; without the "
+                             "landmark model (--model none) every joint tracked must be clicked "
+                             "on every key")
+
+
+def _occlusions(foot: FootageFile, occluded, topology=HUMAN15, cut: bool = False) -> list:
     """``JOINT:FIRST-LAST`` strings as (joint indices, first, last), inside the footage (with
     ``cut``, a chunk's: cut to it)."""
-    occl = [parse_occlusion(o) for o in occluded]
+    occl = [parse_occlusion(o, topology) for o in occluded]
     if cut:
         occl = [(j, max(a, foot.frames[0]), min(b, foot.frames[-1])) for j, a, b in occl]
     for _, a, b in occl:
@@ -355,9 +379,9 @@ def _first_people(foot: FootageFile, init_box) -> tuple[int, list]:
 
 
 def _sequence(tracks, foot: FootageFile, index: dict, key_pos: dict, occl: list,
-              settings: TrackSettings, footage_path) -> tuple[SkeletonSequence, np.ndarray]:
+              settings: TrackSettings, footage_path, topology=HUMAN15) -> tuple[SkeletonSequence, np.ndarray]:
     """The tracks as a skeleton sequence (occlusions filled, keys exact, confidence from the
-    forward-backward error) and the joint-frames left flagged, ``bool (F, 15)``."""
+    forward-backward error) and the joint-frames left flagged, ``bool (F, J)``."""
     n, n_j = tracks.positions.shape[:2]
     pos = tracks.positions.copy()
     # an unflagged joint stays above the flagged value, which readers take for the flag (with
@@ -375,11 +399,12 @@ def _sequence(tracks, foot: FootageFile, index: dict, key_pos: dict, occl: list,
     conf[blocked] = settings.occluded_confidence
     vis[blocked] = False
     for k, p in key_pos.items():
-        pos[k], conf[k], vis[k] = p, 1.0, True
+        given = np.isfinite(p).all(axis=1)  # a detail joint not clicked is the tracker's
+        pos[k][given], conf[k][given], vis[k][given] = p[given], 1.0, True
     w, h = foot.size
     pos[..., 0] = np.clip(pos[..., 0], -w, 2 * w)
     pos[..., 1] = np.clip(pos[..., 1], -h, 2 * h)
-    seq = SkeletonSequence(HUMAN15, foot.frames, pos, conf.astype(np.float32), vis, foot.fps,
+    seq = SkeletonSequence(topology, foot.frames, pos, conf.astype(np.float32), vis, foot.fps,
                            foot.size, f"track:{Path(str(footage_path)).name}")
     return seq, tracks.flagged & ~blocked
 

@@ -50,11 +50,23 @@ from __future__ import annotations
 
 import numpy as np
 
+from usdsprite.errors import InputError
+from usdsprite.core.skeleton import human_topology
 from usdsprite.track.landmarks import Crop, Landmarks, crop_from_joints
 from usdsprite.track.lk import TrackSettings, Tracks, _step
 
 #: Joint index chains of each side (15-joint skeleton), for left/right swaps.
 SIDES = (((2, 3, 4), (5, 6, 7)), ((9, 10, 11), (12, 13, 14)))
+#: The body's joints: each level's first (:data:`usdsprite.core.skeleton.LEVELS`).
+BODY = 15
+#: The detail joints that go with each pair of :data:`SIDES` (the hands with the arms, the
+#: feet with the legs), by index in the most detailed level.
+FOLLOWERS = (((19, 20), (21, 22)), ((15, 16), (17, 18)))
+#: A detail joint's landmark is gated this many times wider than a body joint's: the flow of
+#: a foot or a hand is the weaker guess (small, fast, against a moving floor).
+DETAIL_GATE = 2.0
+#: Each joint's parent in the most detailed level (a detail joint's is its ankle or wrist).
+DETAIL_PARENTS = tuple(int(j) for j in human_topology("body+feet+hands").parents)
 TINY = 1e-6
 #: Visibility from which a landmark counts as seen: it confirms a suspect flow (no flag) and
 #: counts towards ``min_agreeing``; below it, it is only a weak measurement.
@@ -62,14 +74,17 @@ SEEN = 0.3
 
 
 def fix_sides(z: np.ndarray, pred: np.ndarray) -> tuple[np.ndarray, int]:
-    """``z`` with each arm/leg pair swapped back where the swap fits ``pred`` much better."""
+    """``z`` with each arm/leg pair swapped back where the swap fits ``pred`` much better
+    (judged on the body's joints; a hand or a foot goes with its arm or leg)."""
     z = z.copy()
     swaps = 0
-    for right, left in SIDES:
+    for (right, left), (r_more, l_more) in zip(SIDES, FOLLOWERS):
         r, l = list(right), list(left)
         same = np.nansum((z[r] - pred[r]) ** 2) + np.nansum((z[l] - pred[l]) ** 2)
         cross = np.nansum((z[r] - pred[l]) ** 2) + np.nansum((z[l] - pred[r]) ** 2)
         if cross < 0.25 * same:
+            if len(z) > max(r_more + l_more):
+                r, l = r + list(r_more), l + list(l_more)
             z[r], z[l] = z[l].copy(), z[r].copy()
             swaps += 1
     return z, swaps
@@ -82,38 +97,90 @@ class JointBias:
     OpenPose's or an artist's hips). At every key the difference per joint is taken in the
     crop's own frame (turned with the body, in crop sides), and landmarks are moved by the
     mean difference of the keys learnt, shrunk by ``n / (n + 1)`` for ``n`` keys (one key is
-    one noisy look at the model's error as well as its definitions).
+    one noisy look at the model's error as well as its definitions). A key without a detail
+    joint (the user gave the body's) teaches that joint nothing.
     """
 
     def __init__(self, n_joints: int):
         self.total = np.zeros((n_joints, 2))
-        self.count = 0
+        self.counts = np.zeros(n_joints)
+
+    @property
+    def count(self) -> int:
+        """Keys learnt from."""
+        return int(self.counts[0])
 
     def learn(self, lm: Landmarks, key: np.ndarray, crop: Crop, limit: float = 0.06) -> None:
         """Learn from one key; a joint farther off than ``limit`` crop sides is the model's
         mistake on that frame, not a definition, and counts as no difference."""
         joints, _ = fix_sides(lm.joints, key)
         d = key - joints
-        if not np.isfinite(d).all() or lm.presence < 0.5:
+        if not np.isfinite(d[:BODY]).all() or lm.presence < 0.5:
             return
+        given = np.isfinite(d).all(axis=1)
         c, s = np.cos(-crop.rotation), np.sin(-crop.rotation)
-        d = (d @ np.array([[c, -s], [s, c]]).T) / crop.side
+        d = (np.where(given[:, None], d, 0.0) @ np.array([[c, -s], [s, c]]).T) / crop.side
         d[np.hypot(d[:, 0], d[:, 1]) > limit] = 0.0
         self.total += d
-        self.count += 1
+        self.counts += given
 
     def correct(self, joints: np.ndarray, crop: Crop) -> np.ndarray:
         if not self.count:
             return joints
         c, s = np.cos(crop.rotation), np.sin(crop.rotation)
-        mean = self.total / (self.count + 1)  # shrunk towards none: one key is one noisy look
+        # shrunk towards none: one key is one noisy look
+        mean = self.total / (self.counts + 1)[:, None]
         return joints + mean @ np.array([[c, -s], [s, c]]).T * crop.side
 
 
 def _next_crop(lm: Landmarks, x: np.ndarray) -> Crop:
     if lm.presence >= 0.5 and np.hypot(*(lm.crop.centre - x[8])) <= 0.25 * lm.crop.side:
         return lm.crop
-    return crop_from_joints(x)
+    return crop_from_joints(x[:BODY])
+
+
+def _steps(img_a, img_b, x, settings, scale):
+    """:func:`_step` for the body's joints, and apart (each on its own crop, so the body's
+    steps are what they are without them) for the detail's. A detail joint the flow loses,
+    moves a tenth of its ``scale`` (:func:`_detail_scale`) otherwise than its parent (the
+    ankle, the wrist) in one frame, or ends farther than 0.75 of it from its parent (no
+    foot is that long) is taken where its parent's step takes it, and the step is
+    suspect: the flow of a toe on a moving treadmill belt follows the belt."""
+    nxt, fbe, lost, bad = _step(img_a, img_b, x[:BODY], settings)
+    nxt[lost] = x[:BODY][lost]
+    if len(x) == BODY:
+        return nxt, fbe, bad
+    more, fb_more, lost_more, bad_more = _step(img_a, img_b, x[BODY:], settings)
+    parents = list(DETAIL_PARENTS[BODY:len(x)])
+    carried = x[BODY:] + (nxt[parents] - x[parents])  # moved as its parent moved
+    lost_more |= np.hypot(*(more - carried).T) > 0.1 * scale
+    lost_more |= np.hypot(*(more - nxt[parents]).T) > 0.75 * scale
+    more[lost_more] = carried[lost_more]
+    return np.vstack([nxt, more]), np.r_[fbe, fb_more], np.r_[bad, bad_more | lost_more]
+
+
+def _detail_scale(x: np.ndarray) -> np.ndarray:
+    """Each detail joint's yardstick, pixels: the longer shin for the feet, the longer
+    forearm for the hands, on the joints ``x``."""
+    shin = max(np.hypot(*(x[11] - x[10])), np.hypot(*(x[14] - x[13])))
+    forearm = max(np.hypot(*(x[4] - x[3])), np.hypot(*(x[7] - x[6])))
+    return np.array([shin] * 4 + [forearm] * 4)[:len(x) - BODY]
+
+
+def _agrees(z, pred, ppred, r, settings: TrackSettings) -> np.ndarray:
+    """Which landmarks ``z`` (variance ``r``) lie within the gate of the prediction (a
+    detail joint's: twice as wide, :data:`DETAIL_GATE`)."""
+    e2 = ((z - pred) ** 2).sum(axis=1)
+    gate = np.full(len(z), settings.gate)
+    gate[BODY:] *= DETAIL_GATE
+    return np.isfinite(z).all(axis=1) & (e2 <= gate ** 2 * 2 * (ppred + r))
+
+
+def _correct(pred, ppred, z, r, ok):
+    """The Kalman filter's update of ``pred`` (variance ``ppred``) by the landmarks ``z``
+    (variance ``r``) where ``ok``: the new positions and variances."""
+    gain = np.where(ok, ppred / (ppred + r), 0.0)
+    return pred + gain[:, None] * np.where(ok[:, None], z - pred, 0.0), (1 - gain) * ppred
 
 
 def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: TrackSettings,
@@ -134,10 +201,12 @@ def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: 
     fb = np.zeros((m, n_j))
     suspect = np.zeros((m, n_j), dtype=bool)
     used = np.zeros((m, n_j), dtype=bool)
-    x, p = start_pos.astype(np.float64), np.full(n_j, float(start_var))
+    x, p = start_pos.astype(np.float64), np.broadcast_to(start_var, n_j).astype(np.float64)
     xf[0], pf[0], xp[0], pp[0] = x, p, x, p
     used[0] = True
-    crop = start_crop = crop or crop_from_joints(x)
+    crop = start_crop = crop or crop_from_joints(x[:BODY])
+    # how far a detail joint may be from its parent: twice the start's, with a margin
+    scale = _detail_scale(x)
     swaps = 0
     seen: list[float] = []
     held: dict[int, tuple] = again["landmarks"] if again else {}  # each frame's (landmarks, crop)
@@ -146,8 +215,7 @@ def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: 
     k = 1
     while k < m:
         i, prev = order[k], order[k - 1]
-        nxt, fbe, lost, bad = _step(frames[prev], frames[i], x, settings)
-        nxt[lost] = x[lost]
+        nxt, fbe, bad = _steps(frames[prev], frames[i], x, settings, scale)
         q = settings.lk_noise ** 2 + (settings.fb_noise_scale * fbe) ** 2
         q = np.where(bad, q + settings.lost_noise ** 2, q)
         pred, ppred = nxt, p + q
@@ -158,12 +226,23 @@ def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: 
         early = k <= settings.agreement_frames
         probation = model is not None and early and not stored
         if i in keys:
-            x, p = keys[i].astype(np.float64), np.full(n_j, TINY)
-            used[k] = True
-            if model is not None and bias is not None and not stored:
-                key_crop = crop_from_joints(x)
-                bias.learn(model(image, key_crop), x, key_crop)
-                crop = key_crop
+            key = keys[i].astype(np.float64)
+            given = np.isfinite(key).all(axis=1)  # the body's always; a detail joint maybe
+            x, p = np.where(given[:, None], key, pred), np.where(given, TINY, ppred)
+            used[k] = given
+            if model is not None:
+                if not stored:
+                    crop = crop_from_joints(key[:BODY])
+                    held[k] = model(image, crop), crop
+                    bias.learn(held[k][0], key, crop)
+                lm, crop = held[k]
+                if not given.all() and not model_fails and lm.presence >= 0.5:
+                    # the detail the key has not: the model's, as on any frame
+                    z, _ = fix_sides(bias.correct(lm.joints, crop), x)
+                    r = (settings.model_noise / np.maximum(lm.confidence, 0.05)) ** 2
+                    ok = ~given & _agrees(z, x, p, r, settings)
+                    x, p = _correct(x, p, z, r, ok)
+                    used[k] |= ok & (lm.confidence >= SEEN)
         elif model is not None:
             if stored:
                 lm, crop = held[k]
@@ -174,9 +253,7 @@ def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: 
             z, s = fix_sides(joints, pred)
             conf = lm.confidence
             r = (settings.model_noise / np.maximum(conf, 0.05)) ** 2
-            e2 = ((z - pred) ** 2).sum(axis=1)
-            ok = np.isfinite(z).all(axis=1)
-            ok &= e2 <= settings.gate ** 2 * 2 * (ppred + r)
+            ok = _agrees(z, pred, ppred, r, settings)
             if probation:
                 # is there a person the model reads? (its own presence score: on a person it
                 # stays near 1, on a figure it does not read it wanders)
@@ -185,15 +262,23 @@ def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: 
                 if k == settings.agreement_frames:
                     model_fails = (np.median(seen) < settings.min_presence
                                    or min(seen) < settings.min_presence / 2)
-            elif (model_fails or (ok & (conf >= SEEN)).sum() < settings.min_agreeing
+            elif (model_fails or (ok & (conf >= SEEN))[:BODY].sum() < settings.min_agreeing
                   or lm.presence < 0.5):
                 ok[:] = False  # the model is lost or sees something else: the flow carries on
             elif early:
                 ok &= bad  # the probation's frames, passed: only where the flow was lost
-            swaps += s if ok.any() else 0
-            gain = np.where(ok, ppred / (ppred + r), 0.0)
-            x = pred + gain[:, None] * np.where(ok[:, None], z - pred, 0.0)
-            p = (1 - gain) * ppred
+            if n_j > BODY and not early and ok[:BODY].any():
+                # a confident landmark of a foot or a hand the flow disagrees with: the flow
+                # is the likelier to be wrong, the step is taken for suspect, and it is
+                # gated again
+                refused = ~ok & (conf >= SEEN) & np.isfinite(z).all(axis=1)
+                refused[:BODY] = False
+                if refused.any():
+                    ppred = ppred + np.where(refused, settings.lost_noise ** 2, 0.0)
+                    pp[k], suspect[k] = ppred, suspect[k] | refused
+                    ok |= refused & _agrees(z, pred, ppred, r, settings)
+            swaps += s if ok[:BODY].any() else 0
+            x, p = _correct(pred, ppred, z, r, ok)
             used[k] = ok & (conf >= SEEN)  # a hidden joint's guess confirms nothing
             crop = _next_crop(lm, x)
         else:
@@ -249,17 +334,26 @@ def track_fused(frames, colour, keys: dict[int, np.ndarray], start: int, model,
     swaps = 0
     tick = (lambda: progress(1)) if progress is not None else None
     bias = JointBias(n_j) if model is not None else None  # taught by every key, both ways
+    first, first_var = keys[start].astype(np.float64), np.full(n_j, float(start_var))
     if bias is not None and start_image is not None:  # clicked joints at the start
-        key_crop = crop_from_joints(keys[start])
-        bias.learn(model(start_image, key_crop), keys[start], key_crop)
+        key_crop = crop_from_joints(first[:BODY])
+        lm = model(start_image, key_crop)
+        bias.learn(lm, first, key_crop)
+        # a detail joint not clicked starts where the model puts it
+        z, _ = fix_sides(bias.correct(lm.joints, key_crop), first)
+        lost = ~np.isfinite(first).all(axis=1)
+        first[lost] = z[lost]
+        first_var[lost] = (settings.model_noise / np.maximum(lm.confidence[lost], 0.05)) ** 2
+    if not np.isfinite(first).all():
+        raise InputError("tracking a joint not given at the start needs the landmark model")
     orders = (list(range(start, -1, -1)), list(range(start, n)))
     taught = bias.count if bias is not None else 0
-    runs = [_filter(frames, colour, order, keys[start], start_var, keys, model, settings,
+    runs = [_filter(frames, colour, order, first, first_var, keys, model, settings,
                     start_crop, tick, bias) for order in orders]
     if bias is not None and bias.count > taught:
         # keys past the start moved the model's joints only for the frames after them in
         # each pass: both passes again, from what they saw, with what all the keys taught
-        runs = [_filter(frames, colour, order, keys[start], start_var, keys, model, settings,
+        runs = [_filter(frames, colour, order, first, first_var, keys, model, settings,
                         start_crop, None, bias, again) for order, (_, again) in zip(orders, runs)]
     for order, ((xf, pf, xp, pp, fbe, bad, used, s), _) in zip(orders, runs):
         xs, _ = _smooth(xf, pf, xp, pp)
@@ -269,5 +363,6 @@ def track_fused(frames, colour, keys: dict[int, np.ndarray], start: int, model,
         used_all[idx] |= used
         swaps += s
     flagged[start] = False
-    stats = {"model_share": float(used_all.mean()) if model is not None else 0.0, "side_swaps": swaps}
+    share = float(used_all[:, :BODY].mean()) if model is not None else 0.0
+    stats = {"model_share": share, "side_swaps": swaps}
     return Tracks(pos, fb, flagged), stats

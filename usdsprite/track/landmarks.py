@@ -11,7 +11,9 @@ That rotated crop is what keeps a falling or lying body in view (an axis-aligned
 around the joints loses a person collapsing after 26 frames on the treadmill clips).
 
 Landmark ``i`` of the 15 joints: the nose is the head, the neck and the pelvis are the
-mid-points of the shoulders and of the hips; visibility is the joint's confidence.
+mid-points of the shoulders and of the hips; visibility is the joint's confidence. At the
+levels with detail the feet are BlazePose's heel and foot-index points, the hands its index
+and thumb points (:data:`JOINT_LANDMARKS`).
 
 The models (``models/``) are vendored from the npm package ``@mediapipe/pose``
 0.5.1675469404 (Apache-2.0), each checked against the SHA-256 in ``models/MODELS.json``
@@ -38,9 +40,12 @@ MODELS = ("lite", "full", "heavy")
 CROP = 256
 DETECT = 224
 
-#: BlazePose landmark index (or pair, averaged) of each of the 15 joints, BODY_25 order.
+#: BlazePose landmark index (or pair, averaged) of each joint of the most detailed level, in
+#: its order: the 15 (BODY_25's order), then the feet (heels 30 and 29, foot indices 32 and
+#: 31) and the hands (index 20 and 19, thumb 22 and 21); a level's joints are a prefix.
 JOINT_LANDMARKS = ((0,), (11, 12), (12,), (14,), (16,), (11,), (13,), (15,), (23, 24), (24,),
-                   (26,), (28,), (23,), (25,), (27,))
+                   (26,), (28,), (23,), (25,), (27,),
+                   (30,), (32,), (29,), (31,), (20,), (22,), (19,), (21,))
 HIP_CENTRE, SCALE_POINT = 33, 34
 #: Each of the 39 landmarks' own index in a mirrored image: left and right change places
 #: (eyes, ears, mouth corners, arms, hands, legs, feet); the nose and the alignment points stay.
@@ -146,7 +151,8 @@ def crop_from_joints(joints: np.ndarray) -> Crop:
 
 @dataclass(frozen=True)
 class Landmarks:
-    """One frame's result: ``joints`` float64 (15, 2) image pixels, ``confidence`` (15,),
+    """One frame's result: ``joints`` float64 (J, 2) image pixels (the model's level's
+    joints: 15 for the body), ``confidence`` (J,),
     ``presence`` (the model's score that a person is in the crop) and the next ``crop``."""
 
     joints: np.ndarray
@@ -166,9 +172,12 @@ class LandmarkModel:
     crop takes 13, full model, two threads).
     """
 
-    def __init__(self, model: str = "full", threads: int = 1, mirror: bool = True):
+    def __init__(self, model: str = "full", threads: int = 1, mirror: bool = True,
+                 level: str = "body"):
+        from usdsprite.core.skeleton import human_topology
         self.name = model
         self.mirror = mirror
+        self._joints = JOINT_LANDMARKS[:human_topology(level).n_joints]
         self._it = _interpreter(model_file(model), threads, 2 if mirror else 1)
         self._in = self._it.get_input_details()[0]["index"]
         outs = self._it.get_output_details()
@@ -195,8 +204,8 @@ class LandmarkModel:
         presence = flag if 0.0 <= flag <= 1.0 else float(_sigmoid(flag))
         pts = crop.to_image(raw[:, :2], CROP)
         vis = _sigmoid(raw[:, 3]) * _sigmoid(raw[:, 4])
-        joints = np.stack([pts[list(i)].mean(axis=0) for i in JOINT_LANDMARKS])
-        conf = np.array([vis[list(i)].min() for i in JOINT_LANDMARKS])
+        joints = np.stack([pts[list(i)].mean(axis=0) for i in self._joints])
+        conf = np.array([vis[list(i)].min() for i in self._joints])
         nxt = crop_from_points(pts[HIP_CENTRE], pts[SCALE_POINT])
         return Landmarks(joints, conf * presence, presence, nxt)
 

@@ -70,6 +70,9 @@ class TrackSettings:
     gate: float = dataclasses.field(
         default=3.0, metadata={"doc": "with a model: a landmark this many standard deviations from "
                                       "the flow's prediction is dropped (unless the flow is suspect)"})
+    detail: str = dataclasses.field(
+        default="body", metadata={"doc": "the skeleton's level: body (15 joints), body+feet (heels "
+                                         "and toes too) or body+feet+hands (index and thumb too)"})
 
     def __post_init__(self):
         if self.window < 5 or self.window % 2 == 0:
@@ -92,6 +95,10 @@ class TrackSettings:
                 raise InputError(f"{name} must be positive")
         if not self.fb_noise_scale >= 0:
             raise InputError("fb_noise_scale must be >= 0")
+        from usdsprite.core.skeleton import LEVELS
+        if self.detail not in LEVELS:
+            raise InputError(f"unknown skeleton level {self.detail!r}; the levels are "
+                             f"{', '.join(LEVELS)}")
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
