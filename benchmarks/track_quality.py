@@ -10,7 +10,8 @@ percentile of the joint distance to OpenPose are printed for
 - ``fused + 1 key``: with the detection of the middle frame as a correction;
 - ``no clicks``: no ``--init`` at all (the person detector starts it).
 
-Then fast motion: each clip at a half and a third of its frame rate (every 2nd or 3rd frame
+Then the feet (``--detail body+feet``) against OpenPose's heels and big toes, and the
+body's figures tracked with them. Then fast motion: each clip at a half and a third of its frame rate (every 2nd or 3rd frame
 from the detector's first, written as PNGs, so the detections stay the ground truth), model
 alone, fused from the first frame's joints, and with no clicks.
 
@@ -19,8 +20,8 @@ a frame (``--no-mirror``: the crop only, not its mirror image too): fused with n
 the middle key, and with no clicks, beside each one's time per crop on two threads (on the
 clip's first frame, median of 20), which is what chose the default.
 
-Clips 27 and 32 were used to choose the fusion's settings; clip 95 (a person collapsing) was
-not looked at while choosing them.
+Clips 27 and 32 were used to choose the fusion's settings, the feet's too; clip 95 (a
+person collapsing) was not looked at while choosing them.
 
     .venv/bin/python benchmarks/track_quality.py
 """
@@ -47,16 +48,19 @@ def errors(pos, det, lag, skip=()):
     return e[np.isfinite(e)]
 
 
-def joints_file(path: Path, frame: int, pos) -> Path:
+def joints_file(path: Path, frame: int, pos, topology=None) -> Path:
+    """A joints file of ``pos`` (the 15 joints, or ``topology``'s; a joint not detected is
+    left out)."""
     from usdsprite.core.skeleton import HUMAN15
+    names = (topology or HUMAN15).names
     path.write_text(json.dumps({"frame": frame, "joints": {
-        n: [float(x), float(y)] for n, (x, y) in zip(HUMAN15.names, pos)}}))
+        n: [float(x), float(y)] for n, (x, y) in zip(names, pos) if np.isfinite(x)}}))
     return path
 
 
-def model_alone(video: Path, start: int, joints) -> np.ndarray:
+def model_alone(video: Path, start: int, joints, level: str = "body") -> np.ndarray:
     from usdsprite.track.landmarks import LandmarkModel, crop_from_joints
-    model = LandmarkModel("full", 2)
+    model = LandmarkModel("full", 2, level=level)
     cap = cv2.VideoCapture(str(video))
     images = []
     while True:
@@ -64,10 +68,10 @@ def model_alone(video: Path, start: int, joints) -> np.ndarray:
         if not ok:
             break
         images.append(img)
-    out = np.full((len(images), 15, 2), np.nan)
+    out = np.full((len(images), len(joints), 2), np.nan)
     out[start] = joints
     for order in (range(start + 1, len(images)), range(start - 1, -1, -1)):
-        crop = crop_from_joints(joints)
+        crop = crop_from_joints(joints[:15])
         for i in order:
             r = model(images[i], crop)
             out[i], crop = r.joints, r.crop
@@ -115,6 +119,52 @@ def fast_motion(tmp: Path, lags: dict) -> None:
                     err(track_footage(pattern, None, fps=23.976 / step).sequence.positions)]
             print(f"{clip:5} {23.976 / step:5.1f}  " + "  ".join(
                 f"{np.median(e):7.1f} / {np.percentile(e, 90):5.1f}" for e in runs), flush=True)
+
+
+def feet(tmp: Path, lags: dict, page) -> None:
+    """The feet: ``--detail body+feet`` from the first detection's joints, its heels and big
+    toes where OpenPose found them (no key), against OpenPose's heels and big toes; the
+    model alone at that level beside it; and the body's joints of that run against the
+    body-only run's."""
+    from usdsprite.core.skeleton import HUMAN15, human_topology
+    from usdsprite.importers import import_openpose
+    from usdsprite.track import TrackSettings, track_footage
+    level = human_topology("body+feet")
+    parts = {"heels": ("r_heel", "l_heel"), "big toes": ("r_toe", "l_toe")}
+    print("\nfeet (--detail body+feet, no key): heels and big toes, pooled and per joint, "
+          "median / p90 px; the body's figures at both levels")
+    print(f"{'clip':5} {'':11}  {'model alone':>16}  {'fused':>16}  " + "  ".join(
+        f"{n:>16}" for n in ("r_heel", "l_heel", "r_toe", "l_toe")))
+    for clip, name in CLIPS.items():
+        video, lag = DATA / name, lags[clip]
+        det = import_openpose(DATA / f"openpose_json_{clip}", fps=23.976,
+                              image_size=(720, 720)).on(level)
+        init = joints_file(tmp / "init.json", lag, det.positions[0], level)
+        fused = track_footage(video, init, settings=TrackSettings(detail="body+feet")).sequence.positions
+        alone = model_alone(video, lag, det.positions[0], "body+feet")
+
+        def err(pos, names):
+            j = [level.index(n) for n in names]
+            e = np.concatenate([np.linalg.norm(pos[i + lag, j] - det.positions[i, j], axis=1)
+                                for i in range(1, det.n_frames) if i + lag < len(pos)])
+            return e[np.isfinite(e)]
+        fmt = lambda e: f"{np.median(e):7.1f} / {np.percentile(e, 90):5.1f}"  # noqa: E731
+        for part, names in parts.items():
+            print(f"{clip:5} {part:11}  {fmt(err(alone, names)):>16}  {fmt(err(fused, names)):>16}  "
+                  + "  ".join(f"{fmt(err(fused, (n,))):>16}" if n in names else f"{'':16}"
+                              for n in ("r_heel", "l_heel", "r_toe", "l_toe")), flush=True)
+            e = err(fused, names)
+            page.goal(f"clip {clip}, {part} (body+feet, no key): median / p90, px",
+                      f"{np.median(e):.1f} / {np.percentile(e, 90):.1f}", "median <= 8, p90 <= 20",
+                      bool(np.median(e) <= 8 and np.percentile(e, 90) <= 20))
+        body = det.on(HUMAN15)
+        alone_body = errors(track_footage(video, init).sequence.positions, body, lag, {0})
+        with_feet = errors(fused[:, :15], body, lag, {0})
+        moved = max(abs(np.median(alone_body) - np.median(with_feet)),
+                    abs(np.percentile(alone_body, 90) - np.percentile(with_feet, 90)))
+        print(f"{clip:5} {'body':11}  {'':16}  {fmt(with_feet):>16}  (tracked alone: {fmt(alone_body)})")
+        page.goal(f"clip {clip}, body joints tracked with the feet: change of median / p90, px",
+                  f"{moved:.2f}", "<= 0.1", bool(moved <= 0.1))
 
 
 def start_and_key(tmp: Path, det, lag: int) -> tuple[Path, int, Path]:
@@ -209,6 +259,7 @@ def _run(page) -> None:
                           f"{np.median(e):.1f} / {np.percentile(e, 90):.1f}",
                           f"median <= {med_goal}" + (f", p90 <= {p90}" if p90 else ""),
                           bool(np.median(e) <= med_goal and (p90 is None or np.percentile(e, 90) <= p90)))
+        feet(tmp, lags, page)
         fast_motion(tmp, lags)
         models(tmp, lags)
 

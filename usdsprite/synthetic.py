@@ -29,9 +29,9 @@ def _texture(rng, h, w, scale):
     return np.clip(tex + cv2.GaussianBlur(fine, (3, 3), 0), 0, 255).astype(np.uint8)
 
 
-def render(points3d: np.ndarray, size=(1920, 1080), azimuth=35.0, seed=0):
-    """Frames ``uint8 (F, H, W)``, true joints ``(F, 15, 2)``, covered flags ``(F, 15)`` and
-    the figure's true masks ``bool (F, H, W)``."""
+def render(points3d: np.ndarray, size=(1920, 1080), azimuth=35.0, seed=0, topology=HUMAN15):
+    """Frames ``uint8 (F, H, W)``, true joints ``(F, J, 2)``, covered flags ``(F, J)`` and
+    the figure's true masks ``bool (F, H, W)``, of ``topology``'s joints ``(F, J, 3)``."""
     rng = np.random.default_rng(seed)
     w, h = size
     RADIUS = max(8, round(globals()["RADIUS"] * h / 1080))  # noqa: N806
@@ -40,24 +40,25 @@ def render(points3d: np.ndarray, size=(1920, 1080), azimuth=35.0, seed=0):
     px = project_orbit(points3d, cam)
     depth = (to_y_up(points3d, "Y") @ _view_basis(cam.azimuth, cam.elevation).T)[..., 2]
     background = _texture(rng, h, w, 24) // 4 + 40  # dim and coarse: the figure stands out
-    limb_tex = [_texture(rng, WIDTH * 2, 160, 6) for _ in range(len(HUMAN15.limbs))]
-    joint_tex = [_texture(rng, 2 * RADIUS + 4, 2 * RADIUS + 4, 3) for _ in range(15)]
+    limbs, n_j = topology.limbs, topology.n_joints
+    limb_tex = [_texture(rng, WIDTH * 2, 160, 6) for _ in range(len(limbs))]
+    joint_tex = [_texture(rng, 2 * RADIUS + 4, 2 * RADIUS + 4, 3) for _ in range(n_j)]
     disk = np.zeros((2 * RADIUS + 4, 2 * RADIUS + 4), np.uint8)
     cv2.circle(disk, (RADIUS + 2, RADIUS + 2), RADIUS, 255, -1, lineType=cv2.LINE_AA)
     frames = np.empty((len(px), h, w), np.uint8)
-    covered = np.zeros((len(px), 15), bool)
+    covered = np.zeros((len(px), n_j), bool)
     masks = np.zeros((len(px), h, w), bool)
     for f in range(len(px)):
         img = background.copy()
         ids = np.full((h, w), -1, np.int16)
-        limb_z = [depth[f, [a, b]].mean() for a, b in HUMAN15.limbs]
+        limb_z = [depth[f, [a, b]].mean() for a, b in limbs]
         items = [(z, "limb", k) for k, z in enumerate(limb_z)]
         # a joint's disk lies on the limbs it joins: just nearer than the nearest of them
-        items += [(max([depth[f, j]] + [limb_z[k] for k, (a, b) in enumerate(HUMAN15.limbs)
-                                        if j in (a, b)]) + 1e-6, "joint", j) for j in range(15)]
+        items += [(max([depth[f, j]] + [limb_z[k] for k, (a, b) in enumerate(limbs)
+                                        if j in (a, b)]) + 1e-6, "joint", j) for j in range(n_j)]
         for _, kind, k in sorted(items):  # far (low z) first: the camera looks down -z
             if kind == "limb":
-                a, b = HUMAN15.limbs[k]
+                a, b = limbs[k]
                 p, q = px[f, a], px[f, b]
                 d = q - p
                 length = max(np.hypot(*d), 1.0)
@@ -87,7 +88,7 @@ def render(points3d: np.ndarray, size=(1920, 1080), azimuth=35.0, seed=0):
             a = alpha.astype(np.float32) / 255
             roi[:] = (roi * (1 - a) + patch * a + 0.5).astype(np.uint8)
             ids[y0:y1, x0:x1][alpha > 128] = (100 + k) if kind == "joint" else k
-        for j in range(15):
+        for j in range(n_j):
             x, y = np.rint(px[f, j]).astype(int)
             if 0 <= x < w and 0 <= y < h:
                 covered[f, j] = ids[y, x] != 100 + j

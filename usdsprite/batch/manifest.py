@@ -31,7 +31,7 @@ from pathlib import Path
 from usdsprite.errors import CheckFailed, InputError, UsdSpriteError
 
 SOURCE_KEYS = {"stage", "footage", "init", "keys", "occluded", "first_frame", "fps", "matte", "model",
-               "mirror", "colorspace", "track_chunk", "track_overlap"}
+               "mirror", "detail", "colorspace", "track_chunk", "track_overlap"}
 TARGET_KINDS = {"bvh", "keypoints", "usdskel", "stage"}
 TARGET_KEYS = TARGET_KINDS | {"fps", "view", "azimuth", "elevation", "projection", "image_size",
                               "joint_map", "format", "first_frame", "camera", "person", "video"}
@@ -125,12 +125,13 @@ def _source(raw: dict, label: str, base: Path, problems: list[str]) -> dict:
             colour.resolve(str(src["colorspace"]))
         except UsdSpriteError as exc:
             problems.append(f"{label}: source.colorspace: {exc}")
-    if "model" in src:
-        from usdsprite.track import TrackSettings
-        try:
-            TrackSettings(model=src["model"])
-        except UsdSpriteError as exc:
-            problems.append(f"{label}: source.model: {exc}")
+    for name in ("model", "detail"):
+        if name in src:
+            from usdsprite.track import TrackSettings
+            try:
+                TrackSettings(**{name: src[name]})
+            except UsdSpriteError as exc:
+                problems.append(f"{label}: source.{name}: {exc}")
     if "mirror" in src and not isinstance(src["mirror"], bool):
         problems.append(f"{label}: source.mirror: must be true or false, got {str(src['mirror'])[:40]!r}")
     from usdsprite.track.chunks import CHUNK_FRAMES, OVERLAP

@@ -120,7 +120,7 @@ def _keys(src: dict) -> list:
 
 def _track_settings(src: dict):
     from usdsprite.track import TrackSettings
-    return TrackSettings(**{k: src[k] for k in ("model", "mirror") if k in src})
+    return TrackSettings(**{k: src[k] for k in ("model", "mirror", "detail") if k in src})
 
 
 def _write_source(shot: Shot, take: int, seq, footage, key: str) -> str:

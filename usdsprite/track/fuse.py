@@ -51,22 +51,17 @@ from __future__ import annotations
 import numpy as np
 
 from usdsprite.errors import InputError
-from usdsprite.core.skeleton import human_topology
 from usdsprite.track.landmarks import Crop, Landmarks, crop_from_joints
-from usdsprite.track.lk import TrackSettings, Tracks, _step
+from usdsprite.track.lk import BODY, TrackSettings, Tracks, _detail_scale, _steps
 
 #: Joint index chains of each side (15-joint skeleton), for left/right swaps.
 SIDES = (((2, 3, 4), (5, 6, 7)), ((9, 10, 11), (12, 13, 14)))
-#: The body's joints: each level's first (:data:`usdsprite.core.skeleton.LEVELS`).
-BODY = 15
 #: The detail joints that go with each pair of :data:`SIDES` (the hands with the arms, the
 #: feet with the legs), by index in the most detailed level.
 FOLLOWERS = (((19, 20), (21, 22)), ((15, 16), (17, 18)))
 #: A detail joint's landmark is gated this many times wider than a body joint's: the flow of
 #: a foot or a hand is the weaker guess (small, fast, against a moving floor).
 DETAIL_GATE = 2.0
-#: Each joint's parent in the most detailed level (a detail joint's is its ankle or wrist).
-DETAIL_PARENTS = tuple(int(j) for j in human_topology("body+feet+hands").parents)
 TINY = 1e-6
 #: Visibility from which a landmark counts as seen: it confirms a suspect flow (no flag) and
 #: counts towards ``min_agreeing``; below it, it is only a weak measurement.
@@ -137,34 +132,6 @@ def _next_crop(lm: Landmarks, x: np.ndarray) -> Crop:
     if lm.presence >= 0.5 and np.hypot(*(lm.crop.centre - x[8])) <= 0.25 * lm.crop.side:
         return lm.crop
     return crop_from_joints(x[:BODY])
-
-
-def _steps(img_a, img_b, x, settings, scale):
-    """:func:`_step` for the body's joints, and apart (each on its own crop, so the body's
-    steps are what they are without them) for the detail's. A detail joint the flow loses,
-    moves a tenth of its ``scale`` (:func:`_detail_scale`) otherwise than its parent (the
-    ankle, the wrist) in one frame, or ends farther than 0.75 of it from its parent (no
-    foot is that long) is taken where its parent's step takes it, and the step is
-    suspect: the flow of a toe on a moving treadmill belt follows the belt."""
-    nxt, fbe, lost, bad = _step(img_a, img_b, x[:BODY], settings)
-    nxt[lost] = x[:BODY][lost]
-    if len(x) == BODY:
-        return nxt, fbe, bad
-    more, fb_more, lost_more, bad_more = _step(img_a, img_b, x[BODY:], settings)
-    parents = list(DETAIL_PARENTS[BODY:len(x)])
-    carried = x[BODY:] + (nxt[parents] - x[parents])  # moved as its parent moved
-    lost_more |= np.hypot(*(more - carried).T) > 0.1 * scale
-    lost_more |= np.hypot(*(more - nxt[parents]).T) > 0.75 * scale
-    more[lost_more] = carried[lost_more]
-    return np.vstack([nxt, more]), np.r_[fbe, fb_more], np.r_[bad, bad_more | lost_more]
-
-
-def _detail_scale(x: np.ndarray) -> np.ndarray:
-    """Each detail joint's yardstick, pixels: the longer shin for the feet, the longer
-    forearm for the hands, on the joints ``x``."""
-    shin = max(np.hypot(*(x[11] - x[10])), np.hypot(*(x[14] - x[13])))
-    forearm = max(np.hypot(*(x[4] - x[3])), np.hypot(*(x[7] - x[6])))
-    return np.array([shin] * 4 + [forearm] * 4)[:len(x) - BODY]
 
 
 def _agrees(z, pred, ppred, r, settings: TrackSettings) -> np.ndarray:

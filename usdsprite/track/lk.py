@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from usdsprite.core.skeleton import human_topology
 from usdsprite.errors import InputError
 
 
@@ -123,6 +124,11 @@ class Tracks:
     flagged: np.ndarray
 
 
+#: The body's joints: each level's first (:data:`usdsprite.core.skeleton.LEVELS`).
+BODY = 15
+#: Each joint's parent in the most detailed level (a detail joint's is its ankle or wrist).
+DETAIL_PARENTS = tuple(int(j) for j in human_topology("body+feet+hands").parents)
+
 _CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
 
 
@@ -166,17 +172,46 @@ def _step(img_a, img_b, pts, settings):
     return p1, fb, lost, suspect
 
 
+def _steps(img_a, img_b, x, settings, scale):
+    """:func:`_step` for the body's joints, and apart (each on its own crop, so the body's
+    steps are what they are without them) for the detail's. A detail joint the flow loses,
+    moves a tenth of its ``scale`` (:func:`_detail_scale`) otherwise than its parent (the
+    ankle, the wrist) in one frame, or ends farther than 0.75 of it from its parent (no
+    foot is that long) is taken where its parent's step takes it, and the step is
+    suspect: the flow of a toe on a moving treadmill belt follows the belt."""
+    nxt, fbe, lost, bad = _step(img_a, img_b, x[:BODY], settings)
+    nxt[lost] = x[:BODY][lost]
+    if len(x) <= BODY:  # the body (or any points, for the flow alone)
+        return nxt, fbe, bad
+    more, fb_more, lost_more, bad_more = _step(img_a, img_b, x[BODY:], settings)
+    parents = list(DETAIL_PARENTS[BODY:len(x)])
+    carried = x[BODY:] + (nxt[parents] - x[parents])  # moved as its parent moved
+    lost_more |= np.hypot(*(more - carried).T) > 0.1 * scale
+    lost_more |= np.hypot(*(more - nxt[parents]).T) > 0.75 * scale
+    more[lost_more] = carried[lost_more]
+    return np.vstack([nxt, more]), np.r_[fbe, fb_more], np.r_[bad, bad_more | lost_more]
+
+
+def _detail_scale(x: np.ndarray) -> np.ndarray:
+    """Each detail joint's yardstick, pixels: the longer shin for the feet, the longer
+    forearm for the hands, on the joints ``x``."""
+    shin = max(np.hypot(*(x[11] - x[10])), np.hypot(*(x[14] - x[13])))
+    forearm = max(np.hypot(*(x[4] - x[3])), np.hypot(*(x[7] - x[6])))
+    return np.array([shin] * 4 + [forearm] * 4)[:len(x) - BODY]
+
+
 def _run(frames, start, stop, pts, settings):
     """Track from index ``start`` towards ``stop`` (exclusive), one frame at a time."""
     step = 1 if stop > start else -1
     n = len(frames)
     out = {}
     cur = pts.astype(np.float64)
+    scale = _detail_scale(cur) if len(cur) > BODY else None
     for i in range(start + step, stop, step):
         if not 0 <= i < n:
             break
-        nxt, fb, lost, suspect = _step(frames[i - step], frames[i], cur, settings)
-        nxt[lost] = cur[lost]  # a lost joint stays where it was last seen
+        # a lost joint stays where it was last seen (a detail joint moves with its parent)
+        nxt, fb, suspect = _steps(frames[i - step], frames[i], cur, settings, scale)
         out[i] = (nxt, fb, suspect)
         cur = nxt
     return out
