@@ -59,7 +59,7 @@ def test_manifest_errors_name_the_shot_and_key(tmp_path, cli):
                     'target = { bvh = "x.bvh" }\noutput = "o"\nspeed = 2\n'
                     '[[shot]]\nname = "b"\nsource = { stage = "s.usda" }\ntarget = {}\noutput = "o"\n'
                     'match = { freeze_penalty = -1 }\n'
-                    '[[shot]]\nname = "c"\nsource = { stage = "s.usda", mirror = "no" }\n'
+                    '[[shot]]\nname = "c"\nsource = { stage = "s.usda", mirror = "no", detail = "feet" }\n'
                     'target = { bvh = "x.bvh" }\noutput = "o3"\n'
                     '[[shot]]\nname = "d"\nsource = { stage = "s.usda", track_chunk = 90 }\n'
                     'target = { bvh = "x.bvh" }\noutput = "o4"\n')
@@ -69,6 +69,7 @@ def test_manifest_errors_name_the_shot_and_key(tmp_path, cli):
                  "shot 'a': source.stage: no such file", "shot 'b': target needs exactly one of",
                  "shot 'b': match: bad match settings: freeze_penalty",
                  "shot 'c': source.mirror: must be true or false, got 'no'",
+                 "shot 'c': source.detail: unknown skeleton level 'feet'",
                  "shot 'd': source.track_chunk must be a whole number of frames over twice "
                  "source.track_overlap (a whole number, at least 1): got 90 and 48"):
         assert text in err, err
@@ -350,15 +351,20 @@ def test_dasks_pages_only_when_asked():
 
 
 def test_a_shots_tracking_settings_reach_the_tracker_and_its_stage(tmp_path):
-    """``source.model`` and ``source.mirror`` are the tracker's settings, saved with the stage
-    as `track` saves them."""
+    """``source.model``, ``source.mirror`` and ``source.detail`` are the tracker's settings,
+    saved with the stage as `track` saves them."""
     from pxr import Sdf
 
     from usdsprite.batch.manifest import load_manifest
     from usdsprite.batch.tasks import source_task
     path = _manifest(tmp_path)
-    path.write_text(path.read_text().replace('init = "init.json" }', 'init = "init.json", mirror = false }'))
+    path.write_text(path.read_text().replace('init = "init.json" }',
+                                             'init = "init.json", mirror = false, detail = "body+feet" }'))
     shot = load_manifest(path)[0]
     stage = source_task(shot)
     saved = Sdf.Layer.FindOrOpen(stage).customLayerData["usdsprite"]["track"]
     assert saved["mirror"] is False and saved["model"] == "blazepose-full"
+    assert saved["detail"] == "body+feet"
+    from usdsprite.core.skeleton import level_of
+    from usdsprite.formats.usdskel import read_skeleton_stage
+    assert level_of(read_skeleton_stage(stage)[0].topology) == "body+feet"
