@@ -225,3 +225,27 @@ def test_treadmill_feet_against_openpose(tmp_path):
                             for i in range(1, det.n_frames) if i + lag < len(feet)])
         e = e[np.isfinite(e)]
         assert np.median(e) <= 8 and np.percentile(e, 90) <= 20, (names, np.median(e), np.percentile(e, 90))
+
+
+@pytest.mark.slow
+def test_treadmill_feet_with_a_key_of_the_body(tmp_path):
+    """Clip 27 with a body-only key in the middle (the feet there come from the model, and
+    both passes run again with what the key taught): the body is the body tracked alone with
+    the same key, the feet stay near OpenPose's."""
+    from usdsprite.importers import import_openpose
+    root = shared_path("video", "treadmill")
+    lag = 3
+    det = import_openpose(root / "openpose_json_27", fps=23.976, image_size=(720, 720)).on(FEET)
+    init = _joints_json(tmp_path / "init.json", lag, det.positions[0])
+    mid = next(i for i in range(45, det.n_frames) if not det.missing[i, :BODY].any())
+    key = _joints_json(tmp_path / "key.json", mid + lag, det.positions[mid, :BODY], HUMAN15)
+    video = root / "27_Tennage_Hooligan.mp4"
+    feet = track_footage(video, init, keys=[(None, key)],
+                         settings=TrackSettings(detail="body+feet")).sequence
+    body = track_footage(video, init, keys=[(None, key)]).sequence
+    np.testing.assert_array_equal(feet.positions[:, :BODY], body.positions)
+    assert feet.confidence[mid + lag, BODY:].max() < 1  # the feet at the key are the tracker's
+    e = np.concatenate([np.linalg.norm(feet.positions[i + lag, BODY:] - det.positions[i, BODY:], axis=1)
+                        for i in range(1, det.n_frames) if i + lag < feet.n_frames])
+    e = e[np.isfinite(e)]
+    assert np.median(e) <= 10 and np.percentile(e, 90) <= 22, (np.median(e), np.percentile(e, 90))

@@ -39,6 +39,15 @@ the frames on both sides:
   32, one key in the middle: the frames before it 0.1 px better than with no key before,
   0.65-0.77 px now).
 
+At a level with feet or hands (``TrackSettings.detail``) their points are states of the same
+filter, measured by BlazePose's heel, foot-index, index and thumb landmarks; nothing the
+body's joints get depends on them (their flow runs on its own crop, swaps and the model's
+vote are the body's, a key without them teaches them nothing). A detail joint's flow that
+leaves its parent's motion or reach is suspect (:func:`usdsprite.track.lk._steps`), its
+landmark is gated :data:`DETAIL_GATE` times wider, and a confident landmark the flow
+disagrees with makes the step suspect rather than being dropped; one the start's joints
+have not starts where the model puts it.
+
 A joint the model is unsure of is carried by the flow; where the model fails outright
 (a figure that does not look human) every landmark is dropped and the result is the flow
 alone. The next frame's crop follows BlazePose (its alignment landmarks 33 and 34) while

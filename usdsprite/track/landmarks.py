@@ -169,7 +169,8 @@ class LandmarkModel:
     and right exchanged). The model's errors on a crop and on its mirror image are partly
     independent, so the mean is nearer: on the treadmill clips 0.5-0.9 px less median error
     against OpenPose, for 1.7 times the model's time (a batch of two runs in 22 ms where one
-    crop takes 13, full model, two threads).
+    crop takes 13, full model, two threads). ``level`` (of the human skeleton) says which
+    joints it gives: the body's 15, or with the feet or the hands too.
     """
 
     def __init__(self, model: str = "full", threads: int = 1, mirror: bool = True,

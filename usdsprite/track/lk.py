@@ -10,6 +10,10 @@ joint whose back-tracked position misses where it came from by more than
 grey-level difference over ``max_residual``: something passed in front), or that
 OpenCV loses, is flagged.
 
+At a level with feet or hands the detail joints' flow runs apart from the body's (its own
+crop, so the body's steps are the same with them), and a detail joint lost, or carried
+away from its ankle or wrist, moves with it (:func:`_steps`).
+
 Occluded stretches given by the user are replaced by a smooth curve through
 several frames on either side, marked not visible, with lowered confidence.
 Pure numpy and OpenCV: no pxr, no OpenImageIO.
