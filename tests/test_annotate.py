@@ -121,3 +121,75 @@ def test_the_model_proposes_the_joints_and_the_user_corrects_one(tmp_path):
     np.testing.assert_allclose(got[lw], [300, 400], atol=1.0)
     others = [j for j in range(15) if j != lw]
     np.testing.assert_allclose(got[others], proposed[others], atol=0.01)
+
+
+@pytest.mark.shared
+def test_feet_proposed_corrected_and_tracked(tmp_path, cli):
+    """``annotate --detail body+feet`` on real frames (treadmill clip 27): the model proposes
+    the body and the feet, the user moves a toe, the start is saved with every joint and the
+    page tracks at that level; a start with the body's joints alone is taken too (the feet
+    are the model's), and `track --annotations --detail body+feet` reads what was saved."""
+    from playwright.sync_api import sync_playwright
+
+    from conftest import shared_path
+    from usdsprite.annotate.server import Annotator, serve
+    from usdsprite.core.skeleton import human_topology
+    feet = human_topology("body+feet")
+    root = shared_path("video", "treadmill")
+    cap = cv2.VideoCapture(str(root / "27_Tennage_Hooligan.mp4"))
+    plates = tmp_path / "plates"
+    plates.mkdir()
+    for i in range(8):
+        ok, img = cap.read()
+        cv2.imwrite(str(plates / f"plate.{i:04d}.png"), img)
+    cap.release()
+    app = Annotator(plates / "plate.####.png", tmp_path / "notes", detail="body+feet")
+    srv = serve(app, 0)
+    threading.Thread(target=srv.serve_forever, daemon=True).start()
+    try:
+        with sync_playwright() as p:
+            browser = launch_chromium(p)
+            page = browser.new_page(viewport={"width": 1200, "height": 900})
+            page.goto(f"http://127.0.0.1:{srv.server_address[1]}/?token={app.token}")
+            page.wait_for_selector("body[data-ready='1']")
+            assert page.locator(".joint").count() == feet.n_joints
+            page.fill("#scrub", "3")
+            page.dispatch_event("#scrub", "input")
+            page.click("#propose")
+            page.wait_for_function("document.getElementById('status').textContent.startsWith('proposed')")
+            proposed = np.array(page.evaluate("window.annotator.clicks[3]"))
+            assert proposed.shape == (feet.n_joints, 2)
+            assert page.locator(".joint.done").count() == feet.n_joints
+            page.click(".joint[data-joint='r_toe']")
+            box = page.locator("#view").bounding_box()
+            page.mouse.click(box["x"] + 250 * box["width"] / 720, box["y"] + 600 * box["height"] / 720)
+            page.click("#useFrame")
+            page.click("#track")
+            page.wait_for_function("document.getElementById('status').textContent.startsWith('tracked')")
+            tracked = np.array(page.evaluate("window.annotator.tracked.positions"))
+            # a later frame given the body alone: taken as a key (its feet are the model's)
+            page.fill("#scrub", "6")
+            page.dispatch_event("#scrub", "input")
+            page.evaluate("window.annotator.clicks[6] = window.annotator.tracked.positions[6]"
+                          ".slice(0, 15)")
+            page.click("#addKey")
+            assert page.evaluate("document.getElementById('status').textContent") == "correction on frame 6"
+            page.click("#save")
+            page.wait_for_function("document.getElementById('status').textContent.startsWith('saved')")
+            browser.close()
+    finally:
+        srv.shutdown()
+        srv.server_close()
+    init = json.loads((tmp_path / "notes" / "init.json").read_text())
+    assert list(init["joints"]) == list(feet.names)
+    np.testing.assert_allclose(init["joints"]["r_toe"], [250, 600], atol=1.0)
+    assert tracked.shape == (8, feet.n_joints, 2)
+    np.testing.assert_allclose(tracked[3, feet.index("r_toe")], init["joints"]["r_toe"], atol=0.01)
+    key = json.loads((tmp_path / "notes" / "key_0006.json").read_text())
+    assert list(key["joints"]) == list(HUMAN15.names)
+    out = tmp_path / "src.usda"
+    code, _, err = cli("track", plates / "plate.####.png", "--annotations", tmp_path / "notes",
+                       "--detail", "body+feet", "-o", out)
+    assert code == 0, err
+    code, text, _ = cli("inspect", out)
+    assert "level body+feet" in text

@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from usdsprite.annotate import load_annotations, save_annotations
-from usdsprite.core.skeleton import HUMAN15
+from usdsprite.core.skeleton import HUMAN15, human_topology
 from usdsprite.errors import InputError, UsdSpriteError
 from usdsprite.formats.media import color_frames, open_footage
 from usdsprite.web import door
@@ -27,8 +27,11 @@ STATIC = Path(__file__).resolve().parent / "static"
 class Annotator:
     """The footage (decoded once, kept as JPEG), the annotations folder, the last tracking."""
 
-    def __init__(self, footage_path, folder, first_frame: int = 0, fps: float | None = None):
+    def __init__(self, footage_path, folder, first_frame: int = 0, fps: float | None = None,
+                 detail: str = "body"):
         self.footage_path = str(footage_path)
+        self.detail = detail  # the skeleton's level: the body's joints must be clicked, the rest may be
+        self.topology = human_topology(detail)
         self.footage = open_footage(footage_path, first_frame, fps)
         self.folder = Path(folder)
         self.first_frame, self.fps = first_frame, fps
@@ -39,7 +42,8 @@ class Annotator:
 
     def info(self) -> dict:
         return {"frames": self.footage.frames, "size": list(self.footage.size), "fps": self.footage.fps,
-                "joints": list(HUMAN15.names), "limbs": HUMAN15.limbs.tolist(),
+                "joints": list(self.topology.names), "limbs": self.topology.limbs.tolist(),
+                "required": HUMAN15.n_joints, "detail": self.detail,
                 "footage": self.footage_path, "folder": str(self.folder)}
 
     def annotations(self) -> dict:
@@ -73,20 +77,21 @@ class Annotator:
             raise bad("more keys or occlusions than the footage has frames")
         for what, joints_doc in [("init", init)] * (init is not None) + [("key", k) for k in keys]:
             try:
-                frame, pos = joints_from_doc(joints_doc)
+                frame, pos = joints_from_doc(joints_doc, self.topology)
             except InputError as exc:
                 raise bad(f"{what}: {exc.args[0]}") from None
             if frame not in frames:
                 raise bad(f"{what}: frame {frame} is not in the footage "
                           f"({min(frames)}-{max(frames)})")
             w, h = self.footage.size
+            pos = pos[np.isfinite(pos).all(axis=1)]  # a foot not clicked: the model's to give
             if (pos < -w).any() or (pos[:, 0] > 2 * w).any() or (pos[:, 1] > 2 * h).any():
                 raise bad(f"{what} on frame {frame}: a joint lies far outside the {w}x{h} image")
         for spec in occluded:
             if not isinstance(spec, str) or len(spec) > 100:
                 raise bad("every occlusion must be a string JOINT:FIRST-LAST or FIRST-LAST")
             try:
-                _, a, b = parse_occlusion(spec)
+                _, a, b = parse_occlusion(spec, self.topology)
             except InputError as exc:
                 raise bad(exc.args[0]) from None
             if a not in frames or b not in frames:
@@ -95,13 +100,13 @@ class Annotator:
 
     def propose(self, frame: int) -> dict:
         """The landmark model's joints on ``frame`` (the person detector finds the person), for
-        the user to correct instead of clicking all 15."""
+        the user to correct instead of clicking every one."""
         from usdsprite.track.landmarks import LandmarkModel, choose_detection, detect_people
         if frame not in self.jpegs:
             raise UsdSpriteError(f"no frame {frame} in the footage")
         img = cv2.imdecode(np.frombuffer(self.jpegs[frame], np.uint8), cv2.IMREAD_COLOR)
         person = choose_detection(detect_people(img))
-        model = LandmarkModel("full")
+        model = LandmarkModel("full", level=self.detail)
         found = model(img, person.crop)
         found = model(img, found.crop)
         return {"frame": frame, "joints": np.round(found.joints, 2).tolist(),
@@ -112,8 +117,10 @@ class Annotator:
         found = load_annotations(self.folder) if self.folder.is_dir() else {"init": None}
         if found["init"] is None:
             raise UsdSpriteError("save the joints of one frame first")
+        from usdsprite.track.lk import TrackSettings
         result = track_footage(self.footage_path, found["init"], [(None, k) for k in found["keys"]],
-                               found["occluded"], first_frame=self.first_frame, fps=self.fps)
+                               found["occluded"], TrackSettings(detail=self.detail),
+                               first_frame=self.first_frame, fps=self.fps)
         seq = result.sequence
         return {"frames": seq.frames.tolist(),
                 "positions": np.round(np.nan_to_num(seq.positions), 2).tolist(),

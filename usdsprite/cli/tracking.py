@@ -72,13 +72,14 @@ def cmd_track(args) -> None:
 
 def cmd_annotate(args) -> None:
     from usdsprite.annotate.server import Annotator, serve
-    app = Annotator(args.footage, args.output, args.first_frame, args.fps)
+    app = Annotator(args.footage, args.output, args.first_frame, args.fps, args.detail)
     server = serve(app, args.port)
     host, port = server.server_address[:2]
     print(f"annotating {args.footage} ({len(app.footage.frames)} frames): open "
           f"http://{host}:{port}/?token={app.token} "
           f"- saves to {args.output}/, then: usdsprite track {args.footage} --annotations {args.output} "
-          "-o SOURCE.usda (Ctrl-C stops)", flush=True)
+          + (f"--detail {args.detail} " if args.detail != "body" else "")
+          + "-o SOURCE.usda (Ctrl-C stops)", flush=True)
     try:
         server.serve_forever()
     finally:
@@ -87,7 +88,6 @@ def cmd_annotate(args) -> None:
 
 def add_track_parser(sub) -> None:
     """``track``."""
-    from usdsprite.core.skeleton import LEVELS
     p = sub.add_parser("track", help="track the joints through footage into a source skeleton stage")
     p.add_argument("footage", help="video (mp4, mov, avi, mkv) or image sequence (frame.####.exr, "
                                    "frame.%%04d.png, frame.$F4.jpg)")
@@ -103,10 +103,7 @@ def add_track_parser(sub) -> None:
     p.add_argument("--no-mirror", action="store_true",
                    help="run the model once a frame, not also on the mirrored crop (1.4-1.6 times "
                         "faster with the full model, 0.5-0.9 px more error on the treadmill clips)")
-    p.add_argument("--detail", default="body", choices=LEVELS, metavar="LEVEL",
-                   help="the skeleton's level: body (15 joints, the default), body+feet (heels "
-                        "and toes too) or body+feet+hands (index and thumb tips too); joints the "
-                        "--init file has not start from the landmark model")
+    _detail_option(p, "; joints the --init file has not start from the landmark model")
     p.add_argument("--colorspace", metavar="NAME",
                    help="what the footage's pixels are (an OCIO name: sRGB, linear, ACEScg, ...); "
                         "default: what the files declare, sRGB for a video")
@@ -131,6 +128,13 @@ def add_track_parser(sub) -> None:
     p.set_defaults(func=cmd_track)
 
 
+def _detail_option(p, more: str) -> None:
+    from usdsprite.core.skeleton import LEVELS
+    p.add_argument("--detail", default="body", choices=LEVELS, metavar="LEVEL",
+                   help="the skeleton's level: body (15 joints, the default), body+feet (heels "
+                        "and big toes too) or body+feet+hands (index and thumb tips too)" + more)
+
+
 def add_annotate_parser(sub) -> None:
     """``annotate``."""
     p = sub.add_parser("annotate", help="a page on 127.0.0.1 to click joints and mark occlusions")
@@ -139,4 +143,5 @@ def add_annotate_parser(sub) -> None:
     p.add_argument("--port", type=int, default=8765, help="port on 127.0.0.1 (0: any free one)")
     p.add_argument("--first-frame", type=int, default=0, help="number of a video's first frame")
     p.add_argument("--fps", type=values.positive, help="frame rate (default: the video's, 24 for a sequence)")
+    _detail_option(p, "; the body's joints must be clicked, the others may be left to the model")
     p.set_defaults(func=cmd_annotate)

@@ -44,7 +44,8 @@ filter, measured by BlazePose's heel, foot-index, index and thumb landmarks; not
 body's joints get depends on them (their flow runs on its own crop, swaps and the model's
 vote are the body's, a key without them teaches them nothing). A detail joint's flow that
 leaves its parent's motion or reach is suspect (:func:`usdsprite.track.lk._steps`), its
-landmark is gated :data:`DETAIL_GATE` times wider, and a confident landmark the flow
+landmark is gated :data:`DETAIL_GATE` times wider and counts :data:`DETAIL_NOISE` times as
+noisy, and a confident landmark the flow
 disagrees with makes the step suspect rather than being dropped; one the start's joints
 have not starts where the model puts it.
 
@@ -71,6 +72,9 @@ FOLLOWERS = (((19, 20), (21, 22)), ((15, 16), (17, 18)))
 #: A detail joint's landmark is gated this many times wider than a body joint's: the flow of
 #: a foot or a hand is the weaker guess (small, fast, against a moving floor).
 DETAIL_GATE = 2.0
+#: ... and its error is taken for this many times a body joint's at the same confidence (the
+#: model's foot points are its least precise ones: chosen on treadmill clips 27 and 32).
+DETAIL_NOISE = 2.0
 TINY = 1e-6
 #: Visibility from which a landmark counts as seen: it confirms a suspect flow (no flag) and
 #: counts towards ``min_agreeing``; below it, it is only a weak measurement.
@@ -216,6 +220,7 @@ def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: 
                     # the detail the key has not: the model's, as on any frame
                     z, _ = fix_sides(bias.correct(lm.joints, crop), x)
                     r = (settings.model_noise / np.maximum(lm.confidence, 0.05)) ** 2
+                    r[BODY:] *= DETAIL_NOISE ** 2
                     ok = ~given & _agrees(z, x, p, r, settings)
                     x, p = _correct(x, p, z, r, ok)
                     used[k] |= ok & (lm.confidence >= SEEN)
@@ -229,6 +234,7 @@ def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: 
             z, s = fix_sides(joints, pred)
             conf = lm.confidence
             r = (settings.model_noise / np.maximum(conf, 0.05)) ** 2
+            r[BODY:] *= DETAIL_NOISE ** 2
             ok = _agrees(z, pred, ppred, r, settings)
             if probation:
                 # is there a person the model reads? (its own presence score: on a person it

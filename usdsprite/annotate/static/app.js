@@ -15,7 +15,7 @@ function joints(frameNo) {  // what to draw: clicks, else a saved key, else the 
   if (state.clicks[frameNo]) return { pos: state.clicks[frameNo], kind: "click" };
   const key = (state.init && state.init.frame === frameNo) ? state.init
     : state.keys.find((k) => k.frame === frameNo);
-  if (key) return { pos: state.info.joints.map((n) => key.joints[n]), kind: "key" };
+  if (key) return { pos: state.info.joints.map((n) => key.joints[n] || null), kind: "key" };
   if (state.tracked) {
     const i = state.tracked.frames.indexOf(frameNo);
     if (i >= 0) return { pos: state.tracked.positions[i], kind: "tracked" };
@@ -59,16 +59,17 @@ function listJoints() {
   });
 }
 
-function complete(frameNo) {
+function complete(frameNo) {  // the body's joints clicked (a foot or a hand may be left to the model)
   const c = state.clicks[frameNo];
-  return c && state.info.joints.every((_, i) => c[i]);
+  return c && state.info.joints.every((_, i) => c[i] || i >= state.info.required);
 }
 
 function asJoints(frameNo) {
   const c = state.clicks[frameNo], out = {};
-  state.info.joints.forEach((n, i) => { out[n] = [c[i][0], c[i][1]]; });
+  state.info.joints.forEach((n, i) => { if (c[i]) out[n] = [c[i][0], c[i][1]]; });
   return { frame: frameNo, joints: out };
 }
+const NEEDS = () => `click the body's ${state.info.required} joints on this frame first`;
 
 function summary() {
   $("initInfo").textContent = state.init ? `frame ${state.init.frame}` : "none";
@@ -97,11 +98,11 @@ document.addEventListener("keydown", (ev) => {
   if (ev.key === "ArrowLeft") show(state.index - 1);
 });
 $("useFrame").onclick = () => {
-  if (!complete(frame())) return status("click all 15 joints on this frame first");
+  if (!complete(frame())) return status(NEEDS());
   state.init = asJoints(frame()); summary(); status(`start: frame ${frame()}`);
 };
 $("addKey").onclick = () => {
-  if (!complete(frame())) return status("click all 15 joints on this frame first");
+  if (!complete(frame())) return status(NEEDS());
   state.keys = state.keys.filter((k) => k.frame !== frame()).concat([asJoints(frame())]);
   summary(); status(`correction on frame ${frame()}`);
 };
