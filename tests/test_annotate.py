@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
-from conftest import launch_chromium, needs_chromium
+from conftest import launch_chromium, needs_chromium, shared_path
 from usdsprite.core.skeleton import HUMAN15
 
 pytestmark = needs_chromium
@@ -77,27 +77,13 @@ def test_the_model_proposes_the_joints_and_the_user_corrects_one(tmp_path):
     user fixes one of them and saves: init.json holds the proposal with that one changed."""
     from playwright.sync_api import sync_playwright
 
-    from conftest import shared_path
-    from usdsprite.annotate.server import Annotator, serve
     from usdsprite.importers import import_openpose
-    root = shared_path("video", "treadmill")
-    cap = cv2.VideoCapture(str(root / "27_Tennage_Hooligan.mp4"))
-    plates = tmp_path / "plates"
-    plates.mkdir()
-    for i in range(6):
-        ok, img = cap.read()
-        cv2.imwrite(str(plates / f"plate.{i:04d}.png"), img)
-    cap.release()
-    det = import_openpose(root / "openpose_json_27").on(HUMAN15)  # JSON 0 shows decoded frame 3
-    app = Annotator(plates / "plate.####.png", tmp_path / "notes")
-    srv = serve(app, 0)
-    threading.Thread(target=srv.serve_forever, daemon=True).start()
+    app, srv, _ = _treadmill_annotator(tmp_path, 6)
+    det = import_openpose(shared_path("video", "treadmill", "openpose_json_27")).on(HUMAN15)  # JSON 0: frame 3
     try:
         with sync_playwright() as p:
             browser = launch_chromium(p)
-            page = browser.new_page(viewport={"width": 1200, "height": 900})
-            page.goto(f"http://127.0.0.1:{srv.server_address[1]}/?token={app.token}")
-            page.wait_for_selector("body[data-ready='1']")
+            page = _open(browser, srv, app)
             page.fill("#scrub", "3")
             page.dispatch_event("#scrub", "input")
             page.click("#propose")
@@ -131,27 +117,13 @@ def test_feet_proposed_corrected_and_tracked(tmp_path, cli):
     are the model's), and `track --annotations --detail body+feet` reads what was saved."""
     from playwright.sync_api import sync_playwright
 
-    from conftest import shared_path
-    from usdsprite.annotate.server import Annotator, serve
     from usdsprite.core.skeleton import human_topology
     feet = human_topology("body+feet")
-    root = shared_path("video", "treadmill")
-    cap = cv2.VideoCapture(str(root / "27_Tennage_Hooligan.mp4"))
-    plates = tmp_path / "plates"
-    plates.mkdir()
-    for i in range(8):
-        ok, img = cap.read()
-        cv2.imwrite(str(plates / f"plate.{i:04d}.png"), img)
-    cap.release()
-    app = Annotator(plates / "plate.####.png", tmp_path / "notes", detail="body+feet")
-    srv = serve(app, 0)
-    threading.Thread(target=srv.serve_forever, daemon=True).start()
+    app, srv, plates = _treadmill_annotator(tmp_path, 8, "body+feet")
     try:
         with sync_playwright() as p:
             browser = launch_chromium(p)
-            page = browser.new_page(viewport={"width": 1200, "height": 900})
-            page.goto(f"http://127.0.0.1:{srv.server_address[1]}/?token={app.token}")
-            page.wait_for_selector("body[data-ready='1']")
+            page = _open(browser, srv, app)
             assert page.locator(".joint").count() == feet.n_joints
             page.fill("#scrub", "3")
             page.dispatch_event("#scrub", "input")
@@ -188,8 +160,32 @@ def test_feet_proposed_corrected_and_tracked(tmp_path, cli):
     key = json.loads((tmp_path / "notes" / "key_0006.json").read_text())
     assert list(key["joints"]) == list(HUMAN15.names)
     out = tmp_path / "src.usda"
-    code, _, err = cli("track", plates / "plate.####.png", "--annotations", tmp_path / "notes",
+    code, _, err = cli("track", plates, "--annotations", tmp_path / "notes",
                        "--detail", "body+feet", "-o", out)
     assert code == 0, err
     code, text, _ = cli("inspect", out)
     assert "level body+feet" in text
+
+
+def _treadmill_annotator(tmp_path, frames: int, detail: str = "body"):
+    """The annotator serving treadmill clip 27's first ``frames`` frames (as PNGs) in a
+    thread: (annotator, server, the plates' pattern)."""
+    from usdsprite.annotate.server import Annotator, serve
+    cap = cv2.VideoCapture(str(shared_path("video", "treadmill", "27_Tennage_Hooligan.mp4")))
+    plates = tmp_path / "plates"
+    plates.mkdir()
+    for i in range(frames):
+        ok, img = cap.read()
+        cv2.imwrite(str(plates / f"plate.{i:04d}.png"), img)
+    cap.release()
+    app = Annotator(plates / "plate.####.png", tmp_path / "notes", detail=detail)
+    srv = serve(app, 0)
+    threading.Thread(target=srv.serve_forever, daemon=True).start()
+    return app, srv, plates / "plate.####.png"
+
+
+def _open(browser, srv, app):
+    page = browser.new_page(viewport={"width": 1200, "height": 900})
+    page.goto(f"http://127.0.0.1:{srv.server_address[1]}/?token={app.token}")
+    page.wait_for_selector("body[data-ready='1']")
+    return page
