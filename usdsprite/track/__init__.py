@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from usdsprite.core.footage import Footage
-from usdsprite.core.skeleton import FLAGGED_CONFIDENCE, HUMAN15, LEVELS, SkeletonSequence, human_topology, level_of
+from usdsprite.core.skeleton import (FLAGGED_CONFIDENCE, HUMAN15, LEVELS, SkeletonSequence, human_topology,
+                                     level_of)
 from usdsprite.errors import InputError
 from usdsprite.formats.media import AHEAD, CHUNK_BYTES, FootageFile, StreamedFrames, frame_bytes, open_footage
 from usdsprite.track.lk import TrackSettings, fill_occlusion, track
@@ -198,13 +199,13 @@ def _check_box(box, size):
                          f"{size[0]}x{size[1]} image")
 
 
-def memory_needed(foot: FootageFile, model: bool) -> int:
+def memory_needed(foot: FootageFile, model: bool, n_joints: int = 15) -> int:
     """Bytes tracking ``foot`` holds, whatever its length: the frames decoded ahead of the
     tracker and one chunk for a pass going back (:class:`StreamedFrames`, colour too with
     a model), the per-frame tracks, and with a model the model's own (about 0.3 GiB)."""
     one = frame_bytes(foot, model)
     frames = min(len(foot.frames), AHEAD + 2 + max(8, CHUNK_BYTES // one)) * one
-    per_frame = len(foot.frames) * 15 * 8 * 12  # positions, variances, flags of every pass
+    per_frame = len(foot.frames) * n_joints * 8 * 12  # positions, variances, flags of every pass
     return frames + per_frame + ((300 << 20) if model else 0)
 
 
@@ -241,7 +242,7 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
         occluded = [o for o in occluded if _overlaps(parse_occlusion(o, topology), span)]
     use_model = settings.model != "none" or init is None  # the detector starts with the model
     w, h = foot.size
-    budget.require(memory_needed(foot, use_model),
+    budget.require(memory_needed(foot, use_model, topology.n_joints),
                    f"tracking {len(foot.frames)} frames of {w}x{h}",
                    "give it more memory (--max-memory) or a smaller image",
                    max_memory, path=footage_path)
