@@ -61,6 +61,7 @@ def test_a_toe_on_a_moving_belt_goes_with_its_ankle():
     parents = [FEET.parents[j] for j in range(BODY, FEET.n_joints)]
     np.testing.assert_allclose(nxt[BODY:] - x[BODY:], nxt[parents] - x[parents], atol=1e-9)
     assert bad[BODY:].all()
+    np.testing.assert_array_equal(fb[BODY:], fb[parents])  # the step taken is the ankle's
     np.testing.assert_allclose(nxt[11] - x[11], [4, 0], atol=0.3)  # the ankles: the image's motion
     # with no belt the feet follow their own flow, and it is trusted
     nxt, _, bad = _steps(a, cv2.warpAffine(a, m, (a.shape[1], a.shape[0]),
@@ -249,3 +250,25 @@ def test_treadmill_feet_with_a_key_of_the_body(tmp_path):
                         for i in range(1, det.n_frames) if i + lag < feet.n_frames])
     e = e[np.isfinite(e)]
     assert np.median(e) <= 10 and np.percentile(e, 90) <= 22, (np.median(e), np.percentile(e, 90))
+
+
+@pytest.mark.slow
+def test_treadmill_hands_stay_on_their_arms(tmp_path):
+    """At body+feet+hands on clip 27 the far hand is hidden behind the body for stretches
+    (BlazePose's guesses at it wander): every tracked index and thumb tip stays within a
+    forearm of its wrist on every frame, and the body is the body tracked alone."""
+    from usdsprite.importers import import_openpose
+    root = shared_path("video", "treadmill")
+    det = import_openpose(root / "openpose_json_27", fps=23.976, image_size=(720, 720)).on(FEET)
+    init = _joints_json(tmp_path / "init.json", 3, det.positions[0])
+    video = root / "27_Tennage_Hooligan.mp4"
+    seq = track_footage(video, init, settings=TrackSettings(detail="body+feet+hands")).sequence
+    assert seq.topology == FULL
+    p = seq.positions
+    np.testing.assert_array_equal(p[:, :BODY], track_footage(video, init).sequence.positions)
+    for side in "rl":
+        wrist, elbow = FULL.index(f"{side}_wrist"), FULL.index(f"{side}_elbow")
+        forearm = np.median(np.hypot(*(p[:, wrist] - p[:, elbow]).T))
+        for tip in ("index", "thumb"):
+            d = np.hypot(*(p[:, FULL.index(f"{side}_{tip}")] - p[:, wrist]).T)
+            assert d.max() <= forearm, (side, tip, d.max(), forearm)

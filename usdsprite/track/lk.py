@@ -181,8 +181,9 @@ def _steps(img_a, img_b, x, settings, scale):
     steps are what they are without them) for the detail's. A detail joint the flow loses,
     moves a tenth of its ``scale`` (:func:`_detail_scale`) otherwise than its parent (the
     ankle, the wrist) in one frame, or ends farther than 0.75 of it from its parent (no
-    foot is that long) is taken where its parent's step takes it, and the step is
-    suspect: the flow of a toe on a moving treadmill belt follows the belt."""
+    foot is that long) is taken where its parent's step takes it, with that step's
+    forward-backward error, and the step is suspect: the flow of a toe on a moving treadmill
+    belt follows the belt."""
     nxt, fbe, lost, bad = _step(img_a, img_b, x[:BODY], settings)
     nxt[lost] = x[:BODY][lost]
     if len(x) <= BODY:  # the body (or any points, for the flow alone)
@@ -193,6 +194,7 @@ def _steps(img_a, img_b, x, settings, scale):
     lost_more |= np.hypot(*(more - carried).T) > 0.1 * scale
     lost_more |= np.hypot(*(more - nxt[parents]).T) > 0.75 * scale
     more[lost_more] = carried[lost_more]
+    fb_more[lost_more] = fbe[parents][lost_more]  # the step taken is its parent's
     return np.vstack([nxt, more]), np.r_[fbe, fb_more], np.r_[bad, bad_more | lost_more]
 
 
