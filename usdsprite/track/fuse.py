@@ -45,9 +45,8 @@ body's joints get depends on them (their flow runs on its own crop, swaps and th
 vote are the body's, a key without them teaches them nothing). A detail joint's flow that
 leaves its parent's motion or reach is suspect (:func:`usdsprite.track.lk._steps`), its
 landmark is gated :data:`DETAIL_GATE` times wider and counts :data:`DETAIL_NOISE` times as
-noisy, and a confident landmark the flow
-disagrees with makes the step suspect rather than being dropped; one the start's joints
-have not starts where the model puts it.
+noisy, and a confident landmark the flow disagrees with makes the step suspect rather than
+being dropped; one the start's joints have not starts where the model puts it.
 
 A joint the model is unsure of is carried by the flow; where the model fails outright
 (a figure that does not look human) every landmark is dropped and the result is the flow
@@ -185,8 +184,7 @@ def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: 
     xf[0], pf[0], xp[0], pp[0] = x, p, x, p
     used[0] = True
     crop = start_crop = crop or crop_from_joints(x[:BODY])
-    # how far a detail joint may be from its parent: twice the start's, with a margin
-    scale = _detail_scale(x)
+    scale = _detail_scale(x)  # the yardstick of a detail joint's reach from its parent
     swaps = 0
     seen: list[float] = []
     held: dict[int, tuple] = again["landmarks"] if again else {}  # each frame's (landmarks, crop)
