@@ -10,7 +10,10 @@ with the feet (source and target at ``body+feet``), and on the body alone (both 
 ``body``). The headline is what a viewer sees against the clean target: the feet's
 on-screen direction error (ankle to toe, degrees) and the body's limb-direction error
 (the 14 body limbs), with each match's jumps and stutters. The goals: the feet's error at
-most 0.8x the body-only match's, the body's at most 1.02x. No setting was tuned on these
+most 0.8x the body-only match's, the body's at most 1.02x. Beside them, the same errors
+of the source frames each target frame was made from (``truth``): the other body and the
+turned camera leave the feet that much off even when the pick is the very frame, so a
+match cannot be expected to go far below it. No setting was tuned on these
 cases (``foot_weight`` is 1, a limb's own weight); the page ends with the trade a higher
 ``foot_weight`` makes (the feet's error down, the body's up), for the record.
 
@@ -76,6 +79,12 @@ def run_case(case, foot_weight: float = 1.0) -> dict:
     return out
 
 
+def truth_errors(case) -> tuple[float, float]:
+    """The feet's and the body's errors of the source frames the target was made from."""
+    import numpy as np
+    return foot_and_body_error(case, np.searchsorted(case.source.frames, case.true_frames))
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     markdown.add_argument(p, "match_feet")
@@ -91,6 +100,8 @@ def main() -> None:
                 r = res[how]
                 print(f"{case.name:20} {how:6} {r['foot']:10.2f} {r['body']:10.3f} {r['jumps']:6d} "
                       f"{r['stutters']:9d}")
+            t_foot, t_body = truth_errors(case)
+            print(f"{case.name:20} {'truth':6} {t_foot:10.2f} {t_body:10.3f}")
             f, b = res["feet"], res["body"]
             foot_ratio, body_ratio = f["foot"] / b["foot"], f["body"] / b["body"]
             print(f"{case.name:20} feet / body-only: the feet's error {foot_ratio:.3f}, the body's "
@@ -98,6 +109,8 @@ def main() -> None:
             page.goal(f"{case.name}: the feet's error, with the feet / body alone (deg)",
                       f"{foot_ratio:.3f} ({f['foot']:.2f} / {b['foot']:.2f})", f"<= {FOOT_RATIO}",
                       foot_ratio <= FOOT_RATIO)
+            page.goal(f"{case.name}: the feet's error of the true frames; with the feet / truth",
+                      f"{t_foot:.2f} deg; {f['foot'] / t_foot:.3f}", "", None)
             page.goal(f"{case.name}: the body's error, with the feet / body alone (deg); jumps",
                       f"{body_ratio:.3f} ({f['body']:.3f} / {b['body']:.3f}); {f['jumps']} / {b['jumps']}",
                       f"<= {BODY_RATIO}", body_ratio <= BODY_RATIO)
