@@ -84,16 +84,8 @@ def test_the_model_proposes_the_joints_and_the_user_corrects_one(tmp_path):
         with sync_playwright() as p:
             browser = launch_chromium(p)
             page = _open(browser, srv, app)
-            page.fill("#scrub", "3")
-            page.dispatch_event("#scrub", "input")
-            page.click("#propose")
-            page.wait_for_function("document.getElementById('status').textContent.startsWith('proposed')")
-            proposed = np.array(page.evaluate("window.annotator.clicks[3]"))
+            proposed = _propose_and_move(page, 3, "l_wrist", (300, 400))
             assert page.locator(".joint.done").count() == 15
-            page.click(".joint[data-joint='l_wrist']")
-            box = page.locator("#view").bounding_box()
-            page.mouse.click(box["x"] + 300 * box["width"] / 720, box["y"] + 400 * box["height"] / 720)
-            page.click("#useFrame")
             page.click("#save")
             page.wait_for_function("document.getElementById('status').textContent.startsWith('saved')")
             browser.close()
@@ -125,17 +117,9 @@ def test_feet_proposed_corrected_and_tracked(tmp_path, cli):
             browser = launch_chromium(p)
             page = _open(browser, srv, app)
             assert page.locator(".joint").count() == feet.n_joints
-            page.fill("#scrub", "3")
-            page.dispatch_event("#scrub", "input")
-            page.click("#propose")
-            page.wait_for_function("document.getElementById('status').textContent.startsWith('proposed')")
-            proposed = np.array(page.evaluate("window.annotator.clicks[3]"))
+            proposed = _propose_and_move(page, 3, "r_toe", (250, 600))
             assert proposed.shape == (feet.n_joints, 2)
             assert page.locator(".joint.done").count() == feet.n_joints
-            page.click(".joint[data-joint='r_toe']")
-            box = page.locator("#view").bounding_box()
-            page.mouse.click(box["x"] + 250 * box["width"] / 720, box["y"] + 600 * box["height"] / 720)
-            page.click("#useFrame")
             page.click("#track")
             page.wait_for_function("document.getElementById('status').textContent.startsWith('tracked')")
             tracked = np.array(page.evaluate("window.annotator.tracked.positions"))
@@ -165,6 +149,21 @@ def test_feet_proposed_corrected_and_tracked(tmp_path, cli):
     assert code == 0, err
     code, text, _ = cli("inspect", out)
     assert "level body+feet" in text
+
+
+def _propose_and_move(page, frame: int, joint: str, xy) -> np.ndarray:
+    """On the page: go to ``frame``, have the model propose its joints, click ``joint`` at
+    ``xy`` (pixels of the 720 x 720 frame) and use the frame; the proposal, as proposed."""
+    page.fill("#scrub", str(frame))
+    page.dispatch_event("#scrub", "input")
+    page.click("#propose")
+    page.wait_for_function("document.getElementById('status').textContent.startsWith('proposed')")
+    proposed = np.array(page.evaluate(f"window.annotator.clicks[{frame}]"))
+    page.click(f".joint[data-joint='{joint}']")
+    box = page.locator("#view").bounding_box()
+    page.mouse.click(box["x"] + xy[0] * box["width"] / 720, box["y"] + xy[1] * box["height"] / 720)
+    page.click("#useFrame")
+    return proposed
 
 
 def _treadmill_annotator(tmp_path, frames: int, detail: str = "body"):
