@@ -162,6 +162,26 @@ def _correct(pred, ppred, z, r, ok):
     return pred + gain[:, None] * np.where(ok[:, None], z - pred, 0.0), (1 - gain) * ppred
 
 
+def _landmark_noise(conf: np.ndarray, settings: TrackSettings) -> np.ndarray:
+    """Each landmark's variance (px²) from its confidence; a foot's or a hand's
+    :data:`DETAIL_NOISE` times as spread as a body joint's."""
+    r = (settings.model_noise / np.maximum(conf, 0.05)) ** 2
+    r[BODY:] *= DETAIL_NOISE ** 2
+    return r
+
+
+def _regate_detail(z, conf, ok, pred, ppred, r, settings: TrackSettings):
+    """A confident landmark of a foot or a hand the flow disagrees with: the flow is the
+    likelier to be wrong, so the step is taken for suspect (its variance widened by
+    ``lost_noise``) and the landmark gated again. ``(ok, ppred, refused)``."""
+    refused = ~ok & (conf >= SEEN) & np.isfinite(z).all(axis=1)
+    refused[:BODY] = False
+    if not refused.any():
+        return ok, ppred, refused
+    ppred = ppred + np.where(refused, settings.lost_noise ** 2, 0.0)
+    return ok | (refused & _agrees(z, pred, ppred, r, settings)), ppred, refused
+
+
 def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: TrackSettings,
             crop: Crop | None, progress, bias: JointBias | None, again: dict | None = None):
     """One filtering pass over the frame indices ``order`` (from the start frame out).
@@ -217,8 +237,7 @@ def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: 
                 if not given.all() and not model_fails and lm.presence >= 0.5:
                     # the detail the key has not: the model's, as on any frame
                     z, _ = fix_sides(bias.correct(lm.joints, crop), x)
-                    r = (settings.model_noise / np.maximum(lm.confidence, 0.05)) ** 2
-                    r[BODY:] *= DETAIL_NOISE ** 2
+                    r = _landmark_noise(lm.confidence, settings)
                     ok = ~given & _agrees(z, x, p, r, settings)
                     x, p = _correct(x, p, z, r, ok)
                     used[k] |= ok & (lm.confidence >= SEEN)
@@ -231,8 +250,7 @@ def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: 
             joints = bias.correct(lm.joints, crop) if bias is not None else lm.joints
             z, s = fix_sides(joints, pred)
             conf = lm.confidence
-            r = (settings.model_noise / np.maximum(conf, 0.05)) ** 2
-            r[BODY:] *= DETAIL_NOISE ** 2
+            r = _landmark_noise(conf, settings)
             ok = _agrees(z, pred, ppred, r, settings)
             if probation:
                 # is there a person the model reads? (its own presence score: on a person it
@@ -248,15 +266,8 @@ def _filter(frames, colour, order, start_pos, start_var, keys, model, settings: 
             elif early:
                 ok &= bad  # the probation's frames, passed: only where the flow was lost
             if n_j > BODY and not early and ok[:BODY].any():
-                # a confident landmark of a foot or a hand the flow disagrees with: the flow
-                # is the likelier to be wrong, the step is taken for suspect, and it is
-                # gated again
-                refused = ~ok & (conf >= SEEN) & np.isfinite(z).all(axis=1)
-                refused[:BODY] = False
-                if refused.any():
-                    ppred = ppred + np.where(refused, settings.lost_noise ** 2, 0.0)
-                    pp[k], suspect[k] = ppred, suspect[k] | refused
-                    ok |= refused & _agrees(z, pred, ppred, r, settings)
+                ok, ppred, refused = _regate_detail(z, conf, ok, pred, ppred, r, settings)
+                pp[k], suspect[k] = ppred, suspect[k] | refused
             swaps += s if ok[:BODY].any() else 0
             x, p = _correct(pred, ppred, z, r, ok)
             used[k] = ok & (conf >= SEEN)  # a hidden joint's guess confirms nothing
