@@ -13,7 +13,8 @@ on-screen direction error (ankle to toe, degrees) and the body's limb-direction 
 most 0.8x the body-only match's, the body's at most 1.02x. Beside them, the same errors
 of the source frames each target frame was made from (``truth``): the other body and the
 turned camera leave the feet that much off even when the pick is the very frame, so a
-match cannot be expected to go far below it. No setting was tuned on these
+match cannot be expected to go far below it; and each match's mean distance, in source
+frames, from the frame each target frame was made from (``frames off``). No setting was tuned on these
 cases (``foot_weight`` is 1, a limb's own weight); the page ends with the trade a higher
 ``foot_weight`` makes (the feet's error down, the body's up), for the record.
 
@@ -62,6 +63,7 @@ def foot_and_body_error(case, index) -> tuple[float, float]:
 
 
 def run_case(case, foot_weight: float = 1.0) -> dict:
+    import numpy as np
     from usdsprite.core.skeleton import HUMAN15, level_of
     from usdsprite.match import MatchSettings
     from usdsprite.match.stats import remap_stats
@@ -75,7 +77,9 @@ def run_case(case, foot_weight: float = 1.0) -> dict:
         index = result.source_index
         foot, body = foot_and_body_error(case, index)
         st = remap_stats(index, case.source.frames, 3, 10)
-        out[how] = {"foot": foot, "body": body, "jumps": st["jumps"], "stutters": st["stutters"]}
+        off = np.abs(case.source.frames[index] - case.true_frames).mean()  # from the frame it was made from
+        out[how] = {"foot": foot, "body": body, "jumps": st["jumps"], "stutters": st["stutters"],
+                    "off": float(off)}
     return out
 
 
@@ -92,14 +96,15 @@ def main() -> None:
     if not MOCAP.exists():
         sys.exit(f"needs the shared motion capture at {MOCAP}")
     with markdown.recording(args.markdown, "Matching with the feet", __doc__) as page:
-        print(f"{'case':20} {'match':6} {'feet, deg':>10} {'body, deg':>10} {'jumps':>6} {'stutters':>9}")
+        print(f"{'case':20} {'match':6} {'feet, deg':>10} {'body, deg':>10} {'jumps':>6} {'stutters':>9} "
+              f"{'frames off':>11}")
         made = cases()
         for case in made:
             res = run_case(case)
             for how in ("feet", "body"):
                 r = res[how]
                 print(f"{case.name:20} {how:6} {r['foot']:10.2f} {r['body']:10.3f} {r['jumps']:6d} "
-                      f"{r['stutters']:9d}")
+                      f"{r['stutters']:9d} {r['off']:11.3f}")
             t_foot, t_body = truth_errors(case)
             print(f"{case.name:20} {'truth':6} {t_foot:10.2f} {t_body:10.3f}")
             f, b = res["feet"], res["body"]
