@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from usdsprite.core.skeleton import human_topology
+from usdsprite.core.skeleton import HUMAN15, human_topology
 from usdsprite.errors import InputError
 
 
@@ -201,9 +201,12 @@ def _steps(img_a, img_b, x, settings, scale):
 def _detail_scale(x: np.ndarray) -> np.ndarray:
     """Each detail joint's yardstick, pixels: the longer shin for the feet, the longer
     forearm for the hands, on the joints ``x``."""
-    shin = max(np.hypot(*(x[11] - x[10])), np.hypot(*(x[14] - x[13])))
-    forearm = max(np.hypot(*(x[4] - x[3])), np.hypot(*(x[7] - x[6])))
-    return np.array([shin] * 4 + [forearm] * 4)[:len(x) - BODY]
+    def longer(upper: str, lower: str) -> float:
+        return max(np.hypot(*(x[HUMAN15.index(f"{side}_{lower}")] - x[HUMAN15.index(f"{side}_{upper}")]))
+                   for side in "rl")
+    shin, forearm = longer("knee", "ankle"), longer("elbow", "wrist")
+    return np.array([shin if HUMAN15.names[p].endswith("ankle") else forearm
+                     for p in DETAIL_PARENTS[BODY:len(x)]])
 
 
 def _run(frames, start, stop, pts, settings):
