@@ -1,14 +1,16 @@
 """Tracking speed as a user meets it: ``usdsprite track`` from the shell against plain decoding.
 
-Builds a 1080p H.264 clip of 576 frames from ``../shared/data/video/two_people/demo_skeleton.mp4``
-(72 frames played forward and back, four times; encoded once with Debian's ``ffmpeg``,
-libx264), then times, each as a fresh process so start-up is included:
+Builds a 1080p H.264 clip of about 600 frames (the count is printed) from
+``../shared/data/video/two_people/demo_skeleton.mp4`` (its 72 frames played forward and back,
+looped; encoded once with Debian's ``ffmpeg``, libx264), then times, each as a fresh process so start-up is included:
 
 - ``decode``: Python with OpenCV merely decoding every frame (the peer);
 - ``track (flow)``: ``usdsprite track VIDEO --init INIT -o OUT --model none`` (15 joints
   placed on strong corners inside a person-sized box at the centre of the first frame);
 - ``track (model)``: ``usdsprite track VIDEO -o OUT`` with the default landmark model
   (BlazePose full) and no ``--init``: the person detector finds the person;
+- ``track (feet)``: the same with ``--detail body+feet`` (the heels and big toes tracked
+  too), its time beside the default's (no goal of its own);
 - with ``--all-models``, ``track (lite)`` and ``track (heavy)`` too (``--model blazepose-lite``,
   ``--model blazepose-heavy``), and ``track (no mirror)`` (the full model with ``--no-mirror``:
   one look a frame, not two), to weigh their speed against their accuracy
@@ -53,9 +55,9 @@ DECODE = ("import sys, cv2\n"
 
 
 def long_clip(folder: Path) -> Path:
-    """576 frames of 1920x1080 H.264: the clip forward and back, four times."""
+    """About 600 frames of 1920x1080 H.264: the clip forward and back, looped."""
     if shutil.which("ffmpeg") is None:
-        sys.exit("needs Debian's ffmpeg (apt-get install ffmpeg) to encode the 576-frame clip")
+        sys.exit("needs Debian's ffmpeg (apt-get install ffmpeg) to encode the long clip")
     from harness.clips import forward_and_back
     return forward_and_back(SOURCE, folder / "long.mp4", period=144, loops=3)
 
@@ -124,6 +126,7 @@ def _run(args, page) -> None:
             "decode": [sys.executable, "-c", DECODE, str(video)],
             "track (flow)": track("flow.usda", "--init", str(init), "--model", "none"),
             "track (model)": track("model.usda"),
+            "track (feet)": track("feet.usda", "--detail", "body+feet"),
         }
         if args.all_models:
             for name in ("lite", "heavy"):
@@ -142,11 +145,14 @@ def _run(args, page) -> None:
         print(f"{name:17} median {med[name]:6.1f} frames/s  (runs {', '.join(f'{x:.1f}' for x in r)})")
     print(f"track (flow) / decode = {med['track (flow)'] / med['decode']:.2f}  (goal >= 0.5)")
     print(f"track (model) = {med['track (model)']:.1f} frames/s  (goal >= 25)")
+    feet = med["track (model)"] / med["track (feet)"]
+    print(f"track (feet): time / track (model)'s = {feet:.3f}")
     print(quiet.after())
     flow = med["track (flow)"] / med["decode"]
     page.goal("track, flow alone / plain decoding", f"{flow:.2f}", ">= 0.5", flow >= 0.5)
     page.goal("track, the default model, frames/s", f"{med['track (model)']:.1f}", ">= 25",
               med["track (model)"] >= 25)
+    page.goal("track with the feet (--detail body+feet): time / the default's", f"{feet:.3f}", "", None)
     if args.memory:
         _memory(page)
     if args.against:

@@ -137,6 +137,16 @@ def test_track_records_the_footage_colour_space(tmp_path, cli):
     code, _, err = cli("track", folder / "plate.####.png", "--init", init, "-o", tmp_path / "c.usda",
                        "--model", "none", "--colorspace", "bogus")
     assert code == 3 and "unknown colour space" in err and not (tmp_path / "c.usda").exists()
+    # said before a frame is tracked, not after the whole footage
+    from usdsprite.errors import InputError
+    from usdsprite.track import TrackSettings, track_footage
+    ticks = []
+    with pytest.raises(InputError, match="unknown colour space"):
+        track_footage(folder / "plate.####.png", init, settings=TrackSettings(model="none"),
+                      color_space="bogus", progress=ticks.append)
+    assert not ticks
+    track_footage(folder / "plate.####.png", init, settings=TrackSettings(model="none"), progress=ticks.append)
+    assert ticks  # (the tracker does report its frames)
 
 
 def test_a_rerun_of_the_demos_render_resumes(demo_output, cli):

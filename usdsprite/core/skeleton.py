@@ -257,9 +257,10 @@ class SkeletonSequence:
         pos = _as_array("positions", self.positions, np.float64, (n_f, n_j, 2))
         conf = _as_array("confidence", self.confidence, np.float32, (n_f, n_j))
         vis = _as_array("visible", self.visible, bool, (n_f, n_j))
-        finite_or_nan = np.isfinite(pos) | np.isnan(pos)
-        big = np.abs(np.where(np.isnan(pos), 0.0, pos)) > MAX_COORDINATE
-        for mask, what in ((~finite_or_nan, "is infinite"), (big, f"exceeds {MAX_COORDINATE:g} px")):
+        # (a NaN is a missing joint: neither infinite nor too far)
+        infinite = np.isinf(pos)
+        big = (pos > MAX_COORDINATE) | (pos < -MAX_COORDINATE)
+        for mask, what in ((infinite, "is infinite"), (big, f"exceeds {MAX_COORDINATE:g} px")):
             if mask.any():
                 f, j, _ = np.argwhere(mask)[0]
                 raise InputError(

@@ -240,6 +240,7 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
             init, init_frame = None, None
         keys = [(f, p) for f, p in keys if named(f, p) in foot.frames]
         occluded = [o for o in occluded if _overlaps(parse_occlusion(o, topology), span)]
+    colour_space = footage_colour_space(foot, color_space)  # a wrong name said before tracking
     use_model = settings.model != "none" or init is None  # the detector starts with the model
     w, h = foot.size
     budget.require(memory_needed(foot, use_model, topology.n_joints),
@@ -268,7 +269,7 @@ def track_footage(footage_path, init, keys=(), occluded=(), settings: TrackSetti
     frames.join()
     seq, flagged = _sequence(tracks, foot, index, key_pos, occl, settings, footage_path, topology)
     record = Footage(str(footage_path), foot.frame_range, foot.size, foot.fps,
-                     color_space=footage_colour_space(foot, color_space),
+                     color_space=colour_space,
                      decoded=tuple(foot.decoded or ()))
     flags = [(int(foot.frames[i]), topology.names[j]) for i, j in np.argwhere(flagged)]
     return TrackResult(seq, record, flags, stats, foot.note)
@@ -384,10 +385,13 @@ def _sequence(tracks, foot: FootageFile, index: dict, key_pos: dict, occl: list,
     """The tracks as a skeleton sequence (occlusions filled, keys exact, confidence from the
     forward-backward error) and the joint-frames left flagged, ``bool (F, J)``."""
     n, n_j = tracks.positions.shape[:2]
-    pos = tracks.positions.copy()
+    pos = tracks.positions  # filled in place: an occlusion's curve is fitted outside every one
     # an unflagged joint stays above the flagged value, which readers take for the flag (with
     # a model, a landmark confirms a joint whatever the flow's forward-backward error)
-    conf = np.clip(1.0 - tracks.fb_error / (4 * settings.fb_threshold), 2 * FLAGGED_CONFIDENCE, 1.0)
+    conf = tracks.fb_error  # turned into the confidence in place (the footage's length of it)
+    conf /= 4 * settings.fb_threshold
+    np.subtract(1.0, conf, out=conf)
+    conf = np.clip(conf, 2 * FLAGGED_CONFIDENCE, 1.0, out=conf).astype(np.float32)
     conf[tracks.flagged] = FLAGGED_CONFIDENCE
     vis = np.ones((n, n_j), dtype=bool)
     blocked = np.zeros((n, n_j), dtype=bool)
@@ -395,7 +399,7 @@ def _sequence(tracks, foot: FootageFile, index: dict, key_pos: dict, occl: list,
         blocked[index[a]:index[b] + 1, joints] = True
     for joints, a, b in occl:
         for j in joints:
-            pos[index[a]:index[b] + 1, j] = fill_occlusion(tracks.positions, j, index[a], index[b],
+            pos[index[a]:index[b] + 1, j] = fill_occlusion(pos, j, index[a], index[b],
                                                            settings.support, blocked)
     conf[blocked] = settings.occluded_confidence
     vis[blocked] = False
@@ -403,9 +407,9 @@ def _sequence(tracks, foot: FootageFile, index: dict, key_pos: dict, occl: list,
         given = np.isfinite(p).all(axis=1)  # a detail joint not clicked is the tracker's
         pos[k][given], conf[k][given], vis[k][given] = p[given], 1.0, True
     w, h = foot.size
-    pos[..., 0] = np.clip(pos[..., 0], -w, 2 * w)
-    pos[..., 1] = np.clip(pos[..., 1], -h, 2 * h)
-    seq = SkeletonSequence(topology, foot.frames, pos, conf.astype(np.float32), vis, foot.fps,
+    np.clip(pos[..., 0], -w, 2 * w, out=pos[..., 0])
+    np.clip(pos[..., 1], -h, 2 * h, out=pos[..., 1])
+    seq = SkeletonSequence(topology, foot.frames, pos, conf, vis, foot.fps,
                            foot.size, f"track:{Path(str(footage_path)).name}")
     return seq, tracks.flagged & ~blocked
 

@@ -210,10 +210,10 @@ def _detail_scale(x: np.ndarray) -> np.ndarray:
 
 
 def _run(frames, start, stop, pts, settings):
-    """Track from index ``start`` towards ``stop`` (exclusive), one frame at a time."""
+    """Track from index ``start`` towards ``stop`` (exclusive), one frame at a time: yields
+    each frame's ``(index, positions, forward-backward error, suspect)``."""
     step = 1 if stop > start else -1
     n = len(frames)
-    out = {}
     cur = pts.astype(np.float64)
     scale = _detail_scale(cur) if len(cur) > BODY else None
     for i in range(start + step, stop, step):
@@ -221,9 +221,8 @@ def _run(frames, start, stop, pts, settings):
             break
         # a lost joint stays where it was last seen (a detail joint moves with its parent)
         nxt, fb, suspect = _steps(frames[i - step], frames[i], cur, settings, scale)
-        out[i] = (nxt, fb, suspect)
+        yield i, nxt, fb, suspect
         cur = nxt
-    return out
 
 
 def track(frames, keys: dict[int, np.ndarray], settings: TrackSettings = TrackSettings(),
@@ -244,18 +243,22 @@ def track(frames, keys: dict[int, np.ndarray], settings: TrackSettings = TrackSe
     bounds = [-1] + order + [n]
     done = 0
     for a, b in zip(bounds[:-1], bounds[1:]):
-        fwd = _run(frames, a, b, keys[a], settings) if a >= 0 else {}
-        bwd = _run(frames, b, a, keys[b], settings) if b < n else {}
-        for i in range(a + 1, b):
-            if i in fwd and i in bwd:
+        # forward from the key before into the arrays, then back from the key after, blended
+        # with it frame by frame (no track of the whole stretch held on the side)
+        if a >= 0:
+            for i, pf, ef, lf in _run(frames, a, b, keys[a], settings):
+                pos[i], fb[i], flagged[i] = pf, ef, lf
+        if b < n:
+            for i, pb, eb, lb in _run(frames, b, a, keys[b], settings):
+                if a < 0:
+                    pos[i], fb[i], flagged[i] = pb, eb, lb
+                    continue
                 wf = (b - i) / (b - a)  # nearer its own key, a track is trusted more
-                (pf, ef, lf), (pb, eb, lb) = fwd[i], bwd[i]
+                pf, ef, lf = pos[i], fb[i], flagged[i]
                 w = np.where(lf & ~lb, 0.0, np.where(lb & ~lf, 1.0, wf))[:, None]
-                pos[i] = w * pf + (1 - w) * pb
-                fb[i] = w[:, 0] * ef + (1 - w[:, 0]) * eb
-                flagged[i] = np.where(w[:, 0] >= 0.5, lf, lb)  # the track that counts more
-            else:
-                pos[i], fb[i], flagged[i] = fwd.get(i) or bwd[i]
+                pos[i], fb[i], flagged[i] = (w * pf + (1 - w) * pb, w[:, 0] * ef + (1 - w[:, 0]) * eb,
+                                             np.where(w[:, 0] >= 0.5, lf, lb))  # the one counting more
+        for _ in range(a + 1, b):
             done += 1
             if progress is not None:
                 progress(done)
