@@ -96,8 +96,7 @@ def rest_offsets(seq: SkeletonSequence) -> np.ndarray:
 def filled_positions(seq: SkeletonSequence, rest: np.ndarray) -> np.ndarray:
     """Positions with every missing joint placed at its parent plus its rest offset."""
     parents = seq.topology.parents
-    pos = quantise(seq.positions)
-    out = pos.copy()
+    out = pos = quantise(seq.positions)  # a new array: filled in place below
     rest_abs = np.zeros_like(rest)
     for j, p in enumerate(parents):
         rest_abs[j] = rest[j] if p < 0 else rest_abs[p] + rest[j]
@@ -118,8 +117,9 @@ def filled_positions(seq: SkeletonSequence, rest: np.ndarray) -> np.ndarray:
 
 def _skel_space_to_local(pos: np.ndarray, parents: np.ndarray) -> np.ndarray:
     local = pos.copy()
-    child = parents >= 0
-    local[:, child] = pos[:, child] - pos[:, parents[child]]
+    for j, p in enumerate(parents):  # a joint at a time: no temporaries of the whole sequence
+        if p >= 0:
+            np.subtract(pos[:, j], pos[:, p], out=local[:, j])
     return local
 
 
