@@ -1,5 +1,6 @@
 """The annotator end to end in headless Chromium (Debian's package), driven by Playwright."""
 
+import contextlib
 import json
 import threading
 
@@ -75,23 +76,13 @@ def test_server_refuses_tracking_without_a_start(annotate_server):
 def test_the_model_proposes_the_joints_and_the_user_corrects_one(tmp_path):
     """On a real frame (treadmill clip 27) the page shows the landmark model's joints; the
     user fixes one of them and saves: init.json holds the proposal with that one changed."""
-    from playwright.sync_api import sync_playwright
-
     from usdsprite.importers import import_openpose
     app, srv, _ = _treadmill_annotator(tmp_path, 6)
     det = import_openpose(shared_path("video", "treadmill", "openpose_json_27")).on(HUMAN15)  # JSON 0: frame 3
-    try:
-        with sync_playwright() as p:
-            browser = launch_chromium(p)
-            page = _open(browser, srv, app)
-            proposed = _propose_and_move(page, 3, "l_wrist", (300, 400))
-            assert page.locator(".joint.done").count() == 15
-            page.click("#save")
-            page.wait_for_function("document.getElementById('status').textContent.startsWith('saved')")
-            browser.close()
-    finally:
-        srv.shutdown()
-        srv.server_close()
+    with _page(srv, app) as page:
+        proposed = _propose_and_move(page, 3, "l_wrist", (300, 400))
+        assert page.locator(".joint.done").count() == 15
+        _save(page)
     assert np.median(np.linalg.norm(proposed - det.positions[0], axis=1)) < 12  # near OpenPose's
     init = json.loads((tmp_path / "notes" / "init.json").read_text())
     got = np.array([init["joints"][n] for n in HUMAN15.names])
@@ -107,35 +98,25 @@ def test_feet_proposed_corrected_and_tracked(tmp_path, cli):
     the body and the feet, the user moves a toe, the start is saved with every joint and the
     page tracks at that level; a start with the body's joints alone is taken too (the feet
     are the model's), and `track --annotations --detail body+feet` reads what was saved."""
-    from playwright.sync_api import sync_playwright
-
     from usdsprite.core.skeleton import human_topology
     feet = human_topology("body+feet")
     app, srv, plates = _treadmill_annotator(tmp_path, 8, "body+feet")
-    try:
-        with sync_playwright() as p:
-            browser = launch_chromium(p)
-            page = _open(browser, srv, app)
-            assert page.locator(".joint").count() == feet.n_joints
-            proposed = _propose_and_move(page, 3, "r_toe", (250, 600))
-            assert proposed.shape == (feet.n_joints, 2)
-            assert page.locator(".joint.done").count() == feet.n_joints
-            page.click("#track")
-            page.wait_for_function("document.getElementById('status').textContent.startsWith('tracked')")
-            tracked = np.array(page.evaluate("window.annotator.tracked.positions"))
-            # a later frame given the body alone: taken as a key (its feet are the model's)
-            page.fill("#scrub", "6")
-            page.dispatch_event("#scrub", "input")
-            page.evaluate("window.annotator.clicks[6] = window.annotator.tracked.positions[6]"
-                          ".slice(0, 15)")
-            page.click("#addKey")
-            assert page.evaluate("document.getElementById('status').textContent") == "correction on frame 6"
-            page.click("#save")
-            page.wait_for_function("document.getElementById('status').textContent.startsWith('saved')")
-            browser.close()
-    finally:
-        srv.shutdown()
-        srv.server_close()
+    with _page(srv, app) as page:
+        assert page.locator(".joint").count() == feet.n_joints
+        proposed = _propose_and_move(page, 3, "r_toe", (250, 600))
+        assert proposed.shape == (feet.n_joints, 2)
+        assert page.locator(".joint.done").count() == feet.n_joints
+        page.click("#track")
+        page.wait_for_function("document.getElementById('status').textContent.startsWith('tracked')")
+        tracked = np.array(page.evaluate("window.annotator.tracked.positions"))
+        # a later frame given the body alone: taken as a key (its feet are the model's)
+        page.fill("#scrub", "6")
+        page.dispatch_event("#scrub", "input")
+        page.evaluate("window.annotator.clicks[6] = window.annotator.tracked.positions[6]"
+                      ".slice(0, 15)")
+        page.click("#addKey")
+        assert page.evaluate("document.getElementById('status').textContent") == "correction on frame 6"
+        _save(page)
     init = json.loads((tmp_path / "notes" / "init.json").read_text())
     assert list(init["joints"]) == list(feet.names)
     np.testing.assert_allclose(init["joints"]["r_toe"], [250, 600], atol=1.0)
@@ -183,8 +164,23 @@ def _treadmill_annotator(tmp_path, frames: int, detail: str = "body"):
     return app, srv, plates / "plate.####.png"
 
 
-def _open(browser, srv, app):
-    page = browser.new_page(viewport={"width": 1200, "height": 900})
-    page.goto(f"http://127.0.0.1:{srv.server_address[1]}/?token={app.token}")
-    page.wait_for_selector("body[data-ready='1']")
-    return page
+@contextlib.contextmanager
+def _page(srv, app):
+    """The annotator's page in Chromium, ready; the browser closed and the server stopped after."""
+    from playwright.sync_api import sync_playwright
+    try:
+        with sync_playwright() as p:
+            browser = launch_chromium(p)
+            page = browser.new_page(viewport={"width": 1200, "height": 900})
+            page.goto(f"http://127.0.0.1:{srv.server_address[1]}/?token={app.token}")
+            page.wait_for_selector("body[data-ready='1']")
+            yield page
+            browser.close()
+    finally:
+        srv.shutdown()
+        srv.server_close()
+
+
+def _save(page) -> None:
+    page.click("#save")
+    page.wait_for_function("document.getElementById('status').textContent.startsWith('saved')")

@@ -100,10 +100,7 @@ class TrackSettings:
                 raise InputError(f"{name} must be positive")
         if not self.fb_noise_scale >= 0:
             raise InputError("fb_noise_scale must be >= 0")
-        from usdsprite.core.skeleton import LEVELS
-        if self.detail not in LEVELS:
-            raise InputError(f"unknown skeleton level {self.detail!r}; the levels are "
-                             f"{', '.join(LEVELS)}")
+        human_topology(self.detail)  # an unknown level: one line naming the levels
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
